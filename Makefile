@@ -1,0 +1,46 @@
+# animrecon: `make demo` sets up and runs the demo, `make test` sets up and runs the tests.
+VENV   ?= .venv
+PYTHON ?= python3
+# Install torch before the package: a bare `torch` requirement can pull a multi-GB CUDA build.
+TORCH  ?= torch==2.13.0
+PIG    ?= $(abspath ../shared/data/pig_model)
+PY     := $(VENV)/bin/python
+BIN    := $(abspath $(VENV)/bin)
+
+.PHONY: setup test demo bench clean libusb
+
+setup: $(VENV)/.installed libusb
+
+$(VENV)/.installed: pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q $(TORCH)
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $@
+
+# open3d needs the system library libusb-1.0
+libusb:
+	@if ! /sbin/ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing libusb-1.0 (needed by open3d)"; \
+	    apt-get install -y -q libusb-1.0-0 >/dev/null || { apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null; }; \
+	  else \
+	    echo "open3d needs libusb-1.0: run  sudo apt-get install -y libusb-1.0-0"; exit 1; \
+	  fi; \
+	fi
+
+test: setup
+	$(PY) -m pytest -q
+
+# The example pipeline in a fresh project folder demo/: import the PIG template, pose it,
+# write and inspect the artifacts, evaluate a perturbed copy against the original.
+demo: setup
+	rm -rf demo
+	$(BIN)/animrecon init demo
+	cp examples/pig/Makefile examples/pig/angles.yaml demo/
+	$(MAKE) -C demo ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+
+bench: setup
+	$(PY) bench/bench_lbs.py
+
+clean:
+	rm -rf demo .pytest_cache

@@ -1,0 +1,153 @@
+"""The ``animrecon`` command line: parse options, call one stage, print a summary.
+
+Each command imports its stage inside the function, so ``--help`` is instant and a broken
+optional dependency breaks only the command that needs it.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from animrecon import __version__
+
+app = typer.Typer(
+    name="animrecon",
+    help="Calibrated cameras, 3D keypoints, articulated meshes, joint angles and body "
+         "measurements from recordings of animals. Each command reads artifacts from the "
+         "project folder and writes new ones there.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode="rich",
+)
+
+
+@dataclass
+class Globals:
+    project: Path = Path(".")
+    config: Optional[Path] = None
+    device: Optional[str] = None
+    force: bool = False
+    debug: bool = False
+    quiet: bool = False
+
+    def open(self):
+        from animrecon.project import Project
+
+        return Project(self.project, self.config, device=self.device, force=self.force, quiet=self.quiet)
+
+
+G = Globals()
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"animrecon {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main_options(
+    project: Path = typer.Option(Path("."), "--project", "-p", help="project folder (relative paths are taken from here)"),
+    config: Optional[Path] = typer.Option(None, "--config", help="config file instead of PROJECT/animrecon.yaml"),
+    device: Optional[str] = typer.Option(None, "--device", help="torch device: auto, cpu or cuda"),
+    force: bool = typer.Option(False, "--force", help="redo stages whose outputs are up to date; overwrite"),
+    debug: bool = typer.Option(False, "--debug", help="show tracebacks for errors"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="print results and errors only"),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version"),
+):
+    """Global options, given before the command: ``animrecon --project DIR fit ...``."""
+    from animrecon.console import set_quiet
+
+    G.project, G.config, G.device, G.force, G.debug, G.quiet = project, config, device, force, debug, quiet
+    if device is not None and device not in ("auto", "cpu", "cuda"):
+        raise typer.BadParameter(f"expected auto, cpu or cuda, got {device!r}", param_hint="--device")
+    set_quiet(quiet)
+
+
+@app.command()
+def init(folder: Path = typer.Argument(..., help="project folder to create")):
+    """Create a project folder with a commented animrecon.yaml of every stage's defaults."""
+    from animrecon.console import note
+    from animrecon.project import init_project
+
+    cfg = init_project(folder, force=G.force)
+    note(f"[green]created[/] {cfg} (edit it, or override keys with command-line flags)")
+
+
+@app.command()
+def inspect(file: Path = typer.Argument(..., help="an artifact (.h5) or a mesh / point cloud (.ply)")):
+    """Print an artifact's schema, attributes, datasets (shape, dims, units) and a summary."""
+    from animrecon.stages.inspect import render
+
+    render(file)
+
+
+@app.command("import-template")
+def import_template(
+    source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),
+    out: Path = typer.Option(Path("template.h5"), "--out", "-o", help="template artifact to write (.h5; a .ply beside it)"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="input format: auto, pig-txt"),
+):
+    """Import a skinned model (e.g. the PIG model) as template.h5 + template.ply."""
+    from animrecon.stages import import_template as stage
+
+    stage.run(G.open(), source, out, fmt=format)
+
+
+@app.command()
+def pose(
+    template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
+    angles: Optional[Path] = typer.Option(None, "--angles", "-a", help="YAML keyframes of joint angles (degrees)"),
+    out: Path = typer.Option(Path("pose.h5"), "--out", "-o", help="pose artifact to write"),
+    frames: Optional[int] = typer.Option(None, "--frames", "-T", help="frames to write (keyframes interpolated)"),
+    random_deg: Optional[float] = typer.Option(None, "--random-deg", help="add Gaussian joint-angle noise (degrees)"),
+    seed: Optional[int] = typer.Option(None, "--seed", help="random seed"),
+):
+    """Pose a template with keyframed (and optionally random) joint angles; write pose.h5 and meshes."""
+    from animrecon.stages import pose as stage
+
+    stage.run(G.open(), template, angles, out, frames=frames, random_deg=random_deg, seed=seed)
+
+
+@app.command()
+def evaluate(
+    pred: Path = typer.Argument(..., help="predicted artifact (pose, keypoints3d, cameras, masks, measurements)"),
+    gt: Path = typer.Argument(..., help="ground-truth artifact of a comparable schema"),
+    template: Optional[Path] = typer.Option(None, "--template", "-t", help="template for joint limits and pairs (default: the one pred was made from)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="metrics file (default reports/metrics.json)"),
+    pck_threshold: Optional[float] = typer.Option(None, "--pck", help="3D-PCK threshold in the data's units"),
+):
+    """Score a result against ground truth: MPJPE, PA-MPJPE, PCK, IoU, joint limits, cameras, ..."""
+    from animrecon.stages import evaluate as stage
+
+    stage.run(G.open(), pred, gt, out=out, template=template, pck_threshold=pck_threshold)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: user errors print one line and exit 2; --debug shows the traceback."""
+    from animrecon.errors import AnimreconError
+
+    try:
+        app(args=argv, prog_name="animrecon")
+    except SystemExit as exc:  # typer's normal exit, usage errors included
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except AnimreconError as exc:
+        if G.debug:
+            raise
+        from rich.markup import escape
+
+        from animrecon.console import err
+
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

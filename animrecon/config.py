@@ -1,0 +1,200 @@
+"""Typed, layered configuration.
+
+Every stage owns one section, declared here as a dataclass whose fields carry a default and
+a one-line help text. The resolved configuration is built in three layers:
+
+    package defaults  <  the project's ``animrecon.yaml`` (or ``--config FILE``)  <  CLI flags
+
+and validated against these dataclasses: an unknown key is rejected with a did-you-mean, a
+value of the wrong type names the file, the key and the expected type. ``animrecon init``
+writes every section with its defaults and help as a commented YAML file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from animrecon.errors import ConfigError
+
+SECTIONS: dict[str, type] = {}
+
+
+def section(name: str):
+    """Register a dataclass as the config section ``name``."""
+
+    def register(cls):
+        SECTIONS[name] = cls
+        return cls
+
+    return register
+
+
+def option(default, help: str):  # noqa: A002 - mirrors typer/argparse naming
+    """A config field with a default and a help line (shown in ``animrecon.yaml``)."""
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata={"help": help})
+    return field(default=default, metadata={"help": help})
+
+
+@section("project")
+@dataclass
+class ProjectConfig:
+    """Settings shared by every stage."""
+
+    units: str = option("m", "length unit of the project's world coordinates (m, mm, ...)")
+    device: Literal["auto", "cpu", "cuda"] = option("auto", "torch device: auto picks cuda when present")
+    seed: int = option(0, "seed for every random choice, so runs are reproducible")
+
+
+@section("import_template")
+@dataclass
+class ImportTemplateConfig:
+    """`animrecon import-template`: bring a skinned model from a foreign format."""
+
+    format: str = option("auto", "input format: auto, pig-txt")
+    max_influences: int = option(16, "keep at most this many bone weights per vertex (renormalised)")
+    min_weight: float = option(1e-4, "drop skinning weights below this before renormalising")
+    joint_limit_deg: float = option(60.0, "symmetric joint limit per axis when the source has none (degrees)")
+    color: list[float] = option([0.85, 0.62, 0.58], "vertex colour (RGB in 0..1) when the source has none")
+
+
+@section("pose")
+@dataclass
+class PoseConfig:
+    """`animrecon pose`: pose a template with given or random joint angles."""
+
+    frames: int = option(1, "frames to write when angles are random or interpolated")
+    random_deg: float = option(0.0, "std. dev. of random joint angles added to the given ones (degrees)")
+    write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/")
+
+
+@section("evaluate")
+@dataclass
+class EvaluateConfig:
+    """`animrecon evaluate`: score a result against ground truth."""
+
+    pck_threshold: float = option(0.35, "3D-PCK distance threshold, in the data's units (BioMTBee: 0.35 mm)")
+    violation_deg: list[float] = option([10.0, 20.0, 30.0], "joint-limit violation margins (degrees)")
+    reprojection_points: int = option(512, "3D points used to compare camera projections when none are given")
+
+
+def _type_name(tp) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in typing.get_args(tp))
+    if origin in (list, tuple):
+        return f"list of {_type_name(typing.get_args(tp)[0])}"
+    if origin in (typing.Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp, where: str) -> Any:
+    """Check ``value`` against the annotation ``tp``; return it (ints widen to float)."""
+    origin = typing.get_origin(tp)
+    if tp is type(None) and value is None:
+        return None
+    if origin in (typing.Union, types.UnionType):
+        for arg in typing.get_args(tp):
+            try:
+                return _coerce(value, arg, where)
+            except ConfigError:
+                pass
+    elif origin is Literal:
+        if value in typing.get_args(tp):
+            return value
+    elif origin in (list, tuple):
+        if isinstance(value, (list, tuple)):
+            (item,) = typing.get_args(tp)[:1]
+            return [_coerce(v, item, f"{where}[{i}]") for i, v in enumerate(value)]
+    elif tp is bool:
+        if isinstance(value, bool):
+            return value
+    elif tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif tp is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif tp is str:
+        if isinstance(value, str):
+            return value
+    raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
+
+
+def _unknown_key(key: str, known, where: str) -> ConfigError:
+    close = difflib.get_close_matches(key, list(known), n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    return ConfigError(f"{where}: unknown key '{key}'{hint}")
+
+
+def build_section(name: str, *layers: tuple[str, dict | None]):
+    """Resolve section ``name`` from ``(source, mapping)`` layers, lowest priority first.
+
+    ``source`` names where a layer came from (a file path or "command line") for messages;
+    ``None`` values in a layer mean "not given" and are skipped.
+    """
+    cls = SECTIONS[name]
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for source, mapping in layers:
+        for key, value in (mapping or {}).items():
+            if value is None:
+                continue
+            if key not in hints:
+                raise _unknown_key(key, hints, f"{source}: {name}")
+            values[key] = _coerce(value, hints[key], f"{source}: {name}.{key}")
+    return cls(**values)
+
+
+def read_config_file(path: Path) -> dict[str, dict]:
+    """Read a project YAML file; check its top-level keys are known sections."""
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    try:
+        data = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f" line {mark.line + 1}" if mark else ""
+        raise ConfigError(f"{path}:{line} not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
+    for key, value in data.items():
+        if key not in SECTIONS:
+            raise _unknown_key(str(key), SECTIONS, str(path))
+        if value is not None and not isinstance(value, dict):
+            raise ConfigError(f"{path}: section '{key}' must be a mapping, got {value!r}")
+        # validate eagerly so a typo anywhere in the file is reported, not only in the stage run
+        build_section(key, (str(path), value))
+    return {k: (v or {}) for k, v in data.items()}
+
+
+def section_to_dict(obj) -> dict:
+    return dataclasses.asdict(obj)
+
+
+def default_config_yaml() -> str:
+    """Every section with its defaults, each key preceded by its help line."""
+    lines = [
+        "# animrecon project configuration.",
+        "# Every key is optional: a missing key takes the default shown here, and a flag on the",
+        "# command line overrides both. Unknown keys are rejected.",
+    ]
+    for name, cls in SECTIONS.items():
+        lines += ["", f"# {(cls.__doc__ or '').strip()}", f"{name}:"]
+        for f in dataclasses.fields(cls):
+            default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+            dumped = yaml.safe_dump(default, default_flow_style=True).strip()
+            dumped = dumped.removesuffix("\n...").removesuffix(" ...").strip()
+            lines += [f"  # {f.metadata.get('help', '')}", f"  {f.name}: {dumped}"]
+    return "\n".join(lines) + "\n"

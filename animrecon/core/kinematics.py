@@ -1,0 +1,179 @@
+"""Kinematic trees, forward kinematics and linear blend skinning (BioMTBee eq. 2).
+
+Conventions:
+
+- bones are in topological order: ``parents[b] < b``, the root first with parent -1;
+- ``rest_transforms A_b`` (B, 4, 4) map bone b's local frame to world in the rest (bind) pose;
+  the bone's joint is the frame's origin; its local axes are the frame's columns;
+- ``theta_b`` (..., B, 3) is bone b's rotation relative to its rest orientation, axis-angle,
+  in its own local frame (the root's theta is its rotation about its rest frame);
+- ``beta_b`` (..., B, 3) scales bone b's geometry along its local axes about its joint; the
+  offsets of b's children scale with it, so joints stay attached and scales do not compound
+  down the chain.
+
+Forward kinematics, with ``R0_b, o_b`` the rest rotation and offset of b in its parent's frame:
+
+    G_b = G_parent(b) [R0_b R(theta_b) | diag(beta_parent(b)) o_b]     (rigid bone frame)
+    T_b = G_b diag(beta_b, 1)                                            (bone transform)
+
+and skinning, with global similarity scale ``s`` (3, along the model's axes), rotation ``phi``
+and translation ``gamma``:
+
+    V_i = R(phi) (s * (sum_b W_ib T_b A_b^-1 [Vbar_i; 1])_{1:3}) + gamma
+
+(``s`` is applied in the model frame, before ``R(phi)``, so an anisotropic ``s`` scales the
+animal's length, width and height whatever its heading; for a scalar ``s`` this is eq. 2.)
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from animrecon.core.checks import check_shape
+from animrecon.core.rotations import rotvec_to_matrix
+from animrecon.errors import ShapeError
+
+
+def tree_levels(parents: Sequence[int] | torch.Tensor) -> list[torch.Tensor]:
+    """Group bones by depth: ``[root indices, depth-1 indices, ...]`` (long tensors).
+
+    Raises ShapeError unless parents are in topological order with a single root first.
+    """
+    p = [int(x) for x in (parents.tolist() if isinstance(parents, torch.Tensor) else parents)]
+    if not p or p[0] != -1:
+        raise ShapeError("parents: the first bone must be the root (parent -1)")
+    depth = [0] * len(p)
+    for b, par in enumerate(p[1:], start=1):
+        if not 0 <= par < b:
+            raise ShapeError(f"parents: bone {b} has parent {par}; expected 0 <= parent < {b} "
+                             "(topological order, one root)")
+        depth[b] = depth[par] + 1
+    levels = [[] for _ in range(max(depth) + 1)]
+    for b, d in enumerate(depth):
+        levels[d].append(b)
+    return [torch.tensor(lv, dtype=torch.long) for lv in levels]
+
+
+def children_of(parents: Sequence[int]) -> list[list[int]]:
+    """Child bone indices of each bone."""
+    kids: list[list[int]] = [[] for _ in parents]
+    for b, par in enumerate(parents):
+        if par >= 0:
+            kids[int(par)].append(b)
+    return kids
+
+
+def rest_local(rest_transforms: torch.Tensor, parents: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Rest rotation R0 (B, 3, 3) and offset o (B, 3) of each bone in its parent's frame."""
+    A = rest_transforms
+    par = parents.clamp(min=0)
+    RA, tA = A[..., :3, :3], A[..., :3, 3]
+    Rp, tp = RA[par], tA[par]
+    R0 = Rp.transpose(-1, -2) @ RA
+    o = ((tA - tp)[..., None, :] @ Rp)[..., 0, :]
+    root = parents < 0
+    R0 = torch.where(root[:, None, None], RA, R0)
+    o = torch.where(root[:, None], tA, o)
+    return R0, o
+
+
+def forward_kinematics(theta: torch.Tensor, rest_transforms: torch.Tensor, parents: torch.Tensor,
+                       beta: torch.Tensor | None = None,
+                       levels: list[torch.Tensor] | None = None) -> torch.Tensor:
+    """Bone transforms ``T_b`` (..., B, 4, 4) from theta (..., B, 3) and beta (..., B, 3).
+
+    rest_transforms (B, 4, 4), parents (B,) long. Work is batched over bones of equal depth.
+    """
+    B = check_shape("rest_transforms", rest_transforms, "B 4 4")["B"]
+    check_shape("theta", theta, f"... {B} 3")
+    if beta is not None:
+        check_shape("beta", beta, f"... {B} 3")
+    levels = tree_levels(parents) if levels is None else levels
+    parents = parents.to(theta.device)
+    R0, o = rest_local(rest_transforms.to(theta), parents)
+    Rloc = R0 @ rotvec_to_matrix(theta)  # (..., B, 3, 3)
+    par = parents.clamp(min=0)
+    shape = theta.shape if beta is None else torch.broadcast_shapes(theta.shape, beta.shape)
+    off = o if beta is None else torch.where(parents[:, None] >= 0, beta[..., par, :] * o, o)
+    R, t = Rloc.expand(shape + (3,)), off.expand(shape)
+    Rloc = R
+    for idx in levels[1:]:
+        idx = idx.to(theta.device)
+        pidx = par[idx]
+        Rp, tp = R[..., pidx, :, :], t[..., pidx, :]
+        R = R.index_copy(-3, idx, Rp @ Rloc[..., idx, :, :])
+        t = t.index_copy(-2, idx, (Rp @ off[..., idx, :, None])[..., 0] + tp)
+    if beta is not None:
+        R = R * beta[..., None, :]  # R diag(beta): scale the columns
+    return _homogeneous(R, t)
+
+
+def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    top = torch.cat([R, t[..., None]], dim=-1)
+    bottom = torch.zeros(top.shape[:-2] + (1, 4), dtype=R.dtype, device=R.device)
+    bottom[..., 0, 3] = 1
+    return torch.cat([top, bottom], dim=-2)
+
+
+def skinning_matrices(bone_transforms: torch.Tensor, rest_transforms: torch.Tensor) -> torch.Tensor:
+    """``T_b A_b^-1`` (..., B, 4, 4): rest-pose world point -> posed world point, per bone."""
+    A = rest_transforms.to(bone_transforms)
+    RA, tA = A[..., :3, :3], A[..., :3, 3]
+    A_inv = _homogeneous(RA.transpose(-1, -2), -(RA.transpose(-1, -2) @ tA[..., None])[..., 0])
+    return bone_transforms @ A_inv
+
+
+def blend(weights: torch.Tensor, per_bone: torch.Tensor) -> torch.Tensor:
+    """``W @ X`` over the bone axis: weights (N, B) dense or sparse, per_bone (..., B, D) -> (..., N, D)."""
+    if weights.layout == torch.strided:
+        return weights.to(per_bone.dtype) @ per_bone
+    B, D = per_bone.shape[-2:]
+    batch = per_bone.shape[:-2]
+    flat = per_bone.reshape(-1, B, D).permute(1, 0, 2).reshape(B, -1)
+    out = torch.sparse.mm(weights.to(per_bone.dtype), flat)  # (N, P*D)
+    return out.reshape(-1, *batch, D).movedim(0, -2)
+
+
+def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
+                          skin_mats: torch.Tensor) -> torch.Tensor:
+    """Posed vertices (..., N, 3) from rest vertices (N, 3), weights W (N, B) (dense or
+    sparse COO/CSR, rows summing to 1) and skinning matrices (..., B, 4, 4)."""
+    N = check_shape("rest_vertices", rest_vertices, "N 3")["N"]
+    B = check_shape("skin_mats", skin_mats, "... B 4 4")["B"]
+    if tuple(weights.shape) != (N, B):
+        raise ShapeError(f"weights: expected shape ({N}, {B}), got {tuple(weights.shape)}")
+    per_bone = skin_mats[..., :3, :].reshape(skin_mats.shape[:-2] + (12,))
+    blended = blend(weights, per_bone).reshape(per_bone.shape[:-2] + (N, 3, 4))
+    v = rest_vertices.to(skin_mats)
+    return (blended[..., :3] @ v[..., None])[..., 0] + blended[..., 3]
+
+
+def apply_similarity(points: torch.Tensor, scale: torch.Tensor | None, rotation: torch.Tensor | None,
+                     translation: torch.Tensor | None) -> torch.Tensor:
+    """``R(phi) (s * x) + gamma`` for points (..., N, 3), scale (..., 3) or (...,),
+    rotation phi (..., 3) axis-angle, translation gamma (..., 3). None means identity."""
+    x = points
+    if scale is not None:
+        s = scale if scale.shape[-1:] == (3,) else scale[..., None]
+        x = x * s[..., None, :]
+    if rotation is not None:
+        x = x @ rotvec_to_matrix(rotation).transpose(-1, -2)
+    if translation is not None:
+        x = x + translation[..., None, :]
+    return x
+
+
+def lbs_reference(rest_vertices: np.ndarray, weights: np.ndarray, skin_mats: np.ndarray) -> np.ndarray:
+    """Slow per-vertex loop of eq. 2 (no global similarity), for tests: (N, 3), dense
+    (N, B), (B, 4, 4) -> (N, 3), float64."""
+    out = np.zeros((len(rest_vertices), 3))
+    for i, v in enumerate(np.asarray(rest_vertices, dtype=np.float64)):
+        vh = np.append(v, 1.0)
+        acc = np.zeros(4)
+        for b in np.flatnonzero(weights[i]):
+            acc += weights[i, b] * (skin_mats[b] @ vh)
+        out[i] = acc[:3]
+    return out

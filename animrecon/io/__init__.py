@@ -1,0 +1,1 @@
+"""Artifacts (HDF5/PLY) and foreign formats. Knows nothing of optimisation."""

@@ -1,0 +1,258 @@
+"""Self-describing HDF5 artifacts: validated, atomic writes and checked reads.
+
+See :mod:`animrecon.io.schemas` for what each schema holds and docs/artifacts.md for the
+file attributes every artifact carries.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import os
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from animrecon import __version__
+from animrecon.errors import ArtifactError
+from animrecon.io.schemas import SCHEMAS, Schema
+
+STRING = "string"
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    """SHA-256 of a file's bytes (hex); of a folder, over its files' relative paths and hashes."""
+    path = Path(path)
+    h = hashlib.sha256()
+    if path.is_dir():
+        for p in sorted(q for q in path.rglob("*") if q.is_file()):
+            h.update(f"{p.relative_to(path).as_posix()}\0{sha256_file(p)}\n".encode())
+        return h.hexdigest()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(chunk), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+
+    A crash or exception leaves whatever was at ``path`` untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def _as_numpy(name: str, value) -> np.ndarray:
+    if hasattr(value, "detach"):  # torch tensor
+        value = value.detach().cpu().numpy()
+    arr = np.asarray(value)
+    if arr.dtype.kind in "OU":
+        arr = np.asarray([str(v) for v in arr.reshape(-1)], dtype=object).reshape(arr.shape)
+    return arr
+
+
+def check_dims(schema: Schema, data: Mapping[str, np.ndarray], source: str) -> dict[str, int]:
+    """Check datasets against ``schema``: required present, ranks and sizes agree.
+
+    Returns the size of each named axis. Raises ArtifactError naming ``source`` and the field.
+    """
+    sizes: dict[str, int] = {}
+    for name in data:
+        if name not in schema.datasets:
+            raise ArtifactError(f"{source}: dataset '{name}' is not part of schema {schema.name}")
+    for name, spec in schema.datasets.items():
+        if name not in data:
+            if spec.required:
+                raise ArtifactError(f"{source}: missing dataset '{name}' required by {schema.name}")
+            continue
+        shape = data[name].shape
+        if len(shape) != len(spec.dims):
+            raise ArtifactError(f"{source}: dataset '{name}' has shape {shape}, expected dims "
+                                f"({', '.join(spec.dims)})")
+        for axis, (dim, n) in enumerate(zip(spec.dims, shape)):
+            if dim.isdigit():
+                if n != int(dim):
+                    raise ArtifactError(f"{source}: dataset '{name}' axis {axis} has size {n}, "
+                                        f"expected {dim}")
+            elif sizes.setdefault(dim, n) != n:
+                raise ArtifactError(f"{source}: dataset '{name}' axis {axis} ({dim}) has size {n}, "
+                                    f"but other datasets give {dim} = {sizes[dim]}")
+    return sizes
+
+
+def write_artifact(
+    path: Path,
+    schema: str,
+    data: Mapping[str, Any],
+    *,
+    units: str,
+    config: str = "",
+    inputs: Mapping[str, Path] | None = None,
+    stage_key: str = "",
+    attrs: Mapping[str, Any] | None = None,
+    compress: bool = False,
+) -> Path:
+    """Validate ``data`` against ``schema`` and write it atomically to ``path``.
+
+    ``inputs`` maps a role ("template", "gt", ...) to the input file; its SHA-256 is
+    recorded. ``attrs`` are extra scalar or JSON-able file attributes.
+    """
+    import h5py
+
+    spec = SCHEMAS[schema]
+    arrays = {k: _as_numpy(k, v) for k, v in data.items()}
+    check_dims(spec, arrays, str(path))
+    record = {role: {"path": str(p), "sha256": sha256_file(Path(p))} for role, p in (inputs or {}).items()}
+    with atomic_path(Path(path)) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = spec.name
+            f.attrs["schema_version"] = spec.version_str
+            f.attrs["animrecon_version"] = __version__
+            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            f.attrs["config"] = config
+            f.attrs["inputs"] = json.dumps(record)
+            f.attrs["stage_key"] = stage_key
+            f.attrs["units"] = units
+            for key, value in (attrs or {}).items():
+                f.attrs[key] = value if isinstance(value, (str, int, float, bool)) else json.dumps(value)
+            for name, arr in arrays.items():
+                ds_spec = spec.datasets[name]
+                if arr.dtype == object:
+                    ds = f.create_dataset(name, data=arr, dtype=h5py.string_dtype())
+                else:
+                    opts = {}
+                    if compress and arr.ndim >= 2 and arr.size > 4096:
+                        opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
+                                "chunks": (1,) * (arr.ndim - 2) + arr.shape[-2:]}
+                    ds = f.create_dataset(name, data=arr, **opts)
+                ds.attrs["dims"] = json.dumps(list(ds_spec.dims))
+                ds.attrs["unit"] = units if ds_spec.unit == "world" else ds_spec.unit
+    return Path(path)
+
+
+@dataclass
+class Artifact:
+    """An artifact read into memory."""
+
+    path: Path
+    schema: Schema
+    version: str
+    attrs: dict[str, Any]
+    data: dict[str, np.ndarray] = field(repr=False)
+
+    @property
+    def units(self) -> str:
+        return str(self.attrs.get("units", ""))
+
+    @property
+    def stage_key(self) -> str:
+        return str(self.attrs.get("stage_key", ""))
+
+    @property
+    def inputs(self) -> dict:
+        return json.loads(self.attrs.get("inputs") or "{}")
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.data
+
+    def get(self, name: str, default=None):
+        return self.data.get(name, default)
+
+    def names(self, name: str) -> list[str]:
+        """A string dataset as a list of str."""
+        return [v.decode() if isinstance(v, bytes) else str(v) for v in self.data[name]]
+
+
+def open_h5(path: Path):
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise ArtifactError(f"{path}: file not found")
+    if path.is_dir():
+        raise ArtifactError(f"{path}: is a folder, expected an HDF5 artifact")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:
+        raise ArtifactError(f"{path}: not a readable HDF5 file (truncated or corrupt?): "
+                            f"{str(exc).splitlines()[0]}") from None
+
+
+def read_header(path: Path) -> tuple[str, str, dict[str, Any]]:
+    """(schema name, version, attrs) without loading data."""
+    with open_h5(path) as f:
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+    return str(attrs.get("schema", "")), str(attrs.get("schema_version", "")), attrs
+
+
+def _check_version(path: Path, schema: Schema, version: str) -> None:
+    try:
+        major, minor = (int(x) for x in version.split("."))
+    except ValueError:
+        raise ArtifactError(f"{path}: attribute 'schema_version' is {version!r}, expected 'major.minor'") from None
+    if major > schema.version[0]:
+        raise ArtifactError(f"{path}: {schema.name} version {version} is newer than this animrecon "
+                            f"reads ({schema.version_str}); upgrade animrecon")
+    if major < schema.version[0]:
+        raise ArtifactError(f"{path}: {schema.name} version {version} is older than this animrecon "
+                            f"reads ({schema.version_str}); re-run the stage that made it")
+
+
+def read_artifact(path: Path, schema: str | tuple[str, ...] | None = None) -> Artifact:
+    """Read and check an artifact; ``schema`` names the schema (or schemas) expected.
+
+    Raises ArtifactError for a missing or corrupt file, a wrong or unknown schema, a newer
+    major version, missing datasets or inconsistent shapes.
+    """
+    import h5py
+
+    path = Path(path)
+    with open_h5(path) as f:
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        name = str(attrs.get("schema", ""))
+        expected = (schema,) if isinstance(schema, str) else schema
+        if not name:
+            raise ArtifactError(f"{path}: no 'schema' attribute; not an animrecon artifact")
+        if expected and name not in expected:
+            raise ArtifactError(f"{path}: schema is {name}, expected {' or '.join(expected)}")
+        if name not in SCHEMAS:
+            raise ArtifactError(f"{path}: unknown schema {name}")
+        spec = SCHEMAS[name]
+        version = str(attrs.get("schema_version", ""))
+        _check_version(path, spec, version)
+        data: dict[str, np.ndarray] = {}
+
+        def visit(key, obj):
+            if isinstance(obj, h5py.Dataset) and key in spec.datasets:
+                try:
+                    arr = obj[()]
+                except OSError as exc:
+                    raise ArtifactError(f"{path}: dataset '{key}' cannot be read (truncated or corrupt?): "
+                                        f"{str(exc).splitlines()[0]}") from None
+                data[key] = np.asarray(arr)
+
+        try:
+            f.visititems(visit)
+        except (OSError, RuntimeError, KeyError) as exc:
+            raise ArtifactError(f"{path}: cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    check_dims(spec, data, str(path))
+    return Artifact(path, spec, version, attrs, data)

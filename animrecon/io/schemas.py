@@ -1,0 +1,167 @@
+"""Artifact schemas: what each HDF5 artifact holds, with dims and units.
+
+A schema has a name (``animrecon.<kind>``), a version ``major.minor`` (a reader accepts any
+minor version of its major and refuses a newer major), and datasets, each with its ``dims``
+(axis names; a digit is a fixed size, a name must agree across the file's datasets) and its
+unit: ``"world"`` means the artifact's length unit (its ``units`` attribute), ``""`` unitless.
+
+``docs/artifacts.md`` is generated from this module (``python -m animrecon.io.schemas``) and a
+test keeps the two in step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    dims: tuple[str, ...]
+    doc: str
+    unit: str = ""
+    required: bool = True
+
+
+@dataclass(frozen=True)
+class Schema:
+    name: str
+    version: tuple[int, int]
+    doc: str
+    datasets: dict[str, DatasetSpec] = field(default_factory=dict)
+
+    @property
+    def version_str(self) -> str:
+        return f"{self.version[0]}.{self.version[1]}"
+
+
+SCHEMAS: dict[str, Schema] = {}
+
+
+def register(schema: Schema) -> Schema:
+    SCHEMAS[schema.name] = schema
+    return schema
+
+
+def D(dims: str, doc: str, unit: str = "", required: bool = True) -> DatasetSpec:
+    """Shorthand: ``D("T K 3", "...", "world")``."""
+    return DatasetSpec(tuple(dims.split()), doc, unit, required)
+
+
+TEMPLATE = register(Schema(
+    "animrecon.template", (1, 0),
+    "A skinned, articulated surface model (rest pose) with keypoints, limits and symmetry.",
+    {
+        "vertices": D("N 3", "rest-pose vertex positions", "world"),
+        "faces": D("F 3", "triangles, vertex indices, counter-clockwise seen from outside"),
+        "bone_names": D("B", "bone names, in topological order (root first)"),
+        "parents": D("B", "parent bone index, -1 for the root; parent < child"),
+        "rest_transforms": D("B 4 4", "bind transform A_b: bone frame to world in the rest pose", "world"),
+        "skin/vertex": D("S", "sparse LBS weights W (N, B): vertex index of each entry"),
+        "skin/bone": D("S", "sparse LBS weights: bone index of each entry"),
+        "skin/weight": D("S", "sparse LBS weights: value; rows sum to 1"),
+        "keypoint_names": D("K", "keypoint names"),
+        "keypoint_map/keypoint": D("Q", "sparse mapping matrix M (K, N): keypoint index"),
+        "keypoint_map/vertex": D("Q", "sparse mapping matrix M: vertex index"),
+        "keypoint_map/weight": D("Q", "sparse mapping matrix M: value; rows sum to 1"),
+        "joint_limits": D("B 3 2", "lower/upper limit of each axis-angle component of theta", "rad"),
+        "locked_axes": D("B 3", "true where an axis may not rotate"),
+        "bone_pairs": D("P 2", "bilateral bone pairs (left, right)"),
+        "mirror": D("N", "index of each vertex's mirror image"),
+        "part_labels": D("N", "part index of each vertex"),
+        "part_names": D("L", "part names"),
+        "vertex_colors": D("N 3", "per-vertex RGB in 0..1"),
+    },
+))
+
+POSE = register(Schema(
+    "animrecon.pose", (1, 0),
+    "A template posed over T frames: parameters and the resulting geometry.",
+    {
+        "theta": D("T B 3", "per-frame relative bone rotations, axis-angle", "rad"),
+        "beta": D("B 3", "per-bone anisotropic scale along the bone's local axes"),
+        "scale": D("3", "global scale along the model's axes"),
+        "rotation": D("T 3", "global rotation phi, axis-angle", "rad"),
+        "translation": D("T 3", "global translation gamma", "world"),
+        "vertices": D("T N 3", "posed vertices", "world"),
+        "joints": D("T B 3", "posed joint (bone origin) positions", "world"),
+        "keypoints": D("T K 3", "posed keypoints M V", "world"),
+        "bone_names": D("B", "bone names"),
+        "keypoint_names": D("K", "keypoint names"),
+    },
+))
+
+KEYPOINTS3D = register(Schema(
+    "animrecon.keypoints3d", (1, 0),
+    "3D keypoints over time; missing = NaN.",
+    {
+        "keypoints": D("T K 3", "3D keypoint positions, NaN where missing", "world"),
+        "keypoint_names": D("K", "keypoint names"),
+        "confidence": D("T K", "confidence in 0..1", required=False),
+    },
+))
+
+CAMERAS = register(Schema(
+    "animrecon.cameras", (1, 0),
+    "Calibrated OpenCV pinhole cameras: x_cam = R X + t, distortion [k1, k2, p1, p2, k3].",
+    {
+        "names": D("C", "camera names, in natural order"),
+        "image_size": D("C 2", "image (width, height)", "px"),
+        "K": D("C 3 3", "intrinsic matrix", "px"),
+        "dist": D("C 5", "distortion coefficients k1, k2, p1, p2, k3"),
+        "R": D("C 3 3", "world-to-camera rotation"),
+        "t": D("C 3", "world-to-camera translation", "world"),
+    },
+))
+
+MASKS = register(Schema(
+    "animrecon.masks", (1, 0),
+    "Silhouette masks per camera and frame.",
+    {
+        "masks": D("C T H W", "1 inside the animal, 0 outside (or part label, 0 = background)"),
+        "camera_names": D("C", "camera names"),
+        "frames": D("T", "frame index of each mask"),
+    },
+))
+
+MEASUREMENTS = register(Schema(
+    "animrecon.measurements", (1, 0),
+    "Body measurements per subject (animal or frame).",
+    {
+        "values": D("A M", "measured values, NaN where not measured", "world"),
+        "names": D("M", "measurement names"),
+        "subjects": D("A", "subject identifiers"),
+    },
+))
+
+
+def markdown() -> str:
+    """docs/artifacts.md, generated from the schemas above."""
+    out = [
+        "# Artifacts",
+        "",
+        "<!-- generated by `python -m animrecon.io.schemas > docs/artifacts.md`; do not edit -->",
+        "",
+        "Every HDF5 artifact carries these file attributes: `schema` (name), `schema_version`",
+        "(`major.minor`), `animrecon_version`, `created` (ISO 8601, UTC), `config` (the resolved",
+        "stage configuration, YAML), `inputs` (JSON: role -> path and SHA-256 of each input file),",
+        "`stage_key` (hash of stage, config and inputs: a stage whose outputs carry the current key",
+        "is skipped unless `--force`) and `units` (the length unit of world coordinates). Every",
+        "dataset carries `dims` (JSON list of axis names) and `unit`. Digits in dims are fixed",
+        "sizes; a letter names an axis whose size agrees across the file. `world` as a unit means",
+        "the file's `units`. Writes are atomic (temporary file, then rename).",
+        "",
+        "A reader accepts any minor version of the major it knows and refuses a newer major.",
+        "",
+    ]
+    for s in SCHEMAS.values():
+        out += [f"## `{s.name}` (version {s.version_str})", "", s.doc, "",
+                "| dataset | dims | unit | required | meaning |", "|---|---|---|---|---|"]
+        for name, d in s.datasets.items():
+            out.append(f"| `{name}` | {' '.join(d.dims)} | {d.unit or '-'} | "
+                       f"{'yes' if d.required else 'no'} | {d.doc} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(markdown(), end="")

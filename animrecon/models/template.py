@@ -1,0 +1,148 @@
+"""The skinned, articulated template: data plus a pure ``forward(params) -> Output``.
+
+The template holds constants only (rest mesh, skeleton, weights, keypoint map, limits,
+symmetry, parts, colours); whoever optimises owns the parameters and passes them in
+(:class:`PoseParams`). See :mod:`animrecon.core.kinematics` for the conventions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import torch
+
+from animrecon.core.checks import check_shape
+from animrecon.core.kinematics import (apply_similarity, blend, forward_kinematics,
+                                       linear_blend_skinning, skinning_matrices, tree_levels)
+from animrecon.errors import ShapeError
+
+
+@dataclass
+class PoseParams:
+    """Template parameters; None means rest/identity.
+
+    theta (..., B, 3) axis-angle per bone; beta (..., B, 3) per-bone scale; scale (..., 3)
+    global scale; rotation (..., 3) global axis-angle phi; translation (..., 3) gamma.
+    """
+
+    theta: torch.Tensor
+    beta: torch.Tensor | None = None
+    scale: torch.Tensor | None = None
+    rotation: torch.Tensor | None = None
+    translation: torch.Tensor | None = None
+
+
+@dataclass
+class Output:
+    """vertices (..., N, 3), joints (..., B, 3), keypoints (..., K, 3), bone_transforms
+    (..., B, 4, 4) (before the global similarity)."""
+
+    vertices: torch.Tensor
+    joints: torch.Tensor
+    keypoints: torch.Tensor
+    bone_transforms: torch.Tensor
+
+
+@dataclass
+class Template:
+    """A skinned template. Sparse matrices are torch sparse COO tensors.
+
+    vertices (N, 3), faces (F, 3) long, parents (B,) long, rest_transforms (B, 4, 4),
+    weights W (N, B) sparse, keypoint_map M (K, N) sparse, joint_limits (B, 3, 2) radians,
+    locked_axes (B, 3) bool, bone_pairs (P, 2) long (left, right), mirror (N,) long,
+    part_labels (N,) long, vertex_colors (N, 3) in 0..1.
+    """
+
+    vertices: torch.Tensor
+    faces: torch.Tensor
+    bone_names: list[str]
+    parents: torch.Tensor
+    rest_transforms: torch.Tensor
+    weights: torch.Tensor
+    keypoint_names: list[str]
+    keypoint_map: torch.Tensor
+    joint_limits: torch.Tensor
+    locked_axes: torch.Tensor
+    bone_pairs: torch.Tensor
+    mirror: torch.Tensor
+    part_labels: torch.Tensor
+    part_names: list[str]
+    vertex_colors: torch.Tensor
+    units: str = "m"
+    _levels: list[torch.Tensor] = field(default_factory=list, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        N = check_shape("vertices", self.vertices, "N 3")["N"]
+        B = check_shape("rest_transforms", self.rest_transforms, "B 4 4")["B"]
+        check_shape("faces", self.faces, "F 3")
+        if len(self.bone_names) != B or self.parents.shape != (B,):
+            raise ShapeError(f"template: {B} rest transforms but {len(self.bone_names)} bone names "
+                             f"and parents of shape {tuple(self.parents.shape)}")
+        if tuple(self.weights.shape) != (N, B):
+            raise ShapeError(f"weights: expected shape ({N}, {B}), got {tuple(self.weights.shape)}")
+        K = len(self.keypoint_names)
+        if tuple(self.keypoint_map.shape) != (K, N):
+            raise ShapeError(f"keypoint_map: expected shape ({K}, {N}), got {tuple(self.keypoint_map.shape)}")
+        check_shape("joint_limits", self.joint_limits, f"{B} 3 2")
+        check_shape("locked_axes", self.locked_axes, f"{B} 3")
+        check_shape("bone_pairs", self.bone_pairs, "P 2")
+        if self.mirror.shape != (N,) or self.part_labels.shape != (N,):
+            raise ShapeError(f"mirror and part_labels: expected shape ({N},)")
+        check_shape("vertex_colors", self.vertex_colors, f"{N} 3")
+        if self.faces.numel() and (self.faces.min() < 0 or self.faces.max() >= N):
+            raise ShapeError(f"faces: vertex indices must lie in [0, {N})")
+        self._levels = tree_levels(self.parents)
+
+    @property
+    def num_bones(self) -> int:
+        return len(self.bone_names)
+
+    @property
+    def num_vertices(self) -> int:
+        return self.vertices.shape[0]
+
+    def rest_params(self, *batch: int) -> PoseParams:
+        """Zero pose, unit scales, identity similarity, with the given batch shape."""
+        like = dict(dtype=self.vertices.dtype, device=self.vertices.device)
+        return PoseParams(theta=torch.zeros(*batch, self.num_bones, 3, **like),
+                          beta=torch.ones(*batch, self.num_bones, 3, **like),
+                          scale=torch.ones(*batch, 3, **like),
+                          rotation=torch.zeros(*batch, 3, **like),
+                          translation=torch.zeros(*batch, 3, **like))
+
+    def forward(self, params: PoseParams) -> Output:
+        """Pose the template (BioMTBee eq. 2); batch dims follow ``params.theta``."""
+        T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
+                               levels=self._levels)
+        skin = skinning_matrices(T, self.rest_transforms)
+        v = linear_blend_skinning(self.vertices, self.weights, skin)
+        joints = T[..., :3, 3]
+        v, joints = (apply_similarity(x, params.scale, params.rotation, params.translation)
+                     for x in (v, joints))
+        keypoints = apply_keypoint_map(self.keypoint_map, v)
+        return Output(vertices=v, joints=joints, keypoints=keypoints, bone_transforms=T)
+
+    __call__ = forward
+
+    def to(self, device=None, dtype=None) -> "Template":
+        """A copy with float tensors cast to ``dtype`` and everything moved to ``device``."""
+        changes = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, torch.Tensor):
+                cast = dtype if (dtype is not None and value.is_floating_point()) else None
+                changes[f.name] = value.to(device=device, dtype=cast)
+        changes.pop("_levels", None)
+        return replace(self, **changes)
+
+
+def apply_keypoint_map(keypoint_map: torch.Tensor, vertices: torch.Tensor) -> torch.Tensor:
+    """``M V``: keypoint_map (K, N) sparse or dense, vertices (..., N, 3) -> (..., K, 3)."""
+    return blend(keypoint_map, vertices)
+
+
+def sparse_from_coo(rows, cols, values, shape, dtype=torch.float32) -> torch.Tensor:
+    """A coalesced sparse COO tensor from index and value arrays."""
+    idx = torch.stack([torch.as_tensor(rows, dtype=torch.long), torch.as_tensor(cols, dtype=torch.long)])
+    return torch.sparse_coo_tensor(idx, torch.as_tensor(values, dtype=dtype), shape,
+                                   check_invariants=True).coalesce()

@@ -1,0 +1,181 @@
+"""``animrecon evaluate``: score a predicted artifact against ground truth.
+
+Which metrics are computed follows from the two artifacts' schemas:
+
+- pose or keypoints3d vs pose or keypoints3d: MPJPE, PA-MPJPE, 3D-PCK (keypoints matched by
+  name); pose vs pose also joint-angle violation rates (needs the template's limits),
+  Pearson correlation of joint-angle trajectories and bilateral segment-length discrepancy;
+- masks vs masks: multi-view mask IoU;
+- measurements vs measurements: MAE and MAPE per measurement;
+- cameras vs cameras: rotation, centre and reprojection errors after similarity alignment.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, out as stdout
+from animrecon.core import metrics as M
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import Artifact, atomic_path, read_artifact
+from animrecon.io.template import read_template
+from animrecon.project import Project
+
+POINT_SCHEMAS = ("animrecon.pose", "animrecon.keypoints3d")
+SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements")
+
+
+def _matched_keypoints(pred: Artifact, gt: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
+    names_p, names_g = pred.names("keypoint_names"), gt.names("keypoint_names")
+    shared = [n for n in names_g if n in set(names_p)]
+    if not shared:
+        raise AnimreconError(f"{pred.path}: no keypoint names in common with {gt.path}")
+    kp, kg = pred["keypoints"], gt["keypoints"]
+    if kp.shape[0] != kg.shape[0]:
+        raise AnimreconError(f"{pred.path}: dataset 'keypoints' has {kp.shape[0]} frames, "
+                             f"{gt.path} has {kg.shape[0]}")
+    ip = [names_p.index(n) for n in shared]
+    ig = [names_g.index(n) for n in shared]
+    return shared, kp[:, ip], kg[:, ig]
+
+
+def _find_template(project: Project, pred: Artifact, template: Path | None):
+    if template is not None:
+        return read_template(project.path(template), dtype=torch.float64)
+    recorded = pred.inputs.get("template", {}).get("path")
+    for candidate in ([Path(recorded), pred.path.parent / Path(recorded).name] if recorded else []):
+        if candidate.exists():
+            return read_template(candidate, dtype=torch.float64)
+    return None
+
+
+def point_metrics(pred: Artifact, gt: Artifact, threshold: float) -> dict:
+    names, kp, kg = _matched_keypoints(pred, gt)
+    per_kp = M.keypoint_errors(kp, kg)
+    return {
+        "keypoints_matched": len(names),
+        "mpjpe": M.mpjpe(kp, kg), "pa_mpjpe": M.pa_mpjpe(kp, kg),
+        "pck": {"threshold": threshold, "value": M.pck(kp, kg, threshold)},
+        "per_keypoint_mpjpe": {n: M.nanmean(per_kp[:, i]) for i, n in enumerate(names)},
+    }
+
+
+def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[float]) -> dict:
+    bones = pred.names("bone_names")
+    if bones != gt.names("bone_names"):
+        raise AnimreconError(f"{pred.path}: bone names differ from those of {gt.path}")
+    if pred["theta"].shape != gt["theta"].shape:
+        raise AnimreconError(f"{pred.path}: dataset 'theta' has shape {pred['theta'].shape}, "
+                             f"{gt.path} has {gt['theta'].shape}")
+    r = M.pearson(pred["theta"], gt["theta"])  # (B, 3)
+    per_joint = {b: M.nanmean(r[i]) for i, b in enumerate(bones)}
+    result = {"pearson_mean": M.nanmean(r), "per_joint_pearson": per_joint}
+    if template is not None:
+        if template.bone_names != bones:
+            raise AnimreconError(f"template bone names differ from those of {pred.path}")
+        rates = M.joint_violation_rates(pred["theta"], template.joint_limits, np.deg2rad(margins_deg))
+        result["violation_rate"] = {f"{m:g}deg": {"mean": float(rates[i].mean()),
+                                                  "per_joint": dict(zip(bones, rates[i].tolist()))}
+                                    for i, m in enumerate(margins_deg)}
+        result["bilateral"] = M.bilateral_discrepancy(pred["joints"], template.bone_pairs, template.parents)
+    return result
+
+
+def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> dict:
+    names_p, names_g = pred.names("names"), gt.names("names")
+    if sorted(names_p) != sorted(names_g):
+        raise AnimreconError(f"{pred.path}: cameras {names_p} differ from {gt.path}'s {names_g}")
+    order = [names_p.index(n) for n in names_g]
+    p = {k: pred[k][order] for k in ("K", "dist", "R", "t")}
+    g = {k: gt[k] for k in ("K", "dist", "R", "t")}
+    res = M.camera_errors(p, g, points=points, n_points=n_points)
+    res["cameras"] = names_g
+    return res
+
+
+def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,
+             pck_threshold: float | None = None) -> dict:
+    """All metrics that apply to the two artifacts, as a JSON-able dict."""
+    cfg = project.config("evaluate", pck_threshold=pck_threshold)
+    pred = read_artifact(project.path(pred_path), SCHEMAS)
+    gt = read_artifact(project.path(gt_path), SCHEMAS)
+    ps, gs = pred.schema.name, gt.schema.name
+    if pred.units and gt.units and pred.units != gt.units:
+        raise AnimreconError(f"{pred.path}: units '{pred.units}' differ from {gt.path}'s '{gt.units}'")
+    result: dict = {"pred": str(pred.path), "gt": str(gt.path), "units": gt.units}
+    if ps in POINT_SCHEMAS and gs in POINT_SCHEMAS:
+        result["keypoints"] = point_metrics(pred, gt, cfg.pck_threshold)
+        if ps == gs == "animrecon.pose":
+            result["joint_angles"] = angle_metrics(pred, gt, _find_template(project, pred, template),
+                                                   cfg.violation_deg)
+    elif ps == gs == "animrecon.masks":
+        result["masks"] = M.mask_iou(pred["masks"], gt["masks"])
+    elif ps == gs == "animrecon.measurements":
+        names = gt.names("names")
+        if pred.names("names") != names:
+            raise AnimreconError(f"{pred.path}: measurement names differ from {gt.path}'s")
+        errs = M.measurement_errors(pred["values"], gt["values"])
+        result["measurements"] = {n: {"mae": errs["mae"][i], "mape": errs["mape"][i]} for i, n in enumerate(names)}
+    elif ps == gs == "animrecon.cameras":
+        result["cameras"] = camera_metrics(pred, gt, cfg.reprojection_points)
+    else:
+        raise AnimreconError(f"{pred.path}: cannot compare a {ps} artifact with {gt.path} ({gs})")
+    return result
+
+
+def _fmt(x: float) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
+
+
+def summary_rows(result: dict) -> list[tuple[str, str, str]]:
+    """(metric, value, unit) rows for the printed table."""
+    u = result.get("units") or ""
+    rows = []
+    if "keypoints" in result:
+        k = result["keypoints"]
+        rows += [("MPJPE", _fmt(k["mpjpe"]), u), ("PA-MPJPE", _fmt(k["pa_mpjpe"]), u),
+                 (f"3D-PCK @ {k['pck']['threshold']:g} {u}", _fmt(100 * k["pck"]["value"]), "%"),
+                 ("keypoints matched", str(k["keypoints_matched"]), "")]
+    if "joint_angles" in result:
+        a = result["joint_angles"]
+        rows.append(("joint-angle Pearson r (mean)", _fmt(a["pearson_mean"]), ""))
+        for m, v in a.get("violation_rate", {}).items():
+            rows.append((f"joint-limit violations > {m}", _fmt(100 * v["mean"]), "% of joint-frames"))
+        if "bilateral" in a:
+            rows += [("bilateral length discrepancy", _fmt(a["bilateral"]["abs"]), u),
+                     ("bilateral length discrepancy (rel.)", _fmt(100 * a["bilateral"]["rel"]), "%")]
+    if "masks" in result:
+        rows.append(("multi-view mask IoU", _fmt(result["masks"]["iou"]), ""))
+    for name, v in result.get("measurements", {}).items():
+        rows += [(f"{name} MAE", _fmt(v["mae"]), u), (f"{name} MAPE", _fmt(v["mape"]), "%")]
+    if "cameras" in result:
+        c = result["cameras"]
+        rows += [("camera rotation error (mean)", _fmt(c["mean_rotation_deg"]), "deg"),
+                 ("camera centre error (mean)", _fmt(c["mean_center_error"]), u),
+                 ("reprojection error (mean)", _fmt(c["mean_reprojection_px"]), "px")]
+    return rows
+
+
+def run(project: Project, pred: Path, gt: Path, out: Path | None = None, template: Path | None = None,
+        pck_threshold: float | None = None) -> dict:
+    """Evaluate, write ``out`` (default reports/metrics.json) and print a table."""
+    from rich.table import Table
+
+    result = evaluate(project, pred, gt, template, pck_threshold=pck_threshold)
+    out = project.path(out or Path("reports") / "metrics.json")
+    with atomic_path(out) as tmp:
+        tmp.write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
+    table = Table(title=f"{Path(pred).name} vs {Path(gt).name}")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for row in summary_rows(result):
+        table.add_row(*row)
+    stdout.print(table)
+    note(f"[green]wrote[/] {out}")
+    return result

@@ -1,0 +1,33 @@
+"""``animrecon import-template``: a skinned model from a foreign format to template.h5/.ply."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+
+from animrecon.console import note
+from animrecon.io import pig  # noqa: F401  (registers the pig-txt format)
+from animrecon.io.registry import TEMPLATE_FORMATS
+from animrecon.io.template import write_template
+from animrecon.project import Project
+
+
+def run(project: Project, source: Path, out: Path, fmt: str | None = None) -> Path | None:
+    """Import ``source`` into ``out`` (template.h5 and template.ply). None when up to date."""
+    cfg = project.config("import_template", format=fmt)
+    source, out = Path(source), project.path(out)
+    f = TEMPLATE_FORMATS.resolve(source, cfg.format)
+    inputs = {"source": source}
+    text = project.config_text(cfg)
+    key = project.stage_key("import-template", text, inputs)
+    outputs = [out, out.with_suffix(".ply")]
+    if project.up_to_date(outputs, key):
+        note(f"{out}: up to date (use --force to redo)")
+        return None
+    options = {k: v for k, v in asdict(cfg).items() if k != "format"}
+    template = f.load(source, **options)
+    write_template(out, template, config=text, inputs=inputs, stage_key=key)
+    note(f"[green]wrote[/] {out} and {out.with_suffix('.ply')}: {template.num_vertices} vertices, "
+         f"{template.faces.shape[0]} faces, {template.num_bones} bones, "
+         f"{len(template.keypoint_names)} keypoints ({f.name})")
+    return out

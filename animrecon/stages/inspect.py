@@ -1,0 +1,105 @@
+"""``animrecon inspect FILE``: what an artifact (.h5) or mesh/cloud (.ply) holds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.console import out as stdout
+from animrecon.errors import ArtifactError
+from animrecon.io.artifact import check_dims, open_h5
+from animrecon.io.mesh import describe_ply
+from animrecon.io.schemas import SCHEMAS
+
+SHOWN_ATTRS = ("schema", "schema_version", "animrecon_version", "created", "units", "stage_key")
+
+
+def describe_h5(path: Path) -> dict:
+    """Attributes, datasets (shape, dtype, dims, unit, value range) and axis sizes."""
+    import h5py
+
+    info: dict = {"path": str(path), "datasets": []}
+    with open_h5(path) as f:
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        info["attrs"] = {k: attrs[k] for k in SHOWN_ATTRS if k in attrs}
+        info["config"] = str(attrs.get("config", ""))
+        info["inputs"] = json.loads(attrs.get("inputs") or "{}")
+        arrays = {}
+
+        def visit(name, obj):
+            if not isinstance(obj, h5py.Dataset):
+                return
+            d = {"name": name, "shape": list(obj.shape), "dtype": str(obj.dtype),
+                 "dims": json.loads(obj.attrs.get("dims", "[]")), "unit": obj.attrs.get("unit", "")}
+            if obj.dtype.kind in "fiub" and obj.size:
+                try:
+                    a = obj[()]
+                except OSError as exc:
+                    raise ArtifactError(f"{path}: dataset '{name}' cannot be read (truncated or corrupt?): "
+                                        f"{str(exc).splitlines()[0]}") from None
+                arrays[name] = a
+                finite = np.isfinite(a) if a.dtype.kind == "f" else np.ones(a.shape, bool)
+                d["nan"] = int(a.size - finite.sum())
+                if finite.any():
+                    d["min"], d["max"] = float(a[finite].min()), float(a[finite].max())
+            else:
+                arrays[name] = np.empty(obj.shape)
+            info["datasets"].append(d)
+
+        try:
+            f.visititems(visit)
+        except (OSError, RuntimeError, KeyError) as exc:
+            raise ArtifactError(f"{path}: cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    schema = SCHEMAS.get(info["attrs"].get("schema", ""))
+    info["known_schema"] = schema is not None
+    if schema is not None:
+        info["sizes"] = check_dims(schema, arrays, str(path))
+        info["doc"] = schema.doc
+    return info
+
+
+def render(path: Path) -> None:
+    """Print the description of ``path`` with rich."""
+    from rich.table import Table
+
+    path = Path(path)
+    if path.suffix.lower() == ".ply":
+        info = describe_ply(path)
+        stdout.print(f"[bold]{path}[/]: PLY ({info['format']})")
+        for e in info["elements"]:
+            stdout.print(f"  {e['name']}: {e['count']}  [{', '.join(e['properties'])}]")
+        lo, hi = np.asarray(info["bounds"])
+        stdout.print(f"  bounds: {np.round(lo, 4).tolist()} .. {np.round(hi, 4).tolist()} "
+                     f"(extent {np.round(hi - lo, 4).tolist()})")
+        if "watertight" in info:
+            stdout.print(f"  watertight: {info['watertight']}, area: {info['area']:.5g}")
+        return
+    info = describe_h5(path)
+    a = info["attrs"]
+    title = f"{path}: {a.get('schema', 'no schema (not an animrecon artifact)')}"
+    if "schema_version" in a:
+        title += f" v{a['schema_version']}"
+    stdout.print(f"[bold]{title}[/]")
+    if info.get("doc"):
+        stdout.print(f"  {info['doc']}")
+    for k in SHOWN_ATTRS[2:]:
+        if k in a:
+            stdout.print(f"  {k}: {a[k]}")
+    for role, rec in info["inputs"].items():
+        stdout.print(f"  input {role}: {rec.get('path')} (sha256 {rec.get('sha256', '')[:12]})")
+    if info.get("sizes"):
+        stdout.print("  sizes: " + ", ".join(f"{k}={v}" for k, v in info["sizes"].items()))
+    table = Table(show_edge=False)
+    for col in ("dataset", "shape", "dims", "dtype", "unit", "range", "NaN"):
+        table.add_column(col)
+    for d in info["datasets"]:
+        rng = f"{d['min']:.4g} .. {d['max']:.4g}" if "min" in d else ""
+        table.add_row(d["name"], "x".join(map(str, d["shape"])) or "scalar", " ".join(d["dims"]),
+                      d["dtype"], str(d["unit"]), rng, str(d.get("nan", "")))
+    stdout.print(table)
+    if info["config"]:
+        stdout.print("  config:")
+        for line in info["config"].strip().splitlines():
+            stdout.print(f"    {line}", highlight=False)

@@ -1,0 +1,25 @@
+# Example pipeline on the real PIG model. Copy this file and angles.yaml into a project
+# folder (`animrecon init DIR`), then run `make PIG=/path/to/pig_model`.
+ANIMRECON ?= animrecon
+PIG       ?= ../../shared/data/pig_model
+FRAMES    ?= 24
+
+all: reports/metrics.json
+	$(ANIMRECON) inspect template.h5
+	$(ANIMRECON) inspect pose.h5
+	$(ANIMRECON) inspect meshes/pose/frame_0012.ply
+
+template.h5: animrecon.yaml
+	$(ANIMRECON) import-template $(PIG) --format pig-txt --out $@
+
+pose.h5: template.h5 angles.yaml
+	$(ANIMRECON) pose template.h5 --angles angles.yaml --frames $(FRAMES) --out $@
+
+# a perturbed copy: the same keyframes with 3 degrees of joint-angle noise
+pose_perturbed.h5: template.h5 angles.yaml
+	$(ANIMRECON) pose template.h5 --angles angles.yaml --frames $(FRAMES) --random-deg 3 --seed 1 --out $@
+
+reports/metrics.json: pose_perturbed.h5 pose.h5
+	$(ANIMRECON) evaluate pose_perturbed.h5 pose.h5 --pck 0.02 --out $@
+
+.PHONY: all

@@ -1,0 +1,52 @@
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+PIG_DIR = Path(os.environ.get("ANIMRECON_PIG", REPO.parent / "shared" / "data" / "pig_model"))
+
+
+@pytest.fixture(scope="session")
+def pig_dir() -> Path:
+    if not (PIG_DIR / "vertices.txt").exists():
+        pytest.fail(f"the PIG model is expected at {PIG_DIR} (set ANIMRECON_PIG to its folder)")
+    return PIG_DIR
+
+
+@pytest.fixture(scope="session")
+def pig(pig_dir):
+    """The PIG template in float64."""
+    from animrecon.io.pig import load_pig
+
+    return load_pig(pig_dir)
+
+
+@pytest.fixture(scope="session")
+def pig_h5(pig, tmp_path_factory) -> Path:
+    from animrecon.io.template import write_template
+
+    path = tmp_path_factory.mktemp("pig") / "template.h5"
+    write_template(path, pig)
+    return path
+
+
+@pytest.fixture
+def gen():
+    return torch.Generator().manual_seed(0)
+
+
+def small_tree(dtype=torch.float64):
+    """A 5-bone tree with rotated rest frames: root -> a -> b, root -> c -> d."""
+    from animrecon.core.rotations import rotvec_to_matrix
+
+    parents = torch.tensor([-1, 0, 1, 0, 3])
+    g = torch.Generator().manual_seed(3)
+    R = rotvec_to_matrix(torch.randn(5, 3, generator=g, dtype=dtype) * 0.7)
+    t = torch.randn(5, 3, generator=g, dtype=dtype)
+    A = torch.eye(4, dtype=dtype).repeat(5, 1, 1)
+    A[:, :3, :3], A[:, :3, 3] = R, t
+    return parents, A
