@@ -127,14 +127,16 @@ def skinning_matrices(bone_transforms: torch.Tensor, rest_transforms: torch.Tens
 
 
 def blend(weights: torch.Tensor, per_bone: torch.Tensor) -> torch.Tensor:
-    """``W @ X`` over the bone axis: weights (N, B) dense or sparse, per_bone (..., B, D) -> (..., N, D)."""
-    if weights.layout == torch.strided:
-        return weights.to(per_bone.dtype) @ per_bone
-    B, D = per_bone.shape[-2:]
-    batch = per_bone.shape[:-2]
-    flat = per_bone.reshape(-1, B, D).permute(1, 0, 2).reshape(B, -1)
-    out = torch.sparse.mm(weights.to(per_bone.dtype), flat)  # (N, P*D)
-    return out.reshape(-1, *batch, D).movedim(0, -2)
+    """``W @ X`` over the bone axis: weights (N, B) dense or sparse, per_bone (..., B, D) -> (..., N, D).
+
+    Works bone-axis-first internally, so a ``per_bone`` that is a ``movedim`` view of a
+    (B, ..., D) tensor needs no copy, and the result is such a view of an (N, ..., D) tensor.
+    """
+    first = per_bone.movedim(-2, 0)  # (B, ..., D)
+    flat = first.reshape(first.shape[0], -1)
+    w = weights.to(per_bone.dtype)
+    out = w @ flat if weights.layout == torch.strided else torch.sparse.mm(w, flat)
+    return out.reshape((weights.shape[0],) + first.shape[1:]).movedim(0, -2)
 
 
 def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
@@ -145,10 +147,13 @@ def linear_blend_skinning(rest_vertices: torch.Tensor, weights: torch.Tensor,
     B = check_shape("skin_mats", skin_mats, "... B 4 4")["B"]
     if tuple(weights.shape) != (N, B):
         raise ShapeError(f"weights: expected shape ({N}, {B}), got {tuple(weights.shape)}")
-    per_bone = skin_mats[..., :3, :].reshape(skin_mats.shape[:-2] + (12,))
-    blended = blend(weights, per_bone).reshape(per_bone.shape[:-2] + (N, 3, 4))
-    v = rest_vertices.to(skin_mats)
-    return (blended[..., :3] @ v[..., None])[..., 0] + blended[..., 3]
+    batch = skin_mats.shape[:-3]
+    per_bone = skin_mats[..., :3, :].reshape(batch + (B, 12))
+    # vertex-first layout (N, ..., 3, 4): contiguous, so applying it to the vertices is cheap
+    blended = blend(weights, per_bone).movedim(-2, 0).reshape((N,) + batch + (3, 4))
+    v = rest_vertices.to(skin_mats).reshape((N,) + (1,) * len(batch) + (3, 1))
+    posed = (blended[..., :3] @ v)[..., 0] + blended[..., 3]  # (N, ..., 3)
+    return posed.movedim(0, -2)
 
 
 def apply_similarity(points: torch.Tensor, scale: torch.Tensor | None, rotation: torch.Tensor | None,

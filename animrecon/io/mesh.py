@@ -42,6 +42,8 @@ def read_mesh(path: Path):
         raise ArtifactError(f"{path}: cannot read mesh: {exc}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.vertices) == 0:
         raise ArtifactError(f"{path}: no triangle mesh found")
+    if path.suffix.lower() == ".stl":  # STL stores a triangle soup: weld shared corners
+        mesh.merge_vertices()
     return mesh
 
 

@@ -27,6 +27,7 @@ from animrecon.io.artifact import write_artifact
 from animrecon.io.mesh import write_mesh
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams, Template
+from animrecon.plots import mesh_frames_png
 from animrecon.project import Project
 
 ANGLE_KEYS = {"keyframes", "rotation", "translation", "scale"}
@@ -131,6 +132,10 @@ def run(project: Project, template_path: Path, angles: Path | None, out: Path, *
             for t in range(T):
                 write_mesh(mesh_dir / f"frame_{t:04d}.ply", output.vertices[t].cpu().numpy(), faces, colors)
                 bar.advance(task)
+    picture = project.path("reports") / f"{out.stem}.png"
+    mesh_frames_png(picture, output.vertices.cpu().numpy(), template.faces.cpu().numpy(),
+                    template.vertex_colors.cpu().numpy(), output.joints.cpu().numpy(),
+                    template.parents.cpu().numpy(), title=f"{out.name}: {T} frames")
     note(f"[green]wrote[/] {out}: {T} frames of {template.num_bones} bones"
-         + (f", meshes in {mesh_dir}/" if cfg.write_meshes else ""))
+         + (f", meshes in {mesh_dir}/" if cfg.write_meshes else "") + f", picture {picture}")
     return out

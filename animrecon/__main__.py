@@ -1,0 +1,5 @@
+import sys
+
+from animrecon.cli import main
+
+sys.exit(main())

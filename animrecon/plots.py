@@ -1,0 +1,85 @@
+"""Pictures for reports (matplotlib, headless): a person would rather look than read."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.io.artifact import atomic_path
+
+# view name -> (screen x axis, screen y axis, viewing direction), world axes as vectors
+VIEWS = {
+    "side": (np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), np.array([0, 1.0, 0])),
+    "top": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])),
+    "front": (np.array([0, 1.0, 0]), np.array([0, 0, 1.0]), np.array([-1.0, 0, 0])),
+}
+
+
+def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, view: str,
+              joints: np.ndarray | None = None, parents: np.ndarray | None = None) -> None:
+    """Orthographic, flat-shaded mesh (painter's algorithm, back faces culled) on ``ax``;
+    the skeleton on top when ``joints`` (B, 3) and ``parents`` (B,) are given."""
+    from matplotlib.collections import LineCollection, PolyCollection
+
+    sx, sy, d = VIEWS[view]
+    tri = vertices[faces]  # (F, 3, 3)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-20
+    front = n @ d < 0
+    tri, n = tri[front], n[front]
+    order = np.argsort(-(tri.mean(1) @ d))  # far faces first
+    tri, n = tri[order], n[order]
+    light = -d + 0.4 * sy + 0.2 * sx
+    light /= np.linalg.norm(light)
+    shade = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
+    base = (np.full((len(faces), 3), 0.7) if colors is None else colors[faces].mean(1))[front][order]
+    polys = np.stack([tri @ sx, tri @ sy], axis=-1)
+    ax.add_collection(PolyCollection(polys, facecolors=np.clip(base * shade[:, None], 0, 1),
+                                     edgecolors="none", antialiased=False))
+    if joints is not None and parents is not None:
+        j2 = np.stack([joints @ sx, joints @ sy], axis=-1)
+        segs = [(j2[p], j2[b]) for b, p in enumerate(parents) if p >= 0]
+        ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.8))
+        ax.scatter(j2[:, 0], j2[:, 1], s=3, c="tab:red", zorder=3)
+    pts = np.stack([vertices @ sx, vertices @ sy], axis=-1)
+    lo, hi = pts.min(0), pts.max(0)
+    pad = 0.05 * (hi - lo).max()
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None,
+                    joints: np.ndarray | None = None, parents: np.ndarray | None = None,
+                    views=("side", "top"), max_frames: int = 4, title: str = "") -> Path:
+    """A grid of up to ``max_frames`` evenly spaced frames (columns) x ``views`` (rows).
+
+    vertices (T, N, 3), faces (F, 3), colors (N, 3) in 0..1, joints (T, B, 3)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    T = len(vertices)
+    frames = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
+    fig, axes = plt.subplots(len(views), len(frames), figsize=(3.2 * len(frames), 2.6 * len(views)),
+                             squeeze=False)
+    for c, t in enumerate(frames):
+        for r, view in enumerate(views):
+            ax = axes[r, c]
+            draw_mesh(ax, vertices[t], faces, colors, view,
+                      None if joints is None else joints[t], parents)
+            if r == 0:
+                ax.set_title(f"frame {t}", fontsize=9)
+            if c == 0:
+                ax.set_ylabel(view, fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return Path(path)

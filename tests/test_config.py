@@ -1,0 +1,69 @@
+import pytest
+import yaml
+
+from animrecon.config import SECTIONS, build_section, default_config_yaml, read_config_file
+from animrecon.errors import ConfigError
+
+
+def test_default_yaml_parses_back_to_the_defaults(tmp_path):
+    text = default_config_yaml()
+    assert "# 3D-PCK distance threshold" in text
+    (tmp_path / "a.yaml").write_text(text)
+    data = read_config_file(tmp_path / "a.yaml")
+    assert set(data) == set(SECTIONS)
+    for name, cls in SECTIONS.items():
+        assert build_section(name, ("f", data[name])) == cls()
+
+
+def test_layers_in_order():
+    cfg = build_section("evaluate", ("file", {"pck_threshold": 0.5, "reprojection_points": 10}),
+                        ("command line", {"pck_threshold": 0.1, "reprojection_points": None}))
+    assert cfg.pck_threshold == 0.1 and cfg.reprojection_points == 10
+    assert cfg.violation_deg == [10.0, 20.0, 30.0]
+
+
+def test_unknown_key_did_you_mean(tmp_path):
+    (tmp_path / "a.yaml").write_text("evaluate:\n  pck_treshold: 0.2\n")
+    with pytest.raises(ConfigError, match=r"a\.yaml: evaluate: unknown key 'pck_treshold' \(did you mean 'pck_threshold'\?\)"):
+        read_config_file(tmp_path / "a.yaml")
+
+
+def test_unknown_section(tmp_path):
+    (tmp_path / "a.yaml").write_text("evalute: {}\n")
+    with pytest.raises(ConfigError, match=r"unknown key 'evalute' \(did you mean 'evaluate'\?\)"):
+        read_config_file(tmp_path / "a.yaml")
+
+
+@pytest.mark.parametrize("text,message", [
+    ("pose:\n  frames: many\n", r"pose\.frames: expected int, got 'many'"),
+    ("pose:\n  write_meshes: 1\n", r"pose\.write_meshes: expected bool"),
+    ("project:\n  device: gpu\n", r"project\.device: expected 'auto' \| 'cpu' \| 'cuda'"),
+    ("evaluate:\n  violation_deg: [1, x]\n", r"evaluate\.violation_deg\[1\]: expected float"),
+    ("pose: 3\n", "section 'pose' must be a mapping"),
+    ("- a\n", "expected a mapping of sections"),
+    ("pose: [\n", "not valid YAML"),
+])
+def test_bad_values_are_named(tmp_path, text, message):
+    (tmp_path / "a.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        read_config_file(tmp_path / "a.yaml")
+
+
+def test_int_widens_to_float():
+    assert build_section("evaluate", ("x", {"pck_threshold": 1})).pck_threshold == 1.0
+    assert isinstance(build_section("evaluate", ("x", {"pck_threshold": 1})).pck_threshold, float)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"nope\.yaml: config file not found"):
+        read_config_file(tmp_path / "nope.yaml")
+
+
+def test_every_field_has_help():
+    import dataclasses
+
+    for cls in SECTIONS.values():
+        assert cls.__doc__
+        for f in dataclasses.fields(cls):
+            assert f.metadata.get("help"), f"{cls.__name__}.{f.name} has no help"
+    assert yaml.safe_load(default_config_yaml())["project"]["device"] == "auto"
