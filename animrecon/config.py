@@ -49,7 +49,6 @@ def option(default, help: str):  # noqa: A002 - mirrors typer/argparse naming
 class ProjectConfig:
     """Settings shared by every stage."""
 
-    units: str = option("m", "length unit of the project's world coordinates (m, mm, ...)")
     device: Literal["auto", "cpu", "cuda"] = option("auto", "torch device: auto picks cuda when present")
     seed: int = option(0, "seed for every random choice, so runs are reproducible")
 

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
+import sys
+
 from rich.console import Console
 
-out = Console(soft_wrap=True)
+# piped output (a log, `| less`) gets 120 columns rather than rich's 80, unless COLUMNS says
+_width = None if sys.stdout.isatty() or "COLUMNS" in os.environ else 120
+out = Console(soft_wrap=True, width=_width)
 err = Console(stderr=True, soft_wrap=True)
 
 

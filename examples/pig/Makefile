@@ -4,10 +4,7 @@ ANIMRECON ?= animrecon
 PIG       ?= ../../shared/data/pig_model
 FRAMES    ?= 24
 
-all: reports/metrics.json
-	$(ANIMRECON) inspect template.h5
-	$(ANIMRECON) inspect pose.h5
-	$(ANIMRECON) inspect meshes/pose/frame_0012.ply
+all: inspect reports/metrics.json
 
 template.h5: animrecon.yaml
 	$(ANIMRECON) import-template $(PIG) --format pig-txt --out $@
@@ -19,7 +16,12 @@ pose.h5: template.h5 angles.yaml
 pose_perturbed.h5: template.h5 angles.yaml
 	$(ANIMRECON) pose template.h5 --angles angles.yaml --frames $(FRAMES) --random-deg 3 --seed 1 --out $@
 
+inspect: template.h5 pose.h5
+	$(ANIMRECON) inspect template.h5
+	$(ANIMRECON) inspect pose.h5
+	$(ANIMRECON) inspect meshes/pose/frame_0012.ply
+
 reports/metrics.json: pose_perturbed.h5 pose.h5
 	$(ANIMRECON) evaluate pose_perturbed.h5 pose.h5 --pck 0.02 --out $@
 
-.PHONY: all
+.PHONY: all inspect

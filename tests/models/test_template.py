@@ -92,3 +92,12 @@ def test_gradients_finite_at_rest(pig):
     (out.vertices.square().sum() + out.keypoints.sum()).backward()
     assert torch.isfinite(p.theta.grad).all() and torch.isfinite(p.beta.grad).all()
     assert p.theta.grad.abs().sum() > 0
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_matches_cpu(pig):
+    p = random_params(pig, (3,))
+    ref = pig(p).vertices
+    cuda = pig.to(device="cuda")
+    pc = PoseParams(**{k: (None if v is None else v.cuda()) for k, v in vars(p).items()})
+    np.testing.assert_allclose(cuda(pc).vertices.cpu().numpy(), ref.numpy(), atol=1e-10)
