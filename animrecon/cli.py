@@ -39,7 +39,7 @@ class Globals:
     def open(self):
         from animrecon.project import Project
 
-        return Project(self.project, self.config, device=self.device, force=self.force, quiet=self.quiet)
+        return Project(self.project, self.config, device=self.device, force=self.force)
 
 
 G = Globals()

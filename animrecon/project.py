@@ -53,7 +53,7 @@ class Project:
     """A project folder plus the global options of one command."""
 
     def __init__(self, root: Path = Path("."), config_file: Path | None = None, *,
-                 device: str | None = None, force: bool = False, quiet: bool = False):
+                 device: str | None = None, force: bool = False):
         self.root = Path(root)
         if not self.root.is_dir():
             raise AnimreconError(f"{self.root}: project folder not found (create one with `animrecon init`)")
@@ -63,7 +63,6 @@ class Project:
         self.file_config = read_config_file(self.config_file) if self.config_file else {}
         self.device_flag = device
         self.force = force
-        self.quiet = quiet
 
     def config(self, section: str, **overrides: Any):
         """Resolved config section: defaults < config file < ``overrides`` (None = not given)."""

@@ -179,7 +179,7 @@ class Artifact:
 
     def names(self, name: str) -> list[str]:
         """A string dataset as a list of str."""
-        return [v.decode() if isinstance(v, bytes) else str(v) for v in self.data[name]]
+        return [str(_text(v)) for v in self.data[name]]
 
 
 def open_h5(path: Path):
@@ -197,10 +197,40 @@ def open_h5(path: Path):
                             f"{str(exc).splitlines()[0]}") from None
 
 
+def _text(v):
+    return v.decode() if isinstance(v, bytes) else v
+
+
+def file_attrs(f) -> dict[str, Any]:
+    """An open HDF5 file's attributes, bytes decoded."""
+    return {k: _text(v) for k, v in f.attrs.items()}
+
+
+def list_datasets(path: Path, f) -> list[tuple[str, Any]]:
+    """(name, h5py.Dataset) of every dataset in an open file, in file order."""
+    import h5py
+
+    found: list[tuple[str, Any]] = []
+    try:
+        f.visititems(lambda name, obj: found.append((name, obj)) if isinstance(obj, h5py.Dataset) else None)
+    except (OSError, RuntimeError, KeyError) as exc:
+        raise ArtifactError(f"{path}: cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+    return found
+
+
+def load_dataset(path: Path, name: str, ds) -> np.ndarray:
+    """A dataset's values; a read failure becomes an ArtifactError naming file and dataset."""
+    try:
+        return np.asarray(ds[()])
+    except OSError as exc:
+        raise ArtifactError(f"{path}: dataset '{name}' cannot be read (truncated or corrupt?): "
+                            f"{str(exc).splitlines()[0]}") from None
+
+
 def read_header(path: Path) -> tuple[str, str, dict[str, Any]]:
     """(schema name, version, attrs) without loading data."""
     with open_h5(path) as f:
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        attrs = file_attrs(f)
     return str(attrs.get("schema", "")), str(attrs.get("schema_version", "")), attrs
 
 
@@ -223,11 +253,9 @@ def read_artifact(path: Path, schema: str | tuple[str, ...] | None = None) -> Ar
     Raises ArtifactError for a missing or corrupt file, a wrong or unknown schema, a newer
     major version, missing datasets or inconsistent shapes.
     """
-    import h5py
-
     path = Path(path)
     with open_h5(path) as f:
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        attrs = file_attrs(f)
         name = str(attrs.get("schema", ""))
         expected = (schema,) if isinstance(schema, str) else schema
         if not name:
@@ -239,20 +267,6 @@ def read_artifact(path: Path, schema: str | tuple[str, ...] | None = None) -> Ar
         spec = SCHEMAS[name]
         version = str(attrs.get("schema_version", ""))
         _check_version(path, spec, version)
-        data: dict[str, np.ndarray] = {}
-
-        def visit(key, obj):
-            if isinstance(obj, h5py.Dataset) and key in spec.datasets:
-                try:
-                    arr = obj[()]
-                except OSError as exc:
-                    raise ArtifactError(f"{path}: dataset '{key}' cannot be read (truncated or corrupt?): "
-                                        f"{str(exc).splitlines()[0]}") from None
-                data[key] = np.asarray(arr)
-
-        try:
-            f.visititems(visit)
-        except (OSError, RuntimeError, KeyError) as exc:
-            raise ArtifactError(f"{path}: cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
+        data = {key: load_dataset(path, key, ds) for key, ds in list_datasets(path, f) if key in spec.datasets}
     check_dims(spec, data, str(path))
     return Artifact(path, spec, version, attrs, data)

@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from animrecon.console import out as stdout
-from animrecon.errors import ArtifactError
-from animrecon.io.artifact import check_dims, open_h5
+from animrecon.io.artifact import check_dims, file_attrs, list_datasets, load_dataset, open_h5
 from animrecon.io.mesh import describe_ply
 from animrecon.io.schemas import SCHEMAS
 
@@ -18,40 +17,25 @@ SHOWN_ATTRS = ("schema", "schema_version", "animrecon_version", "created", "unit
 
 def describe_h5(path: Path) -> dict:
     """Attributes, datasets (shape, dtype, dims, unit, value range) and axis sizes."""
-    import h5py
-
     info: dict = {"path": str(path), "datasets": []}
+    arrays = {}
     with open_h5(path) as f:
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+        attrs = file_attrs(f)
         info["attrs"] = {k: attrs[k] for k in SHOWN_ATTRS if k in attrs}
         info["config"] = str(attrs.get("config", ""))
         info["inputs"] = json.loads(attrs.get("inputs") or "{}")
-        arrays = {}
-
-        def visit(name, obj):
-            if not isinstance(obj, h5py.Dataset):
-                return
-            d = {"name": name, "shape": list(obj.shape), "dtype": str(obj.dtype),
-                 "dims": json.loads(obj.attrs.get("dims", "[]")), "unit": obj.attrs.get("unit", "")}
-            if obj.dtype.kind in "fiub" and obj.size:
-                try:
-                    a = obj[()]
-                except OSError as exc:
-                    raise ArtifactError(f"{path}: dataset '{name}' cannot be read (truncated or corrupt?): "
-                                        f"{str(exc).splitlines()[0]}") from None
-                arrays[name] = a
+        for name, ds in list_datasets(path, f):
+            d = {"name": name, "shape": list(ds.shape), "dtype": str(ds.dtype),
+                 "dims": json.loads(ds.attrs.get("dims", "[]")), "unit": ds.attrs.get("unit", "")}
+            if ds.dtype.kind in "fiub" and ds.size:
+                a = arrays[name] = load_dataset(path, name, ds)
                 finite = np.isfinite(a) if a.dtype.kind == "f" else np.ones(a.shape, bool)
                 d["nan"] = int(a.size - finite.sum())
                 if finite.any():
                     d["min"], d["max"] = float(a[finite].min()), float(a[finite].max())
             else:
-                arrays[name] = np.empty(obj.shape)
+                arrays[name] = np.empty(ds.shape)  # shape only, for the dims check
             info["datasets"].append(d)
-
-        try:
-            f.visititems(visit)
-        except (OSError, RuntimeError, KeyError) as exc:
-            raise ArtifactError(f"{path}: cannot be read (truncated or corrupt?): {str(exc).splitlines()[0]}") from None
     schema = SCHEMAS.get(info["attrs"].get("schema", ""))
     info["known_schema"] = schema is not None
     if schema is not None:

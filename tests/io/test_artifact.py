@@ -143,3 +143,15 @@ def test_sha256_of_folder_changes_with_content(tmp_path):
     h1 = sha256_file(tmp_path / "a")
     (tmp_path / "a" / "f.txt").write_text("2")
     assert sha256_file(tmp_path / "a") != h1
+
+
+def test_corrupt_compressed_chunk(tmp_path):
+    rng = np.random.default_rng(0)
+    data = {"keypoints": rng.normal(size=(400, 50, 3)), "keypoint_names": np.array([f"k{i}" for i in range(50)], dtype=object)}
+    path = write_artifact(tmp_path / "kp.h5", "animrecon.keypoints3d", data, units="m", compress=True)
+    raw = bytearray(path.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 2000] = bytes(2000)  # same size, garbage inside a gzip chunk
+    path.write_bytes(bytes(raw))
+    with pytest.raises(ArtifactError, match=r"kp\.h5: .*cannot be read \(truncated or corrupt\?\)"):
+        read_artifact(path)
