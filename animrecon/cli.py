@@ -88,6 +88,48 @@ def inspect(file: Path = typer.Argument(..., help="an artifact (.h5) or a mesh /
     render(file)
 
 
+def _size(value: Optional[str]):
+    if value is None:
+        return None
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"expected WIDTHxHEIGHT, e.g. 320x240, got {value!r}") from None
+    return w, h
+
+
+@app.command()
+def synth(
+    preset: Optional[str] = typer.Argument(None, help="preset: tiny, small, bee-dbs, pig (see --list)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="project folder to write (default: the preset's name)"),
+    seed: int = typer.Option(0, "--seed", help="random seed; one seed gives byte-identical files"),
+    frames: Optional[int] = typer.Option(None, "--frames", "-T", help="frames (overrides the preset)"),
+    cameras: Optional[int] = typer.Option(None, "--cameras", "-C", help="cameras (overrides the preset)"),
+    size: Optional[str] = typer.Option(None, "--size", help="image size WIDTHxHEIGHT (overrides the preset)"),
+    list_: bool = typer.Option(False, "--list", help="describe the presets and exit"),
+):
+    """Write a synthetic project folder: creature, motion, cameras, renders, keypoints, CT, ground truth."""
+    if list_ or preset is None:
+        from rich.table import Table
+
+        from animrecon.console import out as stdout
+        from animrecon.synth.presets import PRESETS
+
+        table = Table(title="animrecon synth presets")
+        for col in ("preset", "creature", "cameras", "frames", "size", "description"):
+            table.add_column(col)
+        for p in PRESETS.values():
+            table.add_row(p.name, p.creature, str(p.cameras or "-"), str(p.frames), f"{p.size[0]}x{p.size[1]}", p.description)
+        stdout.print(table)
+        if preset is None and not list_:
+            raise typer.Exit(2)
+        return
+    from animrecon.stages import synth as stage
+
+    stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
+              force=G.force, config=G.config)
+
+
 @app.command("import-template")
 def import_template(
     source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),

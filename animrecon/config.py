@@ -53,6 +53,17 @@ class ProjectConfig:
     seed: int = option(0, "seed for every random choice, so runs are reproducible")
 
 
+@section("synth")
+@dataclass
+class SynthConfig:
+    """`animrecon synth`: noise of the synthetic observations."""
+
+    keypoint_sigma_px: float = option(1.5, "Gaussian noise of visible 2D keypoints (pixels)")
+    outlier_rate: float = option(0.02, "fraction of 2D keypoints replaced by gross outliers")
+    swap_rate: float = option(0.02, "fraction of left/right keypoint pairs swapped")
+    image_noise: float = option(0.01, "std. dev. of RGB sensor noise (0..1 intensity)")
+
+
 @section("import_template")
 @dataclass
 class ImportTemplateConfig:

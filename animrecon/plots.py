@@ -83,3 +83,39 @@ def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors:
         fig.savefig(tmp, format="png", dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: np.ndarray,
+                      visible: np.ndarray, camera_names: list[str], title: str = "") -> Path:
+    """Every view side by side: image, silhouette outline, keypoints (visible: dot, hidden:
+    cross). rgb (C, H, W, 3) uint8, mask (C, H, W), keypoints (C, K, 2), visible (C, K)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    C, H, W = mask.shape
+    cols = min(C, 3)
+    rows = -(-C // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * H / W * rows + 0.5), squeeze=False)
+    for c in range(rows * cols):
+        ax = axes.flat[c]
+        ax.axis("off")
+        if c >= C:
+            continue
+        ax.imshow(rgb[c], interpolation="nearest")
+        if mask[c].any():
+            ax.contour(mask[c].astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)
+        v = visible[c]
+        ax.scatter(keypoints[c, v, 0], keypoints[c, v, 1], s=9, c="lime", edgecolors="black", linewidths=0.3)
+        ax.scatter(keypoints[c, ~v, 0], keypoints[c, ~v, 1], s=12, c="red", marker="x", linewidths=0.8)
+        ax.set_xlim(-0.5, W - 0.5)
+        ax.set_ylim(H - 0.5, -0.5)
+        ax.set_title(f"{camera_names[c]}: {int(v.sum())}/{len(v)} keypoints visible", fontsize=9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    return Path(path)

@@ -107,11 +107,13 @@ def write_artifact(
     stage_key: str = "",
     attrs: Mapping[str, Any] | None = None,
     compress: bool = False,
+    created: str | None = None,
 ) -> Path:
     """Validate ``data`` against ``schema`` and write it atomically to ``path``.
 
     ``inputs`` maps a role ("template", "gt", ...) to the input file; its SHA-256 is
-    recorded. ``attrs`` are extra scalar or JSON-able file attributes.
+    recorded. ``attrs`` are extra scalar or JSON-able file attributes. ``created`` overrides
+    the creation time (ISO 8601); reproducible outputs pass a fixed one.
     """
     import h5py
 
@@ -124,7 +126,7 @@ def write_artifact(
             f.attrs["schema"] = spec.name
             f.attrs["schema_version"] = spec.version_str
             f.attrs["animrecon_version"] = __version__
-            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            f.attrs["created"] = created or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
             f.attrs["config"] = config
             f.attrs["inputs"] = json.dumps(record)
             f.attrs["stage_key"] = stage_key

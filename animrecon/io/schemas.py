@@ -90,6 +90,17 @@ POSE = register(Schema(
     },
 ))
 
+KEYPOINTS2D = register(Schema(
+    "animrecon.keypoints2d", (1, 0),
+    "2D keypoints per camera and frame; missing = NaN.",
+    {
+        "keypoints": D("C T K 2", "pixel coordinates (x right, y down; pixel centres at integers)", "px"),
+        "confidence": D("C T K", "detector confidence in 0..1 (ground truth: 1 visible, 0 occluded)"),
+        "camera_names": D("C", "camera names, in natural order"),
+        "keypoint_names": D("K", "keypoint names"),
+    },
+))
+
 KEYPOINTS3D = register(Schema(
     "animrecon.keypoints3d", (1, 0),
     "3D keypoints over time; missing = NaN.",

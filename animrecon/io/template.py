@@ -35,11 +35,11 @@ def template_to_arrays(t: Template) -> dict[str, np.ndarray]:
 
 
 def write_template(path: Path, template: Template, *, config: str = "", inputs=None,
-                   stage_key: str = "", ply: bool = True) -> Path:
+                   stage_key: str = "", ply: bool = True, created: str | None = None) -> Path:
     """Write ``path`` (.h5) and, beside it, the rest mesh as ``<stem>.ply``."""
     path = Path(path)
     write_artifact(path, "animrecon.template", template_to_arrays(template), units=template.units,
-                   config=config, inputs=inputs, stage_key=stage_key)
+                   config=config, inputs=inputs, stage_key=stage_key, created=created)
     if ply:
         write_mesh(path.with_suffix(".ply"), template.vertices.detach().cpu().numpy(),
                    template.faces.cpu().numpy(), template.vertex_colors.detach().cpu().numpy())

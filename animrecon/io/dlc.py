@@ -1,0 +1,32 @@
+"""DeepLabCut keypoint files: ``.h5`` with key ``df_with_missing``, a pandas DataFrame whose
+columns are a MultiIndex ``scorer / bodyparts / coords`` (coords x, y, likelihood), one row
+per frame, as DeepLabCut's ``analyze_videos`` writes them (PyTables "table" format)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.io.artifact import atomic_path
+
+DLC_KEY = "df_with_missing"
+
+
+def dlc_dataframe(xy: np.ndarray, likelihood: np.ndarray, bodyparts: list[str], scorer: str):
+    """xy (T, K, 2), likelihood (T, K) -> the DataFrame DeepLabCut writes."""
+    import pandas as pd
+
+    T, K, _ = xy.shape
+    columns = pd.MultiIndex.from_product([[scorer], list(bodyparts), ["x", "y", "likelihood"]],
+                                         names=["scorer", "bodyparts", "coords"])
+    data = np.concatenate([xy, likelihood[..., None]], axis=-1).reshape(T, K * 3)
+    return pd.DataFrame(data, columns=columns, index=pd.RangeIndex(T))
+
+
+def write_dlc_h5(path: Path, xy: np.ndarray, likelihood: np.ndarray, bodyparts: list[str], scorer: str) -> Path:
+    """Write a DeepLabCut ``.h5`` file atomically."""
+    df = dlc_dataframe(xy, likelihood, bodyparts, scorer)
+    with atomic_path(Path(path)) as tmp:
+        df.to_hdf(tmp, key=DLC_KEY, mode="w", format="table")
+    return Path(path)

@@ -1,0 +1,36 @@
+"""Synthetic dataset presets (``animrecon synth --list``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    creature: str            # "bee" or "pig"
+    cameras: int = 3
+    frames: int = 10
+    size: tuple[int, int] = (128, 96)
+    fps: float = 100.0
+    ct_voxel: float = 0.2    # mm; 0 = no CT volume
+    population: int = 0      # individuals (and poses) of the shape population; 0 = none
+    depth: bool = False      # depth point clouds
+
+    def with_overrides(self, cameras=None, frames=None, size=None) -> "Preset":
+        changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size)) if v is not None}
+        return replace(self, **changes)
+
+
+PRESETS = {p.name: p for p in (
+    Preset("tiny", "CI smoke data: a bee, 3 cameras, 10 frames at 128x96, coarse CT; under 10 s",
+           "bee", cameras=3, frames=10, size=(128, 96), fps=100.0, ct_voxel=0.25),
+    Preset("small", "demo data: a bee, 4 cameras, 30 frames at 320x240, CT at 0.1 mm; under 60 s",
+           "bee", cameras=4, frames=30, size=(320, 240), fps=100.0, ct_voxel=0.1),
+    Preset("bee-dbs", "BioMTBee-like: a bee, 6 cameras, 200 frames at 1000x800 and 200 FPS, CT at 0.05 mm",
+           "bee", cameras=6, frames=200, size=(1000, 800), fps=200.0, ct_voxel=0.05),
+    Preset("pig", "quadruped (the PIG model): 3 Kinect-like depth views with floor, clutter and noise, "
+           "body measurements, and a shape/pose population of registered meshes",
+           "pig", cameras=0, frames=1, size=(512, 424), ct_voxel=0.0, population=12, depth=True),
+)}
