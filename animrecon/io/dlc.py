@@ -28,5 +28,6 @@ def write_dlc_h5(path: Path, xy: np.ndarray, likelihood: np.ndarray, bodyparts: 
     """Write a DeepLabCut ``.h5`` file atomically."""
     df = dlc_dataframe(xy, likelihood, bodyparts, scorer)
     with atomic_path(Path(path)) as tmp:
-        df.to_hdf(tmp, key=DLC_KEY, mode="w", format="table")
+        # index=False: no PyTables search index, whose creation time would make files differ
+        df.to_hdf(tmp, key=DLC_KEY, mode="w", format="table", index=False)
     return Path(path)

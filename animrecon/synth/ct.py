@@ -73,6 +73,6 @@ def ct_scan(vertices: np.ndarray, faces: np.ndarray, voxel: float, rng: np.rando
     z0 = top - 1.0
     r2 = (xs[None, :] - pin_at[0]) ** 2 + (ys[:, None] - pin_at[1]) ** 2
     density[(zs >= z0)[:, None, None] & (r2 <= radius ** 2)[None]] = PIN
-    density = gaussian_filter(density, 0.6) + 0.04 * rng.standard_normal(shape).astype(np.float32)
+    density = gaussian_filter(density, 0.6) + 0.02 * rng.standard_normal(shape).astype(np.float32)
     volume = np.clip(density * INTENSITY, 0, 65535).astype(np.uint16)
     return CTScan(volume, lo, voxel, {"x": pin_at[0], "y": pin_at[1], "radius": radius, "z_from": float(z0)})

@@ -1,0 +1,170 @@
+"""The synthetic studio's outputs checked against independent readers and references."""
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+from animrecon.io.template import read_template
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:
+    import tomli as tomllib
+
+
+@pytest.fixture(scope="session")
+def tiny(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "tiny"
+    assert main(["synth", "tiny", "--out", str(out), "--seed", "7"]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def sharp(tmp_path_factory) -> Path:
+    """tiny at 320x240: legs a few pixels wide, so pixel-level checks are meaningful."""
+    out = tmp_path_factory.mktemp("synth") / "sharp"
+    assert main(["synth", "tiny", "--out", str(out), "--seed", "7", "--size", "320x240", "--frames", "4"]) == 0
+    return out
+
+
+def png(path):
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
+def test_layout(tiny):
+    manifest = json.loads((tiny / "synth.json").read_text())
+    assert manifest["preset"] == "tiny" and manifest["cameras"] == ["cam1", "cam2", "cam3"]
+    for cam in manifest["cameras"]:
+        assert len(list((tiny / "raw" / "frames" / cam).glob("frame_*.png"))) == 10
+        assert png(tiny / "raw" / "masks" / cam / "frame_0000.png").shape == (96, 128)
+        assert png(tiny / "raw" / "frames" / cam / "frame_0000.png").shape == (96, 128, 3)
+    assert (tiny / "reports" / "contact_sheet.png").stat().st_size > 10000
+    assert read_template(tiny / "template.h5").units == "mm"
+
+
+@pytest.mark.parametrize("which", ["tiny", "sharp"])
+def test_visible_keypoints_inside_silhouette_and_parts_agree(which, request):
+    tiny = request.getfixturevalue(which)
+    kp2 = read_artifact(tiny / "truth" / "keypoints2d.h5", "animrecon.keypoints2d")
+    template = read_template(tiny / "template.h5")
+    M = template.keypoint_map.coalesce()
+    parts = template.part_labels.numpy()
+    allowed = [set() for _ in template.keypoint_names]
+    for k, v in M.indices().T.tolist():
+        allowed[k].add(int(parts[v]))
+    uv, vis = kp2["keypoints"], kp2["confidence"] > 0.5
+    cams = kp2.names("camera_names")
+    assert 0.2 < vis.mean() < 0.95
+    agree, total = 0, 0
+    for c, cam in enumerate(cams):
+        for t in range(uv.shape[1]):
+            mask = png(tiny / "raw" / "masks" / cam / f"frame_{t:04d}.png") > 0
+            part = png(tiny / "truth" / "parts" / cam / f"frame_{t:04d}.png")
+            for k in np.nonzero(vis[c, t])[0]:
+                x, y = np.round(uv[c, t, k]).astype(int)
+                assert mask[y, x], f"{cam} frame {t}: visible keypoint {k} outside the silhouette"
+                agree += int(part[y, x]) in allowed[k]
+                total += 1
+    # disagreements are keypoints on a part boundary (antenna bases on the head, the neck)
+    # where the neighbouring part is within the depth tolerance; at 128x96 a pixel is 0.4 mm
+    assert agree / total > (0.97 if which == "sharp" else 0.9)
+
+
+def test_dlc_files_read_back_with_pandas(tiny):
+    files = sorted((tiny / "raw" / "dlc").glob("*.h5"))
+    assert [f.name[:4] for f in files] == ["cam1", "cam2", "cam3"]
+    names = read_template(tiny / "template.h5").keypoint_names
+    df = pd.read_hdf(files[0], key="df_with_missing")
+    assert df.columns.names == ["scorer", "bodyparts", "coords"]
+    scorer = df.columns.get_level_values("scorer").unique().tolist()
+    assert scorer == [files[0].name[4:-3]]
+    assert df.columns.get_level_values("bodyparts").unique().tolist() == names
+    assert df.columns.get_level_values("coords").tolist()[:3] == ["x", "y", "likelihood"]
+    assert df.shape == (10, 3 * len(names)) and df.index.tolist() == list(range(10))
+    like = df.xs("likelihood", level="coords", axis=1).to_numpy()
+    assert like.min() >= 0 and like.max() <= 1
+    # the detections are near the truth where visible and confident
+    kp2 = read_artifact(tiny / "truth" / "keypoints2d.h5")
+    xy = np.stack([df.xs("x", level="coords", axis=1).to_numpy(), df.xs("y", level="coords", axis=1).to_numpy()], -1)
+    err = np.linalg.norm(xy - kp2["keypoints"][0], axis=-1)
+    good = (kp2["confidence"][0] > 0.5) & (like > 0.7)
+    assert np.median(err[good]) < 3.0
+
+
+def test_calibration_toml_reprojects_the_truth(tiny):
+    data = tomllib.loads((tiny / "raw" / "calibration.toml").read_text())
+    assert "metadata" in data
+    kp3 = read_artifact(tiny / "truth" / "keypoints3d.h5")["keypoints"]
+    kp2 = read_artifact(tiny / "truth" / "keypoints2d.h5")
+    for c, cam in enumerate(kp2.names("camera_names")):
+        sec = data[cam]
+        assert set(sec) >= {"name", "size", "matrix", "distortions", "rotation", "translation"}
+        assert sec["name"] == cam and sec["size"] == [128, 96]
+        uv, _ = cv2.projectPoints(kp3.reshape(-1, 3), np.array(sec["rotation"]), np.array(sec["translation"]),
+                                  np.array(sec["matrix"]), np.array(sec["distortions"]))
+        err = np.abs(uv.reshape(kp3.shape[0], kp3.shape[1], 2) - kp2["keypoints"][c])
+        assert err.max() < 0.01
+
+
+def test_ct_surface_matches_the_template(tiny):
+    import open3d as o3d
+    import tifffile
+    from skimage.measure import marching_cubes
+
+    info = json.loads((tiny / "raw" / "ct" / "scan.json").read_text())
+    vol = tifffile.imread(tiny / "raw" / "ct" / "scan.tif")
+    np.testing.assert_array_equal(vol, np.load(tiny / "raw" / "ct" / "scan.npy"))
+    v = info["voxel_size"]
+    from scipy.ndimage import gaussian_filter
+
+    smooth = gaussian_filter(vol.astype(np.float32), 1.0)  # denoise, as build-template does
+    verts, _, _, _ = marching_cubes(smooth, level=info["iso_level"], spacing=(v, v, v))
+    xyz = verts[:, ::-1] + np.array(info["origin_xyz"])
+    pin = info["mounting_pin"]
+    near_pin = (np.hypot(xyz[:, 0] - pin["x"], xyz[:, 1] - pin["y"]) < pin["radius"] + 2 * v) & (xyz[:, 2] > pin["z_from"])
+    template = read_template(tiny / "template.h5")
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(template.vertices.numpy()), o3d.core.Tensor(template.faces.numpy().astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(xyz[~near_pin].astype(np.float32))).numpy()
+    assert near_pin.sum() > 0 and len(d) > 1000
+    assert d.max() < 2 * v
+
+
+def test_two_runs_with_one_seed_are_byte_identical(tmp_path):
+    def digest(folder):
+        return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted(folder.rglob("*")) if p.is_file()}
+
+    for name in ("a", "b"):
+        assert main(["synth", "tiny", "--out", str(tmp_path / name), "--frames", "2", "--seed", "3"]) == 0
+    assert digest(tmp_path / "a") == digest(tmp_path / "b")
+    assert main(["synth", "tiny", "--out", str(tmp_path / "c"), "--frames", "2", "--seed", "4"]) == 0
+    a, c = digest(tmp_path / "a"), digest(tmp_path / "c")
+    assert a["truth/pose.h5"] != c["truth/pose.h5"]
+
+
+def test_synth_skips_when_up_to_date(tiny, capsys):
+    before = (tiny / "truth" / "pose.h5").read_bytes()
+    assert main(["synth", "tiny", "--out", str(tiny), "--seed", "7"]) == 0
+    assert "up to date" in capsys.readouterr().err
+    assert (tiny / "truth" / "pose.h5").read_bytes() == before
+
+
+def test_list_and_errors(capsys, tmp_path):
+    assert main(["synth", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert "tiny" in out and "bee-dbs" in out and "pig" in out
+    assert main(["synth", "tinny", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown preset 'tinny'" in err and "did you mean 'tiny'" in err
+    assert not (tmp_path / "x").exists()
+    assert main(["synth", "tiny", "--size", "big", "--out", str(tmp_path / "y")]) == 2
+    assert "WIDTHxHEIGHT" in capsys.readouterr().err
