@@ -106,6 +106,7 @@ def synth(
     frames: Optional[int] = typer.Option(None, "--frames", "-T", help="frames (overrides the preset)"),
     cameras: Optional[int] = typer.Option(None, "--cameras", "-C", help="cameras (overrides the preset)"),
     size: Optional[str] = typer.Option(None, "--size", help="image size WIDTHxHEIGHT (overrides the preset)"),
+    model: Optional[Path] = typer.Option(None, "--model", help="PIG model folder, for the pig preset"),
     list_: bool = typer.Option(False, "--list", help="describe the presets and exit"),
 ):
     """Write a synthetic project folder: creature, motion, cameras, renders, keypoints, CT, ground truth."""
@@ -127,7 +128,7 @@ def synth(
     from animrecon.stages import synth as stage
 
     stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
-              force=G.force, config=G.config)
+              force=G.force, config=G.config, model=model)
 
 
 @app.command("import-template")

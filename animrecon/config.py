@@ -62,6 +62,7 @@ class SynthConfig:
     outlier_rate: float = option(0.02, "fraction of 2D keypoints replaced by gross outliers")
     swap_rate: float = option(0.02, "fraction of left/right keypoint pairs swapped")
     image_noise: float = option(0.01, "std. dev. of RGB sensor noise (0..1 intensity)")
+    pig_model: str = option("", "folder of the PIG model, for the pig preset (or pass --model)")
 
 
 @section("import_template")

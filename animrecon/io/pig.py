@@ -129,3 +129,22 @@ def load_pig(path: Path, max_influences: int = 16, min_weight: float = 1e-4,
         mirror=torch.as_tensor(mirror), part_labels=torch.as_tensor(parts), part_names=part_names,
         vertex_colors=f64(np.tile(np.asarray(color, dtype=float), (N, 1))), units="m",
     )
+
+
+def pig_measurements():
+    """Nine body measurements of the PIG model (metres), as for cattle: read off the
+    neutral-pose mesh with :func:`animrecon.core.measurements.measure_all`."""
+    from animrecon.core.measurements import MeasureSpec as M
+
+    body, lf_leg = (1,), (5,)
+    return [
+        M("body_length", "length", ("neck1", "tail1")),
+        M("withers_height", "height", ("front_hip",), body),
+        M("hip_height", "height", ("hip",), body),
+        M("chest_depth", "depth", ("front_hip", "spine3"), body, at=0.3),
+        M("chest_width", "width", ("front_hip", "spine3"), body, at=0.3),
+        M("hip_width", "width", ("hip",), body),
+        M("heart_girth", "girth", ("front_hip", "spine3"), body, at=0.3),
+        M("abdominal_girth", "girth", ("hip", "front_hip"), body, at=0.5),
+        M("cannon_circumference", "limb_girth", ("LF_knee", "LF_foot"), lf_leg, at=0.5),
+    ]

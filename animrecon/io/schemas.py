@@ -134,6 +134,19 @@ MASKS = register(Schema(
     },
 ))
 
+MESHES = register(Schema(
+    "animrecon.meshes", (1, 0),
+    "Registered meshes with one topology (a shape or pose population) and their parameters.",
+    {
+        "vertices": D("M N 3", "vertices of each mesh", "world"),
+        "faces": D("F 3", "triangles shared by all meshes"),
+        "names": D("M", "mesh names"),
+        "theta": D("M B 3", "pose of each mesh, axis-angle", "rad"),
+        "beta": D("M B 3", "per-bone scale of each mesh"),
+        "scale": D("M 3", "global scale of each mesh"),
+    },
+))
+
 MEASUREMENTS = register(Schema(
     "animrecon.measurements", (1, 0),
     "Body measurements per subject (animal or frame).",

@@ -77,7 +77,7 @@ def _names(x) -> np.ndarray:
     return np.array(list(x), dtype=object)
 
 
-def synth_bee(project: Project, preset: Preset, seed: int, key: str, text: str) -> dict:
+def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.synth.bee import build_bee
     from animrecon.synth.ct import ISO_LEVEL, ct_scan
     from animrecon.synth.motion import bee_motion
@@ -85,7 +85,6 @@ def synth_bee(project: Project, preset: Preset, seed: int, key: str, text: str) 
     from animrecon.synth.render import RayRenderer, keypoint_visibility
     from animrecon.synth.rig import ring_rig
 
-    cfg = project.config("synth")
     root, stamp = project.root, created_stamp()
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
     rng_motion, rng_cams, rng_obs, rng_img, rng_ct = streams
@@ -174,7 +173,8 @@ def synth_bee(project: Project, preset: Preset, seed: int, key: str, text: str) 
 
 
 def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None, cameras: int | None = None,
-        size: tuple[int, int] | None = None, force: bool = False, config: Path | None = None) -> Path | None:
+        size: tuple[int, int] | None = None, force: bool = False, config: Path | None = None,
+        model: Path | None = None) -> Path | None:
     """Write the synthetic project folder ``out`` for ``preset_name``; None when up to date."""
     if preset_name not in PRESETS:
         import difflib
@@ -189,19 +189,22 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     if not (out / CONFIG_NAME).exists():
         init_project(out)
     project = Project(out, config, force=force)
-    text = project.config_text(project.config("synth")) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
-    key = project.stage_key("synth", text, {})
+    overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
+    cfg = project.config("synth", **overrides)
+    text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
+    inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
+    key = project.stage_key("synth", text, inputs)
     manifest_path = out / "synth.json"
     if project.up_to_date([out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5"),
                            manifest_path], key):
         note(f"{out}: up to date (use --force to redo)")
         return None
     if preset.creature == "bee":
-        manifest = synth_bee(project, preset, seed, key, text)
+        manifest = synth_bee(project, cfg, preset, seed, key, text)
     else:
         from animrecon.stages.synth_pig import synth_pig
 
-        manifest = synth_pig(project, preset, seed, key, text)
+        manifest = synth_pig(project, cfg, preset, seed, key, text)
     manifest = {"preset": preset.name, "seed": seed, "animrecon_synth": asdict(preset), **manifest}
     with atomic_path(manifest_path) as tmp:
         tmp.write_text(json.dumps(manifest, indent=2) + "\n")

@@ -1,0 +1,169 @@
+"""The quadruped preset of ``animrecon synth``: the PIG model seen by three depth cameras,
+ground-truth body measurements, and a shape / pose population of registered meshes.
+
+Layout written::
+
+    DIR/template.h5, template.ply          the PIG template (metres)
+    DIR/raw/depth/{left,right,top}.ply     partial, noisy clouds in each camera's frame
+    DIR/raw/depth/camera_to_world.json     ground-truth 4x4 camera-to-world transforms
+    DIR/raw/population/shape_XXX.ply, pose_XXX.ply   registered meshes, one topology
+    DIR/truth/depth_cameras.h5             the depth cameras (world to camera)
+    DIR/truth/pose.h5                      the animal in the depth scene
+    DIR/truth/measurements.h5              nine measurements: the scene animal, then each shape
+    DIR/truth/population_shape.h5, population_pose.h5
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note
+from animrecon.core.measurements import measure_all
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path, write_artifact
+from animrecon.io.mesh import write_mesh, write_point_cloud
+from animrecon.io.pig import FILES, load_pig, pig_measurements
+from animrecon.io.template import write_template
+from animrecon.models.template import PoseParams, Template
+from animrecon.project import Project
+from animrecon.synth.motion import individual_shape, squash_into_limits
+from animrecon.synth.presets import Preset
+from animrecon.synth.render import camera_rays
+from animrecon.synth.rig import depth_rig
+
+
+def random_pose(template: Template, rng: np.random.Generator, sd: float = 0.15) -> np.ndarray:
+    """A plausible standing/walking pose (B, 3): small joint rotations, root upright."""
+    theta = sd * rng.standard_normal((template.num_bones, 3))
+    theta[0] = 0
+    return squash_into_limits(theta, template.joint_limits.numpy(), margin=0.5)
+
+
+def scene_meshes(floor_z: float, rng: np.random.Generator):
+    """Floor, passage walls and clutter boxes as open3d meshes (metres)."""
+    import open3d as o3d
+
+    parts = []
+    floor = o3d.geometry.TriangleMesh.create_box(3.0, 2.0, 0.02)
+    floor.translate([-1.5, -1.0, floor_z - 0.02])
+    parts.append(floor)
+    for y in (-0.6, 0.58):  # passage walls, with gaps where the side cameras look through
+        for x0, x1 in ((-1.5, -0.45), (0.45, 1.5)):
+            wall = o3d.geometry.TriangleMesh.create_box(x1 - x0, 0.02, 1.0)
+            wall.translate([x0, y, floor_z])
+            parts.append(wall)
+    for _ in range(4):  # clutter
+        size = rng.uniform(0.08, 0.25, 3)
+        box = o3d.geometry.TriangleMesh.create_box(*size)
+        box.translate([rng.uniform(-1.2, 1.0), rng.choice([-0.95, 0.7]) + rng.uniform(0, 0.1), floor_z])
+        parts.append(box)
+    return parts
+
+
+def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: float, rng: np.random.Generator):
+    """Noisy depth clouds per camera (camera frame), with holes and outliers."""
+    import open3d as o3d
+    from scipy.ndimage import gaussian_filter
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    for m in scene_meshes(floor_z, rng):
+        scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
+    clouds = []
+    for (origin, dirs), R in zip(camera_rays(cams), cams["R"]):
+        rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+        t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        d_cam = dirs @ R.T
+        z = t_hit * d_cam[..., 2]
+        ok = np.isfinite(z) & (z > 0.5) & (z < 4.5)  # Kinect v2 range
+        z = np.where(ok, z, 0.0)
+        z = z + (0.0015 + 0.0019 * (z - 0.4) ** 2) * rng.standard_normal(z.shape)
+        holes = gaussian_filter(rng.standard_normal(z.shape), 6) > 0.12  # blob-shaped dropouts
+        ok &= ~holes
+        outlier = rng.random(z.shape) < 0.003
+        z = np.where(outlier, rng.uniform(0.6, 4.0, z.shape), z)
+        ok |= outlier
+        xy = d_cam[..., :2] / d_cam[..., 2:3]
+        pts = np.concatenate([xy * z[..., None], z[..., None]], -1)[ok]
+        clouds.append(pts)
+    return clouds
+
+
+def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
+    from animrecon.stages.synth import created_stamp
+
+    model = Path(cfg.pig_model) if cfg.pig_model else None
+    if model is None or not all((model / f).exists() for f in FILES):
+        raise AnimreconError(f"synth pig: synth.pig_model must name the PIG model folder (got {cfg.pig_model!r}); "
+                             "set it in animrecon.yaml or pass --model DIR")
+    root, stamp = project.root, created_stamp()
+    rng_shape, rng_pose, rng_depth, rng_pop = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+    template = load_pig(model)
+    write_template(root / "template.h5", template, config=text, stage_key=key, created=stamp, inputs={"model": model})
+    common = dict(units="m", config=text, stage_key=key, created=stamp)
+    specs = pig_measurements()
+    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+
+    def pose(theta, beta, scale):
+        out = template(PoseParams(theta=f64(theta), beta=f64(beta), scale=f64(scale)))
+        return out.vertices.numpy(), out.joints.numpy(), out.keypoints.numpy()
+
+    def measurements(beta, scale):
+        v, j, _ = pose(np.zeros((template.num_bones, 3)), beta, scale)
+        return measure_all(v, template.part_labels.numpy(), template.bone_names, j, specs)
+
+    # the animal in the depth scene: its own shape, a walking pose, on the floor
+    beta, scale = individual_shape(template, rng_shape, bone_sd=0.05, size_sd=0.08)
+    theta = random_pose(template, rng_pose)
+    V, J, KP = pose(theta, beta, scale)
+    lift = -V[:, 2].min()
+    V, J, KP = V + [0, 0, lift], J + [0, 0, lift], KP + [0, 0, lift]
+    write_artifact(root / "truth" / "pose.h5", "animrecon.pose", {
+        "theta": theta[None], "beta": beta, "scale": scale, "rotation": np.zeros((1, 3)),
+        "translation": np.array([[0.0, 0.0, lift]]), "vertices": V[None], "joints": J[None], "keypoints": KP[None],
+        "bone_names": np.array(template.bone_names, dtype=object),
+        "keypoint_names": np.array(template.keypoint_names, dtype=object)}, compress=True, **common)
+    cams = depth_rig(target=np.array([0.1, 0.0, 0.2]))
+    write_artifact(root / "truth" / "depth_cameras.h5", "animrecon.cameras",
+                   {**cams, "names": np.array(cams["names"], dtype=object)}, **common)
+    clouds = depth_views(V, template.faces.numpy(), cams, 0.0, rng_depth)
+    depth_dir = root / "raw" / "depth"
+    to_world = {}
+    for name, pts, R, t in zip(cams["names"], clouds, cams["R"], cams["t"]):
+        write_point_cloud(depth_dir / f"{name}.ply", pts)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R.T, -R.T @ t
+        to_world[name] = T.tolist()
+    with atomic_path(depth_dir / "camera_to_world.json") as tmp:
+        tmp.write_text(json.dumps({"units": "m", "camera_to_world": to_world}, indent=2) + "\n")
+
+    # population: N shapes in the rest pose, one individual in N poses
+    N = max(preset.population, 2)
+    faces = template.faces.numpy()
+    pops = {}
+    for kind in ("shape", "pose"):
+        rows = []
+        b0, s0 = individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08)
+        for i in range(N):
+            b, s = individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08) if kind == "shape" else (b0, s0)
+            th = np.zeros((template.num_bones, 3)) if kind == "shape" else random_pose(template, rng_pop, sd=0.25)
+            v = pose(th, b, s)[0]
+            write_mesh(root / "raw" / "population" / f"{kind}_{i:03d}.ply", v, faces)
+            rows.append((f"{kind}_{i:03d}", v, th, b, s))
+        names, vs, ths, bs, ss = zip(*rows)
+        write_artifact(root / "truth" / f"population_{kind}.h5", "animrecon.meshes", {
+            "vertices": np.stack(vs), "faces": faces, "names": np.array(names, dtype=object),
+            "theta": np.stack(ths), "beta": np.stack(bs), "scale": np.stack(ss)}, compress=True, **common)
+        pops[kind] = (names, bs, ss)
+    subjects = ["scene"] + list(pops["shape"][0])
+    values = np.stack([measurements(beta, scale)] + [measurements(b, s) for b, s in zip(*pops["shape"][1:])])
+    write_artifact(root / "truth" / "measurements.h5", "animrecon.measurements", {
+        "values": values, "names": np.array([s.name for s in specs], dtype=object),
+        "subjects": np.array(subjects, dtype=object)}, **common)
+    note(f"depth views: {', '.join(f'{n} {len(c)} points' for n, c in zip(cams['names'], clouds))}")
+    return {"units": "m", "depth_cameras": cams["names"], "points": [len(c) for c in clouds],
+            "population": N, "measurements": dict(zip([s.name for s in specs], values[0].tolist()))}
