@@ -31,13 +31,18 @@ libusb:
 test: setup
 	$(PY) -m pytest -q
 
-# The example pipeline in a fresh project folder demo/: import the PIG template, pose it,
-# write and inspect the artifacts, evaluate a perturbed copy against the original.
+# The example pipelines in fresh project folders under demo/:
+#  demo/bee: `animrecon synth small`, a synthetic bumblebee recording with ground truth;
+#  demo/pig: import the real PIG template, pose it, write and inspect the artifacts, and
+#            evaluate a perturbed copy against the original.
 demo: setup
 	rm -rf demo
-	$(BIN)/animrecon init demo
-	cp examples/pig/Makefile examples/pig/angles.yaml demo/
-	$(MAKE) -C demo ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+	mkdir -p demo/bee
+	cp examples/bee/Makefile demo/bee/
+	$(MAKE) -C demo/bee ANIMRECON=$(BIN)/animrecon
+	$(BIN)/animrecon init demo/pig
+	cp examples/pig/Makefile examples/pig/angles.yaml demo/pig/
+	$(MAKE) -C demo/pig ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
 
 bench: setup
 	$(PY) bench/bench_lbs.py
