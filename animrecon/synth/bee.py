@@ -140,7 +140,7 @@ def build_bee(n_around_body: int = 24, n_around_limb: int = 8) -> Template:
     frames = frames + [None] * (B - 5)
     origins = origins + [None] * (B - 5)
 
-    verts, faces, weights, parts, colors, mirror = [], [], [], [], [], []
+    verts, faces, weights, parts, colors = [], [], [], [], []
     rings: dict[str, np.ndarray] = {}
     offset = 0
 
@@ -181,8 +181,9 @@ def build_bee(n_around_body: int = 24, n_around_limb: int = 8) -> Template:
                 body_parts, body_colors)
     n = n_around_body
     k = np.arange(n)
-    body_mirror = [start + s * n + (n - k) % n for s in range(len(xs))] + [np.array([start + len(xs) * n, start + len(xs) * n + 1])]
-    mirror.append(np.concatenate(body_mirror))
+    # ring vertex k sits at angle 2 pi k / n from +z towards +y: its mirror is vertex n - k
+    body_mirror = np.concatenate([start + s * n + (n - k) % n for s in range(len(xs))]
+                                 + [start + len(xs) * n + np.arange(2)])  # the two apexes map to themselves
     station = {"head_front": 2, "neck": int(np.argmin(abs(xs - 3.4))), "thorax_top": int(np.argmin(abs(xs - 1.5))),
                "petiole": int(np.argmin(abs(xs + 0.8))), "abdomen_tip": len(xs) - 2}
     for key, s in station.items():
@@ -211,15 +212,16 @@ def build_bee(n_around_body: int = 24, n_around_limb: int = 8) -> Template:
         start = add(tube, [index[b] for b in bones], 4 if "antenna" in chain else 5, limb_color)
         starts[chain] = (start, len(tube.vertices))
         # keypoints: the ring centre at each joint station and at the tip
-        ring_at = lambda j: tube.rings[j * per_seg] + start  # noqa: E731
+        joint_rings = [tube.rings[j * per_seg] + start for j in range(len(bones))]
         if "antenna" in chain:
-            rings[f"{chain}_base"], rings[f"{chain}_elbow"] = ring_at(0), ring_at(1)
+            rings[f"{chain}_base"], rings[f"{chain}_elbow"] = joint_rings[0], joint_rings[1]
             rings[f"{chain}_tip"] = tube.rings[-1] + start
         else:
             for j, kp in ((1, "CTr"), (3, "FTi"), (4, "TiTa"), (5, "TaTa")):
-                rings[f"{chain}_{kp}"] = ring_at(j)
+                rings[f"{chain}_{kp}"] = joint_rings[j]
             rings[f"{chain}_claw"] = tube.rings[-1] + start
-    mirror_map = np.concatenate(mirror + [np.zeros(offset - len(mirror[0]), dtype=int)])
+    mirror_map = np.arange(offset)
+    mirror_map[: len(body_mirror)] = body_mirror
     for chain, (start, count) in starts.items():
         if chain.startswith("L"):
             twin, _ = starts["R" + chain[1:]]

@@ -59,7 +59,7 @@ class RayRenderer:
         scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
                             o3d.core.Tensor(self.faces))
         rgbs, masks, parts, depths = [], [], [], []
-        for (R, t), (origin, dirs) in zip(zip(self.cams["R"], self.cams["t"]), self.rays):
+        for R, (origin, dirs) in zip(self.cams["R"], self.rays):
             H, W = dirs.shape[:2]
             rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
             hit = scene.cast_rays(o3d.core.Tensor(rays))
