@@ -16,6 +16,26 @@ VIEWS = {
 }
 
 
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # headless
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path, title: str = "") -> Path:
+    """Title, tighten, write the PNG atomically, close."""
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    with atomic_path(Path(path)) as tmp:
+        fig.savefig(tmp, format="png", dpi=110)
+    _pyplot().close(fig)
+    return Path(path)
+
+
 def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, view: str,
               joints: np.ndarray | None = None, parents: np.ndarray | None = None) -> None:
     """Orthographic, flat-shaded mesh (painter's algorithm, back faces culled) on ``ax``;
@@ -58,11 +78,7 @@ def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors:
     """A grid of up to ``max_frames`` evenly spaced frames (columns) x ``views`` (rows).
 
     vertices (T, N, 3), faces (F, 3), colors (N, 3) in 0..1, joints (T, B, 3)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     T = len(vertices)
     frames = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
     fig, axes = plt.subplots(len(views), len(frames), figsize=(3.2 * len(frames), 2.6 * len(views)),
@@ -76,24 +92,14 @@ def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors:
                 ax.set_title(f"frame {t}", fontsize=9)
             if c == 0:
                 ax.set_ylabel(view, fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, title)
 
 
 def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: np.ndarray,
                       visible: np.ndarray, camera_names: list[str], title: str = "") -> Path:
     """Every view side by side: image, silhouette outline, keypoints (visible: dot, hidden:
     cross). rgb (C, H, W, 3) uint8, mask (C, H, W), keypoints (C, K, 2), visible (C, K)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     C, H, W = mask.shape
     cols = min(C, 3)
     rows = -(-C // cols)
@@ -112,10 +118,4 @@ def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: 
         ax.set_xlim(-0.5, W - 0.5)
         ax.set_ylim(H - 0.5, -0.5)
         ax.set_title(f"{camera_names[c]}: {int(v.sum())}/{len(v)} keypoints visible", fontsize=9)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return _save(fig, path, title)
