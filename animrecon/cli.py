@@ -131,6 +131,20 @@ def synth(
               force=G.force, config=G.config, model=model)
 
 
+@app.command("import-keypoints")
+def import_keypoints(
+    sources: Optional[list[Path]] = typer.Argument(None, help="files or folders per camera (default: raw/dlc)"),
+    out: Path = typer.Option(Path("keypoints2d.h5"), "--out", "-o", help="artifact to write"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="auto, dlc-h5, dlc-csv, sleap-h5, openpose-json, anipose-csv"),
+    cam_regex: Optional[str] = typer.Option(None, "--cam-regex", help="regex whose group 'cam' (or first group) names the camera"),
+    individual: Optional[str] = typer.Option(None, "--individual", help="animal of a multi-animal file"),
+):
+    """Import 2D keypoints (DeepLabCut, SLEAP, OpenPose, anipose CSV) per camera into keypoints2d.h5."""
+    from animrecon.stages import import_keypoints as stage
+
+    stage.run(G.open(), sources, out, fmt=format, cam_regex=cam_regex, individual=individual)
+
+
 @app.command("import-template")
 def import_template(
     source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),

@@ -65,6 +65,16 @@ class SynthConfig:
     pig_model: str = option("", "folder of the PIG model, for the pig preset (or pass --model)")
 
 
+@section("import_keypoints")
+@dataclass
+class ImportKeypointsConfig:
+    """`animrecon import-keypoints`: 2D keypoints from detectors into keypoints2d.h5."""
+
+    format: str = option("auto", "input format: auto, dlc-h5, dlc-csv, sleap-h5, openpose-json, anipose-csv")
+    cam_regex: str = option(r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)", "regex whose group 'cam' (or first group) names a file's camera")
+    individual: str = option("", "which animal of a multi-animal file (empty: the first)")
+
+
 @section("import_template")
 @dataclass
 class ImportTemplateConfig:

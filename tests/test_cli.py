@@ -173,3 +173,19 @@ def test_evaluate_mismatched_frames(project, capsys):
     rc, _, err = run(capsys, "-p", project, "pose", "--angles", "angles.yaml", "--frames", 3, "--out", "short.h5")
     assert rc == 0, err
     assert_user_error(capsys, project, ["evaluate", "short.h5", "pose.h5"], "short.h5", "3 frames", "pose.h5 has 5")
+
+
+def test_import_keypoints(tmp_path, capsys):
+    data = Path(__file__).resolve().parent / "data" / "keypoints"
+    files = [data / "dlc_single_cam1.csv", data / "anipose_cam3.csv", data / "cam4DLC_resnet50_beeJun1shuffle1_100000.h5"]
+    rc, _, err = run(capsys, "-p", tmp_path, "import-keypoints", *files)
+    assert rc == 0, err
+    art = read_artifact(tmp_path / "keypoints2d.h5", "animrecon.keypoints2d")
+    assert art.names("camera_names") == ["cam1", "cam3", "cam4"]
+    assert art["keypoints"].shape == (3, 3, 2, 2)
+    before = snapshot(tmp_path)
+    assert_user_error(capsys, tmp_path, ["import-keypoints", data / "dlc_single_cam1.csv", data / "dlc_single_cam1.csv"],
+                      "camera 'cam1' again")
+    assert_user_error(capsys, tmp_path, ["import-keypoints", tmp_path / "none"], "none: not found")
+    assert_user_error(capsys, tmp_path, ["import-keypoints", *files, "--cam-regex", "(["], "not a valid regular expression")
+    assert snapshot(tmp_path) == before

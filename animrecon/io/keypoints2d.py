@@ -1,0 +1,277 @@
+"""2D keypoint files from detectors, in their native layouts, through one registry.
+
+Every loader returns a :class:`Track2D`: keypoint names, ``xy`` (T, K, 2) pixels with NaN
+where missing, ``confidence`` (T, K). Formats:
+
+- ``dlc-h5``: DeepLabCut ``.h5`` (pandas, key ``df_with_missing``), single-animal columns
+  ``scorer / bodyparts / coords`` or multi-animal ``scorer / individuals / bodyparts / coords``;
+- ``dlc-csv``: DeepLabCut ``.csv`` with the same header rows;
+- ``sleap-h5``: SLEAP analysis ``.h5`` (``tracks`` (tracks, 2, nodes, frames), ``node_names``,
+  ``point_scores``);
+- ``openpose-json``: a folder of OpenPose ``*_keypoints.json`` files, one per frame
+  (``people[i].pose_keypoints_2d`` = x, y, c, ...); BODY_25 / COCO names by count;
+- ``anipose-csv``: a CSV with columns ``<part>_x, <part>_y, <part>_score`` (or ``_likelihood``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.errors import AnimreconError
+from animrecon.io.registry import FormatRegistry
+
+KEYPOINT_FORMATS = FormatRegistry("2D keypoint")
+
+OPENPOSE_BODY25 = ["Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "MidHip",
+                   "RHip", "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar",
+                   "LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel"]
+OPENPOSE_COCO18 = ["Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder", "LElbow", "LWrist", "RHip",
+                   "RKnee", "RAnkle", "LHip", "LKnee", "LAnkle", "REye", "LEye", "REar", "LEar"]
+COCO17 = ["nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
+          "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
+          "right_knee", "left_ankle", "right_ankle"]
+
+
+@dataclass
+class Track2D:
+    names: list[str]
+    xy: np.ndarray          # (T, K, 2)
+    confidence: np.ndarray  # (T, K)
+
+
+def natural_key(text: str):
+    """Sort key that orders ``cam2`` before ``cam10``."""
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", text)]
+
+
+def _clean(xy: np.ndarray, conf: np.ndarray, source: Path) -> tuple[np.ndarray, np.ndarray]:
+    """NaN for missing or non-finite points, with confidence 0 there."""
+    xy = np.asarray(xy, dtype=np.float64)
+    conf = np.asarray(conf, dtype=np.float64)
+    bad = ~np.isfinite(xy).all(-1) | ~np.isfinite(conf)
+    xy[bad] = np.nan
+    conf = np.where(bad, 0.0, conf)
+    return xy, conf
+
+
+def _dlc_frame(df, source: Path, individual: str | None) -> Track2D:
+    cols = df.columns
+    levels = list(cols.names)
+    if levels[-1] != "coords" and cols.nlevels not in (3, 4):
+        raise AnimreconError(f"{source}: columns are not DeepLabCut's scorer/(individuals)/bodyparts/coords")
+    if cols.nlevels == 4:
+        inds = list(dict.fromkeys(cols.get_level_values(1)))
+        pick = individual or inds[0]
+        if pick not in inds:
+            raise AnimreconError(f"{source}: individual '{pick}' not found; the file has {', '.join(inds)}")
+        df = df.xs(pick, level=1, axis=1)
+    parts = list(dict.fromkeys(df.columns.get_level_values(-2)))
+    coords = set(df.columns.get_level_values(-1))
+    if not {"x", "y"} <= coords:
+        raise AnimreconError(f"{source}: coords level has {sorted(coords)}, expected x, y and likelihood")
+    T, K = len(df), len(parts)
+    xy = np.full((T, K, 2), np.nan)
+    conf = np.ones((T, K))
+    for k, part in enumerate(parts):
+        sub = df.xs(part, level=-2, axis=1)
+        sub = sub.droplevel(0, axis=1) if sub.columns.nlevels > 1 else sub
+        xy[:, k, 0] = sub["x"].to_numpy(dtype=float)
+        xy[:, k, 1] = sub["y"].to_numpy(dtype=float)
+        if "likelihood" in sub:
+            conf[:, k] = sub["likelihood"].to_numpy(dtype=float)
+    return Track2D(parts, *_clean(xy, conf, source))
+
+
+def _is_dlc_h5(path: Path) -> bool:
+    if path.suffix.lower() not in (".h5", ".hdf5") or not path.is_file():
+        return False
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return "tracks" not in f and "schema" not in f.attrs and any(
+                isinstance(f[k], h5py.Group) and "pandas_type" in f[k].attrs for k in f)
+    except OSError:
+        return False
+
+
+@KEYPOINT_FORMATS.register("dlc-h5", "DeepLabCut .h5 (pandas DataFrame)", _is_dlc_h5)
+def load_dlc_h5(path: Path, individual: str | None = None) -> Track2D:
+    import pandas as pd
+
+    try:
+        df = pd.read_hdf(path)
+    except (ValueError, KeyError, OSError) as exc:
+        raise AnimreconError(f"{path}: cannot read as a DeepLabCut .h5 file: {exc}") from None
+    return _dlc_frame(df, path, individual)
+
+
+def _first_cells(path: Path, n: int = 2) -> list[str]:
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            return [f.readline().split(",")[0].strip().lower() for _ in range(n)]
+    except OSError:
+        return []
+
+
+def _is_dlc_csv(path: Path) -> bool:
+    return path.suffix.lower() == ".csv" and path.is_file() and _first_cells(path)[:1] == ["scorer"]
+
+
+@KEYPOINT_FORMATS.register("dlc-csv", "DeepLabCut .csv (scorer/bodyparts/coords header rows)", _is_dlc_csv)
+def load_dlc_csv(path: Path, individual: str | None = None) -> Track2D:
+    import pandas as pd
+
+    header = [0, 1, 2, 3] if _first_cells(path)[1:] == ["individuals"] else [0, 1, 2]
+    try:
+        df = pd.read_csv(path, header=header, index_col=0)
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise AnimreconError(f"{path}: cannot parse as a DeepLabCut .csv file: {exc}") from None
+    df.columns = df.columns.set_names(["scorer", "individuals", "bodyparts", "coords"][-len(header):])
+    return _dlc_frame(df, path, individual)
+
+
+def _is_sleap(path: Path) -> bool:
+    if path.suffix.lower() not in (".h5", ".hdf5", ".slp") or not path.is_file():
+        return False
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return "tracks" in f and "node_names" in f
+    except OSError:
+        return False
+
+
+@KEYPOINT_FORMATS.register("sleap-h5", "SLEAP analysis .h5 (tracks, node_names, point_scores)", _is_sleap)
+def load_sleap(path: Path, individual: str | None = None) -> Track2D:
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        tracks = f["tracks"][()]  # (tracks, 2, nodes, frames)
+        names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["node_names"][()]]
+        track_names = [n.decode() if isinstance(n, bytes) else str(n) for n in f["track_names"][()]] \
+            if "track_names" in f else []
+        scores = f["point_scores"][()] if "point_scores" in f else None
+    if tracks.ndim != 4 or tracks.shape[1] != 2 or tracks.shape[2] != len(names):
+        raise AnimreconError(f"{path}: dataset 'tracks' has shape {tracks.shape}, expected (tracks, 2, "
+                             f"{len(names)} nodes, frames)")
+    i = 0
+    if individual is not None:
+        if individual not in track_names:
+            raise AnimreconError(f"{path}: track '{individual}' not found; the file has {', '.join(track_names) or 'none'}")
+        i = track_names.index(individual)
+    xy = np.transpose(tracks[i], (2, 1, 0))  # (frames, nodes, 2)
+    conf = np.transpose(scores[i], (1, 0)) if scores is not None else np.isfinite(xy).all(-1).astype(float)
+    return Track2D(names, *_clean(xy, conf, path))
+
+
+def _openpose_files(path: Path) -> list[Path]:
+    if path.is_dir():
+        return sorted(path.glob("*.json"), key=lambda p: natural_key(p.name))
+    return [path] if path.suffix.lower() == ".json" else []
+
+
+def _is_openpose(path: Path) -> bool:
+    files = _openpose_files(path)
+    if not files:
+        return False
+    try:
+        return "people" in json.loads(files[0].read_text())
+    except (OSError, ValueError):
+        return False
+
+
+@KEYPOINT_FORMATS.register("openpose-json", "OpenPose JSON, one *_keypoints.json per frame", _is_openpose)
+def load_openpose(path: Path, individual: str | None = None, key: str = "pose_keypoints_2d") -> Track2D:
+    files = _openpose_files(path)
+    if not files:
+        raise AnimreconError(f"{path}: no OpenPose .json files found")
+    frames = []
+    for f in files:
+        try:
+            people = json.loads(f.read_text()).get("people", [])
+        except ValueError as exc:
+            raise AnimreconError(f"{f}: not valid JSON ({exc})") from None
+        arrays = [np.asarray(p.get(key, []), dtype=float).reshape(-1, 3) for p in people if p.get(key)]
+        if individual is not None and people:
+            ids = [str((p.get("person_id") or [-1])[0]) for p in people]
+            arrays = [a for a, pid in zip(arrays, ids) if pid == individual]
+        frames.append(max(arrays, key=lambda a: a[:, 2].mean()) if arrays else None)
+    K = max((len(a) for a in frames if a is not None), default=0)
+    if K == 0:
+        raise AnimreconError(f"{path}: no person with '{key}' in any of {len(files)} files")
+    names = {25: OPENPOSE_BODY25, 18: OPENPOSE_COCO18, 17: COCO17}.get(K, [f"kp{k}" for k in range(K)])
+    data = np.full((len(files), K, 3), np.nan)
+    for t, a in enumerate(frames):
+        if a is not None and len(a) == K:
+            data[t] = a
+    missing = data[..., 2] <= 0  # OpenPose writes 0, 0, 0 for undetected parts
+    data[missing] = np.nan
+    return Track2D(list(names), *_clean(data[..., :2], np.nan_to_num(data[..., 2]), path))
+
+
+def _is_anipose_csv(path: Path) -> bool:
+    if path.suffix.lower() != ".csv" or not path.is_file():
+        return False
+    with open(path, encoding="utf-8", errors="replace") as f:
+        cols = f.readline().strip().split(",")
+    return any(c.endswith("_x") for c in cols) and any(c.endswith("_y") for c in cols)
+
+
+@KEYPOINT_FORMATS.register("anipose-csv", "CSV with <part>_x, <part>_y, <part>_score columns", _is_anipose_csv)
+def load_anipose_csv(path: Path, individual: str | None = None) -> Track2D:
+    import pandas as pd
+
+    df = pd.read_csv(path)
+    parts = [c[:-2] for c in df.columns if c.endswith("_x") and f"{c[:-2]}_y" in df.columns]
+    if not parts:
+        raise AnimreconError(f"{path}: no <part>_x / <part>_y column pairs")
+    xy = np.stack([df[[f"{p}_x", f"{p}_y"]].to_numpy(dtype=float) for p in parts], axis=1)
+    conf = np.stack([df[f"{p}_score"].to_numpy(dtype=float) if f"{p}_score" in df else
+                     df[f"{p}_likelihood"].to_numpy(dtype=float) if f"{p}_likelihood" in df else
+                     np.ones(len(df)) for p in parts], axis=1)
+    return Track2D(parts, *_clean(xy, conf, path))
+
+
+DEFAULT_CAM_REGEX = r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)"
+
+
+def camera_name(path: Path, regex: str = DEFAULT_CAM_REGEX) -> str:
+    """The camera a file belongs to: group ``cam`` (or 1) of ``regex`` searched in the file
+    name, else the file's stem."""
+    m = re.search(regex, path.name)
+    if m is None:
+        return path.stem
+    return m.group("cam") if "cam" in m.groupdict() else m.group(1) if m.groups() else m.group(0)
+
+
+def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, list[str]]:
+    """Stack per-camera tracks: cameras in natural order, keypoint names as the union in order
+    of first appearance, frames padded with NaN. Returns (cameras, names, xy (C, T, K, 2),
+    confidence (C, T, K), notes)."""
+    cams = sorted(tracks, key=natural_key)
+    names: list[str] = []
+    for c in cams:
+        names += [n for n in tracks[c].names if n not in names]
+    T = max(len(tracks[c].xy) for c in cams)
+    xy = np.full((len(cams), T, len(names), 2), np.nan)
+    conf = np.zeros((len(cams), T, len(names)))
+    notes = []
+    for i, c in enumerate(cams):
+        tr = tracks[c]
+        idx = [names.index(n) for n in tr.names]
+        n = len(tr.xy)
+        xy[i, :n][:, idx] = tr.xy  # basic slices are views: assigns into xy
+        conf[i, :n][:, idx] = tr.confidence
+        missing = [n for n in names if n not in tr.names]
+        if missing:
+            notes.append(f"{c}: no {', '.join(missing)} (NaN)")
+        if len(tr.xy) < T:
+            notes.append(f"{c}: {len(tr.xy)} frames of {T} (padded with NaN)")
+    return cams, names, xy, conf, notes

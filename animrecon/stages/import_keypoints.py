@@ -1,0 +1,78 @@
+"""``animrecon import-keypoints``: detector outputs per camera -> ``keypoints2d.h5`` (C, T, K, 2).
+
+Files are matched to cameras by ``--cam-regex``; cameras come in natural order (cam2 before
+cam10); keypoint names are reconciled across cameras (the union, NaN where a camera lacks
+one); shorter files are padded with NaN frames.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.console import note
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import write_artifact
+from animrecon.io.keypoints2d import KEYPOINT_FORMATS, camera_name, merge_cameras, natural_key
+from animrecon.project import Project
+
+DEFAULT_SOURCE = Path("raw") / "dlc"
+SUFFIXES = {".h5", ".hdf5", ".csv", ".json", ".slp"}
+
+
+def expand_sources(sources: list[Path], fmt: str) -> list[Path]:
+    """Files (and OpenPose folders) to read: folders that are not OpenPose folders expand to
+    the keypoint files inside them."""
+    out = []
+    for s in sources:
+        if not s.exists():
+            raise AnimreconError(f"{s}: not found")
+        if s.is_dir() and not (fmt in ("auto", "openpose-json") and KEYPOINT_FORMATS.formats["openpose-json"].detect(s)):
+            inner = sorted((p for p in s.iterdir() if p.suffix.lower() in SUFFIXES or p.is_dir()), key=lambda p: natural_key(p.name))
+            if not inner:
+                raise AnimreconError(f"{s}: no keypoint files (.h5, .csv, .json) inside")
+            out += inner
+        else:
+            out.append(s)
+    return out
+
+
+def run(project: Project, sources: list[Path] | None = None, out: Path = Path("keypoints2d.h5"), *,
+        fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None) -> Path | None:
+    cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual)
+    try:
+        re.compile(cfg.cam_regex)
+    except re.error as exc:
+        raise AnimreconError(f"--cam-regex {cfg.cam_regex!r}: not a valid regular expression ({exc})") from None
+    sources = [project.path(s) for s in (sources or [DEFAULT_SOURCE])]
+    files = expand_sources(sources, cfg.format)
+    by_cam: dict[str, Path] = {}
+    for f in files:
+        cam = camera_name(f, cfg.cam_regex)
+        if cam in by_cam:
+            raise AnimreconError(f"{f}: camera '{cam}' again (also {by_cam[cam].name}); "
+                                 "give --cam-regex a group that tells the files apart")
+        by_cam[cam] = f
+    out = project.path(out)
+    text = project.config_text(cfg)
+    inputs = {cam: f for cam, f in by_cam.items()}
+    key = project.stage_key("import-keypoints", text, inputs)
+    if project.up_to_date([out], key):
+        note(f"{out}: up to date (use --force to redo)")
+        return None
+    tracks = {}
+    for cam, f in by_cam.items():
+        tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None)
+    cams, names, xy, conf, notes = merge_cameras(tracks)
+    for n in notes:
+        note(f"[yellow]note:[/] {n}")
+    write_artifact(out, "animrecon.keypoints2d", {
+        "keypoints": xy, "confidence": conf, "camera_names": np.array(cams, dtype=object),
+        "keypoint_names": np.array(names, dtype=object)}, units="px", config=text, inputs=inputs,
+        stage_key=key, compress=True)
+    seen = np.isfinite(xy).all(-1).mean()
+    note(f"[green]wrote[/] {out}: {len(cams)} cameras ({', '.join(cams)}), {xy.shape[1]} frames, "
+         f"{len(names)} keypoints, {100 * seen:.0f}% detected")
+    return out

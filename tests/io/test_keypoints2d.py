@@ -1,0 +1,98 @@
+"""Each 2D keypoint importer on a golden file in the format's real layout."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from animrecon.errors import AnimreconError
+from animrecon.io.keypoints2d import KEYPOINT_FORMATS, camera_name, merge_cameras, natural_key
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "keypoints"
+
+
+def test_detection():
+    expect = {"dlc_single_cam1.csv": "dlc-csv", "dlc_multi_cam10.csv": "dlc-csv", "anipose_cam3.csv": "anipose-csv",
+              "cam4DLC_resnet50_beeJun1shuffle1_100000.h5": "dlc-h5", "sleap_cam5.analysis.h5": "sleap-h5",
+              "openpose_cam2": "openpose-json"}
+    for name, fmt in expect.items():
+        assert KEYPOINT_FORMATS.resolve(DATA / name).name == fmt, name
+
+
+def test_dlc_csv_single():
+    tr = KEYPOINT_FORMATS.load(DATA / "dlc_single_cam1.csv")
+    assert tr.names == ["head", "tail"]
+    np.testing.assert_allclose(tr.xy[0], [[10.5, 20.25], [30.0, 40.0]])
+    assert np.isnan(tr.xy[1, 1]).all() and tr.confidence[1, 1] == 0
+    np.testing.assert_allclose(tr.confidence[:, 0], [0.99, 0.98, 0.97])
+
+
+def test_dlc_csv_multi_animal():
+    tr = KEYPOINT_FORMATS.load(DATA / "dlc_multi_cam10.csv")
+    np.testing.assert_allclose(tr.xy[:, 0], [[1.0, 2.0], [1.5, 2.5]])
+    tr2 = KEYPOINT_FORMATS.load(DATA / "dlc_multi_cam10.csv", individual="bee2")
+    np.testing.assert_allclose(tr2.xy[0, 0], [100.0, 200.0])
+    with pytest.raises(AnimreconError, match="individual 'bee3' not found; the file has bee1, bee2"):
+        KEYPOINT_FORMATS.load(DATA / "dlc_multi_cam10.csv", individual="bee3")
+
+
+def test_dlc_h5():
+    tr = KEYPOINT_FORMATS.load(DATA / "cam4DLC_resnet50_beeJun1shuffle1_100000.h5")
+    assert tr.names == ["head", "tail"]
+    np.testing.assert_allclose(tr.xy[1, 0], [5.0, 6.0])
+    assert np.isnan(tr.xy[1, 1]).all()
+    np.testing.assert_allclose(tr.confidence[0], [0.9, 0.8])
+
+
+def test_sleap():
+    tr = KEYPOINT_FORMATS.load(DATA / "sleap_cam5.analysis.h5")
+    assert tr.names == ["head", "thorax", "tail"] and tr.xy.shape == (4, 3, 2)
+    np.testing.assert_allclose(tr.xy[3, 2], [23.0, 102.0])
+    assert np.isnan(tr.xy[2, 1]).all() and tr.confidence[2, 1] == 0
+    np.testing.assert_allclose(tr.confidence[0, 0], 0.75)
+    np.testing.assert_allclose(KEYPOINT_FORMATS.load(DATA / "sleap_cam5.analysis.h5", individual="track_1").xy[0, 0], [500, 500])
+
+
+def test_openpose():
+    tr = KEYPOINT_FORMATS.load(DATA / "openpose_cam2")
+    assert tr.names[:2] == ["Nose", "Neck"] and len(tr.names) == 25
+    assert tr.xy.shape == (3, 25, 2)
+    np.testing.assert_allclose(tr.xy[2, 0], [102.0, 50.0])  # the more confident person
+    assert np.isnan(tr.xy[1]).all()  # nobody in frame 1
+    assert np.isnan(tr.xy[0, 3]).all()  # (0, 0, 0): not detected
+
+
+def test_anipose_csv():
+    tr = KEYPOINT_FORMATS.load(DATA / "anipose_cam3.csv")
+    assert tr.names == ["head", "tail"]
+    np.testing.assert_allclose(tr.xy[1, 0], [5.5, 6.5])
+    np.testing.assert_allclose(tr.confidence[:, 1], [0.2, 0.0])
+
+
+def test_camera_names_and_natural_order():
+    assert camera_name(Path("cam10DLC_x.h5")) == "cam10"
+    assert camera_name(Path("Camera-3_video.csv")) == "Camera-3"
+    assert camera_name(Path("side_view.csv"), r"(?P<cam>side|top)") == "side"
+    assert camera_name(Path("other.csv")) == "other"
+    assert sorted(["cam10", "cam2", "cam1"], key=natural_key) == ["cam1", "cam2", "cam10"]
+
+
+def test_merge_reconciles_names_and_frames():
+    a = KEYPOINT_FORMATS.load(DATA / "dlc_single_cam1.csv")  # head, tail; 3 frames
+    b = KEYPOINT_FORMATS.load(DATA / "sleap_cam5.analysis.h5")  # head, thorax, tail; 4 frames
+    cams, names, xy, conf, notes = merge_cameras({"cam10": a, "cam2": b})
+    assert cams == ["cam2", "cam10"] and names == ["head", "thorax", "tail"]
+    assert xy.shape == (2, 4, 3, 2)
+    np.testing.assert_allclose(xy[1, 0, 0], [10.5, 20.25])
+    assert np.isnan(xy[1, :, 1]).all() and np.isnan(xy[1, 3]).all()
+    assert any("no thorax" in n for n in notes) and any("3 frames of 4" in n for n in notes)
+
+
+def test_bad_files(tmp_path):
+    bad = tmp_path / "cam1.csv"
+    bad.write_text("scorer,a\nbodyparts,b\ncoords,z\n0,1\n")
+    with pytest.raises(AnimreconError, match=r"cam1\.csv: coords level has \['z'\]"):
+        KEYPOINT_FORMATS.load(bad)
+    (tmp_path / "junk.txt").write_text("hello")
+    with pytest.raises(AnimreconError, match="not a known 2D keypoint format"):
+        KEYPOINT_FORMATS.load(tmp_path / "junk.txt")
