@@ -145,6 +145,19 @@ def import_keypoints(
     stage.run(G.open(), sources, out, fmt=format, cam_regex=cam_regex, individual=individual)
 
 
+@app.command("triangulate-bpst")
+def triangulate_bpst(
+    keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints (imported from raw/dlc when missing)"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", "-c", help="calibrated cameras"),
+    out: Path = typer.Option(Path("points3d.h5"), "--out", "-o", help="3D keypoints to write (.trc beside it)"),
+    template: Path = typer.Option(Path("template.h5"), "--template", "-t", help="template whose rigid keypoint pairs give the segments"),
+):
+    """Triangulate all frames jointly: RANSAC-DLT, then BPST (robust reprojection + temporal + segment terms)."""
+    from animrecon.stages import triangulate as stage
+
+    stage.run(G.open(), keypoints, cameras, out, template)
+
+
 @app.command("import-template")
 def import_template(
     source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),

@@ -75,6 +75,25 @@ class ImportKeypointsConfig:
     individual: str = option("", "which animal of a multi-animal file (empty: the first)")
 
 
+@section("triangulate")
+@dataclass
+class TriangulateConfig:
+    """`animrecon triangulate-bpst`: robust reprojection + temporal + segment-length terms."""
+
+    kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the reprojection term")
+    threshold_px: float = option(3.0, "scale of the robust kernel (pixels)")
+    ransac_threshold_px: float = option(5.0, "inlier threshold of the RANSAC-DLT initialisation (pixels)")
+    min_confidence: float = option(0.0, "ignore detections below this confidence")
+    lambda_t: float = option(1.0, "weight of temporal smoothness")
+    temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk")
+    lambda_s: float = option(1.0, "weight of segment-length consistency")
+    segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: rigid pairs of template.h5")
+    max_iter: int = option(50, "L-BFGS iterations per chunk")
+    chunk_frames: int = option(1000, "frames optimised together (long recordings run in chunks)")
+    chunk_overlap: int = option(20, "frames shared by consecutive chunks")
+    fps: float = option(100.0, "frame rate for the TRC export when the keypoints do not record one")
+
+
 @section("import_template")
 @dataclass
 class ImportTemplateConfig:

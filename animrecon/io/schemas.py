@@ -111,6 +111,21 @@ KEYPOINTS3D = register(Schema(
     },
 ))
 
+POINTS3D = register(Schema(
+    "animrecon.points3d", (1, 0),
+    "Triangulated 3D keypoints with their quality; missing = NaN.",
+    {
+        "keypoints": D("T K 3", "3D keypoint positions", "world"),
+        "reprojection_error": D("T K", "median reprojection error over the inlier views", "px"),
+        "views": D("T K", "number of inlier views"),
+        "flags": D("T K", "bit 1: fewer than 2 inlier views (filled by the temporal and segment terms); "
+                          "bit 2: never seen (NaN)"),
+        "keypoint_names": D("K", "keypoint names"),
+        "segments": D("S 2", "keypoint index pairs whose lengths are shared across frames"),
+        "segment_lengths": D("S", "their estimated lengths", "world"),
+    },
+))
+
 CAMERAS = register(Schema(
     "animrecon.cameras", (1, 0),
     "Calibrated OpenCV pinhole cameras: x_cam = R X + t, distortion [k1, k2, p1, p2, k3].",

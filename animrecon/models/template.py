@@ -146,3 +146,25 @@ def sparse_from_coo(rows, cols, values, shape, dtype=torch.float32) -> torch.Ten
     idx = torch.stack([torch.as_tensor(rows, dtype=torch.long), torch.as_tensor(cols, dtype=torch.long)])
     return torch.sparse_coo_tensor(idx, torch.as_tensor(values, dtype=dtype), shape,
                                    check_invariants=True).coalesce()
+
+
+def rigid_keypoint_segments(template: Template, samples: int = 32, tolerance: float = 0.002,
+                            seed: int = 0) -> list[tuple[int, int]]:
+    """Keypoint pairs whose distance stays constant (within ``tolerance``, relative) over random
+    poses inside the joint limits, reduced to a spanning forest (shortest pairs first): the
+    segments whose lengths a triangulation may share across frames."""
+    import numpy as np
+    from scipy.sparse.csgraph import minimum_spanning_tree
+
+    g = torch.Generator().manual_seed(seed)
+    lo, hi = template.joint_limits[..., 0].double(), template.joint_limits[..., 1].double()
+    u = torch.rand(samples, *lo.shape, generator=g, dtype=torch.float64)
+    theta = lo + u * (hi - lo)
+    theta[:, 0] = 0
+    kp = template.to(dtype=torch.float64)(PoseParams(theta=theta)).keypoints  # (S, K, 3)
+    d = torch.cdist(kp, kp, compute_mode="donot_use_mm_for_euclid_dist")  # (S, K, K)
+    mean, spread = d.mean(0), d.std(0)
+    rigid = (spread <= tolerance * mean) & (mean > 0)
+    weights = torch.where(rigid, mean, torch.zeros_like(mean)).numpy()
+    tree = minimum_spanning_tree(np.triu(weights)).tocoo()
+    return sorted((int(min(a, b)), int(max(a, b))) for a, b in zip(tree.row, tree.col))

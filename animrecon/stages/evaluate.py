@@ -26,7 +26,7 @@ from animrecon.io.artifact import Artifact, atomic_path, read_artifact
 from animrecon.io.template import read_template
 from animrecon.project import Project
 
-POINT_SCHEMAS = ("animrecon.pose", "animrecon.keypoints3d")
+POINT_SCHEMAS = ("animrecon.pose", "animrecon.keypoints3d", "animrecon.points3d")
 SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements")
 
 

@@ -76,3 +76,16 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     note(f"[green]wrote[/] {out}: {len(cams)} cameras ({', '.join(cams)}), {xy.shape[1]} frames, "
          f"{len(names)} keypoints, {100 * seen:.0f}% detected")
     return out
+
+
+def ensure_keypoints(project: Project, path: Path) -> Path:
+    """``path`` resolved in the project; the default ``keypoints2d.h5`` is imported from
+    ``raw/dlc`` first when it is missing and that folder exists (an ``animrecon synth`` project)."""
+    resolved = project.path(path)
+    if resolved.exists():
+        return resolved
+    if Path(path) == Path("keypoints2d.h5") and project.path(DEFAULT_SOURCE).is_dir():
+        note(f"{resolved.name} is missing: importing {DEFAULT_SOURCE}/ first")
+        run(project, None, path)
+        return resolved
+    raise AnimreconError(f"{resolved}: file not found (make it with `animrecon import-keypoints FILES...`)")

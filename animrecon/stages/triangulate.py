@@ -1,0 +1,174 @@
+"""``animrecon triangulate-bpst``: 3D keypoints from 2D keypoints and calibrated cameras.
+
+RANSAC-DLT per point initialises BPST (:mod:`animrecon.core.triangulation`), which refines all
+frames jointly with robust reprojection, temporal smoothness and segment lengths shared
+across frames, in overlapping chunks of frames. Writes ``points3d.h5``, ``points3d.trc``
+(OpenSim) and ``reports/triangulation.png``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, progress
+from animrecon.core import triangulation as tri
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.project import Project
+
+FILLED, NEVER_SEEN = 1, 2
+
+
+def resolve_segments(project: Project, spec: list, names: list[str], template_path: Path) -> tuple[list, str]:
+    """Segments as keypoint index pairs: from the config (``[[a, b], ...]`` names), else from
+    the template's rigid keypoint pairs, else none."""
+    index = {n: i for i, n in enumerate(names)}
+    if spec:
+        pairs = []
+        for i, pair in enumerate(spec):
+            if len(pair) != 2 or any(p not in index for p in pair):
+                raise AnimreconError(f"{project.config_file}: triangulate.segments[{i}]: {pair!r} does not name "
+                                     f"two known keypoints")
+            pairs.append((index[pair[0]], index[pair[1]]))
+        return pairs, "config"
+    if template_path.exists():
+        from animrecon.io.template import read_template
+        from animrecon.models.template import rigid_keypoint_segments
+
+        t = read_template(template_path, dtype=torch.float64)
+        tn = t.keypoint_names
+        pairs = [(index[tn[a]], index[tn[b]]) for a, b in rigid_keypoint_segments(t)
+                 if tn[a] in index and tn[b] in index]
+        return pairs, f"{template_path.name} (rigid keypoint pairs)"
+    return [], "none"
+
+
+def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """Overlapping [start, stop) windows covering 0..T."""
+    if T <= size:
+        return [(0, T)]
+    out, start = [], 0
+    while start < T:
+        stop = min(T, start + size)
+        out.append((start, stop))
+        if stop == T:
+            break
+        start = stop - overlap
+    return out
+
+
+def write_trc(path: Path, points: np.ndarray, names: list[str], fps: float, units: str) -> None:
+    """OpenSim TRC (tab separated, frames from 1)."""
+    T, K, _ = points.shape
+    lines = [f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
+             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+             f"{fps:g}\t{fps:g}\t{T}\t{K}\t{units}\t{fps:g}\t1\t{T}",
+             "Frame#\tTime\t" + "\t".join(f"{n}\t\t" for n in names),
+             "\t\t" + "\t".join(f"X{k + 1}\tY{k + 1}\tZ{k + 1}" for k in range(K)), ""]
+    for t in range(T):
+        vals = "\t".join("" if not np.isfinite(v) else f"{v:.6f}" for v in points[t].ravel())
+        lines.append(f"{t + 1}\t{t / fps:.6f}\t{vals}")
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+
+
+def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str], units: str) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5), gridspec_kw={"width_ratios": [1.3, 1]})
+    med = [np.nanmedian(e) if np.isfinite(e).any() else np.nan for e in err.T]
+    p90 = [np.nanpercentile(e, 90) if np.isfinite(e).any() else np.nan for e in err.T]
+    x = np.arange(len(names))
+    axes[0].bar(x, p90, color="tab:orange", label="90th percentile")
+    axes[0].bar(x, med, color="tab:blue", label="median")
+    axes[0].set_xticks(x, names, rotation=90, fontsize=6)
+    axes[0].set_ylabel("reprojection error (px)")
+    axes[0].legend(fontsize=8)
+    speed = np.linalg.norm(np.diff(points, axis=0), axis=-1)
+    pick = np.argsort(-np.nan_to_num(np.nanmean(speed, axis=0)))[:4]
+    for k in pick:
+        for d, style in zip(range(3), ("-", "--", ":")):
+            axes[1].plot(points[:, k, d] - np.nanmean(points[:, k, d]), style, lw=0.8,
+                         label=f"{names[k]} {'xyz'[d]}" if d == 0 else None)
+    axes[1].set_xlabel("frame")
+    axes[1].set_ylabel(f"position - mean ({units}); x solid, y dashed, z dotted")
+    axes[1].legend(fontsize=7)
+    axes[1].set_title("trajectories of the fastest keypoints", fontsize=9)
+    _save(fig, path, "triangulate-bpst")
+
+
+def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
+        out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
+    from animrecon.stages.import_keypoints import ensure_keypoints
+
+    cfg = project.config("triangulate")
+    kp_path = ensure_keypoints(project, keypoints)
+    cam_path, out, template_path = project.path(cameras), project.path(out), project.path(template)
+    inputs = {"keypoints": kp_path, "cameras": cam_path}
+    if not cfg.segments and template_path.exists():
+        inputs["template"] = template_path
+    text = project.config_text(cfg)
+    key = project.stage_key("triangulate-bpst", text, inputs)
+    if project.up_to_date([out], key):
+        note(f"{out}: up to date (use --force to redo)")
+        return None
+    kp = read_artifact(kp_path, "animrecon.keypoints2d")
+    cams = read_artifact(cam_path, "animrecon.cameras")
+    cam_names, kp_cams = cams.names("names"), kp.names("camera_names")
+    missing = [c for c in kp_cams if c not in cam_names]
+    if missing:
+        raise AnimreconError(f"{cam_path}: no camera {', '.join(missing)} (in {kp_path.name}); has {', '.join(cam_names)}")
+    if len(kp_cams) < 2:
+        raise AnimreconError(f"{kp_path}: {len(kp_cams)} camera; triangulation needs at least 2")
+    order = [cam_names.index(c) for c in kp_cams]
+    device = project.device()
+    f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=device)  # noqa: E731
+    K, dist, R, t = (f64(cams[k][order]) for k in ("K", "dist", "R", "t"))
+    xy, conf = f64(kp["keypoints"]), f64(kp["confidence"])
+    conf = torch.where(conf >= cfg.min_confidence, conf, torch.zeros_like(conf))
+    names = kp.names("keypoint_names")
+    C, T, Kp, _ = xy.shape
+    Rt = torch.cat([R, t[..., None]], -1)
+    focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
+    xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
+    cf = conf.permute(1, 2, 0)
+    X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=cfg.ransac_threshold_px)
+    segs, seg_source = resolve_segments(project, cfg.segments, names, template_path)
+    S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
+    lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
+    w = cf * inliers.to(cf.dtype)  # BPST sees the RANSAC inliers; the robust kernel guards the rest
+    points = torch.full_like(X0, torch.nan)
+    windows = chunks(T, cfg.chunk_frames, cfg.chunk_overlap)
+    with progress() as bar:
+        task = bar.add_task(f"BPST: {T} frames x {Kp} keypoints x {C} views", total=len(windows))
+        for i, (a, b) in enumerate(windows):
+            res = tri.bpst(Rt, focal, xn[a:b], w[a:b], X0[a:b], S, lengths, kernel=cfg.kernel,
+                           threshold=cfg.threshold_px, lambda_t=cfg.lambda_t, lambda_s=cfg.lambda_s,
+                           order=cfg.temporal_order, max_iter=cfg.max_iter)
+            start = a if i == 0 else a + cfg.chunk_overlap // 2  # split overlaps at their middle
+            points[start:b] = res.points[start - a:]
+            bar.advance(task)
+    err = tri.reprojection_errors(Rt, focal, torch.nan_to_num(points), xn)  # (T, K, C)
+    err_in = torch.where(inliers, err, torch.nan)
+    reproj = torch.nanmedian(err_in, dim=-1).values
+    views = inliers.sum(-1)
+    flags = (views < 2).to(torch.uint8) * FILLED + (~torch.isfinite(points).all(-1)).to(torch.uint8) * NEVER_SEEN
+    units = cams.units or "m"
+    P = points.cpu().numpy()
+    write_artifact(out, "animrecon.points3d", {
+        "keypoints": P, "reprojection_error": reproj.cpu().numpy(), "views": views.cpu().numpy().astype(np.int32),
+        "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object),
+        "segments": S.cpu().numpy(), "segment_lengths": (lengths if lengths is not None else torch.zeros(0)).cpu().numpy()},
+        units=units, config=text, inputs=inputs, stage_key=key, compress=True, attrs={"segments_from": seg_source})
+    fps = float(kp.attrs.get("fps", cfg.fps))
+    write_trc(out.with_suffix(".trc"), P, names, fps, units)
+    report_png(project.path("reports") / "triangulation.png", P, err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp), names, units)
+    filled = int((flags == FILLED).sum())
+    note(f"[green]wrote[/] {out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
+         f"median reprojection error {float(np.nanmedian(reproj.cpu().numpy())):.2f} px, {len(S)} shared segments "
+         f"({seg_source}), {filled} points filled from fewer than 2 views")
+    return out
