@@ -106,13 +106,18 @@ def robust_loss(err: torch.Tensor, threshold: float, kernel: str) -> torch.Tenso
 
 def robust_dlt(Rt, focal, xy, conf, threshold: float = 3.0, kernel: str = "cauchy", iterations: int = 8,
                init: torch.Tensor | None = None) -> torch.Tensor:
-    """Confidence-weighted, iteratively reweighted DLT: (..., C, 2), (..., C) -> (..., 3)."""
+    """Confidence-weighted, iteratively reweighted DLT: (..., C, 2), (..., C) -> (..., 3).
+
+    The kernel's scale is annealed from 16 thresholds down to ``threshold`` over the
+    iterations (graduated non-convexity), so gross outliers in the first fit do not trap it.
+    """
     seen = torch.isfinite(xy).all(-1) & (conf > 0)
     base = torch.where(seen, conf, torch.zeros_like(conf))
     X = dlt(Rt, xy, base) if init is None else init
-    for _ in range(iterations):
+    scales = np.geomspace(16 * threshold, threshold, max(iterations, 1))
+    for scale in scales:
         err = reprojection_errors(Rt, focal, torch.nan_to_num(X), xy)
-        w = base * robust_weights(torch.nan_to_num(err, nan=0.0, posinf=1e6), threshold, kernel)
+        w = base * robust_weights(torch.nan_to_num(err, nan=0.0, posinf=1e6), float(scale), kernel)
         X = dlt(Rt, xy, w)
     return X
 

@@ -103,3 +103,22 @@ def keypoint_visibility(keypoints: np.ndarray, cams: dict, depth: np.ndarray, to
     pixel = z / cams["K"][:, None, 0, 0]  # one pixel's footprint at the keypoint's depth
     visible = inside & np.isfinite(d) & (z - d <= tolerance[None] + 1.5 * pixel) & (d - z <= 1.5 * pixel + tolerance[None])
     return uv, visible
+
+
+def keypoint_visibility_exact(vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray, cams: dict,
+                              tolerance: np.ndarray) -> np.ndarray:
+    """Visibility (C, K) by casting the ray from each camera centre through each keypoint:
+    visible when the first surface hit lies within ``tolerance`` (K,) of the keypoint. Exact
+    and cheap (one ray per keypoint), for long sequences where full renders are not needed."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
+                        o3d.core.Tensor(np.ascontiguousarray(faces, dtype=np.uint32)))
+    centres = -np.einsum("cji,cj->ci", cams["R"], cams["t"])  # (C, 3)
+    d = keypoints[None] - centres[:, None]  # (C, K, 3)
+    dist = np.linalg.norm(d, axis=-1)
+    rays = np.concatenate([np.broadcast_to(centres[:, None], d.shape), d / dist[..., None]], -1)
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+    z = np.einsum("cij,kj->cki", cams["R"], keypoints)[..., 2] + cams["t"][:, None, 2]
+    return np.isfinite(t_hit) & (dist - t_hit <= tolerance[None]) & (z > 0)

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
@@ -168,3 +169,43 @@ def test_list_and_errors(capsys, tmp_path):
     assert not (tmp_path / "x").exists()
     assert main(["synth", "tiny", "--size", "big", "--out", str(tmp_path / "y")]) == 2
     assert "WIDTHxHEIGHT" in capsys.readouterr().err
+
+
+def test_triangulate_bpst_on_tiny(tiny, capsys):
+    import shutil
+
+    shutil.copy(tiny / "truth" / "cameras.h5", tiny / "cameras.h5")  # the true cameras
+    assert main(["-p", str(tiny), "triangulate-bpst"]) == 0
+    assert "importing raw/dlc" in capsys.readouterr().err
+    p3 = read_artifact(tiny / "points3d.h5", "animrecon.points3d")
+    assert p3["keypoints"].shape == (10, 41, 3) and len(p3["segments"]) >= 20
+    assert (tiny / "points3d.trc").read_text().startswith("PathFileType\t4\t(X/Y/Z)")
+    assert (tiny / "reports" / "triangulation.png").exists()
+    assert main(["-p", str(tiny), "evaluate", "points3d.h5", "truth/keypoints3d.h5", "--out", "reports/tri.json"]) == 0
+    m = json.loads((tiny / "reports" / "tri.json").read_text())["keypoints"]
+    # 128x96 px: a pixel is about 0.4 mm at the bee; 1.5 px noise, 2% outliers and swaps
+    assert m["mpjpe"] < 2.5  # measured 1.78
+    # per-frame RANSAC-DLT of the same data is worse
+    from animrecon.core import triangulation as tri
+
+    kp2 = read_artifact(tiny / "keypoints2d.h5")
+    cams = read_artifact(tiny / "cameras.h5")
+    f = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
+    K, d, R, t = (f(cams[k]) for k in ("K", "dist", "R", "t"))
+    xn = tri.normalized_observations(f(kp2["keypoints"]), K, d).permute(1, 2, 0, 3)
+    X0, _ = tri.ransac_dlt(torch.cat([R, t[..., None]], -1), K[:, 0, 0], xn, f(kp2["confidence"]).permute(1, 2, 0))
+    gt = read_artifact(tiny / "truth" / "keypoints3d.h5")["keypoints"]
+    assert m["mpjpe"] < float(np.nanmean(np.linalg.norm(X0.numpy() - gt, axis=-1)))
+
+
+def test_triangulate_errors(tiny, tmp_path, capsys):
+    assert main(["-p", str(tmp_path), "triangulate-bpst"]) == 2
+    assert "keypoints2d.h5: file not found" in capsys.readouterr().err
+    import shutil
+
+    shutil.copy(tiny / "keypoints2d.h5", tmp_path / "keypoints2d.h5") if (tiny / "keypoints2d.h5").exists() else None
+    (tmp_path / "animrecon.yaml").write_text("triangulate:\n  segments: [[head_front, nose]]\n")
+    shutil.copy(tiny / "truth" / "cameras.h5", tmp_path / "cameras.h5")
+    if (tmp_path / "keypoints2d.h5").exists():
+        assert main(["-p", str(tmp_path), "triangulate-bpst"]) == 2
+        assert "triangulate.segments[0]" in capsys.readouterr().err
