@@ -1,0 +1,273 @@
+"""Camera extrinsics from keypoint correspondences alone (incremental structure from motion).
+
+Every confident detection of keypoint k in frame t is one observation of the 3D point (t, k),
+so an animal moving through the volume over many frames is its own calibration object.
+Steps (BioMTBee Sec. 3.2): the best-connected camera pair by the essential matrix (RANSAC,
+OpenCV), the other cameras by RANSAC-PnP against the points triangulated so far, then a global
+bundle adjustment with a robust loss (scipy's sparse least squares) with a fixed gauge: the
+first camera of the initial pair is the world frame and the pair's baseline stays 1.
+
+Observations are undistorted normalised coordinates; errors are reported in pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from animrecon.core.triangulation import dlt as _dlt_torch
+
+
+@dataclass
+class SfMResult:
+    R: dict[int, np.ndarray]             # camera index -> (3, 3)
+    t: dict[int, np.ndarray]             # camera index -> (3,)
+    points: np.ndarray                   # (P, 3) of the observations' point ids
+    failed: dict[int, str] = field(default_factory=dict)   # camera -> why it was not registered
+    pair: tuple[int, int] = (0, 1)
+
+
+def triangulate(Rs: dict, ts: dict, obs: np.ndarray, n_points: int, min_views: int = 2) -> np.ndarray:
+    """DLT of every point seen by at least ``min_views`` registered cameras.
+
+    obs: (N, 4) rows (camera, point, x, y) in normalised coordinates. Returns (n_points, 3),
+    NaN where not triangulable."""
+    import torch
+
+    cams = sorted(Rs)
+    index = {c: i for i, c in enumerate(cams)}
+    xy = np.full((n_points, len(cams), 2), np.nan)
+    w = np.zeros((n_points, len(cams)))
+    for c in cams:
+        rows = obs[obs[:, 0] == c]
+        p = rows[:, 1].astype(int)
+        xy[p, index[c]] = rows[:, 2:4]
+        w[p, index[c]] = 1.0
+    Rt = torch.as_tensor(np.stack([np.hstack([Rs[c], ts[c][:, None]]) for c in cams]))
+    X = _dlt_torch(Rt, torch.as_tensor(xy), torch.as_tensor(w)).numpy()
+    X[w.sum(1) < min_views] = np.nan
+    return X
+
+
+def reprojection_px(R, t, X, xy, focal) -> np.ndarray:
+    """Pixel errors of points X (N, 3) against normalised observations xy (N, 2)."""
+    Xc = X @ R.T + t
+    uv = Xc[:, :2] / Xc[:, 2:3]
+    err = np.linalg.norm(uv - xy, axis=1) * focal
+    return np.where(Xc[:, 2] > 0, err, np.inf)
+
+
+def _camera(focal: float):
+    """A pycolmap pinhole camera for undistorted pixels ``normalised * focal`` (centred)."""
+    import pycolmap
+
+    return pycolmap.Camera(model="SIMPLE_PINHOLE", width=2, height=2, params=[float(focal), 0.0, 0.0])
+
+
+def initial_pair(obs: np.ndarray, n_cams: int, focal: np.ndarray, threshold_px: float):
+    """The camera pair with the most shared observations and its relative pose (pycolmap's
+    LO-RANSAC, then a non-linear refinement over the inliers)."""
+    import pycolmap
+
+    sets = [set(obs[obs[:, 0] == c, 1].astype(int)) for c in range(n_cams)]
+    counts = {(a, b): len(sets[a] & sets[b]) for a in range(n_cams) for b in range(a + 1, n_cams)}
+    for (a, b), n in sorted(counts.items(), key=lambda kv: -kv[1]):
+        if n < 8:
+            break
+        shared = np.array(sorted(sets[a] & sets[b]))
+        xa, xb = _lookup(obs, a, shared) * focal[a], _lookup(obs, b, shared) * focal[b]
+        ca, cb = _camera(focal[a]), _camera(focal[b])
+        opts = pycolmap.RANSACOptions()
+        opts.max_error = threshold_px
+        est = pycolmap.estimate_relative_pose(ca, xa, cb, xb, opts)
+        if est is None or est["num_inliers"] < 8:
+            continue
+        pose = est["cam2_from_cam1"]
+        mask = np.asarray(est["inlier_mask"], dtype=bool).reshape(-1, 1)
+        refined = pycolmap.refine_relative_pose(pose, ca, xa, cb, xb, mask)
+        pose = refined if isinstance(refined, pycolmap.Rigid3d) else pose
+        t = np.asarray(pose.translation, dtype=float)
+        return (a, b), np.asarray(pose.rotation.matrix()), t / np.linalg.norm(t), int(est["num_inliers"]), n
+    return None
+
+
+def _lookup(obs: np.ndarray, cam: int, points: np.ndarray) -> np.ndarray:
+    rows = obs[obs[:, 0] == cam]
+    order = {int(p): i for i, p in enumerate(rows[:, 1].astype(int))}
+    return rows[[order[int(p)] for p in points], 2:4].astype(np.float64)
+
+
+def incremental(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, threshold_px: float = 4.0,
+                min_matches: int = 12) -> SfMResult:
+    """Initial pair, then every other camera by RANSAC-PnP, most 2D-3D matches first."""
+    import pycolmap
+
+    init = initial_pair(obs, n_cams, focal, threshold_px)
+    if init is None:
+        raise ValueError("no camera pair shares 8 or more confident keypoint detections")
+    (a, b), R, t, _, _ = init
+    Rs, ts = {a: np.eye(3), b: R}, {a: np.zeros(3), b: t}
+    X = triangulate(Rs, ts, obs, n_points)
+    failed: dict[int, str] = {}
+    todo = [c for c in range(n_cams) if c not in Rs]
+    while todo:
+        best = None
+        for c in todo:
+            rows = obs[obs[:, 0] == c]
+            p = rows[:, 1].astype(int)
+            ok = np.isfinite(X[p]).all(1)
+            if best is None or ok.sum() > best[1]:
+                best = (c, int(ok.sum()), rows[ok])
+        c, n, rows = best
+        if n < min_matches:
+            for c2 in todo:
+                rows2 = obs[obs[:, 0] == c2]
+                n2 = int(np.isfinite(X[rows2[:, 1].astype(int)]).all(1).sum())
+                failed[c2] = (f"only {n2} confident detections of points the calibrated cameras see "
+                              f"(need {min_matches}): too little overlap")
+            break
+        P3 = X[rows[:, 1].astype(int)]
+        est_opts = pycolmap.AbsolutePoseEstimationOptions()
+        est_opts.ransac.max_error = threshold_px
+        est = pycolmap.estimate_and_refine_absolute_pose(rows[:, 2:4] * focal[c], P3, _camera(focal[c]), est_opts)
+        n_in = 0 if est is None else int(est["num_inliers"])
+        if n_in < min_matches // 2:
+            failed[c] = f"RANSAC-PnP found {n_in} inliers among {n} matches"
+            todo.remove(c)
+            continue
+        pose = est["cam_from_world"]
+        rvec, tvec = cv2.Rodrigues(np.asarray(pose.rotation.matrix()))[0], np.asarray(pose.translation)
+        Rs[c], ts[c] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        todo.remove(c)
+        X = triangulate(Rs, ts, obs, n_points)
+    return SfMResult(Rs, ts, X, failed, (a, b))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return out
+
+
+def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.ndarray, gauge: tuple[int, int],
+                  kernel: str = "cauchy", threshold_px: float = 2.0, iterations: int = 30,
+                  tol: float = 1e-10) -> tuple[dict, dict, np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt bundle adjustment with a Schur complement on the points and robust
+    (IRLS) weights.
+
+    Camera ``gauge[0]`` is the world frame (fixed) and the largest translation coordinate of
+    camera ``gauge[1]`` is fixed (the scale). Rotations are updated on the left,
+    ``R <- exp([w]x) R``. Returns refined (Rs, ts, X) and the final per-observation pixel
+    errors (N,) (NaN where the point is unknown).
+    """
+    import torch
+
+    from animrecon.core.triangulation import robust_weights
+
+    cams = sorted(Rs)
+    free = [c for c in cams if c != gauge[0]]
+    slot = {c: i for i, c in enumerate(free)}
+    fix_axis = int(np.argmax(np.abs(ts[gauge[1]])))
+    mask_c = np.ones((len(free), 6), dtype=bool)
+    mask_c[slot[gauge[1]], 3 + fix_axis] = False
+    keep = np.isin(obs[:, 0], cams) & np.isfinite(X[obs[:, 1].astype(int)]).all(1)
+    o = obs[keep]
+    cam = o[:, 0].astype(int)
+    pts, p_of = np.unique(o[:, 1].astype(int), return_inverse=True)
+    P = X[pts].copy()
+    R = {c: Rs[c].copy() for c in cams}
+    t = {c: ts[c].astype(float).copy() for c in cams}
+    f = focal[cam]
+    xy = o[:, 2:4]
+    Rm = lambda: np.stack([R[c] for c in cam])  # noqa: E731
+    tm = lambda: np.stack([t[c] for c in cam])  # noqa: E731
+
+    def residual(Rc, tc, Pp):
+        xc = np.einsum("nij,nj->ni", Rc, Pp[p_of]) + tc
+        z = xc[:, 2]
+        r = (xc[:, :2] / z[:, None] - xy) * f[:, None]
+        return r, xc, z
+
+    def cost(r, z):
+        e = np.linalg.norm(r, axis=1)
+        e = np.where(z > 0, e, 1e6)
+        w = robust_weights(torch.as_tensor(e), threshold_px, kernel).numpy()
+        from animrecon.core.triangulation import robust_loss
+
+        return float(robust_loss(torch.as_tensor(e), threshold_px, kernel).sum()), w
+
+    r, xc, z = residual(Rm(), tm(), P)
+    E, w = cost(r, z)
+    lam = 1e-3
+    for _ in range(iterations):
+        # Jacobians of the pixel residual (N, 2, .)
+        inv = 1 / z
+        dpi = np.zeros((len(o), 2, 3))
+        dpi[:, 0, 0] = dpi[:, 1, 1] = inv
+        dpi[:, 0, 2] = -xc[:, 0] * inv * inv
+        dpi[:, 1, 2] = -xc[:, 1] * inv * inv
+        dpi *= f[:, None, None]
+        RX = xc - tm()
+        Jc = np.concatenate([dpi @ -_skew(RX), dpi], axis=2)  # (N, 2, 6): rotation, translation
+        Jp = dpi @ Rm()  # (N, 2, 3)
+        W = w[:, None, None]
+        Hpp = np.zeros((len(pts), 3, 3))
+        np.add.at(Hpp, p_of, np.einsum("nki,nkj->nij", Jp * W, Jp))
+        gp = np.zeros((len(pts), 3))
+        np.add.at(gp, p_of, np.einsum("nki,nk->ni", Jp * W, r))
+        nf = len(free)
+        Hcc = np.zeros((nf, 6, nf, 6))
+        gc = np.zeros((nf, 6))
+        Hcp = {}
+        for c in free:
+            m = cam == c
+            i = slot[c]
+            Hcc[i, :, i] = np.einsum("nki,nkj->ij", Jc[m] * W[m], Jc[m])
+            gc[i] = np.einsum("nki,nk->i", Jc[m] * W[m], r[m])
+            blk = np.zeros((len(pts), 6, 3))
+            np.add.at(blk, p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
+            Hcp[c] = blk
+        while True:
+            Hpp_d = Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
+            Hpp_inv = np.linalg.inv(Hpp_d)
+            S = Hcc.reshape(6 * nf, 6 * nf).copy()
+            S[np.diag_indices_from(S)] *= 1 + lam
+            rhs = gc.reshape(-1).copy()
+            for a in free:
+                Ba = Hcp[a]
+                BaHinv = np.einsum("nij,njk->nik", Ba, Hpp_inv)
+                rhs[6 * slot[a]:6 * slot[a] + 6] -= np.einsum("nij,nj->i", BaHinv, gp)
+                for b in free:
+                    S[6 * slot[a]:6 * slot[a] + 6, 6 * slot[b]:6 * slot[b] + 6] -= np.einsum("nij,nkj->ik", BaHinv, Hcp[b])
+            sel = mask_c.reshape(-1)
+            dc = np.zeros(6 * nf)
+            dc[sel] = -np.linalg.solve(S[np.ix_(sel, sel)], rhs[sel])
+            dcm = dc.reshape(nf, 6)
+            corr = gp + sum(np.einsum("nij,i->nj", Hcp[c], dcm[slot[c]]) for c in free)
+            dp = -np.einsum("nij,nj->ni", Hpp_inv, corr)
+            R_new, t_new = dict(R), dict(t)
+            for c in free:
+                R_new[c] = cv2.Rodrigues(dcm[slot[c], :3])[0] @ R[c]
+                t_new[c] = t[c] + dcm[slot[c], 3:]
+            P_new = P + dp
+            r2, xc2, z2 = residual(np.stack([R_new[c] for c in cam]), np.stack([t_new[c] for c in cam]), P_new)
+            E2, w2 = cost(r2, z2)
+            if E2 < E:
+                done = (E - E2) < tol * max(E, 1e-12)
+                R, t, P, r, xc, z, E, w = R_new, t_new, P_new, r2, xc2, z2, E2, w2
+                lam = max(lam / 10, 1e-9)
+                break
+            lam *= 10
+            if lam > 1e8:
+                done = True
+                break
+        if done:
+            break
+    Xout = X.copy()
+    Xout[pts] = P
+    errors = np.full(len(obs), np.nan)
+    errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
+    return R, t, Xout, errors
