@@ -145,6 +145,19 @@ def import_keypoints(
     stage.run(G.open(), sources, out, fmt=format, cam_regex=cam_regex, individual=individual)
 
 
+@app.command()
+def calibrate(
+    keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints (imported from raw/dlc when missing)"),
+    out: Path = typer.Option(Path("cameras.h5"), "--out", "-o", help="cameras to write (calibration.toml beside it)"),
+    intrinsics: Optional[Path] = typer.Option(None, "--intrinsics", help="calibration.toml with each camera's intrinsics"),
+    init: Optional[Path] = typer.Option(None, "--init", help="calibration.toml to refine from the keypoints"),
+):
+    """Calibrate camera extrinsics from the animal's keypoints: relative pose, RANSAC-PnP, bundle adjustment."""
+    from animrecon.stages import calibrate as stage
+
+    stage.run(G.open(), keypoints, out, init=init, intrinsics=intrinsics)
+
+
 @app.command("triangulate-bpst")
 def triangulate_bpst(
     keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints (imported from raw/dlc when missing)"),
@@ -187,8 +200,8 @@ def pose(
 
 @app.command()
 def evaluate(
-    pred: Path = typer.Argument(..., help="predicted artifact (pose, keypoints3d, cameras, masks, measurements)"),
-    gt: Path = typer.Argument(..., help="ground-truth artifact of a comparable schema"),
+    pred: Optional[Path] = typer.Argument(None, help="predicted artifact (pose, points3d, keypoints3d, cameras, masks, measurements); default: the project's cameras.h5 and points3d.h5"),
+    gt: Optional[Path] = typer.Argument(None, help="ground-truth artifact of a comparable schema; default: truth/"),
     template: Optional[Path] = typer.Option(None, "--template", "-t", help="template for joint limits and pairs (default: the one pred was made from)"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="metrics file (default reports/metrics.json)"),
     pck_threshold: Optional[float] = typer.Option(None, "--pck", help="3D-PCK threshold in the data's units"),
@@ -210,11 +223,11 @@ def main(argv: list[str] | None = None) -> int:
     except AnimreconError as exc:
         if G.debug:
             raise
+        from rich.console import Console
         from rich.markup import escape
 
-        from animrecon.console import err
-
-        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        # a console of its own: --quiet silences notes, never errors
+        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         return 2
     return 0
 

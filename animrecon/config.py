@@ -75,6 +75,28 @@ class ImportKeypointsConfig:
     individual: str = option("", "which animal of a multi-animal file (empty: the first)")
 
 
+@section("calibrate")
+@dataclass
+class CalibrateConfig:
+    """`animrecon calibrate`: extrinsics from the 2D keypoints alone (SfM + bundle adjustment)."""
+
+    intrinsics: str = option("raw/calibration.toml", "anipose/Pose2Sim calibration.toml giving each camera's K and distortion")
+    focal_px: float = option(0.0, "focal-length guess (pixels) when there is no intrinsics file")
+    image_size: list[int] = option([], "image [width, height] for the focal-length guess")
+    init: str = option("", "a calibration.toml whose extrinsics to refine instead of starting from scratch")
+    min_confidence: float = option(0.5, "detections below this confidence are not used")
+    max_frames: int = option(300, "frames (evenly spaced) whose detections calibrate")
+    min_matches: int = option(12, "2D-3D matches a camera needs to be registered")
+    threshold_px: float = option(1.0, "RANSAC inlier threshold of the relative pose and PnP (pixels)")
+    starts: int = option(6, "initial camera pairs tried; the solution of lowest robust cost wins")
+    kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the bundle adjustment")
+    ba_threshold_px: float = option(2.0, "scale of the bundle adjustment's robust kernel (pixels)")
+    ba_iterations: int = option(30, "Levenberg-Marquardt iterations")
+    scale_keypoints: list[str] = option([], "two keypoints whose true distance sets the scale")
+    scale_length: float = option(0.0, "their distance, in `units`")
+    units: str = option("mm", "length unit of scale_length (and so of the calibrated world)")
+
+
 @section("triangulate")
 @dataclass
 class TriangulateConfig:
@@ -223,8 +245,12 @@ def section_to_dict(obj) -> dict:
     return dataclasses.asdict(obj)
 
 
-def default_config_yaml() -> str:
-    """Every section with its defaults, each key preceded by its help line."""
+def default_config_yaml(values: dict[str, dict] | None = None) -> str:
+    """Every section with its defaults, each key preceded by its help line; ``values``
+    ({section: {key: value}}) replace defaults (validated)."""
+    values = values or {}
+    for name, overrides in values.items():
+        build_section(name, ("values", overrides))
     lines = [
         "# animrecon project configuration.",
         "# Every key is optional: a missing key takes the default shown here, and a flag on the",
@@ -234,6 +260,7 @@ def default_config_yaml() -> str:
         lines += ["", f"# {(cls.__doc__ or '').strip()}", f"{name}:"]
         for f in dataclasses.fields(cls):
             default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+            default = values.get(name, {}).get(f.name, default)
             dumped = yaml.safe_dump(default, default_flow_style=True).strip()
             dumped = dumped.removesuffix("\n...").removesuffix(" ...").strip()
             lines += [f"  # {f.metadata.get('help', '')}", f"  {f.name}: {dumped}"]

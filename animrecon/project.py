@@ -30,9 +30,9 @@ CONFIG_NAME = "animrecon.yaml"
 SUBFOLDERS = ("raw", "meshes", "reports")
 
 
-def init_project(folder: Path, force: bool = False) -> Path:
-    """Create a project folder with a commented ``animrecon.yaml``; never overwrite one
-    unless ``force``."""
+def init_project(folder: Path, force: bool = False, values: dict | None = None) -> Path:
+    """Create a project folder with a commented ``animrecon.yaml`` (``values`` replace some
+    defaults); never overwrite one unless ``force``."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise AnimreconError(f"{folder}: exists and is not a folder")
@@ -45,7 +45,7 @@ def init_project(folder: Path, force: bool = False) -> Path:
     from animrecon.io.artifact import atomic_path
 
     with atomic_path(cfg) as tmp:
-        tmp.write_text(default_config_yaml())
+        tmp.write_text(default_config_yaml(values))
     return cfg
 
 

@@ -51,6 +51,14 @@ def procrustes_align(pred, gt) -> torch.Tensor:
     return out
 
 
+def sequence_align(pred, gt) -> torch.Tensor:
+    """pred (T, K, 3) moved by the one similarity (over all frames) that best fits gt: for
+    results in another world frame, e.g. from a self-calibrated rig."""
+    pred, gt = _t(pred), _t(gt)
+    sim = umeyama(pred.reshape(-1, 3), gt.reshape(-1, 3))
+    return sim.apply(torch.nan_to_num(pred.reshape(-1, 3))).reshape(pred.shape) + 0 * pred
+
+
 def pa_mpjpe(pred, gt) -> float:
     """MPJPE after per-frame similarity Procrustes alignment: (T, K, 3), (T, K, 3)."""
     return mpjpe(procrustes_align(pred, gt), gt)

@@ -66,14 +66,23 @@ def _camera(focal: float):
     return pycolmap.Camera(model="SIMPLE_PINHOLE", width=2, height=2, params=[float(focal), 0.0, 0.0])
 
 
-def initial_pair(obs: np.ndarray, n_cams: int, focal: np.ndarray, threshold_px: float):
-    """The camera pair with the most shared observations and its relative pose (pycolmap's
-    LO-RANSAC, then a non-linear refinement over the inliers)."""
+def pair_counts(obs: np.ndarray, n_cams: int) -> dict[tuple[int, int], int]:
+    """Shared observations of every camera pair."""
+    sets = [set(obs[obs[:, 0] == c, 1].astype(int)) for c in range(n_cams)]
+    return {(a, b): len(sets[a] & sets[b]) for a in range(n_cams) for b in range(a + 1, n_cams)}
+
+
+def initial_pair(obs: np.ndarray, n_cams: int, focal: np.ndarray, threshold_px: float,
+                 candidates: list[tuple[int, int]] | None = None):
+    """The first of ``candidates`` (default: pairs by shared observations) whose relative pose
+    can be estimated (pycolmap's LO-RANSAC, then a non-linear refinement over the inliers)."""
     import pycolmap
 
     sets = [set(obs[obs[:, 0] == c, 1].astype(int)) for c in range(n_cams)]
-    counts = {(a, b): len(sets[a] & sets[b]) for a in range(n_cams) for b in range(a + 1, n_cams)}
-    for (a, b), n in sorted(counts.items(), key=lambda kv: -kv[1]):
+    counts = pair_counts(obs, n_cams)
+    order = candidates or [p for p, _ in sorted(counts.items(), key=lambda kv: -kv[1])]
+    for a, b in order:
+        n = counts[(a, b)]
         if n < 8:
             break
         shared = np.array(sorted(sets[a] & sets[b]))
@@ -100,11 +109,12 @@ def _lookup(obs: np.ndarray, cam: int, points: np.ndarray) -> np.ndarray:
 
 
 def incremental(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, threshold_px: float = 4.0,
-                min_matches: int = 12) -> SfMResult:
-    """Initial pair, then every other camera by RANSAC-PnP, most 2D-3D matches first."""
+                min_matches: int = 12, pair: tuple[int, int] | None = None) -> SfMResult:
+    """Initial pair (``pair`` or the best connected), then every other camera by RANSAC-PnP,
+    most 2D-3D matches first."""
     import pycolmap
 
-    init = initial_pair(obs, n_cams, focal, threshold_px)
+    init = initial_pair(obs, n_cams, focal, threshold_px, None if pair is None else [pair])
     if init is None:
         raise ValueError("no camera pair shares 8 or more confident keypoint detections")
     (a, b), R, t, _, _ = init
@@ -271,3 +281,46 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     errors = np.full(len(obs), np.nan)
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
     return R, t, Xout, errors
+
+
+def robust_cost(errors: np.ndarray, threshold_px: float, kernel: str) -> float:
+    """Mean robust loss of finite pixel errors: compares solutions of one problem."""
+    import torch
+
+    from animrecon.core.triangulation import robust_loss
+
+    e = errors[np.isfinite(errors)]
+    return float(robust_loss(torch.as_tensor(e), threshold_px, kernel).mean()) if len(e) else float("inf")
+
+
+def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *, threshold_px: float,
+               min_matches: int, starts: int, kernel: str, ba_threshold_px: float, ba_iterations: int):
+    """Incremental SfM from each of the ``starts`` best-connected initial pairs, each followed by
+    a short bundle adjustment; the solution of lowest robust cost gets the full adjustment.
+
+    With a narrow field of view the relative pose of one pair can fall into the bas-relief or
+    Necker ambiguity; other pairs usually do not, and the multi-view cost tells them apart.
+    Returns (R, t, X, errors, pair, failed, tried) with tried = [(pair, cost)].
+    """
+    counts = pair_counts(obs, n_cams)
+    pairs = [p for p, n in sorted(counts.items(), key=lambda kv: -kv[1]) if n >= 8][:max(1, starts)]
+    best, tried = None, []
+    for pair in pairs:
+        try:
+            res = incremental(obs, n_cams, n_points, focal, threshold_px=threshold_px, min_matches=min_matches, pair=pair)
+        except ValueError:
+            continue
+        if len(res.R) < 2:
+            continue
+        R, t, X, err = bundle_adjust(res.R, res.t, res.points, obs, focal, res.pair, kernel=kernel,
+                                     threshold_px=ba_threshold_px, iterations=min(10, ba_iterations))
+        cost = robust_cost(err, ba_threshold_px, kernel) + 1e3 * len(res.failed)  # prefer registering all
+        tried.append((res.pair, cost))
+        if best is None or cost < best[0]:
+            best = (cost, R, t, X, res)
+    if best is None:
+        raise ValueError("no camera pair shares 8 or more confident keypoint detections with a usable relative pose")
+    _, R, t, X, res = best
+    R, t, X, err = bundle_adjust(R, t, X, obs, focal, res.pair, kernel=kernel, threshold_px=ba_threshold_px,
+                                 iterations=ba_iterations)
+    return R, t, X, err, res.pair, res.failed, tried

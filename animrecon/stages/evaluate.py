@@ -57,10 +57,12 @@ def _find_template(project: Project, pred: Artifact, template: Path | None):
 def point_metrics(pred: Artifact, gt: Artifact, threshold: float) -> dict:
     names, kp, kg = _matched_keypoints(pred, gt)
     per_kp = M.keypoint_errors(kp, kg)
+    aligned = M.sequence_align(kp, kg)
     return {
         "keypoints_matched": len(names),
         "mpjpe": M.mpjpe(kp, kg), "pa_mpjpe": M.pa_mpjpe(kp, kg),
         "pck": {"threshold": threshold, "value": M.pck(kp, kg, threshold)},
+        "sequence_aligned": {"mpjpe": M.mpjpe(aligned, kg), "pck": M.pck(aligned, kg, threshold)},
         "per_keypoint_mpjpe": {n: M.nanmean(per_kp[:, i]) for i, n in enumerate(names)},
     }
 
@@ -105,7 +107,7 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
     pred = read_artifact(project.path(pred_path), SCHEMAS)
     gt = read_artifact(project.path(gt_path), SCHEMAS)
     ps, gs = pred.schema.name, gt.schema.name
-    if pred.units and gt.units and pred.units != gt.units:
+    if pred.units and gt.units and pred.units != gt.units and ps != "animrecon.cameras":
         raise AnimreconError(f"{pred.path}: units '{pred.units}' differ from {gt.path}'s '{gt.units}'")
     result: dict = {"pred": str(pred.path), "gt": str(gt.path), "units": gt.units}
     if ps in POINT_SCHEMAS and gs in POINT_SCHEMAS:
@@ -138,8 +140,11 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
     rows = []
     if "keypoints" in result:
         k = result["keypoints"]
-        rows += [("MPJPE", _fmt(k["mpjpe"]), u), ("PA-MPJPE", _fmt(k["pa_mpjpe"]), u),
+        rows += [("MPJPE", _fmt(k["mpjpe"]), u), ("PA-MPJPE (per frame)", _fmt(k["pa_mpjpe"]), u),
+                 ("MPJPE (one similarity for the sequence)", _fmt(k["sequence_aligned"]["mpjpe"]), u),
                  (f"3D-PCK @ {k['pck']['threshold']:g} {u}", _fmt(100 * k["pck"]["value"]), "%"),
+                 (f"3D-PCK @ {k['pck']['threshold']:g} {u} (sequence aligned)",
+                  _fmt(100 * k["sequence_aligned"]["pck"]), "%"),
                  ("keypoints matched", str(k["keypoints_matched"]), "")]
     if "joint_angles" in result:
         a = result["joint_angles"]
@@ -161,21 +166,39 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
-def run(project: Project, pred: Path, gt: Path, out: Path | None = None, template: Path | None = None,
-        pck_threshold: float | None = None) -> dict:
-    """Evaluate, write ``out`` (default reports/metrics.json) and print a table."""
+# (prediction, ground truth) pairs evaluated when no artifacts are named: an `animrecon synth`
+# project after calibrate and triangulate-bpst
+DEFAULT_PAIRS = ((Path("cameras.h5"), Path("truth/cameras.h5")),
+                 (Path("points3d.h5"), Path("truth/keypoints3d.h5")))
+
+
+def run(project: Project, pred: Path | None = None, gt: Path | None = None, out: Path | None = None,
+        template: Path | None = None, pck_threshold: float | None = None) -> dict:
+    """Evaluate, write ``out`` (default reports/metrics.json) and print a table. Without
+    ``pred`` and ``gt``, every default pair present in the project is evaluated."""
     from rich.table import Table
 
-    result = evaluate(project, pred, gt, template, pck_threshold=pck_threshold)
+    if (pred is None) != (gt is None):
+        raise AnimreconError("evaluate: give both PRED and GT, or neither (then the project's default pairs)")
+    pairs = [(pred, gt)] if pred is not None else [(p, g) for p, g in DEFAULT_PAIRS
+                                                   if project.path(p).exists() and project.path(g).exists()]
+    if not pairs:
+        raise AnimreconError(f"{project.root}: nothing to evaluate: none of "
+                             + ", ".join(f"{p} with {g}" for p, g in DEFAULT_PAIRS) + " exist")
+    results = []
+    for p, g in pairs:
+        result = evaluate(project, p, g, template, pck_threshold=pck_threshold)
+        table = Table(title=f"{p} vs {g}")
+        table.add_column("metric")
+        table.add_column("value", justify="right")
+        table.add_column("unit")
+        for row in summary_rows(result):
+            table.add_row(*row)
+        stdout.print(table)
+        results.append(result)
+    final = results[0] if len(results) == 1 else {"pairs": results}
     out = project.path(out or Path("reports") / "metrics.json")
     with atomic_path(out) as tmp:
-        tmp.write_text(json.dumps(result, indent=2, allow_nan=True) + "\n")
-    table = Table(title=f"{Path(pred).name} vs {Path(gt).name}")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    table.add_column("unit")
-    for row in summary_rows(result):
-        table.add_row(*row)
-    stdout.print(table)
+        tmp.write_text(json.dumps(final, indent=2, allow_nan=True) + "\n")
     note(f"[green]wrote[/] {out}")
-    return result
+    return final

@@ -148,7 +148,17 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     contact_sheet_png(root / "reports" / "contact_sheet.png", first.rgb, first.mask, obs["xy"][:, 0], vis_all[:, 0],
                       cams["names"], title=f"animrecon synth {preset.name} --seed {seed}: frame 0 "
                       "(dots: visible detections, crosses: occluded; outline: silhouette)")
-    manifest = {"units": "mm", "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
+    # a length a user could measure on the specimen: the rigid keypoint pair seen together most often
+    from animrecon.models.template import rigid_keypoint_segments
+
+    names = template.keypoint_names
+    both = [(int(((vis_all[:, :, a] & vis_all[:, :, b]).sum(0) >= 2).sum()), a, b)
+            for a, b in rigid_keypoint_segments(template)]
+    _, a, b = max(both)
+    known = (names[a], names[b])
+    length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
+    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": "mm"}},
+                "units": "mm", "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),
                 "visible_fraction": float(vis_all.mean()), "outliers": int(obs["outlier"].sum()),
                 "swapped": int(obs["swapped"].sum()), "dlc_scorer": DLC_SCORER}
@@ -186,7 +196,8 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     if preset.creature == "bee" and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
         raise AnimreconError("--cameras and --frames must be at least 1 and --size at least 8x8")
     out = Path(out)
-    if not (out / CONFIG_NAME).exists():
+    fresh = not (out / CONFIG_NAME).exists()
+    if fresh:
         init_project(out)
     project = Project(out, config, force=force)
     overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
@@ -205,6 +216,9 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         from animrecon.stages.synth_pig import synth_pig
 
         manifest = synth_pig(project, cfg, preset, seed, key, text)
+    values = manifest.pop("config", None)
+    if fresh and values:  # a project synth made: record what a user would know (a measured length)
+        init_project(out, force=True, values=values)
     manifest = {"preset": preset.name, "seed": seed, "animrecon_synth": asdict(preset), **manifest}
     with atomic_path(manifest_path) as tmp:
         tmp.write_text(json.dumps(manifest, indent=2) + "\n")

@@ -1,0 +1,213 @@
+"""``animrecon calibrate``: camera extrinsics from the animal's own 2D keypoints.
+
+Intrinsics come from an anipose/Pose2Sim ``calibration.toml`` (``calibrate.intrinsics``) or
+from a focal-length guess (``calibrate.focal_px`` and ``calibrate.image_size``). Extrinsics come
+from confident keypoint detections alone (:mod:`animrecon.core.sfm`): the best-connected pair,
+RANSAC-PnP for the others, robust bundle adjustment; or, with ``--init``, an existing
+calibration refined by bundle adjustment. A known distance between two keypoints
+(``calibrate.scale_keypoints``, ``calibrate.scale_length``) makes the result metric.
+
+Writes ``cameras.h5``, ``calibration.toml``, ``reports/calibration.json`` and
+``reports/calibration.png`` (camera layout and per-camera reprojection errors).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, out as stdout
+from animrecon.core import sfm
+from animrecon.core.cameras import camera_centers, undistort_points
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
+from animrecon.project import Project
+
+
+def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str]:
+    """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from."""
+    path = project.path(cfg.intrinsics) if cfg.intrinsics else None
+    if path is not None and path.exists():
+        cams, _ = read_calibration_toml(path)
+        missing = [c for c in cameras if c not in cams["names"]]
+        if missing:
+            raise AnimreconError(f"{path}: no camera {', '.join(missing)} (it has {', '.join(cams['names'])})")
+        idx = [cams["names"].index(c) for c in cameras]
+        return {k: cams[k][idx] for k in ("K", "dist", "image_size")}, str(path)
+    if cfg.focal_px > 0 and len(cfg.image_size) == 2:
+        W, H = cfg.image_size
+        K = np.array([[cfg.focal_px, 0, (W - 1) / 2], [0, cfg.focal_px, (H - 1) / 2], [0, 0, 1]])
+        C = len(cameras)
+        return {"K": np.tile(K, (C, 1, 1)), "dist": np.zeros((C, 5)), "image_size": np.tile([W, H], (C, 1))}, \
+            f"focal-length guess {cfg.focal_px:g} px"
+    where = f"{path}: not found; " if path is not None else ""
+    raise AnimreconError(f"{where}calibrate needs intrinsics: set calibrate.intrinsics to a calibration.toml, "
+                         "or calibrate.focal_px and calibrate.image_size")
+
+
+def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarray, frames: np.ndarray,
+                 min_conf: float) -> np.ndarray:
+    """Rows (camera, point id = t * K + k, x, y) of confident detections, undistorted and
+    normalised; only ``frames``."""
+    C, T, Kp, _ = xy.shape
+    rows = []
+    for c in range(C):
+        sub = xy[c, frames].reshape(-1, 2)
+        ok = np.isfinite(sub).all(1) & (conf[c, frames].reshape(-1) >= min_conf)
+        pid = (frames[:, None] * Kp + np.arange(Kp)[None]).reshape(-1)
+        xn = undistort_points(torch.as_tensor(sub[ok]), torch.as_tensor(K[c]), torch.as_tensor(dist[c])).numpy()
+        rows.append(np.column_stack([np.full(ok.sum(), c), pid[ok], xn]))
+    return np.vstack(rows)
+
+
+def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], points: np.ndarray,
+               errors: dict, units: str) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    fig = plt.figure(figsize=(12, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    centres = camera_centers(torch.as_tensor(R), torch.as_tensor(t)).numpy()
+    pts = points[np.isfinite(points).all(1)]
+    if len(pts):
+        sel = pts[:: max(1, len(pts) // 3000)]
+        ax.scatter(sel[:, 0], sel[:, 1], sel[:, 2], s=0.5, c="0.6")
+    scale = np.linalg.norm(centres - centres.mean(0), axis=1).mean() * 0.25
+    for name, c, Rc in zip(names, centres, R):
+        ax.scatter(*c, c="tab:red", s=20)
+        for axis, col in zip(Rc, ("r", "g", "b")):
+            ax.plot(*np.stack([c, c + scale * axis]).T, c=col, lw=1)
+        ax.text(*c, f" {name}", fontsize=8)
+    ax.set_xlabel(f"x ({units})")
+    ax.set_ylabel(f"y ({units})")
+    ax.set_zlabel(f"z ({units})")
+    ax.set_title("camera layout (axes: x red, y green, z = view blue) and points", fontsize=9)
+    ax2 = fig.add_subplot(1, 2, 2)
+    x = np.arange(len(names))
+    ax2.bar(x, [errors[n]["p90_px"] for n in names], color="tab:orange", label="90th percentile")
+    ax2.bar(x, [errors[n]["median_px"] for n in names], color="tab:blue", label="median")
+    ax2.set_xticks(x, names)
+    ax2.set_ylabel("reprojection error of confident detections (px)")
+    ax2.legend(fontsize=8)
+    _save(fig, path, "calibrate")
+
+
+def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = Path("cameras.h5"),
+        init: Path | None = None, intrinsics: Path | None = None) -> Path | None:
+    from rich.table import Table
+
+    from animrecon.stages.import_keypoints import ensure_keypoints
+
+    cfg = project.config("calibrate", intrinsics=None if intrinsics is None else str(intrinsics),
+                         init=None if init is None else str(init))
+    kp_path, out = ensure_keypoints(project, keypoints), project.path(out)
+    inputs = {"keypoints": kp_path}
+    for role in ("intrinsics", "init"):
+        value = getattr(cfg, role)
+        if value and project.path(value).exists():
+            inputs[role] = project.path(value)
+        elif value and role == "init":
+            raise AnimreconError(f"{project.path(value)}: file not found (--init)")
+    text = project.config_text(cfg)
+    key = project.stage_key("calibrate", text, inputs)
+    if project.up_to_date([out], key):
+        note(f"{out}: up to date (use --force to redo)")
+        return None
+    kp = read_artifact(kp_path, "animrecon.keypoints2d")
+    names, kp_names = kp.names("camera_names"), kp.names("keypoint_names")
+    xy, conf = kp["keypoints"], kp["confidence"]
+    C, T, Kp, _ = xy.shape
+    if C < 2:
+        raise AnimreconError(f"{kp_path}: {C} camera; calibration needs at least 2")
+    intr, intr_source = intrinsics_for(project, cfg, names)
+    focal = (intr["K"][:, 0, 0] + intr["K"][:, 1, 1]) / 2
+    frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
+    obs = observations(xy, conf, intr["K"], intr["dist"], frames, cfg.min_confidence)
+    counts = np.bincount(obs[:, 0].astype(int), minlength=C)
+    failed: dict[int, str] = {c: f"only {counts[c]} confident detections (need {cfg.min_matches})"
+                              for c in range(C) if counts[c] < cfg.min_matches}
+    usable = obs[~np.isin(obs[:, 0], list(failed))]
+    if cfg.init:
+        given, _ = read_calibration_toml(inputs["init"])
+        missing = [n for n in names if n not in given["names"]]
+        if missing:
+            raise AnimreconError(f"{inputs['init']}: no camera {', '.join(missing)} to refine")
+        idx = [given["names"].index(n) for n in names]
+        Rs = {c: given["R"][i] for c, i in enumerate(idx) if c not in failed}
+        ts = {c: given["t"][i] for c, i in enumerate(idx) if c not in failed}
+        reg = sorted(Rs)
+        gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
+        R, t, X, err = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
+                                         kernel=cfg.kernel, threshold_px=cfg.ba_threshold_px,
+                                         iterations=cfg.ba_iterations)
+        how = f"refined from {inputs['init'].name}"
+    else:
+        try:
+            R, t, X, err, gauge, more_failed, tried = sfm.multistart(
+                usable, C, T * Kp, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches,
+                starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px,
+                ba_iterations=cfg.ba_iterations)
+        except ValueError as exc:
+            raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
+        failed.update(more_failed)
+        how = (f"from keypoints (initial pair {names[gauge[0]]}-{names[gauge[1]]}, best of "
+               f"{len(tried)} starts)")
+    for c, why in sorted(failed.items()):
+        note(f"[yellow]warning:[/] {names[c]} cannot be registered: {why}")
+    if len(R) < 2:
+        raise AnimreconError(f"{kp_path}: fewer than 2 cameras could be calibrated")
+    reg = sorted(R)
+    units = "baseline"
+    if cfg.scale_keypoints:
+        if len(cfg.scale_keypoints) != 2 or any(k not in kp_names for k in cfg.scale_keypoints) or cfg.scale_length <= 0:
+            raise AnimreconError(f"{project.config_file}: calibrate.scale_keypoints must name two keypoints of "
+                                 f"{kp_path.name} and calibrate.scale_length be positive")
+        a, b = (kp_names.index(k) for k in cfg.scale_keypoints)
+        allf = np.arange(T)
+        rows = observations(xy[:, :, [a, b]], conf[:, :, [a, b]], intr["K"], intr["dist"], allf, cfg.min_confidence)
+        Xab = sfm.triangulate({c: R[c] for c in reg}, {c: t[c] for c in reg}, rows[np.isin(rows[:, 0], reg)], 2 * T)
+        d = np.linalg.norm(Xab[0::2] - Xab[1::2], axis=1)
+        measured = float(np.nanmedian(d))
+        if not np.isfinite(measured) or measured <= 0:
+            raise AnimreconError(f"{kp_path}: keypoints {cfg.scale_keypoints} are never triangulated together; "
+                                 "cannot set the scale")
+        s = cfg.scale_length / measured
+        t = {c: t[c] * s for c in reg}
+        X = X * s
+        units = cfg.units
+    cam_err = {}
+    for c in range(C):
+        m = usable[:, 0] == c
+        e = err[m] if c in R else np.array([])
+        e = e[np.isfinite(e)]
+        cam_err[names[c]] = {"registered": c in R, "detections": int(counts[c]),
+                             "inliers": int((e < 3 * cfg.ba_threshold_px).sum()) if len(e) else 0,
+                             "median_px": float(np.median(e)) if len(e) else float("nan"),
+                             "p90_px": float(np.percentile(e, 90)) if len(e) else float("nan"),
+                             "why_not": failed.get(c, "")}
+    sel = [names[c] for c in reg]
+    Rm, tm = np.stack([R[c] for c in reg]), np.stack([t[c] for c in reg])
+    cams = {"names": sel, "image_size": intr["image_size"][reg], "K": intr["K"][reg], "dist": intr["dist"][reg],
+            "R": Rm, "t": tm}
+    write_artifact(out, "animrecon.cameras", {**cams, "names": np.array(sel, dtype=object)}, units=units,
+                   config=text, inputs=inputs, stage_key=key, attrs={"method": how})
+    write_calibration_toml(out.with_name("calibration.toml"), cams, {"units": units, "method": how})
+    reports = project.path("reports")
+    with atomic_path(reports / "calibration.json") as tmp:
+        tmp.write_text(json.dumps({"method": how, "intrinsics": intr_source, "units": units, "cameras": cam_err},
+                                  indent=2) + "\n")
+    layout_png(reports / "calibration.png", Rm, tm, sel, X, cam_err, units)
+    table = Table(title=f"calibrate: {how}; intrinsics from {intr_source}")
+    for col in ("camera", "detections", "inliers", "median px", "90% px", "status"):
+        table.add_column(col)
+    for n, e in cam_err.items():
+        table.add_row(n, str(e["detections"]), str(e["inliers"]), f"{e['median_px']:.3f}", f"{e['p90_px']:.3f}",
+                      "ok" if e["registered"] else f"not registered: {e['why_not']}")
+    stdout.print(table)
+    note(f"[green]wrote[/] {out}, {out.with_name('calibration.toml').name}, reports/calibration.json, "
+         f"reports/calibration.png ({len(reg)} of {C} cameras, units: {units})")
+    return out

@@ -1,0 +1,90 @@
+"""calibrate on synthetic data: accuracy against the truth, and every error path."""
+
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+
+
+@pytest.fixture(scope="session")
+def calib_data(tmp_path_factory):
+    """4 cameras at 320x240, 30 frames: enough relief for calibration from keypoints (tiny's
+    3 cameras at 128x96 over 10 frames are not: a pixel there is 0.4 mm at the bee)."""
+    out = tmp_path_factory.mktemp("calib") / "data"
+    assert main(["synth", "tiny", "--out", str(out), "--seed", "1", "--size", "320x240", "--frames", "30",
+                 "--cameras", "4"]) == 0
+    return out
+
+
+@pytest.fixture
+def project(calib_data, tmp_path):
+    dst = tmp_path / "proj"
+    shutil.copytree(calib_data, dst)
+    return dst
+
+
+def test_calibrate_triangulate_evaluate_pipeline(project, capsys):
+    assert main(["-p", str(project), "calibrate"]) == 0
+    out = capsys.readouterr().out
+    assert "cam1" in out and "median px" in out
+    cams = read_artifact(project / "cameras.h5", "animrecon.cameras")
+    assert cams.names("names") == ["cam1", "cam2", "cam3", "cam4"] and cams.units == "mm"
+    report = json.loads((project / "reports" / "calibration.json").read_text())
+    assert all(c["registered"] and c["median_px"] < 1.5 for c in report["cameras"].values())
+    assert (project / "calibration.toml").exists() and (project / "reports" / "calibration.png").exists()
+    assert main(["-p", str(project), "triangulate-bpst"]) == 0
+    assert main(["-p", str(project), "evaluate"]) == 0
+    m = json.loads((project / "reports" / "metrics.json").read_text())["pairs"]
+    cam, pts = m[0]["cameras"], m[1]["keypoints"]
+    # measured 0.26 deg, 1.0 mm (of a 250 mm working distance), 0.4 mm
+    assert cam["mean_rotation_deg"] < 1.0
+    assert cam["mean_center_error"] < 2.5
+    assert pts["sequence_aligned"]["mpjpe"] < 0.8
+    assert 0.9 < cam["alignment_scale"] < 1.1  # metric from the known keypoint distance
+
+
+def test_refine_from_init(project, capsys):
+    assert main(["-p", str(project), "calibrate", "--init", "raw/calibration.toml", "--out", "refined.h5"]) == 0
+    assert "refined from calibration.toml" in capsys.readouterr().out
+    assert main(["-p", str(project), "evaluate", "refined.h5", "truth/cameras.h5", "--out", "r.json"]) == 0
+    cam = json.loads((project / "r.json").read_text())["cameras"]
+    assert cam["mean_rotation_deg"] < 1.0
+
+
+def test_a_camera_without_detections_is_reported_and_the_others_calibrated(project, capsys):
+    assert main(["-p", str(project), "import-keypoints"]) == 0
+    with h5py.File(project / "keypoints2d.h5", "a") as f:
+        f["confidence"][2] = 0.0
+    assert main(["-p", str(project), "calibrate"]) == 0
+    err = capsys.readouterr().err
+    assert "cam3 cannot be registered: only 0 confident detections" in err
+    assert read_artifact(project / "cameras.h5").names("names") == ["cam1", "cam2", "cam4"]
+
+
+def one_line_error(capsys, args, *needles):
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    for n in needles:
+        assert n in lines[0]
+
+
+def test_errors(project, capsys):
+    before = (project / "truth" / "cameras.h5").read_bytes()
+    (project / "raw" / "calibration.toml").rename(project / "raw" / "moved.toml")
+    one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibration.toml: not found", "calibrate.intrinsics")
+    text = (project / "raw" / "moved.toml").read_text().replace("[cam3]", "[camX]").replace('name = "cam3"', 'name = "camX"')
+    (project / "raw" / "calibration.toml").write_text(text)
+    one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibration.toml: no camera cam3")
+    (project / "raw" / "moved.toml").rename(project / "raw" / "calibration.toml")
+    one_line_error(capsys, ["-p", str(project), "-q", "calibrate", "--init", "nope.toml"], "nope.toml: file not found")
+    cfg = (project / "animrecon.yaml").read_text()
+    (project / "animrecon.yaml").write_text(cfg.replace("scale_keypoints: [", "scale_keypoints: [nose, "))
+    one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibrate.scale_keypoints must name two keypoints")
+    assert (project / "truth" / "cameras.h5").read_bytes() == before
+    assert not (project / "cameras.h5").exists()
