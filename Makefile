@@ -46,6 +46,8 @@ demo: setup
 
 bench: setup
 	$(PY) bench/bench_lbs.py
+	$(PY) bench/bench_triangulate.py
+	$(PY) bench/bench_calibrate.py
 
 clean:
 	rm -rf demo .pytest_cache

@@ -82,6 +82,12 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
         for axis, col in zip(Rc, ("r", "g", "b")):
             ax.plot(*np.stack([c, c + scale * axis]).T, c=col, lw=1)
         ax.text(*c, f" {name}", fontsize=8)
+    allp = np.vstack([centres, pts]) if len(pts) else centres
+    mid, half = (allp.max(0) + allp.min(0)) / 2, (allp.max(0) - allp.min(0)).max() / 2 * 1.1
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)
+    ax.set_box_aspect((1, 1, 1))  # equal scales, so view directions look right
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
     ax.set_zlabel(f"z ({units})")

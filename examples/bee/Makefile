@@ -1,17 +1,26 @@
-# Synthetic bumblebee recording with ground truth, in this project folder: six kinds of input
-# a real study brings (DeepLabCut keypoints, SAM-style masks, RGB frames, a calibration.toml,
-# a micro-CT scan) and the truth to score every later stage against.
-# Run `make` here (PRESET=tiny|small|bee-dbs, SEED=N).
+# A synthetic bumblebee recording with ground truth, then the whole keypoint pipeline:
+# calibrate the cameras from the animal's own keypoints, triangulate with BPST, score it.
+# Run `make` in a project folder (PRESET=tiny|small|bee-dbs, SEED=N).
 ANIMRECON ?= animrecon
 PRESET    ?= small
 SEED      ?= 0
 
-all: synth.json
-	$(ANIMRECON) inspect truth/pose.h5
-	$(ANIMRECON) inspect truth/cameras.h5
-	@echo "look at reports/contact_sheet.png: every view at frame 0 with keypoints and silhouettes"
+all: reports/metrics.json
+	@echo "look at reports/contact_sheet.png, reports/calibration.png and reports/triangulation.png"
 
+# inputs as a study brings them (raw/: DeepLabCut keypoints, masks, frames, calibration.toml
+# for the intrinsics, a CT scan) and the truth (truth/)
 synth.json:
 	$(ANIMRECON) synth $(PRESET) --out . --seed $(SEED)
+	$(ANIMRECON) inspect truth/pose.h5
+
+cameras.h5: synth.json
+	$(ANIMRECON) calibrate
+
+points3d.h5: cameras.h5
+	$(ANIMRECON) triangulate-bpst
+
+reports/metrics.json: points3d.h5
+	$(ANIMRECON) evaluate
 
 .PHONY: all
