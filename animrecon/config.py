@@ -81,6 +81,13 @@ class CalibrateConfig:
     """`animrecon calibrate`: extrinsics from the 2D keypoints alone (SfM + bundle adjustment)."""
 
     intrinsics: str = option("raw/calibration.toml", "anipose/Pose2Sim calibration.toml giving each camera's K and distortion")
+    boards: str = option("", "folder with board images per camera (<cam>/ image folders or <cam>.mp4); overrides intrinsics")
+    board_kind: Literal["charuco", "checkerboard"] = option("charuco", "calibration board type")
+    board_squares: list[int] = option([7, 5], "board squares across and down")
+    board_square_length: float = option(1.0, "side of one square, in `units`")
+    board_marker_length: float = option(0.75, "side of one ArUco marker (ChArUco), in `units`")
+    board_dictionary: str = option("DICT_4X4_50", "ArUco dictionary of a ChArUco board")
+    board_max_frames: int = option(60, "board images used per camera (evenly spaced)")
     focal_px: float = option(0.0, "focal-length guess (pixels) when there is no intrinsics file")
     image_size: list[int] = option([], "image [width, height] for the focal-length guess")
     init: str = option("", "a calibration.toml whose extrinsics to refine instead of starting from scratch")

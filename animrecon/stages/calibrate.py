@@ -28,8 +28,55 @@ from animrecon.io.calibration_toml import read_calibration_toml, write_calibrati
 from animrecon.project import Project
 
 
+def board_intrinsics(folder: Path, cfg, cameras: list[str]) -> dict:
+    """Intrinsics of each camera from its board images: ``folder/<cam>/`` or ``folder/<cam>.<video>``."""
+    from animrecon.core.boards import BoardSpec, calibrate_intrinsics, detect
+    from animrecon.io.images import VIDEO_SUFFIXES, gray_frames
+
+    if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
+        raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
+    spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
+                     cfg.board_dictionary)
+    out = {"K": [], "dist": [], "image_size": [], "rms_px": []}
+    for cam in cameras:
+        sources = [folder / cam] + [folder / f"{cam}{s}" for s in sorted(VIDEO_SUFFIXES)]
+        source = next((s for s in sources if s.exists()), None)
+        if source is None:
+            raise AnimreconError(f"{folder}: no board images for {cam} (expected {cam}/ or {cam}.mp4)")
+        views, size = [], None
+        for img in gray_frames(source, cfg.board_max_frames):
+            size = (img.shape[1], img.shape[0])
+            try:
+                det = detect(img, spec)
+            except (ValueError, cv2_error()) as exc:
+                raise AnimreconError(f"{source}: board detection failed: {exc}") from None
+            if det is not None:
+                views.append(det)
+        try:
+            res = calibrate_intrinsics(views, size)
+        except ValueError as exc:
+            raise AnimreconError(f"{source}: {exc} (board {spec.kind} {spec.squares[0]}x{spec.squares[1]})") from None
+        note(f"{cam}: intrinsics from {res['views']} board views, RMS {res['rms_px']:.3f} px")
+        out["K"].append(res["K"])
+        out["dist"].append(res["dist"])
+        out["image_size"].append(size)
+        out["rms_px"].append(res["rms_px"])
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def cv2_error():
+    import cv2
+
+    return cv2.error
+
+
 def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str]:
     """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from."""
+    if cfg.boards:
+        folder = project.path(cfg.boards)
+        if not folder.is_dir():
+            raise AnimreconError(f"{folder}: calibrate.boards is not a folder")
+        return board_intrinsics(folder, cfg, cameras), f"{cfg.board_kind} board images in {folder}"
     path = project.path(cfg.intrinsics) if cfg.intrinsics else None
     if path is not None and path.exists():
         cams, _ = read_calibration_toml(path)
@@ -112,7 +159,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
                          init=None if init is None else str(init))
     kp_path, out = ensure_keypoints(project, keypoints), project.path(out)
     inputs = {"keypoints": kp_path}
-    for role in ("intrinsics", "init"):
+    for role in ("intrinsics", "init", "boards"):
         value = getattr(cfg, role)
         if value and project.path(value).exists():
             inputs[role] = project.path(value)

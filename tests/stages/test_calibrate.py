@@ -88,3 +88,32 @@ def test_errors(project, capsys):
     one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibrate.scale_keypoints must name two keypoints")
     assert (project / "truth" / "cameras.h5").read_bytes() == before
     assert not (project / "cameras.h5").exists()
+
+
+@pytest.mark.parametrize("kind", ["charuco", "checkerboard"])
+def test_intrinsics_from_board_images(project, kind, capsys):
+    import cv2
+
+    from animrecon.core.boards import BoardSpec
+    from animrecon.synth.boards import board_views
+
+    truth = read_artifact(project / "truth" / "cameras.h5")
+    spec = BoardSpec(kind, (7, 5), 2.0, 1.5)
+    for c, name in enumerate(truth.names("names")):
+        K = truth["K"][c].copy()
+        for i, img in enumerate(board_views(spec, K, (320, 240), 12, np.random.default_rng(c), distance=80.0)):
+            (project / "raw" / "boards" / name).mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(project / "raw" / "boards" / name / f"{i:02d}.png"), img)
+    cfg = (project / "animrecon.yaml").read_text()
+    cfg = cfg.replace("boards: ''", "boards: raw/boards").replace("board_kind: charuco", f"board_kind: {kind}")
+    cfg = cfg.replace("board_square_length: 1.0", "board_square_length: 2.0").replace("board_marker_length: 0.75", "board_marker_length: 1.5")
+    (project / "animrecon.yaml").write_text(cfg)
+    assert main(["-p", str(project), "calibrate"]) == 0
+    assert "intrinsics from 12 board views" in capsys.readouterr().err
+    K = read_artifact(project / "cameras.h5")["K"]
+    # a 12-degree field of view at 320x240 pins the focal length to a few percent from 12 views
+    np.testing.assert_allclose(K[:, 0, 0], truth["K"][:, 0, 0], rtol=0.04)
+    # a camera whose board images show no board
+    for f in (project / "raw" / "boards" / "cam2").iterdir():
+        cv2.imwrite(str(f), np.full((240, 320), 200, np.uint8))
+    one_line_error(capsys, ["-p", str(project), "-q", "--force", "calibrate"], "cam2", "0 board views detected")
