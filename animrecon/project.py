@@ -110,6 +110,18 @@ class Project:
         }
         return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
 
+    def start_stage(self, stage: str, config_text: str, inputs: Mapping[str, Path],
+                    outputs: list[Path], shown: Path | None = None) -> str | None:
+        """The stage key to record in the outputs, or None (after saying so) when the outputs
+        already record it: the caller then skips the stage."""
+        key = self.stage_key(stage, config_text, inputs)
+        if self.up_to_date(outputs, key):
+            from animrecon.console import note
+
+            note(f"{shown or outputs[0]}: up to date (use --force to redo)")
+            return None
+        return key
+
     def up_to_date(self, outputs: list[Path], key: str) -> bool:
         """True when every output exists and every HDF5 output records ``key`` (and not --force)."""
         if self.force:

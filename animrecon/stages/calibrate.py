@@ -166,9 +166,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         elif value and role == "init":
             raise AnimreconError(f"{project.path(value)}: file not found (--init)")
     text = project.config_text(cfg)
-    key = project.stage_key("calibrate", text, inputs)
-    if project.up_to_date([out], key):
-        note(f"{out}: up to date (use --force to redo)")
+    key = project.start_stage("calibrate", text, inputs, [out])
+    if key is None:
         return None
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
     names, kp_names = kp.names("camera_names"), kp.names("keypoint_names")

@@ -58,9 +58,8 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     out = project.path(out)
     text = project.config_text(cfg)
     inputs = {cam: f for cam, f in by_cam.items()}
-    key = project.stage_key("import-keypoints", text, inputs)
-    if project.up_to_date([out], key):
-        note(f"{out}: up to date (use --force to redo)")
+    key = project.start_stage("import-keypoints", text, inputs, [out])
+    if key is None:
         return None
     tracks = {}
     for cam, f in by_cam.items():

@@ -19,10 +19,8 @@ def run(project: Project, source: Path, out: Path, fmt: str | None = None) -> Pa
     f = TEMPLATE_FORMATS.resolve(source, cfg.format)
     inputs = {"source": source}
     text = project.config_text(cfg)
-    key = project.stage_key("import-template", text, inputs)
-    outputs = [out, out.with_suffix(".ply")]
-    if project.up_to_date(outputs, key):
-        note(f"{out}: up to date (use --force to redo)")
+    key = project.start_stage("import-template", text, inputs, [out, out.with_suffix(".ply")])
+    if key is None:
         return None
     options = {k: v for k, v in asdict(cfg).items() if k != "format"}
     template = f.load(source, **options)

@@ -97,11 +97,10 @@ def run(project: Project, template_path: Path, angles: Path | None, out: Path, *
     if angles is not None:
         inputs["angles"] = project.path(angles)
     text = project.config_text(pcfg, cfg)
-    key = project.stage_key("pose", text, inputs)
-    mesh_dir = project.path("meshes") / out.stem
-    if project.up_to_date([out], key):
-        note(f"{out}: up to date (use --force to redo)")
+    key = project.start_stage("pose", text, inputs, [out])
+    if key is None:
         return None
+    mesh_dir = project.path("meshes") / out.stem
     device = project.device()
     template = read_template(template_path, dtype=torch.float64, device=device)
     spec = read_angles(inputs["angles"], template) if angles is not None else {"theta": np.zeros((1, template.num_bones, 3))}

@@ -204,11 +204,10 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     cfg = project.config("synth", **overrides)
     text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
     inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
-    key = project.stage_key("synth", text, inputs)
     manifest_path = out / "synth.json"
-    if project.up_to_date([out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5"),
-                           manifest_path], key):
-        note(f"{out}: up to date (use --force to redo)")
+    primary = out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5")
+    key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)
+    if key is None:
         return None
     if preset.creature == "bee":
         manifest = synth_bee(project, cfg, preset, seed, key, text)

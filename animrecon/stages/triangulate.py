@@ -112,9 +112,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     if not cfg.segments and template_path.exists():
         inputs["template"] = template_path
     text = project.config_text(cfg)
-    key = project.stage_key("triangulate-bpst", text, inputs)
-    if project.up_to_date([out], key):
-        note(f"{out}: up to date (use --force to redo)")
+    key = project.start_stage("triangulate-bpst", text, inputs, [out])
+    if key is None:
         return None
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
     cams = read_artifact(cam_path, "animrecon.cameras")
