@@ -99,6 +99,7 @@ class CalibrateConfig:
     kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the bundle adjustment")
     ba_threshold_px: float = option(2.0, "scale of the bundle adjustment's robust kernel (pixels)")
     ba_iterations: int = option(30, "Levenberg-Marquardt iterations")
+    refine_focal: bool = option(False, "also refine each camera's focal length in the final bundle adjustment")
     scale_keypoints: list[str] = option([], "two keypoints whose true distance sets the scale")
     scale_length: float = option(0.0, "their distance, in `units`")
     units: str = option("mm", "length unit of scale_length (and so of the calibrated world)")

@@ -48,7 +48,7 @@ def main() -> None:
     def calibrate():
         frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
         o = observations(obs["xy"], obs["likelihood"], cams["K"], cams["dist"], frames, cfg.min_confidence)
-        R, t, X, err, pair, failed, tried = sfm.multistart(
+        R, t, X, err, _, pair, failed, tried = sfm.multistart(
             o, C, T * K, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches, starts=cfg.starts,
             kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px, ba_iterations=cfg.ba_iterations)
         rows = observations(obs["xy"][:, :, [a, b]], obs["likelihood"][:, :, [a, b]], cams["K"], cams["dist"],

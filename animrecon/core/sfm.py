@@ -163,26 +163,29 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 
 def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.ndarray, gauge: tuple[int, int],
-                  kernel: str = "cauchy", threshold_px: float = 2.0, iterations: int = 30,
-                  tol: float = 1e-10) -> tuple[dict, dict, np.ndarray, np.ndarray]:
+                  kernel: str = "cauchy", threshold_px: float = 2.0, iterations: int = 30, tol: float = 1e-10,
+                  refine_focal: bool = False) -> tuple[dict, dict, np.ndarray, np.ndarray] | tuple:
     """Levenberg-Marquardt bundle adjustment with a Schur complement on the points and robust
     (IRLS) weights.
 
     Camera ``gauge[0]`` is the world frame (fixed) and the largest translation coordinate of
     camera ``gauge[1]`` is fixed (the scale). Rotations are updated on the left,
-    ``R <- exp([w]x) R``. Returns refined (Rs, ts, X) and the final per-observation pixel
-    errors (N,) (NaN where the point is unknown).
+    ``R <- exp([w]x) R``. With ``refine_focal`` each camera's focal length is refined too (the
+    observations stay the pixels they were: ``focal * normalised``). Returns refined
+    (Rs, ts, X), the final per-observation pixel errors (N,) (NaN where the point is unknown),
+    and with ``refine_focal`` the focal lengths (C,) as a fifth item.
     """
     import torch
 
-    from animrecon.core.triangulation import robust_weights
+    from animrecon.core.triangulation import robust_loss, robust_weights
 
     cams = sorted(Rs)
-    free = [c for c in cams if c != gauge[0]]
-    slot = {c: i for i, c in enumerate(free)}
-    fix_axis = int(np.argmax(np.abs(ts[gauge[1]])))
-    mask_c = np.ones((len(free), 6), dtype=bool)
-    mask_c[slot[gauge[1]], 3 + fix_axis] = False
+    slot = {c: i for i, c in enumerate(cams)}
+    nf, D = len(cams), 7
+    mask_c = np.ones((nf, D), dtype=bool)
+    mask_c[slot[gauge[0]], :6] = False  # the world frame
+    mask_c[slot[gauge[1]], 3 + int(np.argmax(np.abs(ts[gauge[1]])))] = False  # the scale
+    mask_c[:, 6] = refine_focal
     keep = np.isin(obs[:, 0], cams) & np.isfinite(X[obs[:, 1].astype(int)]).all(1)
     o = obs[keep]
     cam = o[:, 0].astype(int)
@@ -190,84 +193,70 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     P = X[pts].copy()
     R = {c: Rs[c].copy() for c in cams}
     t = {c: ts[c].astype(float).copy() for c in cams}
-    f = focal[cam]
-    xy = o[:, 2:4]
-    Rm = lambda: np.stack([R[c] for c in cam])  # noqa: E731
-    tm = lambda: np.stack([t[c] for c in cam])  # noqa: E731
+    fc = {c: float(focal[c]) for c in cams}
+    uv_obs = o[:, 2:4] * focal[cam][:, None]  # the observed (ideal) pixels, fixed
 
-    def residual(Rc, tc, Pp):
-        xc = np.einsum("nij,nj->ni", Rc, Pp[p_of]) + tc
+    def residual(R, t, fc, P):
+        Rc, tc = np.stack([R[c] for c in cam]), np.stack([t[c] for c in cam])
+        f = np.array([fc[c] for c in cam])
+        xc = np.einsum("nij,nj->ni", Rc, P[p_of]) + tc
         z = xc[:, 2]
-        r = (xc[:, :2] / z[:, None] - xy) * f[:, None]
-        return r, xc, z
+        proj = xc[:, :2] / z[:, None]
+        return proj * f[:, None] - uv_obs, xc, z, proj, f, Rc, tc
 
     def cost(r, z):
-        e = np.linalg.norm(r, axis=1)
-        e = np.where(z > 0, e, 1e6)
-        w = robust_weights(torch.as_tensor(e), threshold_px, kernel).numpy()
-        from animrecon.core.triangulation import robust_loss
+        e = np.where(z > 0, np.linalg.norm(r, axis=1), 1e6)
+        te = torch.as_tensor(e)
+        return float(robust_loss(te, threshold_px, kernel).sum()), robust_weights(te, threshold_px, kernel).numpy()
 
-        return float(robust_loss(torch.as_tensor(e), threshold_px, kernel).sum()), w
-
-    r, xc, z = residual(Rm(), tm(), P)
+    r, xc, z, proj, f, Rc, tc = residual(R, t, fc, P)
     E, w = cost(r, z)
     lam = 1e-3
     for _ in range(iterations):
-        # Jacobians of the pixel residual (N, 2, .)
         inv = 1 / z
         dpi = np.zeros((len(o), 2, 3))
         dpi[:, 0, 0] = dpi[:, 1, 1] = inv
         dpi[:, 0, 2] = -xc[:, 0] * inv * inv
         dpi[:, 1, 2] = -xc[:, 1] * inv * inv
         dpi *= f[:, None, None]
-        RX = xc - tm()
-        Jc = np.concatenate([dpi @ -_skew(RX), dpi], axis=2)  # (N, 2, 6): rotation, translation
-        Jp = dpi @ Rm()  # (N, 2, 3)
+        Jc = np.concatenate([dpi @ -_skew(xc - tc), dpi, proj[:, :, None]], axis=2)  # (N, 2, 7)
+        Jp = dpi @ Rc  # (N, 2, 3)
         W = w[:, None, None]
         Hpp = np.zeros((len(pts), 3, 3))
         np.add.at(Hpp, p_of, np.einsum("nki,nkj->nij", Jp * W, Jp))
         gp = np.zeros((len(pts), 3))
         np.add.at(gp, p_of, np.einsum("nki,nk->ni", Jp * W, r))
-        nf = len(free)
-        Hcc = np.zeros((nf, 6, nf, 6))
-        gc = np.zeros((nf, 6))
-        Hcp = {}
-        for c in free:
+        Hcc = np.zeros((nf, D, nf, D))
+        gc = np.zeros((nf, D))
+        Hcp = np.zeros((nf, len(pts), D, 3))
+        for c in cams:
             m = cam == c
             i = slot[c]
             Hcc[i, :, i] = np.einsum("nki,nkj->ij", Jc[m] * W[m], Jc[m])
             gc[i] = np.einsum("nki,nk->i", Jc[m] * W[m], r[m])
-            blk = np.zeros((len(pts), 6, 3))
-            np.add.at(blk, p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
-            Hcp[c] = blk
+            np.add.at(Hcp[i], p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
+        done = False
         while True:
-            Hpp_d = Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3)
-            Hpp_inv = np.linalg.inv(Hpp_d)
-            S = Hcc.reshape(6 * nf, 6 * nf).copy()
-            S[np.diag_indices_from(S)] *= 1 + lam
-            rhs = gc.reshape(-1).copy()
-            for a in free:
-                Ba = Hcp[a]
-                BaHinv = np.einsum("nij,njk->nik", Ba, Hpp_inv)
-                rhs[6 * slot[a]:6 * slot[a] + 6] -= np.einsum("nij,nj->i", BaHinv, gp)
-                for b in free:
-                    S[6 * slot[a]:6 * slot[a] + 6, 6 * slot[b]:6 * slot[b] + 6] -= np.einsum("nij,nkj->ik", BaHinv, Hcp[b])
+            Hpp_inv = np.linalg.inv(Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3))
+            BHinv = np.einsum("anij,njk->anik", Hcp, Hpp_inv, optimize=True)  # (C, P, D, 3)
+            S = (Hcc - np.einsum("anik,bnjk->aibj", BHinv, Hcp, optimize=True)).reshape(D * nf, D * nf)
+            S[np.diag_indices_from(S)] += lam * np.diag(Hcc.reshape(D * nf, D * nf))
+            rhs = (gc - np.einsum("anik,nk->ai", BHinv, gp, optimize=True)).reshape(-1)
             sel = mask_c.reshape(-1)
-            dc = np.zeros(6 * nf)
+            dc = np.zeros(D * nf)
             dc[sel] = -np.linalg.solve(S[np.ix_(sel, sel)], rhs[sel])
-            dcm = dc.reshape(nf, 6)
-            corr = gp + sum(np.einsum("nij,i->nj", Hcp[c], dcm[slot[c]]) for c in free)
-            dp = -np.einsum("nij,nj->ni", Hpp_inv, corr)
-            R_new, t_new = dict(R), dict(t)
-            for c in free:
-                R_new[c] = cv2.Rodrigues(dcm[slot[c], :3])[0] @ R[c]
-                t_new[c] = t[c] + dcm[slot[c], 3:]
-            P_new = P + dp
-            r2, xc2, z2 = residual(np.stack([R_new[c] for c in cam]), np.stack([t_new[c] for c in cam]), P_new)
-            E2, w2 = cost(r2, z2)
+            dcm = dc.reshape(nf, D)
+            dp = -np.einsum("nij,nj->ni", Hpp_inv, gp + np.einsum("anij,ai->nj", Hcp, dcm, optimize=True))
+            R2 = {c: cv2.Rodrigues(dcm[slot[c], :3])[0] @ R[c] for c in cams}
+            t2 = {c: t[c] + dcm[slot[c], 3:6] for c in cams}
+            f2 = {c: fc[c] + dcm[slot[c], 6] for c in cams}
+            P2 = P + dp
+            out2 = residual(R2, t2, f2, P2)
+            E2, w2 = cost(out2[0], out2[2])
             if E2 < E:
                 done = (E - E2) < tol * max(E, 1e-12)
-                R, t, P, r, xc, z, E, w = R_new, t_new, P_new, r2, xc2, z2, E2, w2
+                R, t, fc, P, E, w = R2, t2, f2, P2, E2, w2
+                r, xc, z, proj, f, Rc, tc = out2
                 lam = max(lam / 10, 1e-9)
                 break
             lam *= 10
@@ -280,6 +269,8 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     Xout[pts] = P
     errors = np.full(len(obs), np.nan)
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
+    if refine_focal:
+        return R, t, Xout, errors, np.array([fc.get(c, focal[c]) for c in range(len(focal))])
     return R, t, Xout, errors
 
 
@@ -294,13 +285,14 @@ def robust_cost(errors: np.ndarray, threshold_px: float, kernel: str) -> float:
 
 
 def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *, threshold_px: float,
-               min_matches: int, starts: int, kernel: str, ba_threshold_px: float, ba_iterations: int):
+               min_matches: int, starts: int, kernel: str, ba_threshold_px: float, ba_iterations: int,
+               refine_focal: bool = False):
     """Incremental SfM from each of the ``starts`` best-connected initial pairs, each followed by
     a short bundle adjustment; the solution of lowest robust cost gets the full adjustment.
 
     With a narrow field of view the relative pose of one pair can fall into the bas-relief or
     Necker ambiguity; other pairs usually do not, and the multi-view cost tells them apart.
-    Returns (R, t, X, errors, pair, failed, tried) with tried = [(pair, cost)].
+    Returns (R, t, X, errors, focal, pair, failed, tried) with tried = [(pair, cost)].
     """
     counts = pair_counts(obs, n_cams)
     pairs = [p for p, n in sorted(counts.items(), key=lambda kv: -kv[1]) if n >= 8][:max(1, starts)]
@@ -321,6 +313,7 @@ def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *
     if best is None:
         raise ValueError("no camera pair shares 8 or more confident keypoint detections with a usable relative pose")
     _, R, t, X, res = best
-    R, t, X, err = bundle_adjust(R, t, X, obs, focal, res.pair, kernel=kernel, threshold_px=ba_threshold_px,
-                                 iterations=ba_iterations)
-    return R, t, X, err, res.pair, res.failed, tried
+    out = bundle_adjust(R, t, X, obs, focal, res.pair, kernel=kernel, threshold_px=ba_threshold_px,
+                        iterations=ba_iterations, refine_focal=refine_focal)
+    R, t, X, err = out[:4]
+    return R, t, X, err, (out[4] if refine_focal else focal), res.pair, res.failed, tried

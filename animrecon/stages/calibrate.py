@@ -193,16 +193,18 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         ts = {c: given["t"][i] for c, i in enumerate(idx) if c not in failed}
         reg = sorted(Rs)
         gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
-        R, t, X, err = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
-                                         kernel=cfg.kernel, threshold_px=cfg.ba_threshold_px,
-                                         iterations=cfg.ba_iterations)
+        out_ba = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
+                                   kernel=cfg.kernel, threshold_px=cfg.ba_threshold_px,
+                                   iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
+        R, t, X, err = out_ba[:4]
+        new_focal = out_ba[4] if cfg.refine_focal else focal
         how = f"refined from {inputs['init'].name}"
     else:
         try:
-            R, t, X, err, gauge, more_failed, tried = sfm.multistart(
+            R, t, X, err, new_focal, gauge, more_failed, tried = sfm.multistart(
                 usable, C, T * Kp, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches,
                 starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px,
-                ba_iterations=cfg.ba_iterations)
+                ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
         except ValueError as exc:
             raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
         failed.update(more_failed)
@@ -213,6 +215,14 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     if len(R) < 2:
         raise AnimreconError(f"{kp_path}: fewer than 2 cameras could be calibrated")
     reg = sorted(R)
+    if cfg.refine_focal:  # the observations were normalised with the old focal lengths: rescale them
+        ratio = focal / new_focal
+        intr["K"] = intr["K"].copy()
+        intr["K"][:, 0, 0] *= new_focal / focal
+        intr["K"][:, 1, 1] *= new_focal / focal
+        usable = usable.copy()
+        usable[:, 2:4] *= ratio[usable[:, 0].astype(int), None]
+        focal = new_focal
     units = "baseline"
     if cfg.scale_keypoints:
         if len(cfg.scale_keypoints) != 2 or any(k not in kp_names for k in cfg.scale_keypoints) or cfg.scale_length <= 0:

@@ -117,3 +117,20 @@ def test_intrinsics_from_board_images(project, kind, capsys):
     for f in (project / "raw" / "boards" / "cam2").iterdir():
         cv2.imwrite(str(f), np.full((240, 320), 200, np.uint8))
     one_line_error(capsys, ["-p", str(project), "-q", "--force", "calibrate"], "cam2", "0 board views detected")
+
+
+def test_refine_focal(project, capsys):
+    toml = project / "raw" / "calibration.toml"
+    truth = read_artifact(project / "truth" / "cameras.h5")
+    f2 = truth["K"][1, 0, 0]
+    text = toml.read_text()
+    assert repr(float(f2)) in text
+    toml.write_text(text.replace(repr(float(f2)), repr(float(f2 * 1.03))))  # 3% off for cam2
+    cfg = (project / "animrecon.yaml").read_text().replace("refine_focal: false", "refine_focal: true")
+    (project / "animrecon.yaml").write_text(cfg)
+    assert main(["-p", str(project), "-q", "calibrate"]) == 0
+    K = read_artifact(project / "cameras.h5")["K"]
+    # a narrow (12 degree) field of view leaves focal length and depth partly interchangeable:
+    # measured 1.3% from 3%
+    assert abs(K[1, 0, 0] / f2 - 1) < 0.02
+    assert np.all(np.abs(K[:, 0, 0] / truth["K"][:, 0, 0] - 1) < 0.02)
