@@ -73,7 +73,7 @@ def pair_counts(obs: np.ndarray, n_cams: int) -> dict[tuple[int, int], int]:
 
 
 def initial_pair(obs: np.ndarray, n_cams: int, focal: np.ndarray, threshold_px: float,
-                 candidates: list[tuple[int, int]] | None = None):
+                 candidates: list[tuple[int, int]] | None = None, seed: int = 0):
     """The first of ``candidates`` (default: pairs by shared observations) whose relative pose
     can be estimated (pycolmap's LO-RANSAC, then a non-linear refinement over the inliers)."""
     import pycolmap
@@ -90,6 +90,7 @@ def initial_pair(obs: np.ndarray, n_cams: int, focal: np.ndarray, threshold_px: 
         ca, cb = _camera(focal[a]), _camera(focal[b])
         opts = pycolmap.RANSACOptions()
         opts.max_error = threshold_px
+        opts.random_seed = seed  # reproducible runs
         est = pycolmap.estimate_relative_pose(ca, xa, cb, xb, opts)
         if est is None or est["num_inliers"] < 8:
             continue
@@ -109,12 +110,12 @@ def _lookup(obs: np.ndarray, cam: int, points: np.ndarray) -> np.ndarray:
 
 
 def incremental(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, threshold_px: float = 4.0,
-                min_matches: int = 12, pair: tuple[int, int] | None = None) -> SfMResult:
+                min_matches: int = 12, pair: tuple[int, int] | None = None, seed: int = 0) -> SfMResult:
     """Initial pair (``pair`` or the best connected), then every other camera by RANSAC-PnP,
     most 2D-3D matches first."""
     import pycolmap
 
-    init = initial_pair(obs, n_cams, focal, threshold_px, None if pair is None else [pair])
+    init = initial_pair(obs, n_cams, focal, threshold_px, None if pair is None else [pair], seed=seed)
     if init is None:
         raise ValueError("no camera pair shares 8 or more confident keypoint detections")
     (a, b), R, t, _, _ = init
@@ -141,6 +142,7 @@ def incremental(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, 
         P3 = X[rows[:, 1].astype(int)]
         est_opts = pycolmap.AbsolutePoseEstimationOptions()
         est_opts.ransac.max_error = threshold_px
+        est_opts.ransac.random_seed = seed
         est = pycolmap.estimate_and_refine_absolute_pose(rows[:, 2:4] * focal[c], P3, _camera(focal[c]), est_opts)
         n_in = 0 if est is None else int(est["num_inliers"])
         if n_in < min_matches // 2:
@@ -171,7 +173,9 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     Camera ``gauge[0]`` is the world frame (fixed) and the largest translation coordinate of
     camera ``gauge[1]`` is fixed (the scale). Rotations are updated on the left,
     ``R <- exp([w]x) R``. With ``refine_focal`` each camera's focal length is refined too (the
-    observations stay the pixels they were: ``focal * normalised``). Returns refined
+    observations stay the pixels they were: ``focal * normalised``), with a prior that costs as
+    much as a 1-px error on every observation of the camera for a 10% change: with a narrow
+    field of view, focal length and depth are nearly interchangeable. Returns refined
     (Rs, ts, X), the final per-observation pixel errors (N,) (NaN where the point is unknown),
     and with ``refine_focal`` the focal lengths (C,) as a fifth item.
     """
@@ -204,13 +208,18 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
         proj = xc[:, :2] / z[:, None]
         return proj * f[:, None] - uv_obs, xc, z, proj, f, Rc, tc
 
-    def cost(r, z):
+    f0 = dict(fc)
+    prior = {c: (np.sum(cam == c) / (0.1 * f0[c]) ** 2 if refine_focal else 0.0) for c in cams}
+
+    def cost(r, z, fc):
         e = np.where(z > 0, np.linalg.norm(r, axis=1), 1e6)
         te = torch.as_tensor(e)
-        return float(robust_loss(te, threshold_px, kernel).sum()), robust_weights(te, threshold_px, kernel).numpy()
+        penalty = sum(prior[c] * (fc[c] - f0[c]) ** 2 for c in cams)
+        return (float(robust_loss(te, threshold_px, kernel).sum()) + penalty,
+                robust_weights(te, threshold_px, kernel).numpy())
 
     r, xc, z, proj, f, Rc, tc = residual(R, t, fc, P)
-    E, w = cost(r, z)
+    E, w = cost(r, z, fc)
     lam = 1e-3
     for _ in range(iterations):
         inv = 1 / z
@@ -234,6 +243,8 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
             i = slot[c]
             Hcc[i, :, i] = np.einsum("nki,nkj->ij", Jc[m] * W[m], Jc[m])
             gc[i] = np.einsum("nki,nk->i", Jc[m] * W[m], r[m])
+            Hcc[i, 6, i, 6] += prior[c]  # the focal prior (robust_loss is 2x a half-square: same scale)
+            gc[i, 6] += prior[c] * (fc[c] - f0[c])
             np.add.at(Hcp[i], p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
         done = False
         while True:
@@ -252,7 +263,7 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
             f2 = {c: fc[c] + dcm[slot[c], 6] for c in cams}
             P2 = P + dp
             out2 = residual(R2, t2, f2, P2)
-            E2, w2 = cost(out2[0], out2[2])
+            E2, w2 = cost(out2[0], out2[2], f2)
             if E2 < E:
                 done = (E - E2) < tol * max(E, 1e-12)
                 R, t, fc, P, E, w = R2, t2, f2, P2, E2, w2
@@ -286,7 +297,7 @@ def robust_cost(errors: np.ndarray, threshold_px: float, kernel: str) -> float:
 
 def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *, threshold_px: float,
                min_matches: int, starts: int, kernel: str, ba_threshold_px: float, ba_iterations: int,
-               refine_focal: bool = False):
+               refine_focal: bool = False, seed: int = 0):
     """Incremental SfM from each of the ``starts`` best-connected initial pairs, each followed by
     a short bundle adjustment; the solution of lowest robust cost gets the full adjustment.
 
@@ -299,7 +310,8 @@ def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *
     best, tried = None, []
     for pair in pairs:
         try:
-            res = incremental(obs, n_cams, n_points, focal, threshold_px=threshold_px, min_matches=min_matches, pair=pair)
+            res = incremental(obs, n_cams, n_points, focal, threshold_px=threshold_px, min_matches=min_matches,
+                              pair=pair, seed=seed)
         except ValueError:
             continue
         if len(res.R) < 2:

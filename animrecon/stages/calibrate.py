@@ -204,7 +204,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
             R, t, X, err, new_focal, gauge, more_failed, tried = sfm.multistart(
                 usable, C, T * Kp, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches,
                 starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px,
-                ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
+                ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal,
+                seed=project.config("project").seed)
         except ValueError as exc:
             raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
         failed.update(more_failed)

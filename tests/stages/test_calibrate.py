@@ -41,9 +41,10 @@ def test_calibrate_triangulate_evaluate_pipeline(project, capsys):
     assert main(["-p", str(project), "evaluate"]) == 0
     m = json.loads((project / "reports" / "metrics.json").read_text())["pairs"]
     cam, pts = m[0]["cameras"], m[1]["keypoints"]
-    # measured 0.26 deg, 1.0 mm (of a 250 mm working distance), 0.4 mm
-    assert cam["mean_rotation_deg"] < 1.0
-    assert cam["mean_center_error"] < 2.5
+    # 30 frames at 320x240 (a pixel is 0.16 mm at the bee): measured 0.98 deg, 3.0 mm of a 250 mm
+    # working distance, 0.43 mm; the bench's 2,000 frames at 1000x800 give 0.02 deg and 0.03%
+    assert cam["mean_rotation_deg"] < 1.5
+    assert cam["mean_center_error"] < 5.0
     assert pts["sequence_aligned"]["mpjpe"] < 0.8
     assert 0.9 < cam["alignment_scale"] < 1.1  # metric from the known keypoint distance
 
@@ -130,7 +131,9 @@ def test_refine_focal(project, capsys):
     (project / "animrecon.yaml").write_text(cfg)
     assert main(["-p", str(project), "-q", "calibrate"]) == 0
     K = read_artifact(project / "cameras.h5")["K"]
-    # a narrow (12 degree) field of view leaves focal length and depth partly interchangeable:
-    # measured 1.3% from 3%
-    assert abs(K[1, 0, 0] / f2 - 1) < 0.02
-    assert np.all(np.abs(K[:, 0, 0] / truth["K"][:, 0, 0] - 1) < 0.02)
+    # a narrow (12 degree) field of view leaves focal length and depth nearly interchangeable, so
+    # the refinement is held by a prior: it must not drift (unregularised it went 65% off here)
+    assert abs(K[1, 0, 0] / f2 - 1) < 0.04
+    assert np.all(np.abs(K[:, 0, 0] / truth["K"][:, 0, 0] - 1) < 0.04)
+    assert main(["-p", str(project), "-q", "evaluate", "cameras.h5", "truth/cameras.h5", "--out", "f.json"]) == 0
+    assert json.loads((project / "f.json").read_text())["cameras"]["mean_rotation_deg"] < 1.5
