@@ -171,6 +171,20 @@ def triangulate_bpst(
     stage.run(G.open(), keypoints, cameras, out, template)
 
 
+@app.command("segment-import")
+def segment_import(
+    masks: Optional[list[Path]] = typer.Argument(None, help="mask sources per camera (default: raw/masks)"),
+    frames: Optional[list[Path]] = typer.Option(None, "--frames", help="RGB frame sources per camera (default: raw/frames when present)"),
+    out: Path = typer.Option(Path("masks.h5"), "--out", "-o", help="masks artifact to write"),
+    frames_out: Path = typer.Option(Path("frames.h5"), "--frames-out", help="frames artifact to write"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="auto, image-folder, coco-rle, numpy, hdf5, video"),
+):
+    """Import masks (PNG folders, COCO RLE, NumPy/HDF5 stacks, videos) and RGB frames per camera."""
+    from animrecon.stages import segment_import as stage
+
+    stage.run(G.open(), masks, frames, out, frames_out, fmt=format)
+
+
 @app.command("import-template")
 def import_template(
     source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),

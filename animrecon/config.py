@@ -124,6 +124,22 @@ class TriangulateConfig:
     fps: float = option(100.0, "frame rate for the TRC export when the keypoints do not record one")
 
 
+@section("segment_import")
+@dataclass
+class SegmentImportConfig:
+    """`animrecon segment-import`: masks (and RGB frames) per camera into masks.h5 / frames.h5."""
+
+    format: str = option("auto", "input format: auto, image-folder, coco-rle, numpy, hdf5, video")
+    cam_regex: str = option(r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)", "regex whose group 'cam' (or first group) names a source's camera")
+    labels: bool = option(False, "keep label values (part masks) instead of thresholding to 0/1")
+    threshold: int = option(127, "binary masks: pixels above this are inside")
+    part_map: list[str] = option([], "label value to template part, as 'value:part' (e.g. '1:head')")
+    largest_component: bool = option(False, "keep only the largest connected region of each mask")
+    fill_holes: bool = option(False, "fill holes inside each mask")
+    open_px: int = option(0, "morphological opening radius (pixels), removes specks")
+    close_px: int = option(0, "morphological closing radius (pixels), closes gaps")
+
+
 @section("import_template")
 @dataclass
 class ImportTemplateConfig:

@@ -115,12 +115,14 @@ def write_artifact(
     attrs: Mapping[str, Any] | None = None,
     compress: bool = False,
     created: str | None = None,
+    chunks: Mapping[str, tuple] | None = None,
 ) -> Path:
     """Validate ``data`` against ``schema`` and write it atomically to ``path``.
 
     ``inputs`` maps a role ("template", "gt", ...) to the input file; its SHA-256 is
     recorded. ``attrs`` are extra scalar or JSON-able file attributes. ``created`` overrides
-    the creation time (ISO 8601); reproducible outputs pass a fixed one.
+    the creation time (ISO 8601); reproducible outputs pass a fixed one. ``chunks`` gives a
+    dataset's HDF5 chunk shape (e.g. one frame), compressed.
     """
     import h5py
 
@@ -146,7 +148,10 @@ def write_artifact(
                     ds = f.create_dataset(name, data=arr, dtype=h5py.string_dtype())
                 else:
                     opts = {}
-                    if compress and arr.ndim >= 2 and arr.size > 4096:
+                    if chunks and name in chunks:
+                        opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
+                                "chunks": tuple(min(c, n) for c, n in zip(chunks[name], arr.shape))}
+                    elif compress and arr.ndim >= 2 and arr.size > 4096:
                         opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
                                 "chunks": (1,) * (arr.ndim - 2) + arr.shape[-2:]}
                     ds = f.create_dataset(name, data=arr, **opts)

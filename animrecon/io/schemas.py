@@ -162,6 +162,16 @@ MESHES = register(Schema(
     },
 ))
 
+FRAMES = register(Schema(
+    "animrecon.frames", (1, 0),
+    "RGB video frames per camera.",
+    {
+        "frames": D("C T H W 3", "RGB images, uint8"),
+        "camera_names": D("C", "camera names"),
+        "frame_index": D("T", "frame number of each image"),
+    },
+))
+
 MEASUREMENTS = register(Schema(
     "animrecon.measurements", (1, 0),
     "Body measurements per subject (animal or frame).",

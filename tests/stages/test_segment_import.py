@@ -1,0 +1,134 @@
+"""segment-import: every mask format, clean-up, part maps, frames, and the error paths."""
+
+import json
+import shutil
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+from animrecon.io.masks import MASK_FORMATS, frame_number
+from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
+
+
+@pytest.fixture
+def project(tiny, tmp_path):  # noqa: F811
+    dst = tmp_path / "proj"
+    shutil.copytree(tiny, dst, ignore=lambda d, names: [n for n in names if d == str(tiny) and n.endswith(".h5")
+                                                        and n not in ("template.h5",)])
+    return dst
+
+
+def stack_of(project, cam="cam1"):
+    files = sorted((project / "raw" / "masks" / cam).glob("*.png"))
+    return np.stack([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]) > 0
+
+
+def test_synth_masks_and_frames(project, capsys):
+    assert main(["-p", str(project), "segment-import"]) == 0
+    m = read_artifact(project / "masks.h5", "animrecon.masks")
+    assert m["masks"].shape == (3, 10, 96, 128) and m.names("camera_names") == ["cam1", "cam2", "cam3"]
+    np.testing.assert_array_equal(m["masks"][0] > 0, stack_of(project))
+    f = read_artifact(project / "frames.h5", "animrecon.frames")
+    assert f["frames"].shape == (3, 10, 96, 128, 3) and f["frames"].dtype == np.uint8
+    rgb = cv2.imread(str(project / "raw" / "frames" / "cam2" / "frame_0004.png"))[..., ::-1]
+    np.testing.assert_array_equal(f["frames"][1, 4], rgb)
+    with h5py.File(project / "masks.h5") as h:
+        assert h["masks"].chunks == (1, 1, 96, 128) and h["masks"].compression == "gzip"
+    assert (project / "reports" / "segment_import.png").exists()
+    assert main(["inspect", str(project / "masks.h5")]) == 0
+    assert "C T H W" in capsys.readouterr().out
+
+
+def test_formats_agree(project, tmp_path):
+    from pycocotools import mask as rle
+
+    truth = stack_of(project).astype(np.uint8)
+    np.save(tmp_path / "cam1.npy", truth * 255)
+    with h5py.File(tmp_path / "cam1.h5", "w") as f:
+        f["sam/masks"] = truth
+    coco = {"images": [], "annotations": []}
+    for t, m in enumerate(truth):
+        coco["images"].append({"id": t + 1, "file_name": f"cam1_{t:05d}.jpg", "height": 96, "width": 128})
+        enc = rle.encode(np.asfortranarray(m))
+        coco["annotations"].append({"id": t + 1, "image_id": t + 1, "category_id": 1,
+                                    "segmentation": {"size": enc["size"], "counts": enc["counts"].decode()}})
+    (tmp_path / "cam1.json").write_text(json.dumps(coco))
+    video = tmp_path / "cam1.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (128, 96), isColor=False)
+    for m in truth:
+        w.write(m * 255)
+    w.release()
+    for name, fmt in (("cam1.npy", "numpy"), ("cam1.h5", "hdf5"), ("cam1.json", "coco-rle"), ("cam1.avi", "video")):
+        assert MASK_FORMATS.resolve(tmp_path / name).name == fmt
+        frames, stack = MASK_FORMATS.load(tmp_path / name)
+        got = stack > 127 if stack.max() > 1 else stack > 0
+        if fmt == "video":  # lossy: nearly the same
+            assert (got != truth.astype(bool)).mean() < 0.01
+        else:
+            np.testing.assert_array_equal(got, truth.astype(bool))
+        np.testing.assert_array_equal(frames, np.arange(10))
+
+
+def test_cleanup_and_part_labels(project):
+    masks = project / "raw" / "masks"
+    speck = cv2.imread(str(masks / "cam1" / "frame_0000.png"), cv2.IMREAD_GRAYSCALE)
+    speck[2:4, 2:4] = 255  # a separate blob
+    cv2.imwrite(str(masks / "cam1" / "frame_0000.png"), speck)
+    cfg = (project / "animrecon.yaml").read_text().replace("largest_component: false", "largest_component: true")
+    (project / "animrecon.yaml").write_text(cfg)
+    assert main(["-p", str(project), "segment-import"]) == 0
+    m = read_artifact(project / "masks.h5")["masks"]
+    assert m[0, 0, 2:4, 2:4].max() == 0 and m[0, 0].sum() > 50
+    # part labels through the template's part names
+    parts = project / "truth" / "parts"
+    cfg = cfg.replace("labels: false", "labels: true").replace("part_map: []", "part_map: ['1:head', '5:legs', '2:thorax', '3:abdomen', '4:antennae']")
+    (project / "animrecon.yaml").write_text(cfg.replace("largest_component: true", "largest_component: false"))
+    assert main(["-p", str(project), "--force", "segment-import", str(parts), "--out", "parts.h5", "--frames-out", "f2.h5"]) == 0
+    p = read_artifact(project / "parts.h5")["masks"]
+    raw = cv2.imread(str(parts / "cam2" / "frame_0003.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(p[1, 3], raw)  # the map is the identity for the synth's own labels
+    assert set(np.unique(p)) <= {0, 1, 2, 3, 4, 5}
+
+
+def one_line_error(capsys, args, *needles):
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    for n in needles:
+        assert n in lines[0]
+
+
+def test_errors(project, capsys):
+    shutil.copy(project / "truth" / "cameras.h5", project / "cameras.h5")
+    with h5py.File(project / "cameras.h5", "a") as f:
+        f["image_size"][0] = [130, 96]
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "cam1 images are 128x96", "image_size 130x96")
+    (project / "cameras.h5").unlink()
+    assert main(["-p", str(project), "-q", "import-keypoints"]) == 0
+    with h5py.File(project / "keypoints2d.h5", "a") as f:  # pretend only 5 frames were tracked
+        data = f["keypoints"][:, :5]
+        del f["keypoints"]
+        f["keypoints"] = data
+        conf = f["confidence"][:, :5]
+        del f["confidence"]
+        f["confidence"] = conf
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "frames 0..9 lie outside the 5 frames")
+    (project / "keypoints2d.h5").unlink()
+    cfg = (project / "animrecon.yaml").read_text()
+    (project / "animrecon.yaml").write_text(cfg.replace("part_map: []", "part_map: ['1:wing']"))
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "part_map[0]", "'1:wing'")
+    (project / "animrecon.yaml").write_text(cfg)
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import", str(project / "nope")], "nope: not found")
+    bad = project / "raw" / "masks" / "cam2" / "frame_0003.png"
+    bad.write_bytes(b"not a png")
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "frame_0003.png: cannot be read")
+    assert not (project / "masks.h5").exists()
+
+
+def test_frame_number():
+    assert frame_number("frame_0012.png") == 12 and frame_number("cam3_img7_00031.jpg") == 31
+    assert frame_number("mask.png") is None
