@@ -1,0 +1,1 @@
+"""Differentiable rasterizers (pure torch; faster backends where installed)."""
