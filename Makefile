@@ -48,6 +48,7 @@ bench: setup
 	$(PY) bench/bench_lbs.py
 	$(PY) bench/bench_triangulate.py
 	$(PY) bench/bench_calibrate.py
+	$(PY) bench/bench_render.py
 
 clean:
 	rm -rf demo .pytest_cache
