@@ -178,11 +178,13 @@ def segment_import(
     out: Path = typer.Option(Path("masks.h5"), "--out", "-o", help="masks artifact to write"),
     frames_out: Path = typer.Option(Path("frames.h5"), "--frames-out", help="frames artifact to write"),
     format: Optional[str] = typer.Option(None, "--format", "-f", help="auto, image-folder, coco-rle, numpy, hdf5, video"),
+    pose: Optional[Path] = typer.Option(None, "--pose", help="pose artifact whose rendered silhouette to outline in the overlay PNG"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="cameras for --pose"),
 ):
     """Import masks (PNG folders, COCO RLE, NumPy/HDF5 stacks, videos) and RGB frames per camera."""
     from animrecon.stages import segment_import as stage
 
-    stage.run(G.open(), masks, frames, out, frames_out, fmt=format)
+    stage.run(G.open(), masks, frames, out, frames_out, fmt=format, pose=pose, cameras=cameras)
 
 
 @app.command("import-template")

@@ -9,6 +9,10 @@ camera's first frame and its mask outline (``reports/segment_import.png``).
 
 SAM itself is not run here: make masks with SAM / HQ-SAM (prompted by the 2D keypoints, as
 BioMTBee does) and import them in any of the formats above.
+
+With ``--pose`` (a pose artifact, e.g. ``truth/pose.h5`` of a synth project or a fit) and
+``--cameras``, the overlay also shows the rendered silhouette of that pose's mesh, so that
+masks, frames and calibration can be checked against each other at a glance.
 """
 
 from __future__ import annotations
@@ -120,7 +124,32 @@ def check_against(project: Project, cams: list[str], frames: np.ndarray, size: t
                                  f"{T} frames of {kp_path.name}")
 
 
-def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, cams: list[str]) -> None:
+def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Path, cams: list[str],
+                      frame: int, size: tuple[int, int]) -> np.ndarray:
+    """The silhouettes (C, H, W) of ``pose``'s mesh at ``frame``, rendered in ``cams``."""
+    import torch
+
+    from animrecon.io.template import read_template
+    from animrecon.render.mesh import soft_silhouette
+
+    p = read_artifact(project.path(pose), ("animrecon.pose",))
+    cam = read_artifact(project.path(cameras), "animrecon.cameras")
+    faces = read_template(project.path(template)).faces
+    names = cam.names("names")
+    missing = [c for c in cams if c not in names]
+    if missing:
+        raise AnimreconError(f"{project.path(cameras)}: no camera {', '.join(missing)}")
+    idx = [names.index(c) for c in cams]
+    T = p["vertices"].shape[0]
+    if not 0 <= frame < T:
+        raise AnimreconError(f"{project.path(pose)}: no frame {frame} (it has {T})")
+    f = lambda k: torch.as_tensor(cam[k][idx])  # noqa: E731
+    V = torch.as_tensor(p["vertices"][frame])
+    return soft_silhouette(V, faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05).numpy()
+
+
+def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, cams: list[str],
+                rendered: np.ndarray | None = None) -> None:
     from animrecon.plots import _pyplot, _save
 
     plt = _pyplot()
@@ -136,13 +165,18 @@ def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, ca
         ax.imshow(frames_rgb[c, 0] if frames_rgb is not None else masks[c, 0] > 0, cmap=None if frames_rgb is not None else "gray")
         if (masks[c, 0] > 0).any():
             ax.contour((masks[c, 0] > 0).astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)
-        ax.set_title(f"{cams[c]}: {100 * (masks[c, 0] > 0).mean():.1f}% of the image", fontsize=9)
-    _save(fig, path, "segment-import: first frame, mask outline")
+        title = f"{cams[c]}: mask {100 * (masks[c, 0] > 0).mean():.1f}% of the image"
+        if rendered is not None and (rendered[c] > 0.5).any():
+            ax.contour(rendered[c], levels=[0.5], colors="tab:red", linewidths=0.6)
+            m, r = masks[c, 0] > 0, rendered[c] > 0.5
+            title += f", IoU with the render {(m & r).sum() / max((m | r).sum(), 1):.3f}"
+        ax.set_title(title, fontsize=8)
+    _save(fig, path, "segment-import: first frame; outlines: mask (cyan)" + (", rendered mesh (red)" if rendered is not None else ""))
 
 
 def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | None = None,
         out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
-        template: Path = Path("template.h5")) -> Path | None:
+        template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5")) -> Path | None:
     cfg = project.config("segment_import", format=fmt)
     try:
         re.compile(cfg.cam_regex)
@@ -180,6 +214,8 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     cams = list(loaded)
     check_against(project, cams, index, (M.shape[-1], M.shape[-2]), str(next(iter(mask_src.values())).parent))
     H, W = M.shape[-2:]
+    # the overlay's render first: a bad --pose or --cameras must fail before anything is written
+    rendered = rendered_outlines(project, pose, cameras, template, cams, int(index[0]), (W, H)) if pose else None
     write_artifact(out, "animrecon.masks", {"masks": M, "camera_names": np.array(cams, dtype=object), "frames": index},
                    units="px", config=text, inputs=inputs, stage_key=key, chunks={"masks": (1, 1, H, W)})
     rgb = None
@@ -197,7 +233,7 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
                        "frame_index": f_index}, units="px", config=text, inputs=inputs, stage_key=key,
                        chunks={"frames": (1, 1, H, W, 3)})
         rgb = rgb[:, np.searchsorted(f_index, index[:1])]
-    overlay_png(project.path("reports") / "segment_import.png", rgb, M[:, :1], cams)
+    overlay_png(project.path("reports") / "segment_import.png", rgb, M[:, :1], cams, rendered)
     note(f"[green]wrote[/] {out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "
          f"{len(index)} frames, {W}x{H}; reports/segment_import.png")
     return out

@@ -6,7 +6,7 @@ PRESET    ?= small
 SEED      ?= 0
 
 all: reports/metrics.json
-	@echo "look at reports/contact_sheet.png, reports/calibration.png and reports/triangulation.png"
+	@echo "look at reports/contact_sheet.png, segment_import.png, calibration.png and triangulation.png"
 
 # inputs as a study brings them (raw/: DeepLabCut keypoints, masks, frames, calibration.toml
 # for the intrinsics, a CT scan) and the truth (truth/)
@@ -14,7 +14,10 @@ synth.json:
 	$(ANIMRECON) synth $(PRESET) --out . --seed $(SEED)
 	$(ANIMRECON) inspect truth/pose.h5
 
-cameras.h5: synth.json
+masks.h5: synth.json
+	$(ANIMRECON) segment-import --pose truth/pose.h5 --cameras truth/cameras.h5
+
+cameras.h5: masks.h5
 	$(ANIMRECON) calibrate
 
 points3d.h5: cameras.h5

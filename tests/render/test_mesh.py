@@ -83,3 +83,58 @@ def test_nothing_in_view_is_empty():
     s = soft_silhouette(V * 0 + torch.tensor([50.0, 50.0, 50.0], dtype=torch.float64), F, c["K"], c["dist"], c["R"], c["t"], (64, 64))
     assert s.shape == (1, 64, 64) and float(s.max()) < 1e-3
     assert torch.isfinite(soft_silhouette(far, F, c["K"], c["dist"], c["R"], c["t"], (64, 64))).all()
+
+
+def test_flat_colour_inside_the_silhouette_and_background_outside():
+    from animrecon.render.mesh import render_mesh
+
+    V, F = box()
+    c = cams(2)
+    colors = torch.tensor([0.2, 0.6, 0.9], dtype=torch.float64).expand(len(V), 3)
+    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), colors=colors, sigma=0.1,
+                      background=(1.0, 0.0, 0.0))
+    inside = out.silhouette > 0.99
+    outside = out.silhouette < 1e-4
+    assert inside.sum() > 100 and outside.sum() > 100
+    torch.testing.assert_close(out.rgb[inside], colors[0].expand(int(inside.sum()), 3), atol=1e-6, rtol=0)
+    torch.testing.assert_close(out.rgb[outside], torch.tensor([1.0, 0, 0], dtype=torch.float64).expand(int(outside.sum()), 3),
+                               atol=1e-3, rtol=0)
+
+
+def test_depth_and_face_index_match_the_ray_caster():
+    import open3d as o3d
+
+    from animrecon.render.mesh import render_mesh
+    from animrecon.synth.render import camera_rays
+
+    V, F = box()
+    c = cams(2)
+    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), sigma=1e-3)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.numpy().astype(np.float32)), o3d.core.Tensor(F.numpy().astype(np.uint32)))
+    cn = {k: v.numpy() for k, v in c.items()} | {"image_size": np.tile([64, 64], (2, 1))}
+    for i, (origin, dirs) in enumerate(camera_rays(cn)):
+        rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        t_hit = hit["t_hit"].numpy()
+        zc = (dirs @ cn["R"][i].T)[..., 2]
+        ref = np.where(np.isfinite(t_hit), t_hit * zc, np.inf)
+        ours = out.depth[i].numpy()
+        both = np.isfinite(ref) & np.isfinite(ours)
+        assert (np.isfinite(ref) != np.isfinite(ours)).mean() < 0.01  # coverage agrees up to edge pixels
+        np.testing.assert_allclose(ours[both], ref[both], rtol=1e-4)
+        same_face = out.face_index[i].numpy()[both] == hit["primitive_ids"].numpy()[both]
+        assert same_face.mean() > 0.97
+        b = out.barycentrics[i][torch.as_tensor(both)]
+        torch.testing.assert_close(b.sum(-1), torch.ones(len(b), dtype=torch.float64))
+
+
+def test_rgb_gradients_reach_the_colours():
+    from animrecon.render.mesh import render_mesh
+
+    V, F = box()
+    c = cams(1)
+    colors = torch.full((len(V), 3), 0.5, dtype=torch.float64, requires_grad=True)
+    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (32, 32), colors=colors, sigma=1.0)
+    out.rgb[..., 0].sum().backward()
+    assert colors.grad[:, 0].abs().sum() > 0 and colors.grad[:, 1:].abs().sum() == 0

@@ -132,3 +132,20 @@ def test_errors(project, capsys):
 def test_frame_number():
     assert frame_number("frame_0012.png") == 12 and frame_number("cam3_img7_00031.jpg") == 31
     assert frame_number("mask.png") is None
+
+
+def test_overlay_with_the_rendered_pose(project, capsys):
+    assert main(["-p", str(project), "segment-import", "--pose", "truth/pose.h5", "--cameras", "truth/cameras.h5"]) == 0
+    assert (project / "reports" / "segment_import.png").stat().st_size > 20000
+    from animrecon.stages.segment_import import rendered_outlines
+    from animrecon.project import Project
+
+    r = rendered_outlines(Project(project), "truth/pose.h5", "truth/cameras.h5", "template.h5", ["cam1", "cam2", "cam3"], 0, (128, 96))
+    m = read_artifact(project / "masks.h5")["masks"][:, 0] > 0
+    iou = (m & (r > 0.5)).sum() / (m | (r > 0.5)).sum()
+    assert iou > 0.85  # 128x96: legs are a pixel wide
+    capsys.readouterr()
+    before = (project / "masks.h5").read_bytes()
+    one_line_error(capsys, ["-p", str(project), "-q", "--force", "segment-import", "--pose", "truth/pose.h5",
+                            "--cameras", "truth/keypoints3d.h5"], "schema is animrecon.keypoints3d")
+    assert (project / "masks.h5").read_bytes() == before
