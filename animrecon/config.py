@@ -26,6 +26,9 @@ from animrecon.errors import ConfigError
 
 SECTIONS: dict[str, type] = {}
 
+# a camera name in a file or folder name: cam1, Camera-3, cam_B2 ...
+DEFAULT_CAM_REGEX = r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)"
+
 
 def section(name: str):
     """Register a dataclass as the config section ``name``."""
@@ -71,7 +74,7 @@ class ImportKeypointsConfig:
     """`animrecon import-keypoints`: 2D keypoints from detectors into keypoints2d.h5."""
 
     format: str = option("auto", "input format: auto, dlc-h5, dlc-csv, sleap-h5, openpose-json, anipose-csv")
-    cam_regex: str = option(r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)", "regex whose group 'cam' (or first group) names a file's camera")
+    cam_regex: str = option(DEFAULT_CAM_REGEX, "regex whose group 'cam' (or first group) names a file's camera")
     individual: str = option("", "which animal of a multi-animal file (empty: the first)")
 
 
@@ -130,7 +133,7 @@ class SegmentImportConfig:
     """`animrecon segment-import`: masks (and RGB frames) per camera into masks.h5 / frames.h5."""
 
     format: str = option("auto", "input format: auto, image-folder, coco-rle, numpy, hdf5, video")
-    cam_regex: str = option(r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)", "regex whose group 'cam' (or first group) names a source's camera")
+    cam_regex: str = option(DEFAULT_CAM_REGEX, "regex whose group 'cam' (or first group) names a source's camera")
     labels: bool = option(False, "keep label values (part masks) instead of thresholding to 0/1")
     threshold: int = option(127, "binary masks: pixels above this are inside")
     part_map: list[str] = option([], "label value to template part, as 'value:part' (e.g. '1:head')")

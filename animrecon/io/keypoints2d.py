@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from animrecon.config import DEFAULT_CAM_REGEX
 from animrecon.errors import AnimreconError
 from animrecon.io.registry import FormatRegistry
 
@@ -239,7 +240,6 @@ def load_anipose_csv(path: Path, individual: str | None = None) -> Track2D:
     return Track2D(parts, *_clean(xy, conf, path))
 
 
-DEFAULT_CAM_REGEX = r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)"
 
 
 def camera_name(path: Path, regex: str = DEFAULT_CAM_REGEX) -> str:

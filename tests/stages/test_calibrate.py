@@ -9,6 +9,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
+from tests.helpers import one_line_error
 
 
 @pytest.fixture(scope="session")
@@ -66,13 +67,6 @@ def test_a_camera_without_detections_is_reported_and_the_others_calibrated(proje
     assert "cam3 cannot be registered: only 0 confident detections" in err
     assert read_artifact(project / "cameras.h5").names("names") == ["cam1", "cam2", "cam4"]
 
-
-def one_line_error(capsys, args, *needles):
-    assert main(args) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    for n in needles:
-        assert n in lines[0]
 
 
 def test_errors(project, capsys):

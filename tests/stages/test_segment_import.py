@@ -10,6 +10,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
+from tests.helpers import one_line_error
 from animrecon.io.masks import MASK_FORMATS, frame_number
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
@@ -93,13 +94,6 @@ def test_cleanup_and_part_labels(project):
     np.testing.assert_array_equal(p[1, 3], raw)  # the map is the identity for the synth's own labels
     assert set(np.unique(p)) <= {0, 1, 2, 3, 4, 5}
 
-
-def one_line_error(capsys, args, *needles):
-    assert main(args) == 2
-    lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), lines
-    for n in needles:
-        assert n in lines[0]
 
 
 def test_errors(project, capsys):
