@@ -192,6 +192,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         Rs = {c: given["R"][i] for c, i in enumerate(idx) if c not in failed}
         ts = {c: given["t"][i] for c, i in enumerate(idx) if c not in failed}
         reg = sorted(Rs)
+        if len(reg) < 2:
+            raise AnimreconError(f"{kp_path}: fewer than 2 cameras have enough confident detections to refine")
         gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
         out_ba = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
                                    kernel=cfg.kernel, threshold_px=cfg.ba_threshold_px,
