@@ -251,6 +251,23 @@ def camera_name(path: Path, regex: str = DEFAULT_CAM_REGEX) -> str:
     return m.group("cam") if "cam" in m.groupdict() else m.group(1) if m.groups() else m.group(0)
 
 
+def by_camera(paths: list[Path], regex: str, setting: str) -> dict[str, Path]:
+    """Camera -> path by :func:`camera_name`, cameras in natural order. ``setting`` names where
+    the regex came from, for messages; an invalid regex or two paths for one camera are errors."""
+    try:
+        re.compile(regex)
+    except re.error as exc:
+        raise AnimreconError(f"{setting} {regex!r}: not a valid regular expression ({exc})") from None
+    out: dict[str, Path] = {}
+    for p in paths:
+        cam = camera_name(p, regex)
+        if cam in out:
+            raise AnimreconError(f"{p}: camera '{cam}' again (also {out[cam].name}); give {setting} a group "
+                                 "that tells them apart")
+        out[cam] = p
+    return dict(sorted(out.items(), key=lambda kv: natural_key(kv[0])))
+
+
 def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, list[str]]:
     """Stack per-camera tracks: cameras in natural order, keypoint names as the union in order
     of first appearance, frames padded with NaN. Returns (cameras, names, xy (C, T, K, 2),

@@ -7,7 +7,6 @@ one); shorter files are padded with NaN frames.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ import numpy as np
 from animrecon.console import note
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
-from animrecon.io.keypoints2d import KEYPOINT_FORMATS, camera_name, merge_cameras, natural_key
+from animrecon.io.keypoints2d import KEYPOINT_FORMATS, by_camera, merge_cameras, natural_key
 from animrecon.project import Project
 
 DEFAULT_SOURCE = Path("raw") / "dlc"
@@ -42,19 +41,8 @@ def expand_sources(sources: list[Path], fmt: str) -> list[Path]:
 def run(project: Project, sources: list[Path] | None = None, out: Path = Path("keypoints2d.h5"), *,
         fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None) -> Path | None:
     cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual)
-    try:
-        re.compile(cfg.cam_regex)
-    except re.error as exc:
-        raise AnimreconError(f"--cam-regex {cfg.cam_regex!r}: not a valid regular expression ({exc})") from None
     sources = [project.path(s) for s in (sources or [DEFAULT_SOURCE])]
-    files = expand_sources(sources, cfg.format)
-    by_cam: dict[str, Path] = {}
-    for f in files:
-        cam = camera_name(f, cfg.cam_regex)
-        if cam in by_cam:
-            raise AnimreconError(f"{f}: camera '{cam}' again (also {by_cam[cam].name}); "
-                                 "give --cam-regex a group that tells the files apart")
-        by_cam[cam] = f
+    by_cam = by_camera(expand_sources(sources, cfg.format), cfg.cam_regex, "--cam-regex")
     out = project.path(out)
     text = project.config_text(cfg)
     inputs = {cam: f for cam, f in by_cam.items()}

@@ -17,7 +17,6 @@ masks, frames and calibration can be checked against each other at a glance.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ import numpy as np
 from animrecon.console import note
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
-from animrecon.io.keypoints2d import camera_name, natural_key
+from animrecon.io.keypoints2d import by_camera, natural_key
 from animrecon.io.masks import MASK_FORMATS
 from animrecon.project import Project
 
@@ -34,22 +33,18 @@ DEFAULT_MASKS, DEFAULT_FRAMES = Path("raw") / "masks", Path("raw") / "frames"
 
 def per_camera(sources: list[Path], regex: str, fmt: str) -> dict[str, Path]:
     """Camera -> source; a folder that is not itself a source expands to its entries."""
-    out: dict[str, Path] = {}
+    entries: list[Path] = []
     for s in sources:
         if not s.exists():
             raise AnimreconError(f"{s}: not found")
-        entries = [s]
         if s.is_dir():
             try:
                 MASK_FORMATS.resolve(s, fmt)
             except AnimreconError:
-                entries = sorted(s.iterdir(), key=lambda p: natural_key(p.name))
-        for e in entries:
-            cam = camera_name(e, regex)
-            if cam in out:
-                raise AnimreconError(f"{e}: camera '{cam}' again (also {out[cam].name}); adjust segment_import.cam_regex")
-            out[cam] = e
-    return dict(sorted(out.items(), key=lambda kv: natural_key(kv[0])))
+                entries += sorted(s.iterdir(), key=lambda p: natural_key(p.name))
+                continue
+        entries.append(s)
+    return by_camera(entries, regex, "segment_import.cam_regex")
 
 
 def clean(mask: np.ndarray, cfg) -> np.ndarray:
@@ -178,10 +173,6 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
         out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
         template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5")) -> Path | None:
     cfg = project.config("segment_import", format=fmt)
-    try:
-        re.compile(cfg.cam_regex)
-    except re.error as exc:
-        raise AnimreconError(f"segment_import.cam_regex {cfg.cam_regex!r}: not a valid regular expression ({exc})") from None
     mask_src = per_camera([project.path(m) for m in (masks or [DEFAULT_MASKS])], cfg.cam_regex, cfg.format)
     frame_dirs = frames if frames is not None else ([DEFAULT_FRAMES] if project.path(DEFAULT_FRAMES).exists() else [])
     frame_src = per_camera([project.path(f) for f in frame_dirs], cfg.cam_regex, "auto") if frame_dirs else {}
