@@ -33,13 +33,14 @@ from animrecon.core.cameras import project, world_to_camera
 @dataclass
 class Rendered:
     """Per camera: silhouette (C, H, W); rgb (C, H, W, 3) or None; depth (C, H, W) (inf where
-    empty); face_index (C, H, W) long (-1 where empty); barycentrics (C, H, W, 3)."""
+    empty); face_index (C, H, W) long (-1 where empty); barycentrics (C, H, W, 3). The last
+    three are None when not asked for."""
 
     silhouette: torch.Tensor
     rgb: torch.Tensor | None
-    depth: torch.Tensor
-    face_index: torch.Tensor
-    barycentrics: torch.Tensor
+    depth: torch.Tensor | None
+    face_index: torch.Tensor | None
+    barycentrics: torch.Tensor | None
 
 
 def face_pixel_pairs(tri: torch.Tensor, keep: torch.Tensor, radius: float, W: int, H: int,
@@ -90,13 +91,14 @@ def _pair_geometry(tri: torch.Tensor, p: torch.Tensor) -> tuple[torch.Tensor, to
 
 def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
                 t: torch.Tensor, size: tuple[int, int], *, colors: torch.Tensor | None = None, sigma: float = 1.0,
-                gamma: float = 1e-4, background=(1.0, 1.0, 1.0), eps: float = 1e-4) -> Rendered:
+                gamma: float = 1e-4, background=(1.0, 1.0, 1.0), eps: float = 1e-4, buffers: bool = True) -> Rendered:
     """Render a mesh in C cameras (see the module doc).
 
     vertices (N, 3) world; faces (F, 3) long, counter-clockwise seen from outside; K (C, 3, 3),
     dist (C, 5), R (C, 3, 3), t (C, 3) OpenCV cameras; size (W, H); colors (N, 3) in 0..1 for
     RGB; sigma in pixels^2; gamma, the soft z-buffer's temperature. Differentiable with respect
-    to vertices, colours and cameras (silhouette, RGB, depth).
+    to vertices, colours and cameras (silhouette, RGB, depth). ``buffers=False`` skips the
+    hard depth / face / barycentric buffers (a silhouette-only fit needs none of them).
     """
     W, H = size
     radius = math.sqrt(sigma * math.log(1 / eps))
@@ -119,20 +121,22 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
         log_keep = torch.log1p(-prob.clamp(max=1 - 1e-7))
         acc = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, log_keep)
         sil.append((1 - torch.exp(acc)).reshape(H, W))
+        if not buffers and colors is None:
+            continue
         # perspective-correct depth at each pair: 1/z is linear in the image
         zf = z[faces[face]]  # (P, 3)
         zp = 1 / (bary / zf).sum(-1)
-        # hard buffers: the nearest covering face per pixel
-        big = torch.full((H * W,), torch.inf, dtype=dtype, device=device)
-        zin = torch.where(inside, zp.detach(), torch.inf)
-        zmin = big.scatter_reduce(0, pix, zin, reduce="amin", include_self=True)
-        win = inside & (zin == zmin[pix])
-        depth = torch.full((H * W,), torch.inf, dtype=dtype, device=device).index_put((pix[win],), zp[win])
-        fi = torch.full((H * W,), -1, dtype=torch.long, device=device).index_put((pix[win],), face[win])
-        bw = torch.zeros(H * W, 3, dtype=dtype, device=device).index_put((pix[win],), bary[win])
-        depths.append(depth.reshape(H, W))
-        fidx.append(fi.reshape(H, W))
-        barys.append(bw.reshape(H, W, 3))
+        if buffers:  # the nearest covering face per pixel
+            zin = torch.where(inside, zp.detach(), torch.inf)
+            zmin = torch.full((H * W,), torch.inf, dtype=dtype, device=device).scatter_reduce(
+                0, pix, zin, reduce="amin", include_self=True)
+            win = inside & (zin == zmin[pix])
+            depth = torch.full((H * W,), torch.inf, dtype=dtype, device=device).index_put((pix[win],), zp[win])
+            fi = torch.full((H * W,), -1, dtype=torch.long, device=device).index_put((pix[win],), face[win])
+            bw = torch.zeros(H * W, 3, dtype=dtype, device=device).index_put((pix[win],), bary[win])
+            depths.append(depth.reshape(H, W))
+            fidx.append(fi.reshape(H, W))
+            barys.append(bw.reshape(H, W, 3))
         if colors is not None:
             znear, zfar = float(zp.detach().min()) if len(zp) else 1.0, float(zp.detach().max()) if len(zp) else 2.0
             zeta = (zfar - zp) / max(zfar - znear, 1e-12)  # near 1, far 0
@@ -145,10 +149,11 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
             num = torch.zeros(H * W, 3, dtype=dtype, device=device).index_add(0, pix, wgt[:, None] * col)
             den = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, wgt) + w_bg
             rgbs.append(((num + w_bg[:, None] * bg) / den[:, None]).reshape(H, W, 3))
-    return Rendered(torch.stack(sil), torch.stack(rgbs) if colors is not None else None, torch.stack(depths),
-                    torch.stack(fidx), torch.stack(barys))
+    stack = lambda xs: torch.stack(xs) if buffers else None  # noqa: E731
+    return Rendered(torch.stack(sil), torch.stack(rgbs) if colors is not None else None, stack(depths),
+                    stack(fidx), stack(barys))
 
 
 def soft_silhouette(vertices, faces, K, dist, R, t, size, sigma: float = 1.0, eps: float = 1e-4) -> torch.Tensor:
     """Soft silhouettes (C, H, W); see :func:`render_mesh`."""
-    return render_mesh(vertices, faces, K, dist, R, t, size, sigma=sigma, eps=eps).silhouette
+    return render_mesh(vertices, faces, K, dist, R, t, size, sigma=sigma, eps=eps, buffers=False).silhouette
