@@ -95,20 +95,25 @@ def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors:
     return _save(fig, path, title)
 
 
+def view_grid(n: int, H: int, W: int, cols: int = 3):
+    """A figure with one axis per camera view (up to ``cols`` across), axes turned off:
+    (figure, the first ``n`` axes)."""
+    plt = _pyplot()
+    cols = min(n, cols)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * H / W * rows + 0.5), squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    return fig, list(axes.flat)[:n]
+
+
 def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: np.ndarray,
                       visible: np.ndarray, camera_names: list[str], title: str = "") -> Path:
     """Every view side by side: image, silhouette outline, keypoints (visible: dot, hidden:
     cross). rgb (C, H, W, 3) uint8, mask (C, H, W), keypoints (C, K, 2), visible (C, K)."""
-    plt = _pyplot()
     C, H, W = mask.shape
-    cols = min(C, 3)
-    rows = -(-C // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * H / W * rows + 0.5), squeeze=False)
-    for c in range(rows * cols):
-        ax = axes.flat[c]
-        ax.axis("off")
-        if c >= C:
-            continue
+    fig, axes = view_grid(C, H, W)
+    for c, ax in enumerate(axes):
         ax.imshow(rgb[c], interpolation="nearest")
         if mask[c].any():
             ax.contour(mask[c].astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)

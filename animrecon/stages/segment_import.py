@@ -145,18 +145,10 @@ def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Pat
 
 def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, cams: list[str],
                 rendered: np.ndarray | None = None) -> None:
-    from animrecon.plots import _pyplot, _save
+    from animrecon.plots import _save, view_grid
 
-    plt = _pyplot()
-    C = len(cams)
-    cols = min(C, 3)
-    rows = -(-C // cols)
-    H, W = masks.shape[-2:]
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.2 * H / W * rows + 0.5), squeeze=False)
-    for c, ax in enumerate(axes.flat):
-        ax.axis("off")
-        if c >= C:
-            continue
+    fig, axes = view_grid(len(cams), *masks.shape[-2:])
+    for c, ax in enumerate(axes):
         ax.imshow(frames_rgb[c, 0] if frames_rgb is not None else masks[c, 0] > 0, cmap=None if frames_rgb is not None else "gray")
         if (masks[c, 0] > 0).any():
             ax.contour((masks[c, 0] > 0).astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)
