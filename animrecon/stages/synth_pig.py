@@ -32,7 +32,7 @@ from animrecon.models.template import PoseParams, Template
 from animrecon.project import Project
 from animrecon.synth.motion import individual_shape, squash_into_limits
 from animrecon.synth.presets import Preset
-from animrecon.synth.render import camera_rays
+from animrecon.synth.render import camera_rays, ray_array
 from animrecon.synth.rig import depth_rig
 
 
@@ -75,7 +75,7 @@ def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: fl
         scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
     clouds = []
     for (origin, dirs), R in zip(camera_rays(cams), cams["R"]):
-        rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+        rays = ray_array(origin, dirs)
         t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
         d_cam = dirs @ R.T
         z = t_hit * d_cam[..., 2]

@@ -24,6 +24,11 @@ class Views:
     depth: np.ndarray  # (C, H, W) float32, NaN = background
 
 
+def ray_array(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """open3d's ray layout (..., 6) float32: origin then direction, for directions (..., 3)."""
+    return np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+
+
 def camera_rays(cams: dict) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per camera (origin (3,), unit directions (H, W, 3)) in world coordinates."""
     out = []
@@ -61,7 +66,7 @@ class RayRenderer:
         rgbs, masks, parts, depths = [], [], [], []
         for R, (origin, dirs) in zip(self.cams["R"], self.rays):
             H, W = dirs.shape[:2]
-            rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+            rays = ray_array(origin, dirs)
             hit = scene.cast_rays(o3d.core.Tensor(rays))
             t_hit = hit["t_hit"].numpy()
             mask = np.isfinite(t_hit)

@@ -105,7 +105,7 @@ def test_depth_and_face_index_match_the_ray_caster():
     import open3d as o3d
 
     from animrecon.render.mesh import render_mesh
-    from animrecon.synth.render import camera_rays
+    from animrecon.synth.render import camera_rays, ray_array
 
     V, F = box()
     c = cams(2)
@@ -114,7 +114,7 @@ def test_depth_and_face_index_match_the_ray_caster():
     scene.add_triangles(o3d.core.Tensor(V.numpy().astype(np.float32)), o3d.core.Tensor(F.numpy().astype(np.uint32)))
     cn = {k: v.numpy() for k, v in c.items()} | {"image_size": np.tile([64, 64], (2, 1))}
     for i, (origin, dirs) in enumerate(camera_rays(cn)):
-        rays = np.concatenate([np.broadcast_to(origin, dirs.shape), dirs], -1).astype(np.float32)
+        rays = ray_array(origin, dirs)
         hit = scene.cast_rays(o3d.core.Tensor(rays))
         t_hit = hit["t_hit"].numpy()
         zc = (dirs @ cn["R"][i].T)[..., 2]
