@@ -45,6 +45,7 @@ demo: setup
 	$(MAKE) -C demo/pig ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
 
 bench: setup
+	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) bench/bench_lbs.py
 	$(PY) bench/bench_triangulate.py
 	$(PY) bench/bench_calibrate.py

@@ -15,9 +15,11 @@ the face's projected triangle and ``s = +1`` inside, ``-1`` outside;
 Units and conventions: pixel centres at integer coordinates (as in
 :mod:`animrecon.core.cameras`); ``sigma`` in squared pixels. A face only reaches pixels within
 ``blur radius = sqrt(sigma * ln(1 / eps))`` of its triangle (``eps`` = 1e-4), so only those
-(face, pixel) pairs are formed: every face's bounding box grown by that radius, enumerated
-without Python loops; back faces (of a closed, outward-oriented mesh) are culled. All faces
-within the radius count (a superset of PyTorch3D's ``faces_per_pixel`` nearest).
+(face, pixel) pairs are formed (:func:`near_pairs`): candidates from every face's bounding box
+grown by that radius, enumerated without Python loops over faces and searched in bounded
+chunks without autograd; back faces (of a closed, outward-oriented mesh) are culled. Autograd
+then sees only the kept pairs, through their nearest boundary point (:func:`_signed_d2`). All
+faces within the radius count (a superset of PyTorch3D's ``faces_per_pixel`` nearest).
 """
 
 from __future__ import annotations
@@ -43,50 +45,106 @@ class Rendered:
     barycentrics: torch.Tensor | None
 
 
-def face_pixel_pairs(tri: torch.Tensor, keep: torch.Tensor, radius: float, W: int, H: int,
-                     max_pairs: int = 50_000_000) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(face index, pixel x, pixel y) for every pixel within ``radius`` of each kept face's
-    bounding box. tri (F, 3, 2) screen coordinates; keep (F,) bool."""
+def near_pairs(tri: torch.Tensor, keep: torch.Tensor, radius: float, W: int, H: int, chunk: int = 1 << 22,
+               max_pairs: int = 50_000_000) -> tuple[torch.Tensor, ...]:
+    """The (face, pixel) pairs where a kept face can change a pixel's value: the pixel centre
+    lies inside the projected triangle or within ``radius`` of it. tri (F, 3, 2) screen
+    coordinates; keep (F,) bool. Candidates are every pixel of each face's bounding box grown by
+    the radius, enumerated without Python loops over faces, in chunks of about ``chunk``
+    candidates so the search's memory stays bounded. Returns (face, px, py, edge, param,
+    inside) for the pairs kept, with the nearest boundary point of :func:`_nearest_edge`."""
     with torch.no_grad():
         lo = (tri.amin(1) - radius).floor().clamp(min=0)
         hi = (tri.amax(1) + radius).ceil()
         hi = torch.minimum(hi, torch.tensor([W - 1, H - 1], dtype=tri.dtype, device=tri.device))
         size = (hi - lo + 1).clamp(min=0)
         n = (size[:, 0] * size[:, 1]).long() * keep
-        total = int(n.sum())
-        if total > max_pairs:
-            raise MemoryError(f"{total} face-pixel pairs exceed {max_pairs}; lower sigma or the image size")
-        face = torch.repeat_interleave(torch.arange(len(tri), device=tri.device), n)
-        start = torch.cumsum(n, 0) - n
-        local = torch.arange(total, device=tri.device) - start[face]
-        w = size[face, 0].long()
-        px = lo[face, 0].long() + local % w
-        py = lo[face, 1].long() + local // w
-    return face, px, py
+        lo_x, lo_y, w = lo[:, 0].long(), lo[:, 1].long(), size[:, 0].long()
+        ends = torch.cumsum(n, 0)
+        # face ranges of about `chunk` candidates each (a face larger than a chunk is one range)
+        grand = int(ends[-1]) if len(ends) else 0
+        marks = torch.arange(chunk, max(grand, chunk), chunk, device=tri.device)
+        cuts = torch.searchsorted(ends, marks, right=True).tolist()
+        bounds = [0, *sorted(set(cuts) - {0, len(tri)}), len(tri)]
+        out, kept = [], 0
+        for f0, f1 in zip(bounds[:-1], bounds[1:]):
+            nc = n[f0:f1]
+            total = int(nc.sum())
+            if total == 0:
+                continue
+            face = torch.repeat_interleave(torch.arange(f0, f1, device=tri.device), nc)
+            # per-pair gathers of per-face values (index_select on 1-D tensors: the fast gather)
+            start, wf = (ends - n).index_select(0, face), w.index_select(0, face)
+            local = torch.arange(total, device=tri.device) - (start - int(ends[f0] - n[f0]))
+            px = lo_x.index_select(0, face) + local % wf
+            py = lo_y.index_select(0, face) + local // wf
+            dist2, edge, param, inside = _nearest_edge(tri, face, px.to(tri.dtype), py.to(tri.dtype))
+            sel = torch.nonzero(inside | (dist2 < radius * radius)).squeeze(1)
+            kept += len(sel)
+            if kept > max_pairs:
+                raise MemoryError(f"more than {max_pairs} face-pixel pairs within the blur radius; "
+                                  "lower sigma or the image size, or render fewer cameras at once")
+            out.append([x.index_select(0, sel) for x in (face, px, py, edge, param, inside)])
+        if not out:
+            e = torch.zeros(0, dtype=torch.long, device=tri.device)
+            return e, e, e, e, torch.zeros(0, dtype=tri.dtype, device=tri.device), e.bool()
+        return tuple(torch.cat(xs) for xs in zip(*out))
 
 
 def _edge(u: torch.Tensor, v: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     return (v[:, 0] - u[:, 0]) * (p[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[:, 0] - u[:, 0])
 
 
-def _pair_geometry(tri: torch.Tensor, p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """For triangles tri (P, 3, 2) and points p (P, 2): signed squared distance (negative
-    inside), inside flag, and barycentrics clamped to the triangle (P, 3)."""
+def _nearest_edge(tri: torch.Tensor, face: torch.Tensor, px: torch.Tensor, py: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """No-grad search over the three edges of triangles tri[face] (tri (F, 3, 2)) for the
+    points (px, py) (P,): squared distance to the triangle's boundary, the nearest edge (0: ab,
+    1: bc, 2: ca), the parameter along it of the nearest point, and whether the point lies
+    inside. Works on x and y rows separately: reductions over a length-2 axis are slow."""
+    with torch.no_grad():
+        xs = tri[..., 0].t().contiguous().index_select(1, face)  # (3, P) contiguous rows
+        ys = tri[..., 1].t().contiguous().index_select(1, face)
+        best = edge = param = None
+        cross = []
+        for k in range(3):
+            ux, uy, ex, ey = xs[k], ys[k], xs[(k + 1) % 3] - xs[k], ys[(k + 1) % 3] - ys[k]
+            dx, dy = px - ux, py - uy
+            cross.append(ex * dy - ey * dx)
+            s = ((dx * ex + dy * ey) / (ex * ex + ey * ey).clamp(min=1e-12)).clamp(0, 1)
+            dd = (s * ex - dx) ** 2 + (s * ey - dy) ** 2
+            if best is None:
+                best, edge, param = dd, torch.zeros_like(face), s
+            else:
+                closer = dd < best
+                best, edge, param = torch.where(closer, dd, best), torch.where(closer, k, edge), torch.where(closer, s, param)
+        w0, w1, w2 = cross
+        inside = ((w0 >= 0) & (w1 >= 0) & (w2 >= 0)) | ((w0 <= 0) & (w1 <= 0) & (w2 <= 0))
+    return best, edge, param, inside
+
+
+def _signed_d2(tri: torch.Tensor, face: torch.Tensor, p: torch.Tensor, edge: torch.Tensor, param: torch.Tensor,
+               inside: torch.Tensor) -> torch.Tensor:
+    """Differentiable signed squared distance (negative inside) of points p (P, 2) to triangles
+    tri[face], through the nearest edge point found by :func:`_nearest_edge`. Holding that
+    point's edge parameter fixed gives the exact gradient of the minimum distance (the
+    derivative with respect to the parameter is zero at an interior minimum; a clamped one
+    does not move), and autograd sees a few operations per pair instead of the whole search."""
+    flat = tri.reshape(-1, 2)
+    u = flat.index_select(0, face * 3 + edge)
+    v = flat.index_select(0, face * 3 + (edge + 1) % 3)
+    q = u + param[:, None] * (v - u) - p
+    d2 = (q * q).sum(-1)
+    return torch.where(inside, -d2, d2)
+
+
+def _barycentrics(tri: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+    """Barycentrics (P, 3) of points p (P, 2) in triangles tri (P, 3, 2), clamped to the triangle."""
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    d2 = None
-    for u, v in ((a, b), (b, c), (c, a)):
-        e = v - u
-        t = (((p - u) * e).sum(-1) / (e * e).sum(-1).clamp(min=1e-12)).clamp(0, 1)
-        q = u + t[:, None] * e - p
-        dd = (q * q).sum(-1)
-        d2 = dd if d2 is None else torch.minimum(d2, dd)
-    w0, w1, w2 = _edge(b, c, p), _edge(c, a, p), _edge(a, b, p)
-    inside = ((w0 >= 0) & (w1 >= 0) & (w2 >= 0)) | ((w0 <= 0) & (w1 <= 0) & (w2 <= 0))
-    area = w0 + w1 + w2
+    w = torch.stack([_edge(b, c, p), _edge(c, a, p), _edge(a, b, p)], -1)
+    area = w.sum(-1)
     area = torch.where(area.abs() < 1e-12, torch.full_like(area, 1e-12), area)
-    bary = (torch.stack([w0, w1, w2], -1) / area[:, None]).clamp(min=0)
-    bary = bary / bary.sum(-1, keepdim=True).clamp(min=1e-12)
-    return torch.where(inside, -d2, d2), inside, bary
+    bary = (w / area[:, None]).clamp(min=0)
+    return bary / bary.sum(-1, keepdim=True).clamp(min=1e-12)
 
 
 def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
@@ -112,11 +170,9 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
         area = ((tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1])
                 - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0]))
         keep = (z[faces] > 0).all(1) & (area.detach() < 0)  # in front, and facing the camera (image y is down)
-        face, px, py = face_pixel_pairs(tri.detach(), keep, radius, W, H)
-        p = torch.stack([px, py], -1).to(dtype)
-        d2, inside, bary = _pair_geometry(tri[face], p)
-        near = d2.detach() < radius * radius  # pairs beyond the blur radius contribute nothing
-        face, pix, d2, inside, bary = face[near], (py * W + px)[near], d2[near], inside[near], bary[near]
+        face, px, py, edge, param, inside = near_pairs(tri.detach(), keep, radius, W, H)
+        p, pix = torch.stack([px, py], -1).to(dtype), py * W + px
+        d2 = _signed_d2(tri, face, p, edge, param, inside)
         prob = torch.sigmoid(-d2 / sigma)
         log_keep = torch.log1p(-prob.clamp(max=1 - 1e-7))
         acc = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, log_keep)
@@ -124,6 +180,7 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
         if not buffers and colors is None:
             continue
         # perspective-correct depth at each pair: 1/z is linear in the image
+        bary = _barycentrics(tri[face], p)
         zf = z[faces[face]]  # (P, 3)
         zp = 1 / (bary / zf).sum(-1)
         if buffers:  # the nearest covering face per pixel

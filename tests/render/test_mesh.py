@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from animrecon.render.mesh import soft_silhouette
@@ -138,3 +139,34 @@ def test_rgb_gradients_reach_the_colours():
     out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (32, 32), colors=colors, sigma=1.0)
     out.rgb[..., 0].sum().backward()
     assert colors.grad[:, 0].abs().sum() > 0 and colors.grad[:, 1:].abs().sum() == 0
+
+
+def test_near_pairs_match_a_brute_force_loop_and_do_not_depend_on_the_chunk():
+    from animrecon.render.mesh import near_pairs
+
+    rng = np.random.default_rng(3)
+    W, H, radius = 23, 17, 1.7
+    tri = torch.as_tensor(rng.uniform(-4, 26, (12, 3, 2)))
+    keep = torch.as_tensor(rng.random(12) < 0.8)
+
+    def seg(p, a, b):
+        e = b - a
+        s = np.clip(np.dot(p - a, e) / max(np.dot(e, e), 1e-12), 0, 1)
+        return np.linalg.norm(a + s * e - p)
+
+    expect = set()
+    for f in np.flatnonzero(keep.numpy()):
+        a, b, c = tri[f].numpy()
+        for y in range(H):
+            for x in range(W):
+                p = np.array([x, y], float)
+                cr = [(v - u)[0] * (p - u)[1] - (v - u)[1] * (p - u)[0] for u, v in ((a, b), (b, c), (c, a))]
+                inside = all(v >= 0 for v in cr) or all(v <= 0 for v in cr)
+                if inside or min(seg(p, a, b), seg(p, b, c), seg(p, c, a)) < radius:
+                    expect.add((int(f), x, y))
+    for chunk in (1 << 22, 50, 1):
+        face, px, py, edge, param, inside = near_pairs(tri, keep, radius, W, H, chunk=chunk)
+        assert set(zip(face.tolist(), px.tolist(), py.tolist())) == expect
+        assert len(face) == len(expect)  # no pair twice
+    with pytest.raises(MemoryError, match="blur radius"):
+        near_pairs(tri, keep, radius, W, H, chunk=50, max_pairs=10)
