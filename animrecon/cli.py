@@ -180,11 +180,15 @@ def segment_import(
     format: Optional[str] = typer.Option(None, "--format", "-f", help="auto, image-folder, coco-rle, numpy, hdf5, video"),
     pose: Optional[Path] = typer.Option(None, "--pose", help="pose artifact whose rendered silhouette to outline in the overlay PNG"),
     cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="cameras for --pose"),
+    sam: Optional[Path] = typer.Option(None, "--sam", help="make the masks with a local SAM / HQ-SAM checkpoint, "
+                                       "prompted by the 2D keypoints (needs segment_anything[_hq] installed)"),
+    keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", help="2D keypoints that prompt --sam"),
 ):
     """Import masks (PNG folders, COCO RLE, NumPy/HDF5 stacks, videos) and RGB frames per camera."""
     from animrecon.stages import segment_import as stage
 
-    stage.run(G.open(), masks, frames, out, frames_out, fmt=format, pose=pose, cameras=cameras)
+    stage.run(G.open(), masks, frames, out, frames_out, fmt=format, pose=pose, cameras=cameras, sam=sam,
+              keypoints=keypoints)
 
 
 @app.command("import-template")

@@ -141,6 +141,9 @@ class SegmentImportConfig:
     fill_holes: bool = option(False, "fill holes inside each mask")
     open_px: int = option(0, "morphological opening radius (pixels), removes specks")
     close_px: int = option(0, "morphological closing radius (pixels), closes gaps")
+    sam_model: str = option("auto", "--sam: model type (vit_h, vit_l, vit_b); auto reads it from the checkpoint name")
+    sam_min_confidence: float = option(0.5, "--sam: 2D keypoints at least this confident prompt SAM")
+    sam_box_margin: float = option(0.1, "--sam: the keypoints' box grown by this share of its size per side")
 
 
 @section("import_template")

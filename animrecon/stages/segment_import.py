@@ -7,8 +7,11 @@ when present); optionally cleaned (largest component, hole filling, opening, clo
 masks are mapped to template parts by ``segment_import.part_map``. Writes a PNG with each
 camera's first frame and its mask outline (``reports/segment_import.png``).
 
-SAM itself is not run here: make masks with SAM / HQ-SAM (prompted by the 2D keypoints, as
-BioMTBee does) and import them in any of the formats above.
+Masks made elsewhere (SAM / HQ-SAM, Cutie, XMem, a labelling tool) are imported in any of the
+formats above. With ``--sam CHECKPOINT`` and HQ-SAM (``segment_anything_hq``) or SAM
+(``segment_anything``) installed locally with its weights (optional, never required), the masks
+are made here instead: SAM prompted per view and frame by the confident 2D keypoints and their
+bounding box, as BioMTBee does.
 
 With ``--pose`` (a pose artifact, e.g. ``truth/pose.h5`` of a synth project or a fit) and
 ``--cameras``, the overlay also shows the rendered silhouette of that pose's mesh, so that
@@ -161,15 +164,146 @@ def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, ca
     _save(fig, path, "segment-import: first frame; outlines: mask (cyan)" + (", rendered mesh (red)" if rendered is not None else ""))
 
 
+SAM_PACKAGES = ("segment_anything_hq", "segment_anything")  # HQ-SAM first (BioMTBee's choice); same API
+
+
+def keypoint_prompt(kp: np.ndarray, conf: np.ndarray, min_confidence: float, margin: float,
+                    size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """A SAM prompt from one view's 2D keypoints (K, 2) and confidences (K,): the confident,
+    finite keypoints as foreground points (N, 2), and their bounding box grown by ``margin``
+    of its size on each side, clipped to the image (x0, y0, x1, y1). None with no keypoint."""
+    ok = np.isfinite(kp).all(1) & (np.nan_to_num(conf) >= min_confidence)
+    if not ok.any():
+        return None
+    pts = kp[ok].astype(np.float64)
+    lo, hi = pts.min(0), pts.max(0)
+    pad = margin * np.maximum(hi - lo, 1.0)
+    W, H = size
+    box = np.concatenate([np.maximum(lo - pad, 0), np.minimum(hi + pad, [W - 1, H - 1])])
+    return pts, box
+
+
+def sam_backend(checkpoint: Path, model: str) -> tuple[str, str]:
+    """(package, model type) for ``--sam``, checked before any work: a locally installed HQ-SAM
+    or SAM, an existing checkpoint, and a model type from the config or the file name."""
+    import importlib
+    import importlib.util
+
+    name = next((n for n in SAM_PACKAGES if importlib.util.find_spec(n) is not None), None)
+    if name is None:
+        raise AnimreconError(f"--sam {checkpoint}: neither HQ-SAM (segment_anything_hq) nor SAM (segment_anything) "
+                             "is installed; install one with its weights, or make masks with your segmenter and "
+                             "import them: `animrecon segment-import MASKS` (PNG folders, COCO RLE JSON, NumPy/HDF5 "
+                             "stacks, mask videos)")
+    if not checkpoint.is_file():
+        raise AnimreconError(f"--sam {checkpoint}: checkpoint not found")
+    registry = importlib.import_module(name).sam_model_registry
+    if model == "auto":
+        model = next((m for m in ("vit_h", "vit_l", "vit_b", "vit_tiny") if m in checkpoint.name), "")
+    if model not in registry:
+        raise AnimreconError(f"--sam {checkpoint}: cannot tell the model from the file name; set segment_import."
+                             f"sam_model to one of {', '.join(k for k in registry if k != 'default')}")
+    return name, model
+
+
+def load_sam(backend: tuple[str, str], checkpoint: Path, device):
+    """A SamPredictor on ``device`` from :func:`sam_backend`'s package and model type."""
+    import importlib
+
+    sam = importlib.import_module(backend[0])
+    net = sam.sam_model_registry[backend[1]](checkpoint=str(checkpoint))
+    net.to(device=device)
+    return sam.SamPredictor(net)
+
+
+def sam_masks(predictor, rgb: np.ndarray, f_index: np.ndarray, kp_art, cams: list[str], cfg,
+              source: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Masks per camera from SAM prompted by the 2D keypoints (BioMTBee Sec. 3.2): camera ->
+    (frame numbers, (T, H, W) uint8). rgb (C, T, H, W, 3) uint8 of ``cams``; frames without a
+    confident keypoint get an empty mask."""
+    from animrecon.console import progress
+
+    names = kp_art.names("camera_names")
+    missing = [c for c in cams if c not in names]
+    if missing:
+        raise AnimreconError(f"{source}: no 2D keypoints for camera {', '.join(missing)}")
+    kps, conf = kp_art["keypoints"], kp_art["confidence"]
+    T = kps.shape[1]
+    if f_index.max() >= T:
+        raise AnimreconError(f"{source}: frames {f_index.min()}..{f_index.max()} lie outside the {T} frames "
+                             "of keypoints2d.h5")
+    H, W = rgb.shape[2:4]
+    out = {}
+    with progress() as bar:
+        task = bar.add_task("SAM masks", total=len(cams) * len(f_index))
+        for c, cam in enumerate(cams):
+            ci = names.index(cam)
+            stack = np.zeros((len(f_index), H, W), np.uint8)
+            for i, t in enumerate(f_index.tolist()):
+                prompt = keypoint_prompt(kps[ci, t], conf[ci, t], cfg.sam_min_confidence, cfg.sam_box_margin, (W, H))
+                if prompt is not None:
+                    predictor.set_image(np.ascontiguousarray(rgb[c, i]))
+                    pts, box = prompt
+                    m, scores, _ = predictor.predict(point_coords=pts, point_labels=np.ones(len(pts), int),
+                                                     box=box, multimask_output=False)
+                    stack[i] = np.asarray(m)[int(np.argmax(scores))] > 0
+                bar.advance(task)
+            out[cam] = (f_index, stack)
+    return out
+
+
+def load_frames(frame_src: dict[str, Path], cams: list[str], where: str) -> tuple[np.ndarray, np.ndarray]:
+    """(frame numbers (T,), RGB (C, T, H, W, 3) uint8) of ``cams``."""
+    missing = [c for c in cams if c not in frame_src]
+    if missing:
+        raise AnimreconError(f"{where}: no frames for {', '.join(missing)}")
+    f_index, rgb = stack_cameras({c: MASK_FORMATS.load(frame_src[c], "auto", color=True) for c in cams}, "frames")
+    if rgb.ndim != 5:
+        raise AnimreconError(f"{where}: frames are not RGB images")
+    return f_index, rgb
+
+
+def to_masks(stack: np.ndarray, cfg, table: np.ndarray | None) -> np.ndarray:
+    """A loaded mask stack (T, H, W[, channels]) as binary or label uint8, cleaned as configured."""
+    if stack.ndim == 4:
+        stack = stack.max(axis=-1)
+    if cfg.labels:
+        stack = np.clip(stack, 0, 255).astype(np.uint8)
+        if table is not None:
+            stack = table[stack]
+    else:
+        stack = (stack > cfg.threshold if stack.max() > 1 else stack > 0).astype(np.uint8)
+    if any((cfg.largest_component, cfg.fill_holes, cfg.open_px, cfg.close_px)):
+        inside = stack > 0
+        cleaned = np.stack([clean(m, cfg) for m in inside])
+        stack = np.where(cleaned & inside, stack, np.where(cleaned, stack.max(initial=1), 0)).astype(np.uint8)
+    return stack
+
+
 def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | None = None,
         out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
-        template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5")) -> Path | None:
+        template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5"),
+        sam: Path | None = None, keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
     cfg = project.config("segment_import", format=fmt)
-    mask_src = per_camera([project.path(m) for m in (masks or [DEFAULT_MASKS])], cfg.cam_regex, cfg.format)
+    if sam is not None and masks:
+        raise AnimreconError("segment-import: give mask sources or --sam, not both")
+    if sam is None and not masks and not project.path(DEFAULT_MASKS).exists():
+        raise AnimreconError(f"{project.path(DEFAULT_MASKS)}: not found; give the masks your segmenter exported "
+                             "(`animrecon segment-import MASKS`: a PNG/JPG folder per camera, COCO RLE JSON, NumPy/"
+                             "HDF5 stacks or mask videos), or --sam CHECKPOINT with a local SAM / HQ-SAM install")
+    mask_src = {} if sam else per_camera([project.path(m) for m in (masks or [DEFAULT_MASKS])], cfg.cam_regex, cfg.format)
     frame_dirs = frames if frames is not None else ([DEFAULT_FRAMES] if project.path(DEFAULT_FRAMES).exists() else [])
     frame_src = per_camera([project.path(f) for f in frame_dirs], cfg.cam_regex, "auto") if frame_dirs else {}
+    if sam and not frame_src:
+        raise AnimreconError(f"--sam: SAM segments the RGB frames, and {project.path(DEFAULT_FRAMES)} is not there "
+                             "(give --frames)")
+    backend = sam_backend(project.path(sam), cfg.sam_model) if sam else None
     out, frames_out = project.path(out), project.path(frames_out)
     inputs = {f"masks/{c}": p for c, p in mask_src.items()} | {f"frames/{c}": p for c, p in frame_src.items()}
+    if sam:
+        from animrecon.stages.import_keypoints import ensure_keypoints
+
+        inputs |= {"sam": project.path(sam), "keypoints": ensure_keypoints(project, keypoints)}
     if cfg.part_map:
         inputs["template"] = project.path(template)
     text = project.config_text(cfg)
@@ -177,46 +311,38 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     if key is None:
         return None
     table = part_lookup(cfg, project.path(template), str(project.config_file))
-    loaded = {}
-    for cam, src in mask_src.items():
-        f, stack = MASK_FORMATS.load(src, cfg.format)
-        if stack.ndim == 4:
-            stack = stack.max(axis=-1)
-        if cfg.labels:
-            stack = np.clip(stack, 0, 255).astype(np.uint8)
-            if table is not None:
-                stack = table[stack]
-        else:
-            stack = (stack > cfg.threshold if stack.max() > 1 else stack > 0).astype(np.uint8)
-        if any((cfg.largest_component, cfg.fill_holes, cfg.open_px, cfg.close_px)):
-            inside = stack > 0
-            cleaned = np.stack([clean(m, cfg) for m in inside])
-            stack = np.where(cleaned & inside, stack, np.where(cleaned, stack.max(initial=1), 0)).astype(np.uint8)
-        loaded[cam] = (np.asarray(f), stack)
+    where = str(project.path(frame_dirs[0])) if frame_dirs else ""
+    rgb = f_index = None
+    if sam:
+        cams = list(frame_src)
+        f_index, rgb = load_frames(frame_src, cams, where)
+        predictor = load_sam(backend, project.path(sam), project.device())
+        raw = sam_masks(predictor, rgb, f_index, read_artifact(inputs["keypoints"], "animrecon.keypoints2d"), cams,
+                        cfg, str(inputs["keypoints"]))
+        source = str(project.path(sam))
+    else:
+        raw = {cam: MASK_FORMATS.load(src, cfg.format) for cam, src in mask_src.items()}
+        source = str(next(iter(mask_src.values())).parent)
+    loaded = {cam: (np.asarray(f), to_masks(stack, cfg, table)) for cam, (f, stack) in raw.items()}
     index, M = stack_cameras(loaded, "masks")
     cams = list(loaded)
-    check_against(project, cams, index, (M.shape[-1], M.shape[-2]), str(next(iter(mask_src.values())).parent))
     H, W = M.shape[-2:]
-    # the overlay's render first: a bad --pose or --cameras must fail before anything is written
+    check_against(project, cams, index, (W, H), source)
+    if frame_src and rgb is None:
+        f_index, rgb = load_frames(frame_src, cams, where)
+    if rgb is not None and rgb.shape[2:4] != (H, W):
+        raise AnimreconError(f"{where}: frames are {rgb.shape[3]}x{rgb.shape[2]}, masks {W}x{H}")
+    # the overlay's render before any write: a bad --pose or --cameras must fail first
     rendered = rendered_outlines(project, pose, cameras, template, cams, int(index[0]), (W, H)) if pose else None
     write_artifact(out, "animrecon.masks", {"masks": M, "camera_names": np.array(cams, dtype=object), "frames": index},
                    units="px", config=text, inputs=inputs, stage_key=key, chunks={"masks": (1, 1, H, W)})
-    rgb = None
-    if frame_src:
-        missing = [c for c in cams if c not in frame_src]
-        if missing:
-            raise AnimreconError(f"{frame_dirs[0]}: no frames for {', '.join(missing)}")
-        got = {c: MASK_FORMATS.load(frame_src[c], "auto", color=True) for c in cams}
-        f_index, rgb = stack_cameras(got, "frames")
-        if rgb.ndim != 5:
-            raise AnimreconError(f"{frame_dirs[0]}: frames are not RGB images")
-        if rgb.shape[2:4] != (H, W):
-            raise AnimreconError(f"{frame_dirs[0]}: frames are {rgb.shape[3]}x{rgb.shape[2]}, masks {W}x{H}")
+    if rgb is not None:
         write_artifact(frames_out, "animrecon.frames", {"frames": rgb, "camera_names": np.array(cams, dtype=object),
                        "frame_index": f_index}, units="px", config=text, inputs=inputs, stage_key=key,
                        chunks={"frames": (1, 1, H, W, 3)})
         rgb = rgb[:, np.searchsorted(f_index, index[:1])]
     overlay_png(project.path("reports") / "segment_import.png", rgb, M[:, :1], cams, rendered)
     note(f"[green]wrote[/] {out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "
-         f"{len(index)} frames, {W}x{H}; reports/segment_import.png")
+         f"{len(index)} frames, {W}x{H}" + (" (SAM, prompted by the 2D keypoints)" if sam else "")
+         + "; reports/segment_import.png")
     return out

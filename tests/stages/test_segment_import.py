@@ -143,3 +143,80 @@ def test_overlay_with_the_rendered_pose(project, capsys):
     one_line_error(capsys, ["-p", str(project), "-q", "--force", "segment-import", "--pose", "truth/pose.h5",
                             "--cameras", "truth/keypoints3d.h5"], "schema is animrecon.keypoints3d")
     assert (project / "masks.h5").read_bytes() == before
+
+
+def fake_sam(monkeypatch, calls):
+    """A stand-in `segment_anything` package with SAM's API: the predictor records each call
+    and answers the prompt's box, filled."""
+    import importlib.machinery
+    import sys
+    import types
+
+    class Net:
+        def __init__(self, checkpoint):
+            calls.append(("checkpoint", checkpoint))
+
+        def to(self, device):
+            calls.append(("device", str(device)))
+            return self
+
+    class Predictor:
+        def __init__(self, net):
+            self.image = None
+
+        def set_image(self, image):
+            assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+            self.image = image.copy()
+
+        def predict(self, point_coords, point_labels, box, multimask_output):
+            assert not multimask_output and (point_labels == 1).all()
+            calls.append(("predict", self.image, point_coords, box))
+            m = np.zeros(self.image.shape[:2], bool)
+            x0, y0, x1, y1 = np.round(box).astype(int)
+            m[y0:y1 + 1, x0:x1 + 1] = True
+            return m[None], np.array([0.9]), None
+
+    mod = types.ModuleType("segment_anything")
+    mod.__spec__ = importlib.machinery.ModuleSpec("segment_anything", None)
+    mod.sam_model_registry = {"default": Net, "vit_h": Net, "vit_l": Net, "vit_b": Net}
+    mod.SamPredictor = Predictor
+    monkeypatch.setitem(sys.modules, "segment_anything", mod)
+
+
+def test_sam_prompted_by_the_keypoints(project, monkeypatch, tmp_path):
+    calls = []
+    fake_sam(monkeypatch, calls)
+    ckpt = tmp_path / "sam_vit_b_01ec64.pth"
+    ckpt.write_bytes(b"weights")
+    assert main(["-p", str(project), "--device", "cpu", "segment-import", "--sam", str(ckpt)]) == 0
+    assert ("checkpoint", str(ckpt)) in calls and ("device", "cpu") in calls
+    kp = read_artifact(project / "keypoints2d.h5", "animrecon.keypoints2d")
+    frames = read_artifact(project / "frames.h5", "animrecon.frames")["frames"]
+    masks = read_artifact(project / "masks.h5", "animrecon.masks")["masks"]
+    predicts = [c for c in calls if c[0] == "predict"]
+    assert len(predicts) == 3 * 10  # every camera and frame of the tiny project has confident keypoints
+    for i, (_, image, pts, box) in enumerate(predicts):
+        c, t = divmod(i, 10)
+        np.testing.assert_array_equal(image, frames[c, t])
+        ok = np.isfinite(kp["keypoints"][c, t]).all(1) & (kp["confidence"][c, t] >= 0.5)
+        np.testing.assert_allclose(pts, kp["keypoints"][c, t][ok])
+        assert (box[:2] <= pts.min(0)).all() and (box[2:] >= pts.max(0)).all()
+        assert masks[c, t].sum() == (np.round(box[2]) - np.round(box[0]) + 1) * (np.round(box[3]) - np.round(box[1]) + 1)
+
+
+def test_sam_errors(project, capsys, tmp_path):
+    ckpt = tmp_path / "sam_vit_b.pth"
+    ckpt.write_bytes(b"weights")
+    one_line_error(capsys, ["-p", project, "segment-import", "--sam", ckpt], "segment_anything", "animrecon segment-import MASKS")
+    one_line_error(capsys, ["-p", project, "segment-import", "raw/masks", "--sam", ckpt], "not both")
+    shutil.rmtree(project / "raw" / "masks")
+    one_line_error(capsys, ["-p", project, "segment-import"], "raw/masks: not found", "COCO RLE", "--sam")
+    assert not (project / "masks.h5").exists()
+
+
+def test_sam_checkpoint_and_model_errors(project, capsys, monkeypatch, tmp_path):
+    fake_sam(monkeypatch, [])
+    one_line_error(capsys, ["-p", project, "segment-import", "--sam", tmp_path / "nope_vit_b.pth"], "checkpoint not found")
+    odd = tmp_path / "weights.pth"
+    odd.write_bytes(b"w")
+    one_line_error(capsys, ["-p", project, "segment-import", "--sam", odd], "segment_import.sam_model", "vit_h")
