@@ -204,6 +204,29 @@ def import_template(
 
 
 @app.command()
+def fit(
+    template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
+    keypoints: Path = typer.Option(Path("points3d.h5"), "--keypoints", "-k", help="3D keypoints (triangulate-bpst)"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras"),
+    masks: Path = typer.Option(Path("masks.h5"), "--masks", help="silhouettes (segment-import)"),
+    frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
+    out: Path = typer.Option(Path("fit.h5"), "--out", "-o", help="fit artifact to write"),
+    max_frames: Optional[int] = typer.Option(None, "--max-frames", help="fit only the first N frames"),
+    no_sym: bool = typer.Option(False, "--no-sym", help="ablation: no bilateral symmetry term"),
+    no_kine: bool = typer.Option(False, "--no-kine", help="ablation: no joint-limit term"),
+    no_mask: bool = typer.Option(False, "--no-mask", help="ablation: no silhouette term"),
+    no_rgb: bool = typer.Option(False, "--no-rgb", help="ablation: no colour term"),
+    no_temp: bool = typer.Option(False, "--no-temp", help="ablation: no temporal term"),
+):
+    """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages)."""
+    from animrecon.stages import fit as stage
+
+    off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
+                               ("temp", no_temp)) if v)
+    stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames)
+
+
+@app.command()
 def pose(
     template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
     angles: Optional[Path] = typer.Option(None, "--angles", "-a", help="YAML keyframes of joint angles (degrees)"),

@@ -168,6 +168,32 @@ class PoseConfig:
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/")
 
 
+@section("fit")
+@dataclass
+class FitConfig:
+    """`animrecon fit`: the template fitted to 3D keypoints, silhouettes and colours (BioMTBee)."""
+
+    w_kp: float = option(1.0, "weight of E_kp, the visibility-weighted L1 keypoint term (per body length)")
+    w_mask: float = option(1.0, "weight of E_mask, the L2 silhouette term")
+    w_rgb: float = option(0.2, "weight of E_rgb, the silhouette-weighted L1 colour term")
+    w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales")
+    w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
+    w_temp: float = option(0.1, "weight of E_temp, smoothness of consecutive joint angles")
+    stage1_frames: int = option(4, "Stage I (shape, scale, colours): this many evenly spaced frames")
+    stage1_kp_iters: int = option(200, "Stage I iterations on the keypoints alone (no rendering)")
+    stage1_iters: int = option(60, "Stage I iterations on all terms")
+    stage2_kp_iters: int = option(60, "Stage II iterations per frame on the keypoints alone")
+    stage2_iters: int = option(30, "Stage II iterations per frame on all terms")
+    lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
+    patience: int = option(15, "stop a stage after this many iterations without improvement")
+    tol: float = option(1e-4, "relative loss improvement that counts as one")
+    render_px: int = option(160, "longest image side (px) at which silhouettes and colours are compared")
+    sigma: float = option(0.1, "soft silhouette sharpness at the render size (px^2); small keeps thin legs sharp")
+    filled_weight: float = option(0.3, "E_kp weight of keypoints BPST filled from fewer than 2 views")
+    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
+    write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/fit/")
+
+
 @section("evaluate")
 @dataclass
 class EvaluateConfig:

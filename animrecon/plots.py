@@ -124,3 +124,23 @@ def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: 
         ax.set_ylim(H - 0.5, -0.5)
         ax.set_title(f"{camera_names[c]}: {int(v.sum())}/{len(v)} keypoints visible", fontsize=9)
     return _save(fig, path, title)
+
+
+def outline_overlay_png(path: Path, rgb: np.ndarray | None, masks: np.ndarray, cams: list[str],
+                        rendered: np.ndarray | None = None, title: str = "") -> Path:
+    """One view per camera: the frame (or the mask when there is no frame) with the mask's
+    outline (cyan) and, when given, a rendered silhouette's outline (red) and its IoU with
+    the mask. rgb (C, H, W, 3) uint8 or None, masks (C, H, W), rendered (C, H, W) in 0..1."""
+    fig, axes = view_grid(len(cams), *masks.shape[-2:])
+    for c, ax in enumerate(axes):
+        m = masks[c] > 0
+        ax.imshow(rgb[c] if rgb is not None else m, cmap=None if rgb is not None else "gray")
+        if m.any():
+            ax.contour(m.astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)
+        label = f"{cams[c]}: mask {100 * m.mean():.1f}% of the image"
+        if rendered is not None and (rendered[c] > 0.5).any():
+            ax.contour(rendered[c], levels=[0.5], colors="tab:red", linewidths=0.6)
+            r = rendered[c] > 0.5
+            label += f", IoU with the render {(m & r).sum() / max((m | r).sum(), 1):.3f}"
+        ax.set_title(label, fontsize=8)
+    return _save(fig, path, f"{title}; outlines: mask (cyan)" + (", rendered mesh (red)" if rendered is not None else ""))

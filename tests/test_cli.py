@@ -172,7 +172,10 @@ def test_debug_shows_traceback(project):
 def test_evaluate_mismatched_frames(project, capsys):
     rc, _, err = run(capsys, "-p", project, "pose", "--angles", "angles.yaml", "--frames", 3, "--out", "short.h5")
     assert rc == 0, err
-    assert_user_error(capsys, project, ["evaluate", "short.h5", "pose.h5"], "short.h5", "3 frames", "pose.h5 has 5")
+    assert_user_error(capsys, project, ["evaluate", "pose.h5", "short.h5"], "pose.h5", "5 frames", "short.h5 has 3")
+    # a shorter prediction (e.g. `fit --max-frames`) is scored on the first frames, and says so
+    rc, _, err = run(capsys, "-p", project, "evaluate", "short.h5", "pose.h5")
+    assert rc == 0 and "scored against the first 3 of pose.h5" in err
 
 
 def test_import_keypoints(tmp_path, capsys):

@@ -90,6 +90,23 @@ POSE = register(Schema(
     },
 ))
 
+FIT = register(Schema(
+    "animrecon.fit", (1, 0),
+    "A template fitted to a recording (animrecon fit): the pose datasets plus colours and losses.",
+    {
+        **POSE.datasets,
+        "colors": D("N 3", "fitted per-vertex RGB f in 0..1"),
+        "loss": D("T", "weighted total energy of each frame at the end of Stage II"),
+        "terms": D("T E", "each energy term (unweighted) of each frame at the end of Stage II"),
+        "term_names": D("E", "names of the energy terms: kp, mask, rgb, sym, kine, temp"),
+        "weights": D("E", "the weight of each term"),
+        "stage1_frames": D("S", "frames Stage I fitted the shape on"),
+        "stage1_history": D("I", "Stage I total loss per iteration"),
+        "stage2_history": D("T J", "Stage II total loss per iteration of each frame (NaN after it stopped)"),
+        "stage2_seconds": D("T", "Stage II wall-clock time of each frame", "s"),
+    },
+))
+
 KEYPOINTS2D = register(Schema(
     "animrecon.keypoints2d", (1, 0),
     "2D keypoints per camera and frame; missing = NaN.",

@@ -147,6 +147,37 @@ def _barycentrics(tri: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     return bary / bary.sum(-1, keepdim=True).clamp(min=1e-12)
 
 
+def _soft_rgb(tri: torch.Tensor, zfaces: torch.Tensor, fcolors: torch.Tensor, face: torch.Tensor, p: torch.Tensor,
+              pix: torch.Tensor, prob: torch.Tensor, size: tuple[int, int], gamma: float, eps: float,
+              bg: torch.Tensor) -> torch.Tensor:
+    """Soft z-buffer RGB (H, W, 3) from the kept pairs: tri (F, 3, 2), zfaces (F, 3) camera
+    depths, fcolors (F, 3, 3) vertex colours per face; face, p, pix, prob per pair.
+
+    A pair's weight is ``prob * exp((zeta - zeta_max) / gamma)`` relative to the pixel's
+    largest; pairs below exp(-30) of it change nothing a float can hold, so the differentiable
+    colour and depth are computed only for the others (at small gamma, about one face per
+    pixel instead of every face within the blur radius)."""
+    W, H = size
+    dtype, device = tri.dtype, tri.device
+    with torch.no_grad():
+        zp = 1 / (_barycentrics(tri[face], p) / zfaces[face]).sum(-1)
+        znear, zfar = (float(zp.min()), float(zp.max())) if len(zp) else (1.0, 2.0)
+        span = max(zfar - znear, 1e-12)
+        logit = (zfar - zp) / span / gamma
+        m = torch.full((H * W,), eps / gamma, dtype=dtype, device=device).scatter_reduce(
+            0, pix, logit, reduce="amax", include_self=True)  # a per-pixel shift for stability
+        sel = torch.nonzero(logit - m.index_select(0, pix) > -30).squeeze(1)
+    face, p, pix = face.index_select(0, sel), p.index_select(0, sel), pix.index_select(0, sel)
+    bary = _barycentrics(tri.index_select(0, face), p)
+    zp = 1 / (bary / zfaces.index_select(0, face)).sum(-1)
+    wgt = prob.index_select(0, sel) * torch.exp((zfar - zp) / span / gamma - m.index_select(0, pix))
+    w_bg = torch.exp(eps / gamma - m)
+    col = (fcolors.index_select(0, face) * bary[..., None]).sum(1)  # (P, 3)
+    num = torch.zeros(H * W, 3, dtype=dtype, device=device).index_add(0, pix, wgt[:, None] * col)
+    den = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, wgt) + w_bg
+    return ((num + w_bg[:, None] * bg) / den[:, None]).reshape(H, W, 3)
+
+
 def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
                 t: torch.Tensor, size: tuple[int, int], *, colors: torch.Tensor | None = None, sigma: float = 1.0,
                 gamma: float = 1e-4, background=(1.0, 1.0, 1.0), eps: float = 1e-4, buffers: bool = True) -> Rendered:
@@ -177,13 +208,10 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
         log_keep = torch.log1p(-prob.clamp(max=1 - 1e-7))
         acc = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, log_keep)
         sil.append((1 - torch.exp(acc)).reshape(H, W))
-        if not buffers and colors is None:
-            continue
-        # perspective-correct depth at each pair: 1/z is linear in the image
-        bary = _barycentrics(tri[face], p)
-        zf = z[faces[face]]  # (P, 3)
-        zp = 1 / (bary / zf).sum(-1)
-        if buffers:  # the nearest covering face per pixel
+        zfaces = z[faces]  # (F, 3)
+        if buffers:  # the nearest covering face per pixel; perspective-correct depth (1/z is linear)
+            bary = _barycentrics(tri[face], p)
+            zp = 1 / (bary / zfaces[face]).sum(-1)
             zin = torch.where(inside, zp.detach(), torch.inf)
             zmin = torch.full((H * W,), torch.inf, dtype=dtype, device=device).scatter_reduce(
                 0, pix, zin, reduce="amin", include_self=True)
@@ -195,17 +223,7 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
             fidx.append(fi.reshape(H, W))
             barys.append(bw.reshape(H, W, 3))
         if colors is not None:
-            znear, zfar = float(zp.detach().min()) if len(zp) else 1.0, float(zp.detach().max()) if len(zp) else 2.0
-            zeta = (zfar - zp) / max(zfar - znear, 1e-12)  # near 1, far 0
-            logit = zeta / gamma
-            m = torch.full((H * W,), eps / gamma, dtype=dtype, device=device).scatter_reduce(
-                0, pix, logit.detach(), reduce="amax", include_self=True)  # a per-pixel shift for stability
-            wgt = prob * torch.exp(logit - m[pix])
-            w_bg = torch.exp(eps / gamma - m)
-            col = (colors[faces[face]] * bary[..., None]).sum(1)  # (P, 3)
-            num = torch.zeros(H * W, 3, dtype=dtype, device=device).index_add(0, pix, wgt[:, None] * col)
-            den = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, wgt) + w_bg
-            rgbs.append(((num + w_bg[:, None] * bg) / den[:, None]).reshape(H, W, 3))
+            rgbs.append(_soft_rgb(tri, zfaces, colors[faces], face, p, pix, prob, (W, H), gamma, eps, bg))
     stack = lambda xs: torch.stack(xs) if buffers else None  # noqa: E731
     return Rendered(torch.stack(sil), torch.stack(rgbs) if colors is not None else None, stack(depths),
                     stack(fidx), stack(barys))

@@ -26,7 +26,8 @@ from animrecon.io.artifact import Artifact, atomic_path, read_artifact
 from animrecon.io.template import read_template
 from animrecon.project import Project
 
-POINT_SCHEMAS = ("animrecon.pose", "animrecon.keypoints3d", "animrecon.points3d")
+POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
+POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
 SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements")
 
 
@@ -36,9 +37,12 @@ def _matched_keypoints(pred: Artifact, gt: Artifact) -> tuple[list[str], np.ndar
     if not shared:
         raise AnimreconError(f"{pred.path}: no keypoint names in common with {gt.path}")
     kp, kg = pred["keypoints"], gt["keypoints"]
-    if kp.shape[0] != kg.shape[0]:
+    if kp.shape[0] > kg.shape[0]:
         raise AnimreconError(f"{pred.path}: dataset 'keypoints' has {kp.shape[0]} frames, "
                              f"{gt.path} has {kg.shape[0]}")
+    if kp.shape[0] < kg.shape[0]:  # e.g. `fit --max-frames`: the first frames of the recording
+        note(f"{pred.path.name}: {kp.shape[0]} frames, scored against the first {kp.shape[0]} of {gt.path.name}")
+        kg = kg[:kp.shape[0]]
     ip = [names_p.index(n) for n in shared]
     ig = [names_g.index(n) for n in shared]
     return shared, kp[:, ip], kg[:, ig]
@@ -71,10 +75,10 @@ def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[floa
     bones = pred.names("bone_names")
     if bones != gt.names("bone_names"):
         raise AnimreconError(f"{pred.path}: bone names differ from those of {gt.path}")
-    if pred["theta"].shape != gt["theta"].shape:
+    if pred["theta"].shape[1:] != gt["theta"].shape[1:] or len(pred["theta"]) > len(gt["theta"]):
         raise AnimreconError(f"{pred.path}: dataset 'theta' has shape {pred['theta'].shape}, "
                              f"{gt.path} has {gt['theta'].shape}")
-    r = M.pearson(pred["theta"], gt["theta"])  # (B, 3)
+    r = M.pearson(pred["theta"], gt["theta"][:len(pred["theta"])])  # (B, 3)
     per_joint = {b: M.nanmean(r[i]) for i, b in enumerate(bones)}
     result = {"pearson_mean": M.nanmean(r), "per_joint_pearson": per_joint}
     if template is not None:
@@ -100,6 +104,22 @@ def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> 
     return res
 
 
+def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
+    """Mask IoU over the cameras (by name) and frames (by number) the two artifacts share."""
+    cams_p, cams_g = pred.names("camera_names"), gt.names("camera_names")
+    cams = [c for c in cams_g if c in cams_p]
+    fp, fg = pred["frames"].tolist(), gt["frames"].tolist()
+    frames = [f for f in fg if f in set(fp)]
+    if not cams or not frames:
+        raise AnimreconError(f"{pred.path}: no {'cameras' if not cams else 'frames'} in common with {gt.path}")
+    if pred["masks"].shape[-2:] != gt["masks"].shape[-2:]:
+        raise AnimreconError(f"{pred.path}: masks are {pred['masks'].shape[-1]}x{pred['masks'].shape[-2]}, "
+                             f"{gt.path}'s {gt['masks'].shape[-1]}x{gt['masks'].shape[-2]}")
+    take = lambda a, names, fr: a["masks"][[names.index(c) for c in cams]][:, [fr.index(f) for f in frames]]  # noqa: E731
+    res = M.mask_iou(take(pred, cams_p, fp), take(gt, cams_g, fg))
+    return {**res, "cameras": cams, "frames": len(frames)}
+
+
 def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,
              pck_threshold: float | None = None) -> dict:
     """All metrics that apply to the two artifacts, as a JSON-able dict."""
@@ -112,11 +132,11 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
     result: dict = {"pred": str(pred.path), "gt": str(gt.path), "units": gt.units}
     if ps in POINT_SCHEMAS and gs in POINT_SCHEMAS:
         result["keypoints"] = point_metrics(pred, gt, cfg.pck_threshold)
-        if ps == gs == "animrecon.pose":
+        if ps in POSE_SCHEMAS and gs in POSE_SCHEMAS:
             result["joint_angles"] = angle_metrics(pred, gt, _find_template(project, pred, template),
                                                    cfg.violation_deg)
     elif ps == gs == "animrecon.masks":
-        result["masks"] = M.mask_iou(pred["masks"], gt["masks"])
+        result["masks"] = mask_metrics(pred, gt)
     elif ps == gs == "animrecon.measurements":
         names = gt.names("names")
         if pred.names("names") != names:
@@ -167,9 +187,12 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
 
 
 # (prediction, ground truth) pairs evaluated when no artifacts are named: an `animrecon synth`
-# project after calibrate and triangulate-bpst
+# project after calibrate, triangulate-bpst, segment-import and fit (whose rendered silhouettes
+# are compared with the imported masks)
 DEFAULT_PAIRS = ((Path("cameras.h5"), Path("truth/cameras.h5")),
-                 (Path("points3d.h5"), Path("truth/keypoints3d.h5")))
+                 (Path("points3d.h5"), Path("truth/keypoints3d.h5")),
+                 (Path("fit.h5"), Path("truth/pose.h5")),
+                 (Path("fit_masks.h5"), Path("masks.h5")))
 
 
 def run(project: Project, pred: Path | None = None, gt: Path | None = None, out: Path | None = None,

@@ -29,6 +29,7 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.keypoints2d import by_camera, natural_key
 from animrecon.io.masks import MASK_FORMATS
+from animrecon.plots import outline_overlay_png
 from animrecon.project import Project
 
 DEFAULT_MASKS, DEFAULT_FRAMES = Path("raw") / "masks", Path("raw") / "frames"
@@ -144,24 +145,6 @@ def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Pat
     f = lambda k: torch.as_tensor(cam[k][idx])  # noqa: E731
     V = torch.as_tensor(p["vertices"][frame])
     return soft_silhouette(V, faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05).numpy()
-
-
-def overlay_png(path: Path, frames_rgb: np.ndarray | None, masks: np.ndarray, cams: list[str],
-                rendered: np.ndarray | None = None) -> None:
-    from animrecon.plots import _save, view_grid
-
-    fig, axes = view_grid(len(cams), *masks.shape[-2:])
-    for c, ax in enumerate(axes):
-        ax.imshow(frames_rgb[c, 0] if frames_rgb is not None else masks[c, 0] > 0, cmap=None if frames_rgb is not None else "gray")
-        if (masks[c, 0] > 0).any():
-            ax.contour((masks[c, 0] > 0).astype(float), levels=[0.5], colors="tab:cyan", linewidths=0.8)
-        title = f"{cams[c]}: mask {100 * (masks[c, 0] > 0).mean():.1f}% of the image"
-        if rendered is not None and (rendered[c] > 0.5).any():
-            ax.contour(rendered[c], levels=[0.5], colors="tab:red", linewidths=0.6)
-            m, r = masks[c, 0] > 0, rendered[c] > 0.5
-            title += f", IoU with the render {(m & r).sum() / max((m | r).sum(), 1):.3f}"
-        ax.set_title(title, fontsize=8)
-    _save(fig, path, "segment-import: first frame; outlines: mask (cyan)" + (", rendered mesh (red)" if rendered is not None else ""))
 
 
 SAM_PACKAGES = ("segment_anything_hq", "segment_anything")  # HQ-SAM first (BioMTBee's choice); same API
@@ -341,7 +324,8 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
                        "frame_index": f_index}, units="px", config=text, inputs=inputs, stage_key=key,
                        chunks={"frames": (1, 1, H, W, 3)})
         rgb = rgb[:, np.searchsorted(f_index, index[:1])]
-    overlay_png(project.path("reports") / "segment_import.png", rgb, M[:, :1], cams, rendered)
+    outline_overlay_png(project.path("reports") / "segment_import.png", rgb[:, 0] if rgb is not None else None,
+                        M[:, 0], cams, rendered, title="segment-import: first frame")
     note(f"[green]wrote[/] {out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "
          f"{len(index)} frames, {W}x{H}" + (" (SAM, prompted by the 2D keypoints)" if sam else "")
          + "; reports/segment_import.png")

@@ -1,12 +1,15 @@
-# A synthetic bumblebee recording with ground truth, then the whole keypoint pipeline:
-# calibrate the cameras from the animal's own keypoints, triangulate with BPST, score it.
+# A synthetic bumblebee recording with ground truth, then the whole BioMTBee pipeline:
+# import the masks and frames, calibrate the cameras from the animal's own keypoints,
+# triangulate with BPST, fit the template, and score every step against the truth.
 # Run `make` in a project folder (PRESET=tiny|small|bee-dbs, SEED=N).
 ANIMRECON ?= animrecon
 PRESET    ?= small
 SEED      ?= 0
 
 all: reports/metrics.json
-	@echo "look at reports/contact_sheet.png, segment_import.png, calibration.png and triangulation.png"
+	@echo "look at reports/contact_sheet.png, segment_import.png, calibration.png, triangulation.png,"
+	@echo "fit_losses.png and the fit overlays:"
+	@ls reports/fit_overlay_*.png
 
 # inputs as a study brings them (raw/: DeepLabCut keypoints, masks, frames, calibration.toml
 # for the intrinsics, a CT scan) and the truth (truth/)
@@ -23,7 +26,10 @@ cameras.h5: masks.h5
 points3d.h5: cameras.h5
 	$(ANIMRECON) triangulate-bpst
 
-reports/metrics.json: points3d.h5
+fit.h5: points3d.h5 masks.h5
+	$(ANIMRECON) fit
+
+reports/metrics.json: fit.h5
 	$(ANIMRECON) evaluate
 
 .PHONY: all

@@ -1,0 +1,63 @@
+"""The energy terms of BioMTBee's template fit (eqs. 3-5), as pure functions of tensors.
+
+Each returns a scalar; a caller weights and sums them. Conventions:
+
+- keypoints (..., K, 3) in world units, weights (..., K) >= 0 (0 where missing; NaN targets
+  with weight 0 are ignored);
+- silhouettes, masks (..., H, W) in 0..1; images (..., H, W, 3) in 0..1;
+- beta (B, 3) per-bone scales; theta (..., B, 3) axis-angle; limits (B, 3, 2) (lower, upper).
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def keypoint_l1(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """E_kp: visibility-weighted L1 distance sum_k w_k |p_k - y_k|_1 / sum_k w_k, divided by
+    ``scale`` (a body length, so that the term has no unit)."""
+    w = weight.to(pred.dtype)
+    diff = torch.where(w[..., None] > 0, pred - torch.nan_to_num(target), torch.zeros_like(pred))
+    return (w * diff.abs().sum(-1)).sum() / (w.sum().clamp(min=1e-12) * scale)
+
+
+def silhouette_l2(silhouette: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """E_mask: squared difference of rendered and observed silhouettes summed over pixels and
+    views, divided by the observed silhouette area (so that it does not shrink with the
+    animal's share of the image: a mesh one mask off scores about 1). ``weight`` (..., 1, 1)
+    or broadcastable switches views/frames off (0)."""
+    err = (silhouette - mask) ** 2
+    w = torch.ones_like(err) if weight is None else torch.broadcast_to(weight.to(err.dtype), err.shape)
+    return (w * err).sum() / (w * mask).sum().clamp(min=1.0)
+
+
+def rgb_l1(rgb: torch.Tensor, image: torch.Tensor, silhouette: torch.Tensor,
+           weight: torch.Tensor | None = None) -> torch.Tensor:
+    """E_rgb: L1 colour error weighted by the rendered silhouette,
+    sum_p S_p |I_p - R_p|_1 / sum_p S_p (per channel mean)."""
+    s = silhouette if weight is None else silhouette * weight.to(silhouette.dtype)
+    return (s[..., None] * (rgb - image).abs()).sum() / (3 * s.sum().clamp(min=1e-12))
+
+
+def symmetry(beta: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
+    """E_sym: sum over bilateral bone pairs (P, 2) of |beta_left - beta_right|^2."""
+    if pairs.numel() == 0:
+        return beta.sum() * 0
+    return ((beta[pairs[:, 0]] - beta[pairs[:, 1]]) ** 2).sum()
+
+
+def joint_limits(theta: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
+    """E_kine: squared hinge of each joint-angle component outside its limits, summed over
+    bones and axes, averaged over leading (frame) dims."""
+    lo, hi = limits[..., 0], limits[..., 1]
+    h = torch.relu(lo - theta) ** 2 + torch.relu(theta - hi) ** 2
+    return h.sum((-1, -2)).mean()
+
+
+def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:
+    """E_temp: sum of squared differences of consecutive theta. theta (T, B, 3); with
+    ``previous`` (B, 3), the frame before theta[0] (held fixed) counts too."""
+    seq = theta if previous is None else torch.cat([previous[None], theta])
+    if len(seq) < 2:
+        return theta.sum() * 0
+    return ((seq[1:] - seq[:-1]) ** 2).sum() / (len(seq) - 1)

@@ -1,0 +1,244 @@
+"""Biologically constrained multi-view template fitting (BioMTBee Secs. 3.3-3.5), no files.
+
+Parameters ``{beta, Theta, s, phi, gamma, f}``: per-bone anisotropic scale beta (B, 3), per-frame
+relative bone rotations theta_t (B, 3) axis-angle, a global scale s (3), per-frame global
+rotation phi_t (3) and translation gamma_t (3), and per-vertex colours f (N, 3). Vertices
+follow the template's LBS (eq. 2). Root bones do not rotate by theta (phi does that) and
+locked axes stay at zero.
+
+Energy (eqs. 3-5, :mod:`animrecon.core.losses`): ``w_kp E_kp + w_mask E_mask + w_rgb E_rgb +
+w_sym E_sym + w_kine E_kine + w_temp E_temp``; E_kp is divided by the body length so that
+the weights carry no unit.
+
+Optimisation: the global similarity starts from Umeyama on the keypoints; Stage I fits
+{beta, s, f} together with the poses of a few frames (no temporal term); Stage II fits each
+frame's {theta, phi, gamma} with the shape fixed, starting from the previous frame, first on
+the keypoints alone (no rendering, cheap), then on all terms. Adam with cosine learning-rate
+decay; a stage stops early when its loss has not improved by ``tol`` (relative) for
+``patience`` iterations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from animrecon.core import losses as L
+from animrecon.core.procrustes import umeyama
+from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.models.template import PoseParams, Template
+from animrecon.render.mesh import render_mesh
+
+TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp")
+
+
+@dataclass
+class FitData:
+    """What the template is fitted to, in template keypoint order.
+
+    keypoints (T, K, 3) world (NaN missing), kp_weight (T, K); cameras K, dist, R, t (C, ...)
+    at the render resolution ``size`` (W, H); masks (C, T, H, W) in 0..1 and images
+    (C, T, H, W, 3) in 0..1 or None; view_weight (C, T): 0 where a view has no mask;
+    background (3,) colour behind the animal. The renders run in the cameras' dtype (float32
+    is plenty for pixels and twice as fast), the kinematics in the template's."""
+
+    keypoints: torch.Tensor
+    kp_weight: torch.Tensor
+    K: torch.Tensor
+    dist: torch.Tensor
+    R: torch.Tensor
+    t: torch.Tensor
+    size: tuple[int, int]
+    masks: torch.Tensor | None = None
+    images: torch.Tensor | None = None
+    view_weight: torch.Tensor | None = None
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass
+class FitSettings:
+    weights: dict[str, float] = field(default_factory=lambda: dict(kp=1.0, mask=1.0, rgb=0.2, sym=1.0, kine=1.0,
+                                                                     temp=0.1))
+    stage1_frames: list[int] = field(default_factory=lambda: [0])
+    stage1_kp_iters: int = 200
+    stage1_iters: int = 100
+    stage2_kp_iters: int = 60
+    stage2_iters: int = 60
+    lr: float = 0.02           # rotations (rad); translations use lr x body length, scales lr / 4
+    patience: int = 15
+    tol: float = 1e-4
+    sigma: float = 1.0         # soft silhouette sharpness (px^2)
+    gamma: float = 1e-4        # soft z-buffer temperature
+
+
+@dataclass
+class Shape:
+    """Stage I's result, fixed in Stage II: beta (B, 3), scale (3), colors (N, 3)."""
+
+    beta: torch.Tensor
+    scale: torch.Tensor
+    colors: torch.Tensor
+
+
+@dataclass
+class Poses:
+    """theta (F, B, 3), rotation (F, 3), translation (F, 3) for F frames."""
+
+    theta: torch.Tensor
+    rotation: torch.Tensor
+    translation: torch.Tensor
+
+    def frame(self, i: int) -> "Poses":
+        return Poses(self.theta[i:i + 1], self.rotation[i:i + 1], self.translation[i:i + 1])
+
+    def detach(self) -> "Poses":
+        return Poses(*(x.detach().clone() for x in (self.theta, self.rotation, self.translation)))
+
+
+@dataclass
+class StageResult:
+    poses: Poses
+    terms: dict[str, float]          # weighted-free value of each term at the end
+    loss: float                      # the weighted total at the end
+    history: list[float]             # total loss per iteration
+    switch: int = 0                  # iterations on the keypoints alone, before rendering began
+
+
+class MultiViewFit:
+    """The fit of one template to one recording (see the module doc)."""
+
+    def __init__(self, template: Template, data: FitData, settings: FitSettings):
+        self.template, self.data, self.s = template, data, settings
+        B = template.num_bones
+        like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
+        free = ~template.locked_axes.to(torch.bool)
+        free[template.parents < 0] = False
+        self.free = free.to(**like)
+        rest = template(template.rest_params()).keypoints
+        ok = torch.isfinite(rest).all(-1)
+        span = rest[ok].amax(0) - rest[ok].amin(0)
+        self.body = float(span.norm())  # rest body length (bounding-box diagonal of the keypoints)
+        self.rest_keypoints = rest
+        self.like = like
+        self.B = B
+
+    # ----------------------------------------------------------------------------- set-up
+    def initial_poses(self) -> tuple[torch.Tensor, Poses]:
+        """Global scale (3,) and per-frame rotation / translation from Umeyama between the
+        rest keypoints and each frame's targets; theta at rest."""
+        d = self.data
+        T = d.keypoints.shape[0]
+        x = self.rest_keypoints.expand(T, -1, -1)
+        sim = umeyama(x, d.keypoints, weights=d.kp_weight)
+        scale = sim.scale.median().expand(3).clone()
+        # with the shared scale, re-fit each frame's rotation and translation
+        sim = umeyama(scale[0] * x, d.keypoints, weights=d.kp_weight, with_scale=False)
+        poses = Poses(torch.zeros(T, self.B, 3, **self.like), matrix_to_rotvec(sim.R), sim.t)
+        return scale, poses
+
+    def initial_shape(self, scale: torch.Tensor) -> Shape:
+        t = self.template
+        return Shape(torch.ones(self.B, 3, **self.like), scale.clone(), t.vertex_colors.to(**self.like).clone())
+
+    # ----------------------------------------------------------------------------- energy
+    def energy(self, frames: list[int], poses: Poses, shape: Shape, previous: torch.Tensor | None,
+               render: bool, temporal: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The weighted total and each term for ``frames`` posed by ``poses``."""
+        d, w, t = self.data, self.s.weights, self.template
+        theta = poses.theta * self.free
+        out = t(PoseParams(theta, shape.beta, shape.scale, poses.rotation, poses.translation))
+        idx = torch.as_tensor(frames, device=theta.device)
+        terms = {"kp": L.keypoint_l1(out.keypoints, d.keypoints[idx], d.kp_weight[idx], self.body)}
+        terms["sym"] = L.symmetry(shape.beta, t.bone_pairs)
+        terms["kine"] = L.joint_limits(theta, t.joint_limits)
+        if temporal:
+            terms["temp"] = L.temporal(theta, None if previous is None else previous * self.free)
+        if render and (w.get("mask", 0) > 0 or w.get("rgb", 0) > 0) and d.masks is not None:
+            mask_terms, rgb_terms = [], []
+            colors = shape.colors.clamp(0, 1) if d.images is not None and w.get("rgb", 0) > 0 else None
+            for i, f in enumerate(frames):
+                vw = d.view_weight[:, f]
+                if not (vw > 0).any():
+                    continue
+                r = render_mesh(out.vertices[i].to(d.K.dtype), t.faces, d.K, d.dist, d.R, d.t, d.size,
+                                colors=None if colors is None else colors.to(d.K.dtype),
+                                sigma=self.s.sigma, gamma=self.s.gamma, background=d.background, buffers=False)
+                mask_terms.append(L.silhouette_l2(r.silhouette, d.masks[:, f], vw[:, None, None]))
+                if colors is not None:
+                    rgb_terms.append(L.rgb_l1(r.rgb, d.images[:, f], r.silhouette, vw[:, None, None]))
+            if mask_terms:
+                terms["mask"] = torch.stack(mask_terms).mean()
+            if rgb_terms:
+                terms["rgb"] = torch.stack(rgb_terms).mean()
+        total = sum(w.get(k, 0.0) * v for k, v in terms.items())
+        return total, terms
+
+    # ----------------------------------------------------------------------------- optimise
+    def _optimise(self, groups: list[dict], iters: int, closure, on_iter=None) -> list[float]:
+        if iters <= 0:
+            return []
+        opt = torch.optim.Adam(groups)
+        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=iters, eta_min=0.05 * self.s.lr)
+        history, best, since = [], math.inf, 0
+        for _ in range(iters):
+            opt.zero_grad(set_to_none=True)
+            loss = closure()
+            loss.backward()
+            opt.step()
+            sched.step()
+            value = float(loss.detach())
+            history.append(value)
+            if on_iter is not None:
+                on_iter()
+            if value < best * (1 - self.s.tol):
+                best, since = value, 0
+            else:
+                since += 1
+                if since >= self.s.patience:
+                    break
+        return history
+
+    def _pose_groups(self, p: Poses) -> list[dict]:
+        lr = self.s.lr
+        return [{"params": [p.theta], "lr": lr}, {"params": [p.rotation], "lr": lr / 2},
+                {"params": [p.translation], "lr": lr * self.body / 4}]
+
+    def stage1(self, frames: list[int], shape: Shape, poses: Poses, on_iter=None) -> tuple[Shape, StageResult]:
+        """Shape {beta, s, f} with the poses of ``frames``; poses (F,) for those frames."""
+        shape = Shape(*(x.detach().clone().requires_grad_() for x in (shape.beta, shape.scale, shape.colors)))
+        p = Poses(*(x.detach().clone().requires_grad_() for x in (poses.theta, poses.rotation, poses.translation)))
+        lr = self.s.lr
+        shape_groups = [{"params": [shape.beta], "lr": lr / 4}, {"params": [shape.scale], "lr": lr / 4 * float(shape.scale.detach().mean())}]
+        history, switch = [], 0
+        for render, iters in ((False, self.s.stage1_kp_iters), (True, self.s.stage1_iters)):
+            groups = self._pose_groups(p) + shape_groups
+            if render:
+                groups.append({"params": [shape.colors], "lr": lr})
+                switch = len(history)
+            history += self._optimise(groups, iters, lambda r=render: self.energy(frames, p, shape, None, r, False)[0],
+                                      on_iter)
+        with torch.no_grad():
+            total, terms = self.energy(frames, p, shape, None, True, False)
+        shape = Shape(*(x.detach() for x in (shape.beta, shape.scale, shape.colors)))
+        return shape, StageResult(p.detach(), {k: float(v) for k, v in terms.items()}, float(total), history, switch)
+
+    def stage2_frame(self, frame: int, shape: Shape, init: Poses, previous: torch.Tensor | None,
+                     on_iter=None) -> StageResult:
+        """One frame's {theta, phi, gamma} (init and result: 1-frame Poses), shape fixed;
+        ``previous`` (B, 3) is the last frame's theta for E_temp."""
+        p = Poses(*(x.detach().clone().requires_grad_() for x in (init.theta, init.rotation, init.translation)))
+        history, switch = [], 0
+        for render, iters in ((False, self.s.stage2_kp_iters), (True, self.s.stage2_iters)):
+            switch = len(history) if render else 0
+            history += self._optimise(self._pose_groups(p), iters,
+                                      lambda r=render: self.energy([frame], p, shape, previous, r, True)[0], on_iter)
+        with torch.no_grad():
+            total, terms = self.energy([frame], p, shape, previous, True, True)
+        return StageResult(p.detach(), {k: float(v) for k, v in terms.items()}, float(total), history, switch)
+
+    def posed(self, shape: Shape, poses: Poses):
+        """The template's Output for ``poses`` with ``shape``."""
+        return self.template(PoseParams(poses.theta * self.free, shape.beta, shape.scale, poses.rotation,
+                                        poses.translation))

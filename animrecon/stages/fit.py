@@ -1,0 +1,350 @@
+"""``animrecon fit``: the template fitted to every frame of a multi-view recording.
+
+Reads ``template.h5``, the 3D keypoints (``points3d.h5`` from triangulate-bpst, or any
+keypoints3d artifact), ``cameras.h5``, ``masks.h5`` and ``frames.h5`` (from segment-import),
+and fits BioMTBee's energy (:mod:`animrecon.models.fit`) in two stages. Silhouettes and colours
+are compared at ``fit.render_px`` (the longest side): masks and frames are area-averaged down
+and the cameras' intrinsics scaled with them.
+
+Writes ``fit.h5`` (all parameters, per-frame losses and terms, loss histories), the rendered
+silhouettes of the fit at full resolution (``fit_masks.h5``, for ``evaluate``), one PLY per
+frame under ``meshes/fit/``, overlay PNGs (``reports/fit_overlay_XXXX.png``: mesh outline over
+each view) and the loss curves (``reports/fit_losses.png``).
+
+A killed run resumes: Stage I's result and every finished frame are kept in
+``.fit.h5.resume.pt`` beside the output (for the same inputs and config), and the next run
+continues from the first unfinished frame. The file is removed once ``fit.h5`` is written.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, out as stdout, progress
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.io.template import read_template
+from animrecon.models.fit import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
+from animrecon.project import Project
+
+ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")
+
+
+def target_keypoints(art, template, filled_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Targets (T, K, 3) in the template's keypoint order and their weights (T, K)."""
+    names = art.names("keypoint_names")
+    unknown = [n for n in names if n not in template.keypoint_names]
+    if unknown:
+        raise AnimreconError(f"{art.path}: keypoint_names {', '.join(unknown[:3])}"
+                             f"{' ...' if len(unknown) > 3 else ''} are not keypoints of the template "
+                             f"({', '.join(template.keypoint_names[:3])}, ...)")
+    kp = art["keypoints"].astype(np.float64)
+    if np.isinf(kp).any():
+        raise AnimreconError(f"{art.path}: dataset 'keypoints' holds infinite values")
+    T, K = kp.shape[0], len(template.keypoint_names)
+    target = np.full((T, K, 3), np.nan)
+    weight = np.zeros((T, K))
+    cols = [template.keypoint_names.index(n) for n in names]
+    target[:, cols] = kp
+    w = np.isfinite(kp).all(-1).astype(np.float64)
+    if "flags" in art:
+        w = np.where(art["flags"] & 1, filled_weight * w, w)
+    if "confidence" in art:
+        w = w * np.nan_to_num(art["confidence"])
+    weight[:, cols] = w
+    few = np.flatnonzero((weight > 0).sum(1) < 3)
+    if len(few):
+        raise AnimreconError(f"{art.path}: dataset 'keypoints': frame {few[0]} has {int((weight[few[0]] > 0).sum())} "
+                             "finite keypoints (NaN elsewhere); the fit needs at least 3 per frame")
+    return torch.as_tensor(target), torch.as_tensor(weight)
+
+
+def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int], float]:
+    """The cameras at the render resolution: (K, dist, R, t as float64 tensors), (W, H), factor."""
+    W, H = (int(v) for v in cam["image_size"][0])
+    f = min(1.0, size_px / max(W, H))
+    w, h = max(1, round(W * f)), max(1, round(H * f))
+    K = cam["K"].astype(np.float64).copy()
+    sx, sy = w / W, h / H
+    # pixel centres at integers: x' = (x + 0.5) s - 0.5
+    K[:, 0] *= sx
+    K[:, 1] *= sy
+    K[:, 0, 2] += 0.5 * sx - 0.5
+    K[:, 1, 2] += 0.5 * sy - 0.5
+    return ({"K": torch.as_tensor(K), "dist": torch.as_tensor(cam["dist"], dtype=torch.float64),
+             "R": torch.as_tensor(cam["R"], dtype=torch.float64), "t": torch.as_tensor(cam["t"], dtype=torch.float64)},
+            (w, h), f)
+
+
+def resize_stack(stack: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Area-averaged resize of (..., H, W[, 3]) images to size (W, H), as float32 in 0..1."""
+    import cv2
+
+    lead = stack.shape[:2]
+    flat = stack.reshape(-1, *stack.shape[2:]).astype(np.float32)
+    if flat.max(initial=0) > 1:
+        flat = flat / 255.0
+    if flat.shape[1:3] == (size[1], size[0]):
+        return flat.reshape(*lead, *flat.shape[1:])
+    out = np.stack([cv2.resize(x, size, interpolation=cv2.INTER_AREA) for x in flat])
+    return out.reshape(*lead, *out.shape[1:])
+
+
+def by_frame(art_frames: np.ndarray, T: int) -> np.ndarray:
+    """Column of each fit frame 0..T-1 in an artifact's frame numbers, -1 where absent."""
+    pos = {int(f): i for i, f in enumerate(art_frames)}
+    return np.array([pos.get(t, -1) for t in range(T)])
+
+
+def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: int, size: tuple[int, int],
+               want_rgb: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, tuple]:
+    """Masks (C, T, h, w), view weights (C, T), images (C, T, h, w, 3) or None, background."""
+    names = cam.names("names")
+    art = read_artifact(masks_path, "animrecon.masks")
+    mnames = art.names("camera_names")
+    missing = [c for c in names if c not in mnames]
+    if missing:
+        raise AnimreconError(f"{masks_path}: camera_names has no {', '.join(missing)} (the cameras of "
+                             f"{cam.path.name}: {', '.join(names)})")
+    W, H = (int(v) for v in cam["image_size"][0])
+    if art["masks"].shape[-2:] != (H, W):
+        raise AnimreconError(f"{masks_path}: masks are {art['masks'].shape[-1]}x{art['masks'].shape[-2]}, "
+                             f"{cam.path.name} says image_size {W}x{H}")
+    col = by_frame(art["frames"], T)
+    order = [mnames.index(c) for c in names]
+    raw = art["masks"][order][:, np.maximum(col, 0)] > 0
+    masks = resize_stack(raw.astype(np.float32), size)
+    weight = np.broadcast_to((col >= 0)[None], (len(names), T)).astype(np.float64)
+    images, background = None, (1.0, 1.0, 1.0)
+    if want_rgb and frames_path.exists():
+        fr = read_artifact(frames_path, "animrecon.frames")
+        fnames = fr.names("camera_names")
+        missing = [c for c in names if c not in fnames]
+        if missing:
+            raise AnimreconError(f"{frames_path}: camera_names has no {', '.join(missing)}")
+        fcol = by_frame(fr["frame_index"], T)
+        rgb = fr["frames"][[fnames.index(c) for c in names]][:, np.maximum(fcol, 0)]
+        outside = rgb[~raw]
+        if len(outside):
+            background = tuple(float(v) for v in np.median(outside.reshape(-1, 3), 0) / 255.0)
+        images = torch.as_tensor(resize_stack(rgb, size), dtype=torch.float64)
+        weight = weight * (fcol >= 0)[None]
+    elif want_rgb:
+        note(f"[yellow]note:[/] {frames_path} not found: fitting without the colour term")
+    return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background
+
+
+def evenly(T: int, n: int) -> list[int]:
+    return sorted({int(round(x)) for x in np.linspace(0, T - 1, max(1, min(n, T)))})
+
+
+def settings_from(cfg, off: set[str]) -> FitSettings:
+    weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in TERMS}
+    return FitSettings(weights=weights, stage1_kp_iters=cfg.stage1_kp_iters, stage1_iters=cfg.stage1_iters,
+                       stage2_kp_iters=cfg.stage2_kp_iters, stage2_iters=cfg.stage2_iters, lr=cfg.lr,
+                       patience=cfg.patience, tol=cfg.tol, sigma=cfg.sigma)
+
+
+def _save_resume(path: Path, state: dict) -> None:
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def _load_resume(path: Path, key: str) -> dict | None:
+    if not path.exists():
+        return None
+    try:
+        state = torch.load(path, weights_only=False)
+    except Exception:  # a damaged resume file only costs the work it held
+        return None
+    return state if state.get("key") == key else None
+
+
+def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int, int]) -> np.ndarray:
+    """Hard silhouettes (C, T, H, W) uint8 of the fitted meshes at the cameras' full size."""
+    from animrecon.render.mesh import soft_silhouette
+
+    f = lambda k: torch.as_tensor(cam[k], dtype=torch.float64)  # noqa: E731
+    out = np.zeros((len(cam["K"]), len(vertices), size[1], size[0]), np.uint8)
+    for t in range(len(vertices)):
+        s = soft_silhouette(vertices[t], fitter.template.faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05)
+        out[:, t] = (s > 0.5).numpy()
+    return out
+
+
+def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict], terms: np.ndarray,
+               weights: dict) -> None:
+    """Stage I's loss, every frame's Stage II loss (from where rendering begins) and the
+    weighted terms per frame."""
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    axes[0].plot(stage1, lw=1)
+    axes[0].axvline(switch1, color="gray", ls="--", lw=0.8)
+    axes[0].set(title="Stage I (shape): total loss", xlabel="iteration (dashed: rendering on)", yscale="log")
+    for r in frames:
+        h = r["history"][r["switch"]:]
+        axes[1].plot(h, lw=0.6, alpha=0.6)
+    axes[1].set(title="Stage II: loss per frame, all terms", xlabel="iteration after the keypoint warm-up",
+                yscale="log")
+    for i, k in enumerate(TERMS):
+        if weights[k] > 0 and np.isfinite(terms[:, i]).any() and (terms[:, i] > 0).any():
+            axes[2].plot(weights[k] * terms[:, i], label=k, lw=1)
+    axes[2].set(title="Stage II: weighted terms at the end", xlabel="frame", yscale="log")
+    axes[2].legend(fontsize=7)
+    _save(fig, path, "fit: loss curves")
+
+
+def run(project: Project, template: Path = Path("template.h5"), keypoints: Path = Path("points3d.h5"),
+        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
+        out: Path = Path("fit.h5"), off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
+    cfg = project.config("fit")
+    off = set(off)
+    unknown = off - set(ABLATIONS)
+    if unknown:
+        raise AnimreconError(f"fit: cannot switch off '{sorted(unknown)[0]}' (one of {', '.join(ABLATIONS)})")
+    paths = {"template": project.path(template), "keypoints": project.path(keypoints),
+             "cameras": project.path(cameras)}
+    use_views = not {"mask", "rgb"} <= off
+    if use_views:
+        paths["masks"] = project.path(masks)
+    if "rgb" not in off and project.path(frames).exists():
+        paths["frames"] = project.path(frames)
+    for name, p in paths.items():
+        if not p.exists():
+            hint = {"masks": " (make it with `animrecon segment-import`, or fit with --no-mask --no-rgb)",
+                    "keypoints": " (make it with `animrecon triangulate-bpst`)",
+                    "cameras": " (make it with `animrecon calibrate`)"}.get(name, "")
+            raise AnimreconError(f"{p}: file not found{hint}")
+    out = project.path(out)
+    masks_out = out.with_name(f"{out.stem}_masks.h5")
+    text = project.config_text(cfg) + f"# switched off: {sorted(off)}\n# frames: {frame_limit}\n"
+    key = project.start_stage("fit", text, paths, [out, masks_out])
+    if key is None:
+        return None
+
+    device = project.device()
+    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
+    kp_art = read_artifact(paths["keypoints"], ("animrecon.points3d", "animrecon.keypoints3d", "animrecon.pose",
+                                                "animrecon.fit"))
+    target, weight = target_keypoints(kp_art, tmpl, cfg.filled_weight)
+    if frame_limit is not None:
+        target, weight = target[:frame_limit], weight[:frame_limit]
+    T = target.shape[0]
+    cam = read_artifact(paths["cameras"], "animrecon.cameras")
+    sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
+    if len(sizes) > 1:
+        raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
+    full = next(iter(sizes))
+    rc, size, factor = render_cameras(cam, cfg.render_px)
+    if use_views:
+        mk, vw, images, background = load_views(project, cam, paths["masks"], project.path(frames), T, size,
+                                                "rgb" not in off)
+    else:
+        mk = vw = images = None
+        background = (1.0, 1.0, 1.0)
+    dev = lambda x, dtype=torch.float32: None if x is None else x.to(device=device, dtype=dtype)  # noqa: E731
+    data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
+                   size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
+    fitter = MultiViewFit(tmpl, data, settings_from(cfg, off))
+    s1_frames = evenly(T, cfg.stage1_frames)
+
+    resume_path = out.with_name(f".{out.name}.resume.pt")
+    state = _load_resume(resume_path, key) or {"key": key, "frames": []}
+    if state["frames"]:
+        note(f"resuming {out.name} from frame {len(state['frames'])} of {T} ({resume_path.name})")
+    with progress() as bar:
+        if "shape" not in state:
+            scale, init = fitter.initial_poses()
+            shape = fitter.initial_shape(scale)
+            sub = Poses(init.theta[s1_frames], init.rotation[s1_frames], init.translation[s1_frames])
+            iters = cfg.stage1_kp_iters + cfg.stage1_iters
+            task = bar.add_task(f"Stage I: shape on {len(s1_frames)} frames", total=iters)
+            shape, s1 = fitter.stage1(s1_frames, shape, sub, on_iter=lambda: bar.advance(task))
+            bar.update(task, completed=iters)
+            state.update(shape=shape, stage1_history=s1.history, stage1_switch=s1.switch, init=init)
+            _save_resume(resume_path, state)
+        shape, init = state["shape"], state["init"]
+        task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
+        for t in range(len(state["frames"]), T):
+            prev = state["frames"][-1]["poses"] if state["frames"] else None
+            start = init.frame(t) if prev is None else prev
+            t0 = time.perf_counter()
+            r = fitter.stage2_frame(t, shape, start, None if prev is None else prev.theta[0])
+            state["frames"].append({"poses": r.poses, "terms": r.terms, "loss": r.loss, "history": r.history,
+                                    "switch": r.switch, "seconds": time.perf_counter() - t0})
+            _save_resume(resume_path, state)
+            bar.advance(task)
+
+    rs = state["frames"]
+    poses = Poses(*(torch.cat([getattr(r["poses"], k) for r in rs]) for k in ("theta", "rotation", "translation")))
+    with torch.no_grad():
+        posed = fitter.posed(shape, poses)
+    theta = (poses.theta * fitter.free).cpu()
+    terms = np.array([[r["terms"].get(k, np.nan) for k in TERMS] for r in rs])
+    J = max(len(r["history"]) for r in rs)
+    hist2 = np.full((T, max(J, 1)), np.nan)
+    for t, r in enumerate(rs):
+        hist2[t, :len(r["history"])] = r["history"]
+    weights = fitter.s.weights
+    vertices = posed.vertices.cpu()
+    rendered = fit_masks(fitter, vertices, cam, full)
+    inputs = dict(paths)
+    common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
+    write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(cam.names("names"), dtype=object),
+                   "frames": np.arange(T)}, chunks={"masks": (1, 1, full[1], full[0])}, **{**common, "units": "px"})
+    write_artifact(out, "animrecon.fit", {
+        "theta": theta, "beta": shape.beta.cpu(), "scale": shape.scale.cpu(), "rotation": poses.rotation.cpu(),
+        "translation": poses.translation.cpu(), "vertices": vertices, "joints": posed.joints.cpu(),
+        "keypoints": posed.keypoints.cpu(), "bone_names": np.array(tmpl.bone_names, dtype=object),
+        "keypoint_names": np.array(tmpl.keypoint_names, dtype=object), "colors": shape.colors.clamp(0, 1).cpu(),
+        "loss": np.array([r["loss"] for r in rs]), "terms": terms, "term_names": np.array(TERMS, dtype=object),
+        "weights": np.array([weights[k] for k in TERMS]), "stage1_frames": np.array(s1_frames),
+        "stage1_history": np.array(state["stage1_history"] or [np.nan]), "stage2_history": hist2,
+        "stage2_seconds": np.array([r["seconds"] for r in rs]),
+    }, compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
+    resume_path.unlink(missing_ok=True)
+    written = report(project, fitter, cam, vertices, shape, paths, T, cfg, rendered, out)
+    losses_png(project.path("reports") / "fit_losses.png", state["stage1_history"], state["stage1_switch"], rs,
+               terms, weights)
+    note(f"[green]wrote[/] {out}, {masks_out.name}: {T} frames; "
+         + ("meshes in meshes/fit/, " if cfg.write_meshes else "") + "reports/fit_losses.png")
+    for p in written:
+        stdout.print(f"overlay: {p}")
+    return out
+
+
+def report(project: Project, fitter: MultiViewFit, cam, vertices: torch.Tensor, shape: Shape, paths: dict, T: int,
+           cfg, rendered: np.ndarray, out: Path) -> list[Path]:
+    """Meshes per frame and the overlay PNGs; the overlay paths."""
+    from animrecon.io.mesh import write_mesh
+    from animrecon.plots import outline_overlay_png
+
+    faces = fitter.template.faces.cpu().numpy()
+    colors = shape.colors.clamp(0, 1).cpu().numpy()
+    if cfg.write_meshes:
+        for t in range(T):
+            write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
+    names = cam.names("names")
+    masks = rgb = None
+    if "masks" in paths:
+        m = read_artifact(paths["masks"], "animrecon.masks")
+        mcol, mnames = by_frame(m["frames"], T), m.names("camera_names")
+        masks = m["masks"][[mnames.index(c) for c in names]]
+    if "frames" in paths:
+        fr = read_artifact(paths["frames"], "animrecon.frames")
+        fcol, fnames = by_frame(fr["frame_index"], T), fr.names("camera_names")
+        rgb = fr["frames"][[fnames.index(c) for c in names]]
+    written = []
+    for t in evenly(T, cfg.overlay_frames):
+        mt = masks[:, mcol[t]] if masks is not None and mcol[t] >= 0 else np.zeros_like(rendered[:, t])
+        it = rgb[:, fcol[t]] if rgb is not None and fcol[t] >= 0 else None
+        p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
+        outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
+        written.append(p)
+    return written

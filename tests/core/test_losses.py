@@ -1,0 +1,71 @@
+"""Each energy term of the fit: its value by hand on a tiny case, and its gradient (gradcheck)."""
+
+import math
+
+import torch
+from torch.autograd import gradcheck
+
+from animrecon.core import losses as L
+
+f64 = dict(dtype=torch.float64)
+
+
+def test_keypoint_l1_value_ignores_missing_and_weights_visibility():
+    pred = torch.tensor([[[0.0, 0, 0], [1, 1, 1], [5, 5, 5]]], **f64)
+    target = torch.tensor([[[1.0, 0, 0], [1, 2, 4], [math.nan, math.nan, math.nan]]], **f64)
+    w = torch.tensor([[1.0, 0.5, 0.0]], **f64)
+    # (1 * 1 + 0.5 * (0 + 1 + 3)) / (1 + 0.5) / scale 2
+    assert torch.isclose(L.keypoint_l1(pred, target, w, scale=2.0), torch.tensor(3.0 / 1.5 / 2, **f64))
+    pred.requires_grad_()
+    L.keypoint_l1(pred, target, w).backward()
+    assert torch.isfinite(pred.grad).all() and (pred.grad[0, 2] == 0).all()
+    assert gradcheck(lambda p: L.keypoint_l1(p, target, w), (torch.rand(1, 3, 3, **f64).requires_grad_(),))
+
+
+def test_silhouette_l2_value_and_gradient():
+    sil = torch.tensor([[[0.5, 1.0], [0.0, 0.25]]], **f64)
+    mask = torch.tensor([[[1.0, 1.0], [0.0, 0.0]]], **f64)
+    # (0.25 + 0 + 0 + 0.0625) / area 2
+    assert torch.isclose(L.silhouette_l2(sil, mask), torch.tensor(0.3125 / 2, **f64))
+    two = torch.stack([sil[0], 1 - sil[0]])
+    masks = torch.stack([mask[0], mask[0]])
+    off = torch.tensor([1.0, 0.0], **f64)[:, None, None]
+    assert torch.isclose(L.silhouette_l2(two, masks, off), L.silhouette_l2(sil, mask))  # view 2 switched off
+    assert gradcheck(lambda s: L.silhouette_l2(s, mask), (torch.rand(1, 2, 2, **f64).requires_grad_(),))
+
+
+def test_rgb_l1_weighted_by_the_silhouette():
+    rgb = torch.zeros(1, 1, 2, 3, **f64)
+    image = torch.tensor([[[[0.3, 0.3, 0.3], [1.0, 1.0, 1.0]]]], **f64)
+    sil = torch.tensor([[[1.0, 0.0]]], **f64)
+    assert torch.isclose(L.rgb_l1(rgb, image, sil), torch.tensor(0.3, **f64))  # the unseen pixel does not count
+    sil2 = torch.tensor([[[1.0, 1.0]]], **f64)
+    assert torch.isclose(L.rgb_l1(rgb, image, sil2), torch.tensor(0.65, **f64))
+    assert gradcheck(lambda r, s: L.rgb_l1(r, image, s),
+                     (torch.rand(1, 1, 2, 3, **f64).requires_grad_(), torch.rand(1, 1, 2, **f64).add(0.1).requires_grad_()))
+
+
+def test_symmetry_value_and_gradient():
+    beta = torch.tensor([[1.0, 1, 1], [1.1, 1, 0.8], [5, 5, 5]], **f64)
+    pairs = torch.tensor([[0, 1]])
+    assert torch.isclose(L.symmetry(beta, pairs), torch.tensor(0.01 + 0.04, **f64))
+    assert L.symmetry(beta, torch.zeros(0, 2, dtype=torch.long)) == 0
+    assert gradcheck(lambda b: L.symmetry(b, pairs), (beta.clone().requires_grad_(),))
+
+
+def test_joint_limit_hinge_is_zero_inside_and_squared_outside():
+    limits = torch.tensor([[[-0.5, 0.5], [0.0, 0.0], [-1.0, 2.0]]], **f64)
+    inside = torch.tensor([[[0.2, 0.0, 1.5]]], **f64)
+    assert L.joint_limits(inside, limits) == 0
+    out = torch.tensor([[[0.7, -0.1, 1.0]], [[0.0, 0.0, 2.5]]], **f64)  # two frames: 0.04 + 0.01, 0.25
+    assert torch.isclose(L.joint_limits(out, limits), torch.tensor((0.05 + 0.25) / 2, **f64))
+    assert gradcheck(lambda t: L.joint_limits(t, limits), (out.clone().requires_grad_(),))
+
+
+def test_temporal_value_with_and_without_the_previous_frame():
+    theta = torch.tensor([[[0.0, 0, 0]], [[0.1, 0, 0]], [[0.1, 0.2, 0]]], **f64)
+    assert torch.isclose(L.temporal(theta), torch.tensor((0.01 + 0.04) / 2, **f64))
+    prev = torch.tensor([[0.0, 0, 0.3]], **f64)
+    assert torch.isclose(L.temporal(theta[:1], prev), torch.tensor(0.09, **f64))
+    assert L.temporal(theta[:1]) == 0
+    assert gradcheck(lambda t: L.temporal(t, prev), (theta.clone().requires_grad_(),))

@@ -1,0 +1,146 @@
+"""animrecon fit: a short fit on the tiny synth project, resuming, ablation switches and the
+error paths (masks missing for a camera, keypoint names the template lacks, NaN keypoints)."""
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact, write_artifact
+from tests.helpers import one_line_error
+from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
+
+QUICK = {"stage1_frames": 2, "stage1_kp_iters": 40, "stage1_iters": 4, "stage2_kp_iters": 15, "stage2_iters": 3,
+         "render_px": 64, "overlay_frames": 1, "write_meshes": True}
+
+
+@pytest.fixture(scope="module")
+def base(tiny, tmp_path_factory):  # noqa: F811
+    """The tiny project with masks and frames imported, the true cameras and a short config."""
+    dst = tmp_path_factory.mktemp("fit") / "proj"
+    shutil.copytree(tiny, dst)
+    shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
+    assert main(["-p", str(dst), "segment-import"]) == 0
+    cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
+    cfg["fit"] = QUICK
+    (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    return dst
+
+
+@pytest.fixture
+def project(base, tmp_path):
+    dst = tmp_path / "proj"
+    shutil.copytree(base, dst)
+    return dst
+
+
+def fit_args(project, *extra):
+    return ["-p", str(project), "fit", "--keypoints", "truth/keypoints3d.h5", *extra]
+
+
+def test_fit_follows_the_keypoints_and_silhouettes(project, capsys):
+    assert main(fit_args(project)) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    T, K = truth["keypoints"].shape[:2]
+    assert f["theta"].shape == truth["theta"].shape and f["vertices"].shape == truth["vertices"].shape
+    assert f["terms"].shape == (T, 6) and f.names("term_names") == ["kp", "mask", "rgb", "sym", "kine", "temp"]
+    err = np.linalg.norm(f["keypoints"] - truth["keypoints"], axis=-1).mean()
+    length = np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
+    assert err < 0.03 * length, (err, length)  # even this short fit lands within 3% of the body length
+    assert np.isfinite(f["terms"]).all() and (f["loss"] > 0).all()
+    out = capsys.readouterr().out
+    overlays = sorted((project / "reports").glob("fit_overlay_*.png"))
+    assert overlays and str(overlays[0]) in out.replace("\n", "")
+    assert (project / "reports" / "fit_losses.png").exists()
+    assert len(list((project / "meshes" / "fit").glob("frame_*.ply"))) == T
+    assert not list(project.glob(".fit.h5.resume.pt"))
+    # evaluate scores the fit against the truth: mask IoU and the keypoint / angle metrics
+    assert main(["-p", str(project), "evaluate"]) == 0
+    printed = capsys.readouterr().out
+    for row in ("multi-view mask IoU", "joint-limit violations > 10deg", "bilateral length discrepancy"):
+        assert row in printed
+    iou = read_artifact(project / "fit_masks.h5", "animrecon.masks")
+    assert iou["masks"].shape == read_artifact(project / "masks.h5", "animrecon.masks")["masks"].shape
+
+
+def test_ablation_switches_zero_their_weights(project):
+    assert main(fit_args(project, "--no-kine", "--no-rgb", "--max-frames", "3")) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    w = dict(zip(f.names("term_names"), f["weights"]))
+    assert w["kine"] == 0 and w["rgb"] == 0 and w["kp"] > 0 and w["mask"] > 0
+    assert f["theta"].shape[0] == 3
+
+
+def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_path, monkeypatch):
+    from animrecon.models.fit import MultiViewFit
+
+    reference = tmp_path / "reference"
+    shutil.copytree(base, reference)
+    assert main(fit_args(reference, "--max-frames", "5")) == 0
+
+    real = MultiViewFit.stage2_frame
+    calls = []
+
+    def dies_at_frame_3(self, frame, *a, **k):
+        if frame == 3:
+            raise KeyboardInterrupt
+        calls.append(frame)
+        return real(self, frame, *a, **k)
+
+    monkeypatch.setattr(MultiViewFit, "stage2_frame", dies_at_frame_3)
+    assert main(fit_args(project, "--max-frames", "5")) == 130  # interrupted
+    assert calls == [0, 1, 2] and not (project / "fit.h5").exists()
+    assert (project / ".fit.h5.resume.pt").exists()
+
+    calls.clear()
+    stage1 = []
+    monkeypatch.setattr(MultiViewFit, "stage2_frame", lambda self, frame, *a, **k: calls.append(frame) or real(self, frame, *a, **k))
+    monkeypatch.setattr(MultiViewFit, "stage1", lambda self, *a, **k: stage1.append(1))
+    assert main(fit_args(project, "--max-frames", "5")) == 0
+    assert calls == [3, 4] and not stage1  # Stage I and frames 0-2 came from the resume file
+    a = read_artifact(project / "fit.h5", "animrecon.fit")
+    b = read_artifact(reference / "fit.h5", "animrecon.fit")
+    np.testing.assert_allclose(a["theta"], b["theta"], atol=1e-9)
+    np.testing.assert_allclose(a["vertices"], b["vertices"], atol=1e-9)
+    assert not (project / ".fit.h5.resume.pt").exists()
+
+
+def test_masks_missing_for_a_camera(project, capsys):
+    m = read_artifact(project / "masks.h5", "animrecon.masks")
+    write_artifact(project / "masks.h5", "animrecon.masks", {"masks": m["masks"][:2], "frames": m["frames"],
+                   "camera_names": np.array(m.names("camera_names")[:2], dtype=object)}, units="px")
+    one_line_error(capsys, fit_args(project), "masks.h5", "camera_names has no cam3")
+    assert not (project / "fit.h5").exists()
+
+
+def keypoints3d(project, kp, names):
+    write_artifact(project / "kp.h5", "animrecon.keypoints3d",
+                   {"keypoints": kp, "keypoint_names": np.array(names, dtype=object)}, units="mm")
+    return ["-p", str(project), "fit", "--keypoints", "kp.h5"]
+
+
+def test_keypoint_names_the_template_lacks(project, capsys):
+    k = read_artifact(project / "truth" / "keypoints3d.h5", "animrecon.keypoints3d")
+    names = k.names("keypoint_names")
+    names[1] = "left_wingtip"
+    one_line_error(capsys, keypoints3d(project, k["keypoints"], names), "kp.h5", "keypoint_names left_wingtip",
+                   "not keypoints of the template")
+
+
+def test_nan_keypoints(project, capsys):
+    k = read_artifact(project / "truth" / "keypoints3d.h5", "animrecon.keypoints3d")
+    kp = k["keypoints"].copy()
+    kp[2, 2:] = np.nan
+    one_line_error(capsys, keypoints3d(project, kp, k.names("keypoint_names")), "kp.h5", "frame 2 has 2 finite",
+                   "at least 3")
+    kp[2] = np.inf
+    one_line_error(capsys, keypoints3d(project, kp, k.names("keypoint_names")), "kp.h5", "infinite")
+
+
+def test_missing_inputs_say_which_stage_makes_them(project, capsys):
+    (project / "masks.h5").unlink()
+    one_line_error(capsys, fit_args(project), "masks.h5: file not found", "segment-import", "--no-mask --no-rgb")
+    assert main(fit_args(project, "--no-mask", "--no-rgb", "--max-frames", "2")) == 0
