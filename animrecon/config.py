@@ -184,6 +184,7 @@ class FitConfig:
     stage1_iters: int = option(60, "Stage I iterations on all terms")
     stage2_kp_iters: int = option(60, "Stage II iterations per frame on the keypoints alone")
     stage2_iters: int = option(30, "Stage II iterations per frame on all terms")
+    batch_frames: int = option(1, "Stage II: consecutive frames optimised together (more on a GPU)")
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
     patience: int = option(15, "stop a stage after this many iterations without improvement")
     tol: float = option(1e-4, "relative loss improvement that counts as one")
@@ -200,7 +201,7 @@ class EvaluateConfig:
     """`animrecon evaluate`: score a result against ground truth."""
 
     pck_threshold: float = option(0.35, "3D-PCK distance threshold, in the data's units (BioMTBee: 0.35 mm)")
-    violation_deg: list[float] = option([10.0, 20.0, 30.0], "joint-limit violation margins (degrees)")
+    violation_deg: list[float] = option([0.0, 10.0, 20.0, 30.0], "joint-limit violation margins (degrees); 0: any violation")
     reprojection_points: int = option(512, "3D points used to compare camera projections when none are given")
 
 

@@ -3,7 +3,7 @@
 1. The demo pipeline (synth small -> segment-import -> calibrate -> triangulate-bpst), then
    the fit with all terms and with each of --no-kine, --no-mask, --no-sym: mesh-keypoint
    MPJPE against the BPST input's (both after one similarity for the sequence: the calibrated
-   world is the first camera's), mean mask IoU, joint-limit violations > 10 degrees and the
+   world is the first camera's), mean mask IoU, joint-limit violations (any, and > 10 degrees) and the
    bilateral length discrepancy. Targets: MPJPE below BPST's, IoU >= 0.90, violations < 2%,
    discrepancy < 2%; and the paper's ablation directions (no E_kine: violations rise; no
    E_mask: IoU falls; no E_sym: discrepancy rises).
@@ -23,11 +23,17 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 from animrecon.cli import main as cli
 
 
 def run(*args) -> None:
-    code = cli(["--quiet", *map(str, args)])
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):  # the tables each command prints
+        code = cli(["--quiet", *map(str, args)])
     if code != 0:
         raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
 
@@ -38,9 +44,16 @@ def metrics(project: Path, fit: str) -> dict:
     run("-p", project, "evaluate", fit.replace(".h5", "_masks.h5"), "masks.h5", "-o", "reports/m_mask.json")
     iou = json.loads((project / "reports" / "m_mask.json").read_text())["masks"]["iou"]
     a = m["joint_angles"]
-    seconds = __import__("h5py").File(project / fit)["stage2_seconds"][()]
+    from animrecon.core.metrics import joint_violation_rates
+    from animrecon.io.artifact import read_artifact
+    from animrecon.io.template import read_template
+
+    f = read_artifact(project / fit, "animrecon.fit")
+    rates = joint_violation_rates(f["theta"], read_template(project / "template.h5").joint_limits, np.deg2rad([0, 10]))
+    seconds = f["stage2_seconds"]
     return {"mpjpe": m["keypoints"]["sequence_aligned"]["mpjpe"], "iou": iou,
-            "viol10": 100 * a["violation_rate"]["10deg"]["mean"], "bilateral": 100 * a["bilateral"]["rel"],
+            "viol0": 100 * float(rates[0].mean()), "viol10": 100 * float(rates[1].mean()),
+            "bilateral": 100 * a["bilateral"]["rel"],
             "s_per_frame": float(statistics.median(seconds))}
 
 
@@ -76,18 +89,19 @@ def main() -> None:
     bpst = json.loads((p / "reports" / "m_bpst.json").read_text())["keypoints"]["sequence_aligned"]["mpjpe"]
     print(f"fit on synth small (4 views, 320x240, {args.frames or 30} frames), torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads; BPST input MPJPE {bpst:.3f} mm")
-    print(f"{'run':<10} {'MPJPE mm':>9} {'mask IoU':>9} {'viol>10°':>9} {'bilat. %':>9} {'s/frame':>8}")
+    print(f"{'run':<10} {'MPJPE mm':>9} {'mask IoU':>9} {'viol>0°':>9} {'viol>10°':>9} {'bilat. %':>9} {'s/frame':>8}")
     rows = {}
     for name, flags in (("full", []), ("no-kine", ["--no-kine"]), ("no-mask", ["--no-mask"]), ("no-sym", ["--no-sym"])):
         out = f"fit_{name}.h5"
         run("-p", p, "fit", "-o", out, *flags, *limit)
         r = rows[name] = metrics(p, out)
-        print(f"{name:<10} {r['mpjpe']:>9.3f} {r['iou']:>9.3f} {r['viol10']:>8.2f}% {r['bilateral']:>8.2f}% "
+        print(f"{name:<10} {r['mpjpe']:>9.3f} {r['iou']:>9.3f} {r['viol0']:>8.2f}% {r['viol10']:>8.2f}% {r['bilateral']:>8.2f}% "
               f"{r['s_per_frame']:>8.2f}", flush=True)
     f = rows["full"]
     checks = [("MPJPE below the BPST input's", f["mpjpe"] < bpst), ("mask IoU >= 0.90", f["iou"] >= 0.90),
               ("violations > 10 deg under 2%", f["viol10"] < 2), ("bilateral discrepancy under 2%", f["bilateral"] < 2),
-              ("no E_kine: violations rise", rows["no-kine"]["viol10"] > f["viol10"]),
+              ("no E_kine: violations rise (any violation)", rows["no-kine"]["viol0"] > f["viol0"]),
+              ("no E_kine: violations > 10 deg rise", rows["no-kine"]["viol10"] > f["viol10"]),
               ("no E_mask: IoU falls", rows["no-mask"]["iou"] < f["iou"]),
               ("no E_sym: discrepancy rises", rows["no-sym"]["bilateral"] > f["bilateral"])]
     for text, ok in checks:

@@ -12,8 +12,9 @@ the weights carry no unit.
 
 Optimisation: the global similarity starts from Umeyama on the keypoints; Stage I fits
 {beta, s, f} together with the poses of a few frames (no temporal term); Stage II fits each
-frame's {theta, phi, gamma} with the shape fixed, starting from the previous frame, first on
-the keypoints alone (no rendering, cheap), then on all terms. Adam with cosine learning-rate
+frame's {theta, phi, gamma} with the shape fixed, starting from the previous frame (``batch``
+consecutive frames optimised together where the hardware allows), first on the keypoints
+alone (no rendering, cheap), then on all terms. Adam with cosine learning-rate
 decay; a stage stops early when its loss has not improved by ``tol`` (relative) for
 ``patience`` iterations.
 """
@@ -104,6 +105,7 @@ class StageResult:
     loss: float                      # the weighted total at the end
     history: list[float]             # total loss per iteration
     switch: int = 0                  # iterations on the keypoints alone, before rendering began
+    per_frame: list = field(default_factory=list)  # Stage II: (loss, terms) of each frame
 
 
 class MultiViewFit:
@@ -224,19 +226,26 @@ class MultiViewFit:
         shape = Shape(*(x.detach() for x in (shape.beta, shape.scale, shape.colors)))
         return shape, StageResult(p.detach(), {k: float(v) for k, v in terms.items()}, float(total), history, switch)
 
-    def stage2_frame(self, frame: int, shape: Shape, init: Poses, previous: torch.Tensor | None,
-                     on_iter=None) -> StageResult:
-        """One frame's {theta, phi, gamma} (init and result: 1-frame Poses), shape fixed;
-        ``previous`` (B, 3) is the last frame's theta for E_temp."""
+    def stage2(self, frames: list[int], shape: Shape, init: Poses, previous: torch.Tensor | None,
+               on_iter=None) -> StageResult:
+        """{theta, phi, gamma} of consecutive ``frames`` optimised together (init and result:
+        Poses of len(frames)), shape fixed; ``previous`` (B, 3) is the theta of the frame
+        before them, for E_temp. ``per_frame`` holds each frame's (loss, terms) at the end."""
         p = Poses(*(x.detach().clone().requires_grad_() for x in (init.theta, init.rotation, init.translation)))
         history, switch = [], 0
         for render, iters in ((False, self.s.stage2_kp_iters), (True, self.s.stage2_iters)):
             switch = len(history) if render else 0
             history += self._optimise(self._pose_groups(p), iters,
-                                      lambda r=render: self.energy([frame], p, shape, previous, r, True)[0], on_iter)
+                                      lambda r=render: self.energy(frames, p, shape, previous, r, True)[0], on_iter)
+        p = p.detach()
+        per_frame = []
         with torch.no_grad():
-            total, terms = self.energy([frame], p, shape, previous, True, True)
-        return StageResult(p.detach(), {k: float(v) for k, v in terms.items()}, float(total), history, switch)
+            for i, f in enumerate(frames):
+                before = previous if i == 0 else p.theta[i - 1]
+                total, terms = self.energy([f], p.frame(i), shape, before, True, True)
+                per_frame.append((float(total), {k: float(v) for k, v in terms.items()}))
+        loss = sum(x[0] for x in per_frame) / len(per_frame)
+        return StageResult(p, per_frame[-1][1], loss, history, switch, per_frame)
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""

@@ -154,11 +154,11 @@ def _save_resume(path: Path, state: dict) -> None:
         torch.save(state, tmp)
 
 
-def _load_resume(path: Path, key: str) -> dict | None:
+def _load_resume(path: Path, key: str, device) -> dict | None:
     if not path.exists():
         return None
     try:
-        state = torch.load(path, weights_only=False)
+        state = torch.load(path, weights_only=False, map_location=device)
     except Exception:  # a damaged resume file only costs the work it held
         return None
     return state if state.get("key") == key else None
@@ -170,8 +170,9 @@ def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int
 
     f = lambda k: torch.as_tensor(cam[k], dtype=torch.float64)  # noqa: E731
     out = np.zeros((len(cam["K"]), len(vertices), size[1], size[0]), np.uint8)
+    faces = fitter.template.faces.cpu()
     for t in range(len(vertices)):
-        s = soft_silhouette(vertices[t], fitter.template.faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05)
+        s = soft_silhouette(vertices[t], faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05)
         out[:, t] = (s > 0.5).numpy()
     return out
 
@@ -255,7 +256,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     s1_frames = evenly(T, cfg.stage1_frames)
 
     resume_path = out.with_name(f".{out.name}.resume.pt")
-    state = _load_resume(resume_path, key) or {"key": key, "frames": []}
+    state = _load_resume(resume_path, key, device) or {"key": key, "frames": []}
     if state["frames"]:
         note(f"resuming {out.name} from frame {len(state['frames'])} of {T} ({resume_path.name})")
     with progress() as bar:
@@ -271,15 +272,21 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
             _save_resume(resume_path, state)
         shape, init = state["shape"], state["init"]
         task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
-        for t in range(len(state["frames"]), T):
+        while len(state["frames"]) < T:
+            t = len(state["frames"])
+            frames = list(range(t, min(T, t + cfg.batch_frames)))
             prev = state["frames"][-1]["poses"] if state["frames"] else None
+            # every frame of the batch starts from the frame before it (the first: Umeyama's pose)
             start = init.frame(t) if prev is None else prev
+            start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in (start.theta, start.rotation, start.translation)))
             t0 = time.perf_counter()
-            r = fitter.stage2_frame(t, shape, start, None if prev is None else prev.theta[0])
-            state["frames"].append({"poses": r.poses, "terms": r.terms, "loss": r.loss, "history": r.history,
-                                    "switch": r.switch, "seconds": time.perf_counter() - t0})
+            r = fitter.stage2(frames, shape, start, None if prev is None else prev.theta[0])
+            seconds = (time.perf_counter() - t0) / len(frames)
+            for i, (loss, terms) in enumerate(r.per_frame):
+                state["frames"].append({"poses": r.poses.frame(i), "terms": terms, "loss": loss, "history": r.history,
+                                        "switch": r.switch, "seconds": seconds})
             _save_resume(resume_path, state)
-            bar.advance(task)
+            bar.advance(task, len(frames))
 
     rs = state["frames"]
     poses = Poses(*(torch.cat([getattr(r["poses"], k) for r in rs]) for k in ("theta", "rotation", "translation")))

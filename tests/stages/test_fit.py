@@ -81,23 +81,23 @@ def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_pa
     shutil.copytree(base, reference)
     assert main(fit_args(reference, "--max-frames", "5")) == 0
 
-    real = MultiViewFit.stage2_frame
+    real = MultiViewFit.stage2
     calls = []
 
-    def dies_at_frame_3(self, frame, *a, **k):
-        if frame == 3:
+    def dies_at_frame_3(self, frames, *a, **k):
+        if 3 in frames:
             raise KeyboardInterrupt
-        calls.append(frame)
-        return real(self, frame, *a, **k)
+        calls.extend(frames)
+        return real(self, frames, *a, **k)
 
-    monkeypatch.setattr(MultiViewFit, "stage2_frame", dies_at_frame_3)
+    monkeypatch.setattr(MultiViewFit, "stage2", dies_at_frame_3)
     assert main(fit_args(project, "--max-frames", "5")) == 130  # interrupted
     assert calls == [0, 1, 2] and not (project / "fit.h5").exists()
     assert (project / ".fit.h5.resume.pt").exists()
 
     calls.clear()
     stage1 = []
-    monkeypatch.setattr(MultiViewFit, "stage2_frame", lambda self, frame, *a, **k: calls.append(frame) or real(self, frame, *a, **k))
+    monkeypatch.setattr(MultiViewFit, "stage2", lambda self, frames, *a, **k: calls.extend(frames) or real(self, frames, *a, **k))
     monkeypatch.setattr(MultiViewFit, "stage1", lambda self, *a, **k: stage1.append(1))
     assert main(fit_args(project, "--max-frames", "5")) == 0
     assert calls == [3, 4] and not stage1  # Stage I and frames 0-2 came from the resume file
@@ -144,3 +144,16 @@ def test_missing_inputs_say_which_stage_makes_them(project, capsys):
     (project / "masks.h5").unlink()
     one_line_error(capsys, fit_args(project), "masks.h5: file not found", "segment-import", "--no-mask --no-rgb")
     assert main(fit_args(project, "--no-mask", "--no-rgb", "--max-frames", "2")) == 0
+
+
+def test_batched_frames_fit_as_well(project):
+    """Stage II with 3 frames optimised together lands as close to the truth as frame by frame."""
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["fit"]["batch_frames"] = 3
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(fit_args(project, "--max-frames", "6")) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    err = np.linalg.norm(f["keypoints"] - truth["keypoints"][:6], axis=-1).mean()
+    length = np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
+    assert f["theta"].shape[0] == 6 and err < 0.03 * length and np.isfinite(f["terms"]).all()
