@@ -50,6 +50,7 @@ bench: setup
 	$(PY) bench/bench_triangulate.py
 	$(PY) bench/bench_calibrate.py
 	$(PY) bench/bench_render.py
+	$(PY) bench/bench_fit.py
 
 clean:
 	rm -rf demo .pytest_cache
