@@ -19,7 +19,7 @@ def test_layers_in_order():
     cfg = build_section("evaluate", ("file", {"pck_threshold": 0.5, "reprojection_points": 10}),
                         ("command line", {"pck_threshold": 0.1, "reprojection_points": None}))
     assert cfg.pck_threshold == 0.1 and cfg.reprojection_points == 10
-    assert cfg.violation_deg == [10.0, 20.0, 30.0]
+    assert cfg.violation_deg == [0.0, 10.0, 20.0, 30.0]
 
 
 def test_unknown_key_did_you_mean(tmp_path):
