@@ -203,6 +203,31 @@ def import_template(
     stage.run(G.open(), source, out, fmt=format)
 
 
+@app.command("build-template")
+def build_template(
+    source: Path = typer.Argument(..., help="a CT volume (TIFF, DICOM folder, NRRD, NIfTI, .npy) or, with --from-mesh, a mesh"),
+    skeleton: Path = typer.Option(..., "--skeleton", "-s", help="skeleton spec (YAML; see `animrecon export-skeleton`)"),
+    out: Path = typer.Option(Path("template.h5"), "--out", "-o", help="template artifact to write (.h5; a .ply beside it)"),
+    from_mesh: bool = typer.Option(False, "--from-mesh", help="SOURCE is a surface mesh (PLY/OBJ/STL), not a volume"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="volume format: auto, tiff, dicom, nrrd, nifti, npy"),
+):
+    """Build an articulated template from a CT scan or a mesh: surface, skinning weights, keypoints."""
+    from animrecon.stages import build_template as stage
+
+    stage.run(G.open(), source, skeleton, out, from_mesh=from_mesh, fmt=format)
+
+
+@app.command("export-skeleton")
+def export_skeleton(
+    template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
+    out: Path = typer.Option(Path("skeleton.yaml"), "--out", "-o", help="skeleton spec to write"),
+):
+    """Write a template's skeleton as a build-template spec (bones, frames, limits, pairs, keypoints)."""
+    from animrecon.stages import build_template as stage
+
+    stage.export_skeleton(G.open(), template, out)
+
+
 @app.command()
 def fit(
     template: Path = typer.Argument(Path("template.h5"), help="template artifact"),

@@ -158,6 +158,30 @@ class ImportTemplateConfig:
     color: list[float] = option([0.85, 0.62, 0.58], "vertex colour (RGB in 0..1) when the source has none")
 
 
+@section("build_template")
+@dataclass
+class BuildTemplateConfig:
+    """`animrecon build-template`: an articulated template from a CT scan or a mesh (BioMTBee 3.1)."""
+
+    format: str = option("auto", "volume format: auto, tiff, dicom, nrrd, nifti, npy")
+    voxel_size: float = option(0.0, "voxel size (isotropic) when the file records none; 0: from the file")
+    crop: list[int] = option([], "crop box in voxels: [z0, z1, y0, y1, x0, x1]; empty: the whole volume")
+    downsample: int = option(1, "keep every n-th voxel along each axis (after the crop)")
+    denoise_sigma: float = option(0.5, "Gaussian denoising before the threshold (voxels)")
+    iso_level: float = option(0.0, "threshold between air and the animal; 0: Otsu's")
+    max_level: float = option(0.0, "values above this count as outside (a metal mounting pin); 0: none")
+    close_voxels: int = option(1, "morphological closing before the largest component (voxels)")
+    smooth_voxels: float = option(1.0, "smoothing of the component before marching cubes (voxels)")
+    target_vertices: int = option(4070, "decimate the surface to about this many vertices (BioMTBee: 4,070)")
+    simplify_meshes: bool = option(False, "--from-mesh: decimate a given mesh too")
+    max_influences: int = option(4, "at most this many bone weights per vertex")
+    heat: float = option(1.0, "heat diffusion's bone attraction c (Baran & Popovic)")
+    keypoint_max_distance: float = option(0.05, "a keypoint farther than this share of the body length from the surface is an error")
+    bone_tolerance: float = option(0.02, "a bone head this share of the body length outside the surface is an error")
+    color: list[float] = option([0.8, 0.7, 0.5], "vertex colour (RGB in 0..1) of the built template")
+    units: str = option("", "length unit of the scan coordinates; empty: the skeleton spec's")
+
+
 @section("pose")
 @dataclass
 class PoseConfig:

@@ -1,0 +1,60 @@
+"""Skinning weights and the keypoint mapping matrix of a built template.
+
+Weights follow Baran & Popovic's heat diffusion ("automatic weights", as Blender computes
+them): for each bone j, solve ``(L + M H) w_j = M H p_j`` over the surface, with ``L`` the
+cotangent Laplacian and ``M`` the lumped mass matrix (robust-laplacian, which stays sound on
+poor triangles), ``H`` a diagonal of ``c / d_v^2`` (``d_v`` the distance of vertex v to its
+nearest bone segment) and ``p_j`` 1 where bone j is that nearest bone. One factorisation
+serves every bone. Weights are clipped to [0, 1], at most ``k`` kept per vertex, renormalised.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def segment_distances(points: np.ndarray, heads: np.ndarray, tails: np.ndarray) -> np.ndarray:
+    """Distance (N, B) of each point (N, 3) to each bone segment head -> tail (B, 3)."""
+    e = tails - heads  # (B, 3)
+    rel = points[:, None] - heads[None]  # (N, B, 3)
+    s = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-18), 0, 1)
+    return np.linalg.norm(rel - s[..., None] * e, axis=-1)
+
+
+def heat_weights(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tails: np.ndarray,
+                 max_influences: int = 4, c: float = 1.0, min_weight: float = 1e-3) -> np.ndarray:
+    """Dense weights (N, B), rows summing to 1 (see the module doc)."""
+    import robust_laplacian
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import factorized
+
+    L, M = robust_laplacian.mesh_laplacian(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
+    d = segment_distances(vertices, heads, tails)
+    dmin = d.min(1)
+    scale = np.median(dmin[dmin > 0]) if (dmin > 0).any() else 1.0
+    H = c / np.maximum(dmin, 1e-3 * scale) ** 2
+    nearest = d <= dmin[:, None] * (1 + 1e-6)  # ties share
+    P = nearest / nearest.sum(1, keepdims=True)
+    MH = sp.diags(M.diagonal() * H)
+    solve = factorized((L + MH).tocsc())
+    W = np.stack([solve(MH @ P[:, j]) for j in range(len(heads))], 1)
+    W = np.clip(W, 0, 1)
+    if max_influences and max_influences < W.shape[1]:
+        cut = np.sort(W, 1)[:, -max_influences][:, None]
+        W = np.where(W >= cut, W, 0)
+    W[W < min_weight] = 0
+    empty = W.sum(1) == 0
+    W[empty] = P[empty]
+    return W / W.sum(1, keepdims=True)
+
+
+def keypoint_map(vertices: np.ndarray, faces: np.ndarray, landmarks: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sparse M (K, N) binding each landmark (K, 3) to the nearest surface point by its
+    triangle's barycentric weights: (rows, cols, values) and the distances (K,)."""
+    from animrecon.models.surface import closest_points
+
+    _, dist, tri, bary = closest_points(vertices, faces, landmarks)
+    rows = np.repeat(np.arange(len(landmarks)), 3)
+    cols = np.asarray(faces)[tri].reshape(-1)
+    return rows, cols, bary.reshape(-1), dist

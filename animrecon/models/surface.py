@@ -1,0 +1,127 @@
+"""A closed surface mesh from a scan volume (BioMTBee Sec. 3.1), and mesh clean-up.
+
+Volume ``[z, y, x]`` -> Gaussian denoising -> threshold (Otsu, or a given iso-level; values
+above ``max_level``, such as a metal mounting pin, count as outside) -> morphological closing
+-> the largest connected component, holes filled -> marching cubes (scikit-image) on the
+lightly smoothed component, so that the surface lies between voxels rather than on their
+faces -> clean-up (merged vertices, degenerate faces, small islands, consistent outward
+winding) -> quadric decimation to a target vertex count (fast-simplification) -> checked
+closed and manifold.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from animrecon.errors import AnimreconError
+
+
+@dataclass
+class Segmentation:
+    mask: np.ndarray      # (Z, Y, X) bool, the animal
+    level: float          # the threshold used
+    method: str           # "otsu" or "given"
+    smoothed: np.ndarray  # the denoised volume the threshold applied to
+
+
+def segment(data: np.ndarray, level: float = 0.0, max_level: float = 0.0, denoise_sigma: float = 0.5,
+            close_voxels: int = 1) -> Segmentation:
+    """The animal's voxels: threshold, closing, largest component, holes filled."""
+    from scipy import ndimage
+    from skimage.filters import threshold_otsu
+
+    smooth = ndimage.gaussian_filter(data.astype(np.float32), denoise_sigma) if denoise_sigma > 0 else data.astype(np.float32)
+    method = "given"
+    if level <= 0:
+        sample = smooth[::2, ::2, ::2] if smooth.size > 8_000_000 else smooth
+        level, method = float(threshold_otsu(sample[sample < max_level] if max_level > 0 else sample)), "otsu"
+    fg = smooth > level
+    if max_level > 0:  # metal and its blurred rim: everything within 2 voxels of a value above max_level
+        fg &= ~ndimage.binary_dilation(smooth >= max_level, iterations=2)
+    if close_voxels > 0:
+        fg = ndimage.binary_closing(np.pad(fg, close_voxels), iterations=close_voxels)[
+            close_voxels:-close_voxels, close_voxels:-close_voxels, close_voxels:-close_voxels]
+    lab, n = ndimage.label(fg)
+    if n == 0:
+        raise AnimreconError(f"nothing in the volume is above the threshold {level:g} (set build_template.iso_level)")
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    mask = ndimage.binary_fill_holes(lab == sizes.argmax())
+    return Segmentation(mask, float(level), method, smooth)
+
+
+def marching_cubes(mask: np.ndarray, spacing: np.ndarray, origin: np.ndarray, smooth: float = 1.0
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (N, 3) world x, y, z and faces (F, 3), counter-clockwise seen from outside, of
+    the 0.5 level of the mask smoothed by a Gaussian of ``smooth`` voxels."""
+    from scipy import ndimage
+    from skimage import measure
+
+    field = np.pad(mask.astype(np.float32), 2)
+    if smooth > 0:
+        field = ndimage.gaussian_filter(field, smooth)
+    verts, faces, _, _ = measure.marching_cubes(field, 0.5, spacing=tuple(spacing[::-1]))
+    xyz = verts[:, ::-1] - 2 * spacing + origin  # (z, y, x) from the padded corner -> world x, y, z
+    return xyz, faces[:, ::-1].astype(np.int64)  # marching cubes winds inward in (z, y, x): flip
+
+
+def clean(vertices: np.ndarray, faces: np.ndarray, min_island: float = 0.01):
+    """A trimesh of the largest component (islands under ``min_island`` of the faces dropped),
+    degenerate and duplicate faces removed, normals outward."""
+    import trimesh
+
+    m = trimesh.Trimesh(vertices, faces, process=True)
+    m.update_faces(m.nondegenerate_faces())
+    m.update_faces(m.unique_faces())
+    m.remove_unreferenced_vertices()
+    parts = m.split(only_watertight=False)
+    if len(parts) > 1:
+        parts = sorted(parts, key=lambda p: len(p.faces), reverse=True)
+        m = parts[0]
+    trimesh.repair.fix_normals(m)
+    return m
+
+
+def simplify(mesh, target_vertices: int):
+    """Quadric decimation (fast-simplification) to about ``target_vertices``; cleaned again."""
+    import fast_simplification
+
+    if target_vertices <= 0 or len(mesh.vertices) <= target_vertices:
+        return mesh
+    reduction = 1 - target_vertices / len(mesh.vertices)
+    v, f = fast_simplification.simplify(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64),
+                                        target_reduction=reduction)
+    return clean(v, f)
+
+
+def check_closed(mesh, source: str) -> None:
+    """Watertight (every edge shared by two faces), consistently wound and outward."""
+    import trimesh
+
+    edges = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
+    if len(edges) or not mesh.is_watertight:
+        raise AnimreconError(f"{source}: the surface is not watertight ({len(edges)} open edges); raise "
+                             "build_template.close_voxels, or repair the mesh")
+    if not mesh.is_winding_consistent:
+        raise AnimreconError(f"{source}: the surface's faces are not consistently wound (non-manifold)")
+    if mesh.volume <= 0:
+        raise AnimreconError(f"{source}: the surface is inside out (negative volume)")
+
+
+def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For points (P, 3): the nearest surface points (P, 3), their distances (P,), triangles
+    (P,) and barycentrics (P, 3) in those triangles (open3d's ray-casting scene)."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)), o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    q = o3d.core.Tensor(np.asarray(points, np.float32).reshape(-1, 3))
+    res = scene.compute_closest_points(q)
+    tri = res["primitive_ids"].numpy().astype(np.int64)
+    uv = res["primitive_uvs"].numpy().astype(np.float64)
+    bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], -1)
+    near = np.einsum("pk,pkd->pd", bary, np.asarray(vertices, np.float64)[np.asarray(faces)[tri]])
+    return near, np.linalg.norm(near - np.asarray(points, np.float64).reshape(-1, 3), axis=1), tri, bary

@@ -1,0 +1,212 @@
+"""``animrecon build-template``: an articulated template from a CT scan or a surface mesh.
+
+Volume (:mod:`animrecon.io.volumes`) -> crop / downsample -> surface
+(:mod:`animrecon.models.surface`) -> closed and manifold, checked; or ``--from-mesh`` a PLY /
+OBJ / STL, cleaned and checked the same way. A skeleton spec (:mod:`animrecon.io.skeleton`)
+gives the bones, their bind frames, limits, locks, pairs and keypoint landmarks; skinning
+weights by heat diffusion (:mod:`animrecon.models.skinning`); keypoints bound by barycentric
+weights of the nearest surface point. Writes the template (``.h5`` + ``.ply``) and a report:
+``reports/<stem>_histogram.png`` (volumes: the intensity histogram with the threshold),
+``reports/<stem>_skeleton.png`` (the skeleton over the mesh) and ``reports/<stem>_weights.png``
+(the weight fields of a few bones).
+
+``animrecon export-skeleton TEMPLATE`` writes the spec of an existing template, to start from.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from animrecon.console import note
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path
+from animrecon.io.skeleton import read_skeleton, spec_from_template
+from animrecon.io.template import read_template, write_template
+from animrecon.models.template import Template, sparse_from_coo
+from animrecon.project import Project
+
+MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
+
+
+def crop_volume(vol, crop: list[int], step: int, source: str):
+    if crop:
+        if len(crop) != 6:
+            raise AnimreconError(f"{source}: build_template.crop: expected [z0, z1, y0, y1, x0, x1], got {crop}")
+        z0, z1, y0, y1, x0, x1 = crop
+        vol.origin = vol.origin + vol.spacing * np.array([x0, y0, z0])
+        vol.data = vol.data[z0:z1, y0:y1, x0:x1]
+    if step > 1:
+        vol.data = vol.data[::step, ::step, ::step]
+        vol.spacing = vol.spacing * step
+    return vol.check()
+
+
+def histogram_png(path: Path, smoothed: np.ndarray, level: float, method: str, max_level: float) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    sample = smoothed.ravel()[:: max(1, smoothed.size // 2_000_000)]
+    ax.hist(sample, bins=256, log=True, color="0.4")
+    ax.axvline(level, color="tab:red", label=f"threshold {level:.4g} ({method})")
+    if max_level > 0:
+        ax.axvline(max_level, color="tab:orange", ls="--", label=f"max level {max_level:.4g}")
+    ax.set(xlabel="intensity (denoised)", ylabel="voxels")
+    ax.legend(fontsize=8)
+    _save(fig, path, "build-template: intensity histogram and the threshold")
+
+
+def surface_from(project: Project, source: Path, cfg, from_mesh: bool, stem: str):
+    from animrecon.models import surface as S
+
+    if from_mesh:
+        import trimesh
+
+        if source.suffix.lower() not in MESH_SUFFIXES:
+            raise AnimreconError(f"{source}: --from-mesh expects {', '.join(MESH_SUFFIXES)}")
+        try:
+            raw = trimesh.load(source, process=False, force="mesh")
+        except Exception as exc:  # trimesh raises many kinds on bad files
+            raise AnimreconError(f"{source}: not a readable mesh ({exc})") from None
+        if not len(getattr(raw, "faces", [])):
+            raise AnimreconError(f"{source}: holds no triangles")
+        mesh = S.clean(raw.vertices, raw.faces)
+        if cfg.simplify_meshes:
+            mesh = S.simplify(mesh, cfg.target_vertices)
+        return mesh, {}
+    from animrecon.io.volumes import read_volume
+
+    vol = crop_volume(read_volume(source, cfg.format, cfg.voxel_size), cfg.crop, cfg.downsample, str(source))
+    seg = S.segment(vol.data, cfg.iso_level, cfg.max_level, cfg.denoise_sigma, cfg.close_voxels)
+    hist = project.path("reports") / f"{stem}_histogram.png"
+    histogram_png(hist, seg.smoothed, seg.level, seg.method, cfg.max_level)
+    V, F = S.marching_cubes(seg.mask, vol.spacing, vol.origin, cfg.smooth_voxels)
+    mesh = S.simplify(S.clean(V, F), cfg.target_vertices)
+    return mesh, {"level": seg.level, "method": seg.method, "voxels": int(seg.mask.sum()),
+                  "voxel_size": vol.spacing.tolist(), "histogram": hist}
+
+
+def inside(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    return scene.compute_occupancy(o3d.core.Tensor(points.astype(np.float32)), nsamples=3).numpy() > 0.5
+
+
+def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
+    from animrecon.models.skinning import heat_weights, keypoint_map
+    from animrecon.models.surface import closest_points
+
+    V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+    body = float(np.linalg.norm(V.max(0) - V.min(0)))
+    out = ~inside(V, F, spec.heads)
+    if out.any():
+        dist = closest_points(V, F, spec.heads[out])[1]
+        far = dist > cfg.bone_tolerance * body
+        if far.any():
+            b = np.flatnonzero(out)[np.argmax(far)]
+            raise AnimreconError(f"{skeleton_path}: bone '{spec.names[b]}' head lies outside the surface "
+                                 f"({dist[np.argmax(far)]:.4g} from it; the body is {body:.4g} long)")
+    W = heat_weights(V, F, spec.heads, spec.tails, cfg.max_influences, cfg.heat)
+    B = len(spec.names)
+    if spec.keypoints.size:
+        rows, cols, vals, dist = keypoint_map(V, F, spec.keypoints)
+        far = dist > cfg.keypoint_max_distance * body
+        if far.any():
+            k = int(np.argmax(far))
+            raise AnimreconError(f"{skeleton_path}: keypoint '{spec.keypoint_names[k]}' lies {dist[k]:.4g} from the "
+                                 f"mesh (over {cfg.keypoint_max_distance:g} of the body length {body:.4g})")
+    else:
+        rows = cols = vals = np.zeros(0)
+    A = np.tile(np.eye(4), (B, 1, 1))
+    A[:, :3, :3], A[:, :3, 3] = spec.frames, spec.heads
+    nz = np.nonzero(W)
+    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+    return Template(
+        vertices=f64(V), faces=torch.as_tensor(F), bone_names=list(spec.names), parents=torch.as_tensor(spec.parents),
+        rest_transforms=f64(A), weights=sparse_from_coo(nz[0], nz[1], W[nz], (len(V), B), torch.float64),
+        keypoint_names=list(spec.keypoint_names),
+        keypoint_map=sparse_from_coo(rows, cols, vals, (len(spec.keypoint_names), len(V)), torch.float64),
+        joint_limits=f64(spec.limits), locked_axes=torch.as_tensor(spec.locked), bone_pairs=torch.as_tensor(spec.pairs),
+        mirror=torch.arange(len(V)), part_labels=torch.as_tensor(W.argmax(1)), part_names=list(spec.names),
+        vertex_colors=f64(np.tile(np.asarray(cfg.color, float), (len(V), 1))), units=spec.units or cfg.units or "mm",
+    )
+
+
+def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
+    from matplotlib import colormaps
+
+    from animrecon.plots import _pyplot, _save, draw_mesh
+
+    V = template.vertices.numpy()
+    F = template.faces.numpy()
+    J = template.rest_transforms[:, :3, 3].numpy()
+    P = template.parents.numpy()
+    plt = _pyplot()
+    skel = project.path("reports") / f"{stem}_skeleton.png"
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    for ax, view in zip(axes, ("side", "top")):
+        draw_mesh(ax, V, F, np.full((len(V), 3), 0.85), view, J, P)
+        ax.set_title(view, fontsize=9)
+    _save(fig, skel, f"build-template: {template.num_bones} bones over the mesh ({len(V)} vertices)")
+    W = template.weights.to_dense().numpy()
+    # the bone carrying the most vertices, a bone at mid-depth of the tree and a leaf
+    depth = np.zeros(len(P), int)
+    for b in range(len(P)):
+        depth[b] = depth[P[b]] + 1 if P[b] >= 0 else 0
+    leaves = [b for b in range(len(P)) if b not in set(P.tolist())]
+    mid = [b for b in range(len(P)) if depth[b] == max(1, depth.max() // 2)]
+    show = [int(np.argmax((W > 0.5).sum(0)))]
+    for pool in (mid, leaves, leaves[::-1]):
+        pick = next((b for b in pool if b not in show), None)
+        if pick is not None:
+            show.append(pick)
+    weights = project.path("reports") / f"{stem}_weights.png"
+    fig, axes = plt.subplots(1, len(show), figsize=(4 * len(show), 3.6), squeeze=False)
+    cmap = colormaps["viridis"]
+    for ax, b in zip(axes[0], show):
+        draw_mesh(ax, V, F, cmap(W[:, b])[:, :3], "top")
+        ax.set_title(f"{template.bone_names[b]}: weight 0 (dark) .. 1 (yellow)", fontsize=8)
+    _save(fig, weights, "build-template: heat-diffusion skinning weights")
+    return [skel, weights]
+
+
+def run(project: Project, source: Path, skeleton: Path, out: Path = Path("template.h5"),
+        from_mesh: bool = False, fmt: str | None = None) -> Path | None:
+    cfg = project.config("build_template", format=fmt)
+    source, skeleton, out = project.path(source), project.path(skeleton), project.path(out)
+    for p in (source, skeleton):
+        if not p.exists():
+            raise AnimreconError(f"{p}: not found")
+    spec = read_skeleton(skeleton)
+    text = project.config_text(cfg) + f"# from mesh: {from_mesh}\n"
+    key = project.start_stage("build-template", text, {"source": source, "skeleton": skeleton}, [out])
+    if key is None:
+        return None
+    mesh, info = surface_from(project, source, cfg, from_mesh, out.stem)
+    from animrecon.models.surface import check_closed
+
+    check_closed(mesh, str(source))
+    template = build(mesh, spec, cfg, skeleton)
+    write_template(out, template, config=text, inputs={"source": source, "skeleton": skeleton}, stage_key=key)
+    pngs = report_pngs(project, template, out.stem) + ([info["histogram"]] if info else [])
+    what = (f"threshold {info['level']:.4g} ({info['method']}), {info['voxels']} voxels, " if info else "")
+    note(f"[green]wrote[/] {out} and {out.with_suffix('.ply').name}: {what}{len(template.vertices)} vertices, "
+         f"{len(template.faces)} faces, {template.num_bones} bones, {len(template.keypoint_names)} keypoints; "
+         + ", ".join(str(p.relative_to(project.root)) if p.is_relative_to(project.root) else str(p) for p in pngs))
+    return out
+
+
+def export_skeleton(project: Project, template: Path, out: Path) -> Path:
+    t = read_template(project.path(template), dtype=torch.float64)
+    out = project.path(out)
+    with atomic_path(out) as tmp:
+        tmp.write_text(f"# skeleton spec of {template.name}: edit it, then `animrecon build-template`\n"
+                       + yaml.safe_dump(spec_from_template(t), sort_keys=False, default_flow_style=None, width=120))
+    note(f"[green]wrote[/] {out}: {t.num_bones} bones, {len(t.keypoint_names)} keypoints")
+    return out
