@@ -51,6 +51,7 @@ bench: setup
 	$(PY) bench/bench_calibrate.py
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_fit.py
+	$(PY) bench/bench_build_template.py
 
 clean:
 	rm -rf demo .pytest_cache

@@ -174,6 +174,7 @@ class BuildTemplateConfig:
     smooth_voxels: float = option(1.0, "smoothing of the component before marching cubes (voxels)")
     target_vertices: int = option(4070, "decimate the surface to about this many vertices (BioMTBee: 4,070)")
     simplify_meshes: bool = option(False, "--from-mesh: decimate a given mesh too")
+    fill_holes: bool = option(False, "--from-mesh: close small holes of a given mesh (trimesh) before the checks")
     max_influences: int = option(4, "at most this many bone weights per vertex")
     heat: float = option(1.0, "heat diffusion's bone attraction c (Baran & Popovic)")
     keypoint_max_distance: float = option(0.05, "a keypoint farther than this share of the body length from the surface is an error")

@@ -96,6 +96,21 @@ def simplify(mesh, target_vertices: int):
     return clean(v, f)
 
 
+def fill_holes(mesh):
+    """Holes closed by open3d (its tensor mesh's ``fill_holes``; no vertex is added), then the
+    winding made consistent and outward (trimesh)."""
+    import open3d as o3d
+    import trimesh
+
+    t = o3d.t.geometry.TriangleMesh(o3d.core.Tensor(np.asarray(mesh.vertices, np.float64)),
+                                    o3d.core.Tensor(np.asarray(mesh.faces, np.int64)))
+    faces = t.fill_holes(hole_size=1e12).triangle.indices.numpy()  # the same vertices, more faces
+    m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces, process=False)
+    trimesh.repair.fix_winding(m)
+    trimesh.repair.fix_normals(m)
+    return m
+
+
 def check_closed(mesh, source: str) -> None:
     """Watertight (every edge shared by two faces), consistently wound and outward."""
     import trimesh
@@ -103,7 +118,8 @@ def check_closed(mesh, source: str) -> None:
     edges = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
     if len(edges) or not mesh.is_watertight:
         raise AnimreconError(f"{source}: the surface is not watertight ({len(edges)} open edges); raise "
-                             "build_template.close_voxels, or repair the mesh")
+                             "build_template.close_voxels (volumes), set build_template.fill_holes (meshes), "
+                             "or repair the mesh")
     if not mesh.is_winding_consistent:
         raise AnimreconError(f"{source}: the surface's faces are not consistently wound (non-manifold)")
     if mesh.volume <= 0:

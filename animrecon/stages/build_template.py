@@ -75,6 +75,8 @@ def surface_from(project: Project, source: Path, cfg, from_mesh: bool, stem: str
         if not len(getattr(raw, "faces", [])):
             raise AnimreconError(f"{source}: holds no triangles")
         mesh = S.clean(raw.vertices, raw.faces)
+        if cfg.fill_holes:
+            mesh = S.fill_holes(mesh)
         if cfg.simplify_meshes:
             mesh = S.simplify(mesh, cfg.target_vertices)
         return mesh, {}
