@@ -132,25 +132,31 @@ def read_skeleton(path: Path) -> SkeletonSpec:
 
 def spec_from_template(template) -> dict:
     """A skeleton spec (YAML-ready dict) of an existing template: its joints as heads, its
-    bind frames, limits, locks, pairs and rest keypoints. A bone's tail is the mean of its
-    children's heads; a leaf's reaches twice as far as its vertices' weighted centroid."""
+    bind frames, limits, locks, pairs and rest keypoints. A bone's tail lies twice as far from
+    its head as the centroid of the vertices it dominates (so the segment spans them); a bone
+    that dominates none ends at its children's mean head, or, a leaf, half its parent's
+    length onwards."""
     import torch
 
     A = template.rest_transforms.detach().cpu().double().numpy()
     heads = A[:, :3, 3]
     parents = template.parents.cpu().numpy()
-    W = template.weights.to_dense().double().cpu().numpy()
+    dominant = template.weights.to_dense().double().cpu().numpy().argmax(1)
     V = template.vertices.detach().double().cpu().numpy()
     kp = template(template.rest_params()).keypoints
     kp = kp.detach().double().cpu().numpy() if isinstance(kp, torch.Tensor) else kp
     bones = []
     for b, name in enumerate(template.bone_names):
         kids = np.flatnonzero(parents == b)
-        if len(kids):
+        own = V[dominant == b]
+        if len(own) >= 3:  # twice as far as the centroid of the vertices the bone dominates
+            tail = heads[b] + 2 * (own.mean(0) - heads[b])
+        elif len(kids):
             tail = heads[kids].mean(0)
+        elif parents[b] >= 0:  # a leaf that dominates nothing (an eye, a tip): half its parent, onwards
+            tail = heads[b] + 0.5 * (heads[b] - heads[parents[b]])
         else:
-            w = W[:, b]
-            tail = heads[b] + 2 * ((w[:, None] * V).sum(0) / max(w.sum(), 1e-12) - heads[b])
+            tail = heads[b] + A[b, :3, 0] * 1e-3
         if np.linalg.norm(tail - heads[b]) < 1e-9:
             tail = heads[b] + A[b, :3, 0] * 1e-3
         entry = {"name": name, "head": heads[b].round(6).tolist(), "tail": tail.round(6).tolist(),

@@ -4,7 +4,8 @@ Weights follow Baran & Popovic's heat diffusion ("automatic weights", as Blender
 them): for each bone j, solve ``(L + M H) w_j = M H p_j`` over the surface, with ``L`` the
 cotangent Laplacian and ``M`` the lumped mass matrix (robust-laplacian, which stays sound on
 poor triangles), ``H`` a diagonal of ``c / d_v^2`` (``d_v`` the distance of vertex v to its
-nearest bone segment) and ``p_j`` 1 where bone j is that nearest bone. One factorisation
+nearest bone segment that it can see from inside the mesh) and ``p_j`` 1 where bone j is
+that nearest bone. One factorisation
 serves every bone. Weights are clipped to [0, 1], at most ``k`` kept per vertex, renormalised.
 """
 
@@ -21,15 +22,44 @@ def segment_distances(points: np.ndarray, heads: np.ndarray, tails: np.ndarray) 
     return np.linalg.norm(rel - s[..., None] * e, axis=-1)
 
 
+def visible(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tails: np.ndarray) -> np.ndarray:
+    """(N, B) bool: the straight line from each vertex (nudged inward) to the nearest point of
+    each bone segment stays inside the mesh (Baran & Popovic's visibility test; open3d rays)."""
+    import open3d as o3d
+    import trimesh
+
+    V = np.asarray(vertices, np.float64)
+    normals = trimesh.Trimesh(V, faces, process=False).vertex_normals
+    e = tails - heads
+    rel = V[:, None] - heads[None]
+    s = np.clip((rel * e).sum(-1) / np.maximum((e * e).sum(-1), 1e-18), 0, 1)
+    q = heads[None] + s[..., None] * e[None]  # (N, B, 3) nearest segment points
+    span = float(np.linalg.norm(V.max(0) - V.min(0)))
+    origin = V - 1e-4 * span * normals
+    d = q - origin[:, None]
+    dist = np.linalg.norm(d, axis=-1)
+    rays = np.concatenate([np.broadcast_to(origin[:, None], d.shape), d / np.maximum(dist[..., None], 1e-18)], -1)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    hit = scene.cast_rays(o3d.core.Tensor(rays.reshape(-1, 6).astype(np.float32)))["t_hit"].numpy().reshape(dist.shape)
+    return hit >= dist * (1 - 1e-3)
+
+
 def heat_weights(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tails: np.ndarray,
-                 max_influences: int = 4, c: float = 1.0, min_weight: float = 1e-3) -> np.ndarray:
-    """Dense weights (N, B), rows summing to 1 (see the module doc)."""
+                 max_influences: int = 4, c: float = 1.0, min_weight: float = 1e-3,
+                 visibility: bool = True) -> np.ndarray:
+    """Dense weights (N, B), rows summing to 1 (see the module doc). With ``visibility``, a
+    vertex is heated only by the nearest bone it can see from inside the mesh (any bone where
+    it sees none)."""
     import robust_laplacian
     import scipy.sparse as sp
     from scipy.sparse.linalg import factorized
 
     L, M = robust_laplacian.mesh_laplacian(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
     d = segment_distances(vertices, heads, tails)
+    if visibility:
+        seen = visible(vertices, faces, heads, tails)
+        d = np.where(seen | ~seen.any(1, keepdims=True), d, np.inf)
     dmin = d.min(1)
     scale = np.median(dmin[dmin > 0]) if (dmin > 0).any() else 1.0
     H = c / np.maximum(dmin, 1e-3 * scale) ** 2

@@ -157,3 +157,19 @@ def test_batched_frames_fit_as_well(project):
     err = np.linalg.norm(f["keypoints"] - truth["keypoints"][:6], axis=-1).mean()
     length = np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
     assert f["theta"].shape[0] == 6 and err < 0.03 * length and np.isfinite(f["terms"]).all()
+
+
+def test_a_template_built_from_the_ct_scan_fits(project):
+    """build-template on the tiny project's CT (with the true skeleton) gives a template that
+    `fit` takes as it is and lands near the truth."""
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["build_template"] = {"iso_level": 3000, "max_level": 21000, "bone_tolerance": 0.2, "keypoint_max_distance": 0.2}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "export-skeleton", "template.h5", "-o", "skeleton.yaml"]) == 0
+    assert main(["-p", str(project), "build-template", "raw/ct/scan.tif", "-s", "skeleton.yaml", "-o", "built.h5"]) == 0
+    assert main(["-p", str(project), "fit", "built.h5", "--keypoints", "truth/keypoints3d.h5", "--max-frames", "2"]) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    err = np.linalg.norm(f["keypoints"] - truth["keypoints"][:2], axis=-1).mean()
+    length = np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
+    assert err < 0.05 * length, (err, length)
