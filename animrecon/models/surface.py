@@ -5,8 +5,8 @@ above ``max_level``, such as a metal mounting pin, count as outside) -> morpholo
 -> the largest connected component, holes filled -> marching cubes (scikit-image) on the
 lightly smoothed component, so that the surface lies between voxels rather than on their
 faces -> clean-up (merged vertices, degenerate faces, small islands, consistent outward
-winding) -> quadric decimation to a target vertex count (fast-simplification) -> checked
-closed and manifold.
+winding) -> quadric decimation to a target vertex count (fast-simplification) -> isotropic remeshing
+(gpytoolbox) so that triangles are well shaped -> checked closed and manifold.
 """
 
 from __future__ import annotations
@@ -141,3 +141,38 @@ def closest_points(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray
     bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], -1)
     near = np.einsum("pk,pkd->pd", bary, np.asarray(vertices, np.float64)[np.asarray(faces)[tri]])
     return near, np.linalg.norm(near - np.asarray(points, np.float64).reshape(-1, 3), axis=1), tri, bary
+
+
+def thickness(mesh) -> np.ndarray:
+    """Each vertex's distance through the body along its inward normal (open3d rays)."""
+    import open3d as o3d
+
+    V = np.asarray(mesh.vertices, np.float64)
+    N = np.asarray(mesh.vertex_normals, np.float64)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
+    span = float(np.linalg.norm(V.max(0) - V.min(0)))
+    rays = np.hstack([V - 1e-5 * span * N, -N]).astype(np.float32)
+    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+
+
+def remesh(mesh, iterations: int = 10, target_vertices: int = 0):
+    """Isotropic remeshing (Botsch & Kobbelt, gpytoolbox's ``remesh_botsch``), projected back
+    onto the mesh, at the edge length that gives about ``target_vertices`` (equilateral
+    triangles, two per vertex; 0: as many as now). Vertices where the body is thinner than two
+    edge lengths (antennae, claws) are kept as they are, so thin parts survive; cleaned again."""
+    import gpytoolbox
+
+    if iterations <= 0:
+        return mesh
+    n = target_vertices or len(mesh.vertices)
+    h = float(np.sqrt(2 * mesh.area / (np.sqrt(3) * n)))
+    keep = np.flatnonzero(thickness(mesh) < 2 * h).astype(np.int32)
+    v, f = gpytoolbox.remesh_botsch(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32),
+                                    i=iterations, h=h, project=True, feature=keep)
+    return clean(v, f)
+
+
+def min_angles(mesh) -> np.ndarray:
+    """Each triangle's smallest angle (degrees)."""
+    return np.degrees(mesh.face_angles.min(1))

@@ -1,7 +1,8 @@
 """``animrecon build-template``: an articulated template from a CT scan or a surface mesh.
 
 Volume (:mod:`animrecon.io.volumes`) -> crop / downsample -> surface
-(:mod:`animrecon.models.surface`) -> closed and manifold, checked; or ``--from-mesh`` a PLY /
+(:mod:`animrecon.models.surface`: decimated and isotropically remeshed) -> closed and
+manifold, checked; or ``--from-mesh`` a PLY /
 OBJ / STL, cleaned and checked the same way. A skeleton spec (:mod:`animrecon.io.skeleton`)
 gives the bones, their bind frames, limits, locks, pairs and keypoint landmarks; skinning
 weights by heat diffusion (:mod:`animrecon.models.skinning`); keypoints bound by barycentric
@@ -78,7 +79,7 @@ def surface_from(project: Project, source: Path, cfg, from_mesh: bool, stem: str
         if cfg.fill_holes:
             mesh = S.fill_holes(mesh)
         if cfg.simplify_meshes:
-            mesh = S.simplify(mesh, cfg.target_vertices)
+            mesh = S.remesh(S.simplify(mesh, cfg.target_vertices), cfg.remesh_iterations, cfg.target_vertices)
         return mesh, {}
     from animrecon.io.volumes import read_volume
 
@@ -87,7 +88,7 @@ def surface_from(project: Project, source: Path, cfg, from_mesh: bool, stem: str
     hist = project.path("reports") / f"{stem}_histogram.png"
     histogram_png(hist, seg.smoothed, seg.level, seg.method, cfg.max_level)
     V, F = S.marching_cubes(seg.mask, vol.spacing, vol.origin, cfg.smooth_voxels)
-    mesh = S.simplify(S.clean(V, F), cfg.target_vertices)
+    mesh = S.remesh(S.simplify(S.clean(V, F), cfg.target_vertices), cfg.remesh_iterations, cfg.target_vertices)
     return mesh, {"level": seg.level, "method": seg.method, "voxels": int(seg.mask.sum()),
                   "voxel_size": vol.spacing.tolist(), "histogram": hist}
 
@@ -197,7 +198,10 @@ def run(project: Project, source: Path, skeleton: Path, out: Path = Path("templa
     template = build(mesh, spec, cfg, skeleton)
     write_template(out, template, config=text, inputs={"source": source, "skeleton": skeleton}, stage_key=key)
     pngs = report_pngs(project, template, out.stem) + ([info["histogram"]] if info else [])
+    from animrecon.models.surface import min_angles
+
     what = (f"threshold {info['level']:.4g} ({info['method']}), {info['voxels']} voxels, " if info else "")
+    what += f"smallest angles {np.median(min_angles(mesh)):.0f} deg (median), "
     note(f"[green]wrote[/] {out} and {out.with_suffix('.ply').name}: {what}{len(template.vertices)} vertices, "
          f"{len(template.faces)} faces, {template.num_bones} bones, {len(template.keypoint_names)} keypoints; "
          + ", ".join(str(p.relative_to(project.root)) if p.is_relative_to(project.root) else str(p) for p in pngs))

@@ -40,6 +40,7 @@ def test_from_a_volume(scan, capsys):
     t = read_template(scan / "capsule.h5")
     m = trimesh.Trimesh(t.vertices.numpy(), t.faces.numpy(), process=False)
     assert m.is_watertight and m.is_winding_consistent and m.volume > 0
+    assert (np.degrees(m.face_angles.min(1)) < 20).mean() < 0.02  # remeshed: well-shaped triangles
     np.testing.assert_allclose(m.volume, np.pi * 1.5 ** 2 * 8 + 4 / 3 * np.pi * 1.5 ** 3, rtol=0.08)
     W = t.weights.to_dense().numpy()
     np.testing.assert_allclose(W.sum(1), 1, atol=1e-6)
