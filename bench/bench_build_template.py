@@ -111,9 +111,12 @@ def pig(work: Path, pig_dir: Path) -> None:
     Wa, Wb = a.weights.to_dense().numpy()[idx], b.weights.to_dense().numpy()
     mad = np.abs(Wa - Wb).sum(1).mean() / 2
     match = (Wa.argmax(1) == Wb.argmax(1)).mean()
+    P = a.parents.numpy()
+    da, db = Wa.argmax(1), Wb.argmax(1)
+    near = ((da == db) | (P[da] == db) | (P[db] == da)).mean()
     print(f"PIG mesh ({len(Wb)} vertices, {a.num_bones} bones) in {secs:.1f} s: weights vs the published ones: "
           f"mean absolute difference {mad:.3f} (half the L1 distance per vertex, 0..1), dominant bone matches "
-          f"for {100 * match:.1f}% of vertices")
+          f"for {100 * match:.1f}% of vertices ({100 * near:.1f}% the same bone or its parent or child)")
 
 
 def big_worker(work: Path) -> dict:

@@ -5,12 +5,13 @@
     units: mm
     bones:                       # parents before children; the first is the root
       - name: thorax
-        head: [0, 0, 0]          # joint position, scan coordinates
+        head: [0, 0, 0]          # joint position, scan coordinates (or a keypoint's name)
         tail: [2, 0, 0]          # the bone's far end (weights follow the segment head -> tail)
         frame: [[1,0,0],[0,1,0],[0,0,1]]   # optional: columns = the bone's local x, y, z axes;
                                  # default: x along head -> tail, z as close to world z as it can
         limits_deg: [[-30, 30], [-20, 20], [-10, 10]]   # per local axis (default +-60)
         locked: [false, false, true]                    # axes that may not rotate
+        deform: true             # false: a helper bone (an eye, an end) that moves no skin
       - {name: head, parent: thorax, head: [2, 0, 0], tail: [3, 0, 0]}
     pairs: [[L_leg, R_leg]]      # bilateral bone pairs (left, right)
     keypoints:                   # named landmark positions, bound to the nearest surface point
@@ -27,7 +28,7 @@ import yaml
 
 from animrecon.errors import AnimreconError
 
-BONE_KEYS = {"name", "parent", "head", "tail", "frame", "limits_deg", "locked"}
+BONE_KEYS = {"name", "parent", "head", "tail", "frame", "limits_deg", "locked", "deform"}
 TOP_KEYS = {"units", "bones", "pairs", "keypoints"}
 
 
@@ -40,6 +41,7 @@ class SkeletonSpec:
     frames: np.ndarray        # (B, 3, 3) columns = local axes in scan coordinates
     limits: np.ndarray        # (B, 3, 2) radians
     locked: np.ndarray        # (B, 3) bool
+    deform: np.ndarray        # (B,) bool: the bone moves skin
     pairs: np.ndarray         # (P, 2) bone indices
     keypoint_names: list[str]
     keypoints: np.ndarray     # (K, 3)
@@ -75,7 +77,19 @@ def read_skeleton(path: Path) -> SkeletonSpec:
     unknown = set(data) - TOP_KEYS
     if unknown:
         raise AnimreconError(f"{path}: unknown key '{sorted(unknown)[0]}' (expected {', '.join(sorted(TOP_KEYS))})")
-    names, parents, heads, tails, frames, limits, locked = [], [], [], [], [], [], []
+    kps = data.get("keypoints") or {}
+    if not isinstance(kps, dict):
+        raise AnimreconError(f"{path}: keypoints: expected a mapping of names to [x, y, z]")
+    landmarks = {str(k): _vec(v, f"{path}: keypoints.{k}") for k, v in kps.items()}
+
+    def point(v, where):  # a position, or the name of a keypoint landmark
+        if isinstance(v, str):
+            if v not in landmarks:
+                raise AnimreconError(f"{where}: '{v}' is not one of the keypoints")
+            return landmarks[v]
+        return _vec(v, where)
+
+    names, parents, heads, tails, frames, limits, locked, deform = [], [], [], [], [], [], [], []
     for i, b in enumerate(data["bones"]):
         where = f"{path}: bones[{i}]"
         if not isinstance(b, dict) or "name" not in b:
@@ -96,7 +110,7 @@ def read_skeleton(path: Path) -> SkeletonSpec:
         else:
             parents.append(names.index(parent))
         names.append(name)
-        h, t = _vec(b.get("head"), f"{where}.head"), _vec(b.get("tail"), f"{where}.tail")
+        h, t = point(b.get("head"), f"{where}.head"), point(b.get("tail"), f"{where}.tail")
         if np.linalg.norm(t - h) <= 0:
             raise AnimreconError(f"{where}: head and tail of '{name}' coincide")
         heads.append(h)
@@ -116,18 +130,21 @@ def read_skeleton(path: Path) -> SkeletonSpec:
         if lk.shape != (3,):
             raise AnimreconError(f"{where}.locked: expected 3 booleans")
         locked.append(lk)
+        if not isinstance(b.get("deform", True), bool):
+            raise AnimreconError(f"{where}.deform: expected true or false")
+        deform.append(bool(b.get("deform", True)))
     pairs = []
     for i, pr in enumerate(data.get("pairs") or []):
         if not isinstance(pr, (list, tuple)) or len(pr) != 2 or any(p not in names for p in pr):
             raise AnimreconError(f"{path}: pairs[{i}]: {pr!r} does not name two bones")
         pairs.append([names.index(pr[0]), names.index(pr[1])])
-    kps = data.get("keypoints") or {}
-    if not isinstance(kps, dict):
-        raise AnimreconError(f"{path}: keypoints: expected a mapping of names to [x, y, z]")
-    kp = np.array([_vec(v, f"{path}: keypoints.{k}") for k, v in kps.items()]).reshape(-1, 3)
+    kp = np.array(list(landmarks.values())).reshape(-1, 3)
+    if not any(deform):
+        raise AnimreconError(f"{path}: every bone has deform: false; at least one must move the skin")
     return SkeletonSpec(names, np.array(parents), np.array(heads), np.array(tails), np.array(frames),
-                        np.array(limits), np.array(locked), np.array(pairs, dtype=np.int64).reshape(-1, 2),
-                        [str(k) for k in kps], kp, str(data.get("units", "")))
+                        np.array(limits), np.array(locked), np.array(deform),
+                        np.array(pairs, dtype=np.int64).reshape(-1, 2),
+                        list(landmarks), kp, str(data.get("units", "")))
 
 
 def spec_from_template(template) -> dict:
@@ -163,6 +180,8 @@ def spec_from_template(template) -> dict:
                  "frame": A[b, :3, :3].round(9).tolist(),
                  "limits_deg": np.rad2deg(template.joint_limits[b].cpu().double().numpy()).round(4).tolist(),
                  "locked": [bool(x) for x in template.locked_axes[b].cpu().numpy()]}
+        if len(own) < 3:  # it dominates no skin in the template: a helper bone
+            entry["deform"] = False
         if parents[b] >= 0:
             entry = {"name": name, "parent": template.bone_names[parents[b]], **{k: v for k, v in entry.items() if k != "name"}}
         bones.append(entry)

@@ -47,19 +47,21 @@ def visible(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tails: n
 
 def heat_weights(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tails: np.ndarray,
                  max_influences: int = 4, c: float = 1.0, min_weight: float = 1e-3,
-                 visibility: bool = True) -> np.ndarray:
+                 visibility: bool = True, deform: np.ndarray | None = None) -> np.ndarray:
     """Dense weights (N, B), rows summing to 1 (see the module doc). With ``visibility``, a
     vertex is heated only by the nearest bone it can see from inside the mesh (any bone where
-    it sees none)."""
+    it sees none). Bones with ``deform`` (B,) false get no weight."""
     import robust_laplacian
     import scipy.sparse as sp
     from scipy.sparse.linalg import factorized
 
     L, M = robust_laplacian.mesh_laplacian(np.asarray(vertices, np.float64), np.asarray(faces, np.int64))
     d = segment_distances(vertices, heads, tails)
+    if deform is not None:
+        d[:, ~np.asarray(deform, bool)] = np.inf
     if visibility:
-        seen = visible(vertices, faces, heads, tails)
-        d = np.where(seen | ~seen.any(1, keepdims=True), d, np.inf)
+        seen = visible(vertices, faces, heads, tails) & np.isfinite(d)
+        d = np.where(seen | ~seen.any(1, keepdims=True), d, np.inf)  # no deforming bone in sight: all count
     dmin = d.min(1)
     scale = np.median(dmin[dmin > 0]) if (dmin > 0).any() else 1.0
     H = c / np.maximum(dmin, 1e-3 * scale) ** 2
@@ -67,7 +69,7 @@ def heat_weights(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tai
     P = nearest / nearest.sum(1, keepdims=True)
     MH = sp.diags(M.diagonal() * H)
     solve = factorized((L + MH).tocsc())
-    W = np.stack([solve(MH @ P[:, j]) for j in range(len(heads))], 1)
+    W = np.stack([solve(MH @ P[:, j]) if P[:, j].any() else np.zeros(len(P)) for j in range(len(heads))], 1)
     W = np.clip(W, 0, 1)
     if max_influences and max_influences < W.shape[1]:
         cut = np.sort(W, 1)[:, -max_influences][:, None]

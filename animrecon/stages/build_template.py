@@ -115,7 +115,7 @@ def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
             b = np.flatnonzero(out)[np.argmax(far)]
             raise AnimreconError(f"{skeleton_path}: bone '{spec.names[b]}' head lies outside the surface "
                                  f"({dist[np.argmax(far)]:.4g} from it; the body is {body:.4g} long)")
-    W = heat_weights(V, F, spec.heads, spec.tails, cfg.max_influences, cfg.heat)
+    W = heat_weights(V, F, spec.heads, spec.tails, cfg.max_influences, cfg.heat, deform=spec.deform)
     B = len(spec.names)
     if spec.keypoints.size:
         rows, cols, vals, dist = keypoint_map(V, F, spec.keypoints)

@@ -92,8 +92,18 @@ def test_bad_specs(scan, capsys):
     for change, needle in ((lambda s: s["bones"][1].update(parent="wing"), "'wing' is not a bone listed before"),
                            (lambda s: s["bones"][0].update(colour=1), "unknown key 'colour'"),
                            (lambda s: s["bones"][0].update(head=[0, 0]), "bones[0].head: expected a list of 3"),
-                           (lambda s: s.update(pairs=[["body", "leg"]]), "pairs[0]")):
+                           (lambda s: s.update(pairs=[["body", "leg"]]), "pairs[0]"),
+                           (lambda s: s["bones"][1].update(tail="nose"), "'nose' is not one of the keypoints")):
         spec = yaml.safe_load(yaml.safe_dump(SPEC))
         change(spec)
         (scan / "bad.yaml").write_text(yaml.safe_dump(spec))
         one_line_error(capsys, ["-p", scan, "build-template", "scan.npy", "-s", "bad.yaml"], "bad.yaml", needle)
+
+
+def test_helper_bones_move_no_skin(scan):
+    spec = yaml.safe_load(yaml.safe_dump(SPEC))
+    spec["bones"].append({"name": "eye", "parent": "tail", "head": [8.0, 0, 0.5], "tail": "back", "deform": False})
+    (scan / "helper.yaml").write_text(yaml.safe_dump(spec))
+    assert main(["-p", str(scan), "build-template", "scan.npy", "-s", "helper.yaml", "-o", "h.h5"]) == 0
+    W = read_template(scan / "h.h5").weights.to_dense().numpy()
+    assert W[:, 2].max() == 0 and W[:, :2].sum(1).min() > 0.999
