@@ -69,11 +69,9 @@ def synth_ct(work: Path) -> None:
     p = work / "small"
     if not (p / "synth.json").exists():
         cli("synth", "small", "--out", p, "--seed", 0)
-    cfg = p / "bt.yaml"
-    cfg.write_text("build_template:\n  iso_level: 3000\n  max_level: 21000\n")
     cli("-p", p, "export-skeleton", "template.h5", "-o", "skeleton.yaml")
-    t0 = time.perf_counter()
-    cli("-p", p, "--config", cfg, "--force", "build-template", "raw/ct/scan.tif", "-s", "skeleton.yaml", "-o", "built.h5")
+    t0 = time.perf_counter()  # with the project's own config (synth sets the CT's levels)
+    cli("-p", p, "--force", "build-template", "raw/ct/scan.tif", "-s", "skeleton.yaml", "-o", "built.h5")
     secs = time.perf_counter() - t0
     built = read_template(p / "built.h5", dtype=torch.float64)
     truth = read_template(p / "template.h5", dtype=torch.float64)

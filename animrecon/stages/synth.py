@@ -79,7 +79,7 @@ def _names(x) -> np.ndarray:
 
 def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.synth.bee import build_bee
-    from animrecon.synth.ct import ISO_LEVEL, ct_scan
+    from animrecon.synth.ct import BUILD_ISO_LEVEL, BUILD_MAX_LEVEL, ISO_LEVEL, ct_scan
     from animrecon.synth.motion import bee_motion
     from animrecon.synth.observe import mirror_index, observe_keypoints
     from animrecon.synth.render import RayRenderer, keypoint_visibility
@@ -179,6 +179,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         with atomic_path(ct_dir / "scan.json") as tmp:
             tmp.write_text(json.dumps(info, indent=2) + "\n")
         manifest["ct"] = info
+        manifest["config"]["build_template"] = {"iso_level": BUILD_ISO_LEVEL, "max_level": BUILD_MAX_LEVEL}
     return manifest
 
 

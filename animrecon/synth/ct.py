@@ -11,6 +11,10 @@ import numpy as np
 AIR, TISSUE, CUTICLE, PIN = 0.05, 0.35, 1.0, 1.6
 INTENSITY = 20000.0
 ISO_LEVEL = 0.2 * INTENSITY  # between air and tissue: the outer surface
+# what `build-template` is told for these scans: a threshold nearer air than tissue, so that
+# antennae thinner than two voxels survive their partial-volume blur, and a metal level above
+# the cuticle and below the mounting pin
+BUILD_ISO_LEVEL, BUILD_MAX_LEVEL = 0.15 * INTENSITY, 1.05 * INTENSITY
 
 
 @dataclass

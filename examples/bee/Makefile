@@ -8,7 +8,7 @@ SEED      ?= 0
 
 all: reports/metrics.json
 	@echo "look at reports/contact_sheet.png, segment_import.png, calibration.png, triangulation.png,"
-	@echo "fit_losses.png and the fit overlays:"
+	@echo "fit_losses.png, built_skeleton.png, built_weights.png and the fit overlays:"
 	@ls reports/fit_overlay_*.png
 
 # inputs as a study brings them (raw/: DeepLabCut keypoints, masks, frames, calibration.toml
@@ -29,7 +29,12 @@ points3d.h5: cameras.h5
 fit.h5: points3d.h5 masks.h5
 	$(ANIMRECON) fit
 
-reports/metrics.json: fit.h5
+reports/metrics.json: fit.h5 built.h5
 	$(ANIMRECON) evaluate
+
+# the template rebuilt from the CT scan with the true skeleton (reports/built_*.png)
+built.h5: synth.json
+	$(ANIMRECON) export-skeleton template.h5 -o skeleton.yaml
+	$(ANIMRECON) build-template raw/ct/scan.tif -s skeleton.yaml -o built.h5
 
 .PHONY: all
