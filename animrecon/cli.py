@@ -210,11 +210,13 @@ def build_template(
     out: Path = typer.Option(Path("template.h5"), "--out", "-o", help="template artifact to write (.h5; a .ply beside it)"),
     from_mesh: bool = typer.Option(False, "--from-mesh", help="SOURCE is a surface mesh (PLY/OBJ/STL), not a volume"),
     format: Optional[str] = typer.Option(None, "--format", "-f", help="volume format: auto, tiff, dicom, nrrd, nifti, npy"),
+    fill_holes: Optional[bool] = typer.Option(None, "--fill-holes/--no-fill-holes",
+                                              help="--from-mesh: close the mesh's small holes first"),
 ):
     """Build an articulated template from a CT scan or a mesh: surface, skinning weights, keypoints."""
     from animrecon.stages import build_template as stage
 
-    stage.run(G.open(), source, skeleton, out, from_mesh=from_mesh, fmt=format)
+    stage.run(G.open(), source, skeleton, out, from_mesh=from_mesh, fmt=format, fill_holes=fill_holes)
 
 
 @app.command("export-skeleton")

@@ -178,7 +178,7 @@ class BuildTemplateConfig:
     fill_holes: bool = option(False, "--from-mesh: close small holes of a given mesh (trimesh) before the checks")
     max_influences: int = option(4, "at most this many bone weights per vertex")
     heat: float = option(1.0, "heat diffusion's bone attraction c (Baran & Popovic)")
-    keypoint_max_distance: float = option(0.05, "a keypoint farther than this share of the body length from the surface is an error")
+    keypoint_max_distance: float = option(0.05, "a keypoint outside the surface by more than this share of the body length is an error")
     bone_tolerance: float = option(0.02, "a bone head this share of the body length outside the surface is an error")
     color: list[float] = option([0.8, 0.7, 0.5], "vertex colour (RGB in 0..1) of the built template")
     units: str = option("", "length unit of the scan coordinates; empty: the skeleton spec's")

@@ -96,7 +96,7 @@ def pig(work: Path, pig_dir: Path) -> None:
     cli("-p", p, "import-template", pig_dir, "--format", "pig-txt", "-o", "pig.h5")
     cli("-p", p, "export-skeleton", "pig.h5", "-o", "skeleton.yaml")
     cfg = p / "bt.yaml"
-    cfg.write_text("build_template:\n  fill_holes: true\n  keypoint_max_distance: 1.0\n  bone_tolerance: 1.0\n")
+    cfg.write_text("build_template:\n  fill_holes: true\n")
     t0 = time.perf_counter()
     cli("-p", p, "--config", cfg, "--force", "build-template", "pig.ply", "--from-mesh", "-s", "skeleton.yaml", "-o", "built.h5")
     secs = time.perf_counter() - t0

@@ -119,11 +119,16 @@ def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
     B = len(spec.names)
     if spec.keypoints.size:
         rows, cols, vals, dist = keypoint_map(V, F, spec.keypoints)
-        far = dist > cfg.keypoint_max_distance * body
+        within = inside(V, F, spec.keypoints)
+        far = (dist > cfg.keypoint_max_distance * body) & ~within
         if far.any():
             k = int(np.argmax(far))
             raise AnimreconError(f"{skeleton_path}: keypoint '{spec.keypoint_names[k]}' lies {dist[k]:.4g} from the "
-                                 f"mesh (over {cfg.keypoint_max_distance:g} of the body length {body:.4g})")
+                                 f"mesh, outside it (over {cfg.keypoint_max_distance:g} of the body length {body:.4g})")
+        deep = within & (dist > cfg.keypoint_max_distance * body)
+        if deep.any():
+            note(f"[yellow]note:[/] {int(deep.sum())} keypoints lie deep inside the body (joint centres?); each is "
+                 f"bound to its nearest surface point, up to {dist[deep].max():.4g} away")
     else:
         rows = cols = vals = np.zeros(0)
     A = np.tile(np.eye(4), (B, 1, 1))
@@ -162,26 +167,28 @@ def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
     depth = np.zeros(len(P), int)
     for b in range(len(P)):
         depth[b] = depth[P[b]] + 1 if P[b] >= 0 else 0
-    leaves = [b for b in range(len(P)) if b not in set(P.tolist())]
-    mid = [b for b in range(len(P)) if depth[b] == max(1, depth.max() // 2)]
+    moves = W.max(0) > 0.5  # bones that own some skin (helper bones own none)
+    leaves = [b for b in range(len(P)) if b not in set(P[moves].tolist()) and moves[b]]
+    mid = [b for b in range(len(P)) if depth[b] == max(1, depth.max() // 2) and moves[b]]
     show = [int(np.argmax((W > 0.5).sum(0)))]
     for pool in (mid, leaves, leaves[::-1]):
         pick = next((b for b in pool if b not in show), None)
         if pick is not None:
             show.append(pick)
     weights = project.path("reports") / f"{stem}_weights.png"
-    fig, axes = plt.subplots(1, len(show), figsize=(4 * len(show), 3.6), squeeze=False)
+    fig, axes = plt.subplots(2, len(show), figsize=(4 * len(show), 6.4), squeeze=False)
     cmap = colormaps["viridis"]
-    for ax, b in zip(axes[0], show):
-        draw_mesh(ax, V, F, cmap(W[:, b])[:, :3], "top")
-        ax.set_title(f"{template.bone_names[b]}: weight 0 (dark) .. 1 (yellow)", fontsize=8)
+    for row, view in enumerate(("side", "top")):
+        for ax, b in zip(axes[row], show):
+            draw_mesh(ax, V, F, cmap(W[:, b])[:, :3], view)
+            ax.set_title(f"{template.bone_names[b]} ({view}): weight 0 (dark) .. 1 (yellow)", fontsize=8)
     _save(fig, weights, "build-template: heat-diffusion skinning weights")
     return [skel, weights]
 
 
 def run(project: Project, source: Path, skeleton: Path, out: Path = Path("template.h5"),
-        from_mesh: bool = False, fmt: str | None = None) -> Path | None:
-    cfg = project.config("build_template", format=fmt)
+        from_mesh: bool = False, fmt: str | None = None, fill_holes: bool | None = None) -> Path | None:
+    cfg = project.config("build_template", format=fmt, fill_holes=fill_holes)
     source, skeleton, out = project.path(source), project.path(skeleton), project.path(out)
     for p in (source, skeleton):
         if not p.exists():

@@ -4,7 +4,7 @@ ANIMRECON ?= animrecon
 PIG       ?= ../../shared/data/pig_model
 FRAMES    ?= 24
 
-all: inspect reports/metrics.json
+all: inspect reports/metrics.json built.h5
 
 template.h5: animrecon.yaml
 	$(ANIMRECON) import-template $(PIG) --format pig-txt --out $@
@@ -23,5 +23,11 @@ inspect: template.h5 pose.h5
 
 reports/metrics.json: pose_perturbed.h5 pose.h5
 	$(ANIMRECON) evaluate pose_perturbed.h5 pose.h5 --pck 0.02 --out $@
+
+# the PIG mesh re-rigged by build-template from its own joints (heat-diffusion weights;
+# reports/built_*.png); the published mesh has a few small holes, closed first
+built.h5: template.h5
+	$(ANIMRECON) export-skeleton template.h5 -o skeleton.yaml
+	$(ANIMRECON) build-template template.ply --from-mesh --fill-holes -s skeleton.yaml -o $@
 
 .PHONY: all inspect
