@@ -302,16 +302,9 @@ def build_section(name: str, *layers: tuple[str, dict | None]):
 
 def read_config_file(path: Path) -> dict[str, dict]:
     """Read a project YAML file; check its top-level keys are known sections."""
-    try:
-        text = Path(path).read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark else ""
-        raise ConfigError(f"{path}:{line} not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    from animrecon.io.yamlfile import read_yaml
+
+    data = read_yaml(path, "config file", ConfigError)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}")
     for key, value in data.items():

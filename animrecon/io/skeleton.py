@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from animrecon.errors import AnimreconError
+from animrecon.io.yamlfile import read_yaml
 
 BONE_KEYS = {"name", "parent", "head", "tail", "frame", "limits_deg", "locked", "deform"}
 TOP_KEYS = {"units", "bones", "pairs", "keypoints"}
@@ -66,12 +66,7 @@ def default_frame(head: np.ndarray, tail: np.ndarray) -> np.ndarray:
 
 
 def read_skeleton(path: Path) -> SkeletonSpec:
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except FileNotFoundError:
-        raise AnimreconError(f"{path}: skeleton spec not found") from None
-    except yaml.YAMLError as exc:
-        raise AnimreconError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from None
+    data = read_yaml(path, "skeleton spec")
     if not isinstance(data, dict) or not isinstance(data.get("bones"), list) or not data["bones"]:
         raise AnimreconError(f"{path}: expected a mapping with a non-empty list 'bones'")
     unknown = set(data) - TOP_KEYS

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import yaml
 
 from animrecon.console import note, progress
 from animrecon.errors import AnimreconError
+from animrecon.io.yamlfile import read_yaml
 from animrecon.io.artifact import write_artifact
 from animrecon.io.mesh import write_mesh
 from animrecon.io.template import read_template
@@ -42,12 +42,7 @@ def _vector(value, where: str) -> np.ndarray:
 
 def read_angles(path: Path, template: Template) -> dict:
     """Parse an angles file into keyframe theta (F, B, 3) radians and global parameters."""
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except FileNotFoundError:
-        raise AnimreconError(f"{path}: angles file not found") from None
-    except yaml.YAMLError as exc:
-        raise AnimreconError(f"{path}: not valid YAML ({exc})".replace("\n", " ")) from None
+    data = read_yaml(path, "angles file")
     if not isinstance(data, dict):
         raise AnimreconError(f"{path}: expected a mapping with 'keyframes'")
     unknown = set(data) - ANGLE_KEYS
