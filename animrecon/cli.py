@@ -203,6 +203,17 @@ def import_template(
     stage.run(G.open(), source, out, fmt=format)
 
 
+@app.command("clean-cloud")
+def clean_cloud(
+    depth: Optional[Path] = typer.Argument(None, help="folder of depth views (PLY/PCD) and camera_to_world.json (default raw/depth)"),
+    out: Path = typer.Option(Path("cloud.ply"), "--out", "-o", help="clean point cloud to write"),
+):
+    """Depth views to one clean cloud of the animal: registration, floor, background, outliers."""
+    from animrecon.stages import clean_cloud as stage
+
+    stage.run(G.open(), depth, out)
+
+
 @app.command("build-template")
 def build_template(
     source: Path = typer.Argument(..., help="a CT volume (TIFF, DICOM folder, NRRD, NIfTI, .npy) or, with --from-mesh, a mesh"),

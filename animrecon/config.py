@@ -184,6 +184,28 @@ class BuildTemplateConfig:
     units: str = option("", "length unit of the scan coordinates; empty: the skeleton spec's")
 
 
+@section("clean_cloud")
+@dataclass
+class CleanCloudConfig:
+    """`animrecon clean-cloud`: depth views to one clean point cloud of the animal (open3d)."""
+
+    crop: list[float] = option([], "world crop box [x0, x1, y0, y1, z0, z1] (the passage); empty: none")
+    up: list[float] = option([0.0, 0.0, 1.0], "world up, for the floor plane and heights")
+    floor_distance: float = option(0.01, "RANSAC: points this close to the floor plane are floor (world units)")
+    floor_min_share: float = option(0.05, "the floor must hold at least this share of the points")
+    floor_max_tilt_deg: float = option(20.0, "the floor plane's normal is within this of `up`")
+    keep_above: float = option(0.01, "keep only points at least this far above the floor")
+    statistical_neighbors: int = option(20, "statistical outlier removal: neighbours")
+    statistical_std: float = option(2.0, "statistical outlier removal: std. ratio")
+    radius: float = option(0.02, "radius outlier removal: radius (world units; 0: off)")
+    radius_min_points: int = option(6, "radius outlier removal: neighbours within the radius")
+    icp_distance: float = option(0.02, "point-to-plane ICP: correspondence distance (0: trust the given poses)")
+    cluster_eps: float = option(0.03, "DBSCAN: the animal is the largest cluster at this spacing (0: off)")
+    voxel: float = option(0.005, "voxel down-sampling of the result (0: off)")
+    background: str = option("", "an empty-scene cloud (PLY/PCD, world frame) whose points are removed")
+    background_distance: float = option(0.02, "points this close to the background cloud are removed")
+
+
 @section("pose")
 @dataclass
 class PoseConfig:

@@ -165,5 +165,8 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         "values": values, "names": np.array([s.name for s in specs], dtype=object),
         "subjects": np.array(subjects, dtype=object)}, **common)
     note(f"depth views: {', '.join(f'{n} {len(c)} points' for n, c in zip(cams['names'], clouds))}")
-    return {"units": "m", "depth_cameras": cams["names"], "points": [len(c) for c in clouds],
+    # what a user sets once for their passage: the box between its walls, clutter outside it
+    passage = [-1.4, 1.4, -0.56, 0.56, -0.1, 1.2]
+    return {"config": {"clean_cloud": {"crop": passage}},
+            "units": "m", "depth_cameras": cams["names"], "points": [len(c) for c in clouds],
             "population": N, "measurements": dict(zip([s.name for s in specs], values[0].tolist()))}

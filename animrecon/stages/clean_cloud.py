@@ -1,0 +1,204 @@
+"""``animrecon clean-cloud``: depth views -> one clean point cloud of the animal (open3d).
+
+Input: one PLY/PCD per view in its camera frame and ``camera_to_world.json``
+(``{"camera_to_world": {view: 4x4}}``, as ``animrecon synth pig`` writes), in ``raw/depth/``
+by default. Steps, each counted in the report:
+
+1. each view to the world by its camera-to-world transform; statistical outlier removal;
+   normals, oriented towards that camera;
+2. registration: each view refined by point-to-plane ICP against the others (from the given
+   transforms; ``icp_distance`` 0 trusts them);
+3. the crop box (the passage), then an optional empty-scene background;
+4. the floor: the largest RANSAC plane within ``floor_max_tilt_deg`` of ``up``; its points and
+   everything below ``keep_above`` are removed;
+5. radius outlier removal; the largest DBSCAN cluster (the animal); voxel down-sampling.
+
+Writes ``cloud.ply`` (points, normals), ``reports/clean_cloud.json`` (the floor plane, the
+refined transforms, points per step) and ``reports/clean_cloud.png`` (before and after, side
+and top).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.console import note
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import atomic_path
+from animrecon.io.mesh import write_point_cloud
+from animrecon.project import Project
+
+DEFAULT_DEPTH = Path("raw") / "depth"
+CLOUD_SUFFIXES = (".ply", ".pcd")
+
+
+def read_views(folder: Path) -> tuple[dict, dict]:
+    """View name -> open3d cloud (camera frame), and view name -> 4x4 camera-to-world."""
+    import open3d as o3d
+
+    poses_path = folder / "camera_to_world.json"
+    if not poses_path.exists():
+        raise AnimreconError(f"{poses_path}: not found (the 4x4 camera-to-world transform of each view)")
+    try:
+        poses = json.loads(poses_path.read_text())["camera_to_world"]
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise AnimreconError(f"{poses_path}: expected {{\"camera_to_world\": {{view: 4x4}}}} ({exc})") from None
+    clouds = {}
+    for f in sorted(p for p in folder.iterdir() if p.suffix.lower() in CLOUD_SUFFIXES):
+        if f.stem not in poses:
+            raise AnimreconError(f"{poses_path}: camera_to_world has no view '{f.stem}' (for {f.name})")
+        T = np.asarray(poses[f.stem], float)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise AnimreconError(f"{poses_path}: camera_to_world.{f.stem}: expected a finite 4x4 matrix")
+        cloud = o3d.io.read_point_cloud(str(f))
+        if len(cloud.points) == 0:
+            raise AnimreconError(f"{f}: no points (not a readable PLY/PCD point cloud?)")
+        if not np.isfinite(np.asarray(cloud.points)).all():
+            cloud = cloud.remove_non_finite_points()
+        clouds[f.stem] = (cloud, T)
+    if not clouds:
+        raise AnimreconError(f"{folder}: no PLY/PCD depth views")
+    return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}
+
+
+def to_world(cloud, T: np.ndarray, cfg):
+    c = cloud.transform(T)
+    c, _ = c.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)
+    c.estimate_normals()
+    c.orient_normals_towards_camera_location(T[:3, 3])
+    return c
+
+
+def register(views: dict, cfg) -> dict:
+    """Each view's refinement (4x4, applied on top of its given pose) by point-to-plane ICP
+    against the union of the other views."""
+    import open3d as o3d
+
+    fixes = {k: np.eye(4) for k in views}
+    if cfg.icp_distance <= 0 or len(views) < 2:
+        return fixes
+    reg = o3d.pipelines.registration
+    for k, c in views.items():
+        others = o3d.geometry.PointCloud()
+        for j, o in views.items():
+            if j != k:
+                others += o
+        r = reg.registration_icp(c, others, cfg.icp_distance, np.eye(4), reg.TransformationEstimationPointToPlane())
+        if r.fitness > 0.05:
+            fixes[k] = r.transformation
+            c.transform(r.transformation)
+    return fixes
+
+
+def crop(cloud, box: list[float], source: str):
+    import open3d as o3d
+
+    if not box:
+        return cloud
+    if len(box) != 6:
+        raise AnimreconError(f"{source}: clean_cloud.crop: expected [x0, x1, y0, y1, z0, z1], got {box}")
+    lo, hi = np.array(box[0::2], float), np.array(box[1::2], float)
+    return cloud.crop(o3d.geometry.AxisAlignedBoundingBox(lo, hi))
+
+
+def find_floor(cloud, cfg, source: str) -> np.ndarray:
+    """The floor plane (a, b, c, d) with (a, b, c) the unit normal pointing up."""
+    up = np.asarray(cfg.up, float)
+    up /= np.linalg.norm(up)
+    rest = cloud
+    for _ in range(4):  # the largest near-horizontal plane among the first few
+        if len(rest.points) < 3:
+            break
+        plane, idx = rest.segment_plane(cfg.floor_distance, 3, 1000)
+        n = np.asarray(plane[:3])
+        if len(idx) >= cfg.floor_min_share * len(cloud.points) and abs(n @ up) >= np.cos(np.deg2rad(cfg.floor_max_tilt_deg)):
+            plane = np.asarray(plane) / np.linalg.norm(n)
+            return plane if plane[:3] @ up > 0 else -plane
+        rest = rest.select_by_index(idx, invert=True)
+    raise AnimreconError(f"{source}: no floor plane found (no plane within {cfg.floor_max_tilt_deg:g} deg of up "
+                         f"{cfg.up} holding {100 * cfg.floor_min_share:g}% of the points); check clean_cloud.up, "
+                         "floor_distance and the crop box")
+
+
+def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
+    for row, (pts, what) in enumerate(((before, "before (all views, world)"), (after, "after"))):
+        sub = pts[:: max(1, len(pts) // 60000)]
+        for ax, (i, j, view) in zip(axes[row], ((0, 2, "side: x, z"), (0, 1, "top: x, y"))):
+            ax.scatter(sub[:, i], sub[:, j], s=0.2, c=sub[:, 2], cmap="viridis")
+            ax.set_aspect("equal")
+            ax.set_title(f"{what}, {view}: {len(pts):,} points", fontsize=9)
+    half = (len(steps) + 1) // 2
+    text = "\n".join("; ".join(f"{name} {n:,}" for name, n in part) for part in (steps[:half], steps[half:]))
+    _save(fig, path, f"clean-cloud, points after each step:\n{text}")
+
+
+def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply")) -> Path | None:
+    import open3d as o3d
+
+    cfg = project.config("clean_cloud")
+    folder = project.path(depth or DEFAULT_DEPTH)
+    if not folder.is_dir():
+        raise AnimreconError(f"{folder}: not found (a folder of depth views: one PLY/PCD per view and "
+                             "camera_to_world.json)")
+    out = project.path(out)
+    inputs = {"depth": folder} | ({"background": project.path(cfg.background)} if cfg.background else {})
+    text = project.config_text(cfg)
+    key = project.start_stage("clean-cloud", text, inputs, [out], shown=out)
+    if key is None:
+        return None
+    raw, poses = read_views(folder)
+    steps = [("read", sum(len(c.points) for c in raw.values()))]
+    before = np.concatenate([np.asarray(c.transform(poses[k]).points) for k, c in read_views(folder)[0].items()])
+    views = {k: to_world(c, poses[k], cfg) for k, c in raw.items()}
+    steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
+    fixes = register(views, cfg)
+    cloud = o3d.geometry.PointCloud()
+    for c in views.values():
+        cloud += c
+    cloud = crop(cloud, cfg.crop, str(project.config_file))
+    steps.append(("crop box", len(cloud.points)))
+    if cfg.background:
+        bg = o3d.io.read_point_cloud(str(project.path(cfg.background)))
+        if len(bg.points) == 0:
+            raise AnimreconError(f"{project.path(cfg.background)}: no points in the background cloud")
+        d = np.asarray(cloud.compute_point_cloud_distance(bg))
+        cloud = cloud.select_by_index(np.flatnonzero(d > cfg.background_distance))
+        steps.append(("background", len(cloud.points)))
+    if len(cloud.points) < 10:
+        raise AnimreconError(f"{folder}: only {len(cloud.points)} points are left inside clean_cloud.crop")
+    floor = find_floor(cloud, cfg, str(folder))
+    height = np.asarray(cloud.points) @ floor[:3] + floor[3]
+    cloud = cloud.select_by_index(np.flatnonzero(height > cfg.keep_above))
+    steps.append(("floor", len(cloud.points)))
+    if cfg.radius > 0 and len(cloud.points):
+        cloud, _ = cloud.remove_radius_outlier(cfg.radius_min_points, cfg.radius)
+        steps.append(("radius outliers", len(cloud.points)))
+    if cfg.cluster_eps > 0 and len(cloud.points):
+        labels = np.asarray(cloud.cluster_dbscan(cfg.cluster_eps, 10))
+        if (labels >= 0).any():
+            cloud = cloud.select_by_index(np.flatnonzero(labels == np.bincount(labels[labels >= 0]).argmax()))
+        steps.append(("largest cluster", len(cloud.points)))
+    if cfg.voxel > 0 and len(cloud.points):
+        cloud = cloud.voxel_down_sample(cfg.voxel)
+        steps.append(("voxel down-sampling", len(cloud.points)))
+    if len(cloud.points) < 100:
+        raise AnimreconError(f"{folder}: the cloud is empty after clean-up ({len(cloud.points)} points left); "
+                             "check clean_cloud.crop, floor_distance and cluster_eps")
+    pts = np.asarray(cloud.points)
+    write_point_cloud(out, pts, normals=np.asarray(cloud.normals))
+    reports = project.path("reports")
+    report = {"cloud": str(out), "floor_plane": floor.tolist(), "up": list(cfg.up), "steps": dict(steps),
+              "icp_refinement": {k: v.tolist() for k, v in fixes.items()}, "stage_key": key}
+    with atomic_path(reports / "clean_cloud.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=2) + "\n")
+    report_png(reports / "clean_cloud.png", before, pts, steps)
+    note(f"[green]wrote[/] {out}: {len(pts):,} points from {len(raw)} views ("
+         + ", ".join(f"{n} {c:,}" for n, c in steps) + "); reports/clean_cloud.json, reports/clean_cloud.png")
+    return out

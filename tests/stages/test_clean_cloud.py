@@ -1,0 +1,72 @@
+"""clean-cloud on the synth pig's depth views: the animal alone comes out, registered and on
+the floor plane; and the error paths (no floor, empty after clean-up, bad transforms)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+from animrecon.io.mesh import read_point_cloud
+from tests.helpers import one_line_error
+from tests.synth.test_synth_pig import pig_synth  # noqa: F401  (the session fixture)
+
+
+@pytest.fixture
+def project(pig_synth, tmp_path):  # noqa: F811
+    dst = tmp_path / "pig"
+    shutil.copytree(pig_synth, dst, ignore=shutil.ignore_patterns("population"))
+    return dst
+
+
+def set_config(project, **values):
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["clean_cloud"].update(values)
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+
+
+def test_the_animal_alone_on_the_floor(project, capsys):
+    import open3d as o3d
+
+    assert main(["-p", str(project), "clean-cloud"]) == 0
+    pts = np.asarray(read_point_cloud(project / "cloud.ply").points)
+    pose = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    faces = read_artifact(project / "template.h5", "animrecon.template")["faces"]
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(pose["vertices"][0].astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(pts.astype(np.float32))).numpy()
+    assert len(pts) > 2000 and np.median(d) < 0.006 and (d < 0.03).mean() > 0.99  # no floor, walls or clutter
+    report = json.loads((project / "reports" / "clean_cloud.json").read_text())
+    plane = np.array(report["floor_plane"])
+    np.testing.assert_allclose(plane[:3], [0, 0, 1], atol=0.02)
+    assert abs(plane[3]) < 0.01  # the synth floor is z = 0
+    assert report["steps"]["read"] > report["steps"]["floor"] > len(pts)
+    assert (project / "reports" / "clean_cloud.png").exists()
+    assert len(np.asarray(read_point_cloud(project / "cloud.ply").normals)) == len(pts)
+
+
+def test_no_floor(project, capsys):
+    set_config(project, up=[1.0, 0.0, 0.0])  # nothing horizontal for that 'up'
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "no floor plane found", "clean_cloud.up")
+    assert not (project / "cloud.ply").exists()
+
+
+def test_empty_after_clean_up(project, capsys):
+    set_config(project, crop=[5.0, 6.0, 5.0, 6.0, 0.0, 1.0])
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "points are left inside clean_cloud.crop")
+    set_config(project, crop=[-1.4, 1.4, -0.56, 0.56, -0.1, 1.2], keep_above=2.0)
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "empty after clean-up")
+    assert not (project / "cloud.ply").exists()
+
+
+def test_bad_transforms(project, capsys):
+    path = project / "raw" / "depth" / "camera_to_world.json"
+    data = json.loads(path.read_text())
+    data["camera_to_world"].pop("top")
+    path.write_text(json.dumps(data))
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world has no view 'top'")
+    path.unlink()
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world.json: not found")
