@@ -214,6 +214,18 @@ def clean_cloud(
     stage.run(G.open(), depth, out)
 
 
+@app.command()
+def measure(
+    source: Path = typer.Argument(Path("fit.h5"), help="a posed template: fit or pose artifact"),
+    template: Path = typer.Option(Path("template.h5"), "--template", help="the template it poses"),
+    out: Path = typer.Option(Path("measurements.h5"), "--out", "-o", help="measurements artifact (pose-normalised)"),
+):
+    """Body measurements off the pose-normalised mesh (theta = 0) and, for comparison, the raw pose."""
+    from animrecon.stages import measure as stage
+
+    stage.run(G.open(), source, template, out)
+
+
 @app.command("build-template")
 def build_template(
     source: Path = typer.Argument(..., help="a CT volume (TIFF, DICOM folder, NRRD, NIfTI, .npy) or, with --from-mesh, a mesh"),

@@ -206,6 +206,16 @@ class CleanCloudConfig:
     background_distance: float = option(0.02, "points this close to the background cloud are removed")
 
 
+@section("measure")
+@dataclass
+class MeasureConfig:
+    """`animrecon measure`: body measurements read off a posed template's neutral-pose mesh."""
+
+    specs: list[dict] = option([], "measurements: {name, kind, joints, parts, at} each (see core/measurements); "
+                                    "empty: the template's built-in set (the PIG's nine)")
+    slab: float = option(0.01, "half-thickness of the cross-sections (world units)")
+
+
 @section("pose")
 @dataclass
 class PoseConfig:
@@ -293,6 +303,9 @@ def _coerce(value: Any, tp, where: str) -> Any:
             return float(value)
     elif tp is str:
         if isinstance(value, str):
+            return value
+    elif tp is dict:  # a free-form mapping, checked by the stage that reads it
+        if isinstance(value, dict):
             return value
     raise ConfigError(f"{where}: expected {_type_name(tp)}, got {value!r}")
 
