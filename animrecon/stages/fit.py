@@ -101,8 +101,9 @@ def by_frame(art_frames: np.ndarray, T: int) -> np.ndarray:
 
 
 def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: int, size: tuple[int, int],
-               want_rgb: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, tuple]:
-    """Masks (C, T, h, w), view weights (C, T), images (C, T, h, w, 3) or None, background."""
+               want_rgb: bool, shown: list[int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, tuple, dict]:
+    """Masks (C, T, h, w), view weights (C, T), images (C, T, h, w, 3) or None, background, and
+    for the overlay frames ``shown``: frame -> (full-size masks (C, H, W), RGB (C, H, W, 3) or None)."""
     names = cam.names("names")
     art = read_artifact(masks_path, "animrecon.masks")
     mnames = art.names("camera_names")
@@ -120,6 +121,7 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: in
     masks = resize_stack(raw.astype(np.float32), size)
     weight = np.broadcast_to((col >= 0)[None], (len(names), T)).astype(np.float64)
     images, background = None, (1.0, 1.0, 1.0)
+    overlay = {t: [raw[:, t] if col[t] >= 0 else np.zeros_like(raw[:, t]), None] for t in shown}
     if want_rgb and frames_path.exists():
         fr = read_artifact(frames_path, "animrecon.frames")
         fnames = fr.names("camera_names")
@@ -133,9 +135,11 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: in
             background = tuple(float(v) for v in np.median(outside.reshape(-1, 3), 0) / 255.0)
         images = torch.as_tensor(resize_stack(rgb, size), dtype=torch.float64)
         weight = weight * (fcol >= 0)[None]
+        for t in shown:
+            overlay[t][1] = rgb[:, t] if fcol[t] >= 0 else None
     elif want_rgb:
         note(f"[yellow]note:[/] {frames_path} not found: fitting without the colour term")
-    return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background
+    return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background, overlay
 
 
 def evenly(T: int, n: int) -> list[int]:
@@ -243,12 +247,13 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
     full = next(iter(sizes))
     rc, size, factor = render_cameras(cam, cfg.render_px)
+    shown = evenly(T, cfg.overlay_frames)
     if use_views:
-        mk, vw, images, background = load_views(project, cam, paths["masks"], project.path(frames), T, size,
-                                                "rgb" not in off)
+        mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), T, size,
+                                                         "rgb" not in off, shown)
     else:
         mk = vw = images = None
-        background = (1.0, 1.0, 1.0)
+        background, overlay = (1.0, 1.0, 1.0), {}
     dev = lambda x, dtype=torch.float32: None if x is None else x.to(device=device, dtype=dtype)  # noqa: E731
     data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
                    size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
@@ -316,7 +321,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         "stage2_seconds": np.array([r["seconds"] for r in rs]),
     }, compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
     resume_path.unlink(missing_ok=True)
-    written = report(project, fitter, cam, vertices, shape, paths, T, cfg, rendered, out)
+    written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out)
     losses_png(project.path("reports") / "fit_losses.png", state["stage1_history"], state["stage1_switch"], rs,
                terms, weights)
     note(f"[green]wrote[/] {out}, {masks_out.name}: {T} frames; "
@@ -326,31 +331,22 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     return out
 
 
-def report(project: Project, fitter: MultiViewFit, cam, vertices: torch.Tensor, shape: Shape, paths: dict, T: int,
-           cfg, rendered: np.ndarray, out: Path) -> list[Path]:
-    """Meshes per frame and the overlay PNGs; the overlay paths."""
+def report(project: Project, fitter: MultiViewFit, cam, vertices: torch.Tensor, shape: Shape, overlay: dict,
+           shown: list[int], cfg, rendered: np.ndarray, out: Path) -> list[Path]:
+    """Meshes per frame and the overlay PNGs of frames ``shown`` (``overlay``: frame -> the
+    observed masks and RGB, from :func:`load_views`); the overlay paths."""
     from animrecon.io.mesh import write_mesh
     from animrecon.plots import outline_overlay_png
 
     faces = fitter.template.faces.cpu().numpy()
     colors = shape.colors.clamp(0, 1).cpu().numpy()
     if cfg.write_meshes:
-        for t in range(T):
+        for t in range(len(vertices)):
             write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
     names = cam.names("names")
-    masks = rgb = None
-    if "masks" in paths:
-        m = read_artifact(paths["masks"], "animrecon.masks")
-        mcol, mnames = by_frame(m["frames"], T), m.names("camera_names")
-        masks = m["masks"][[mnames.index(c) for c in names]]
-    if "frames" in paths:
-        fr = read_artifact(paths["frames"], "animrecon.frames")
-        fcol, fnames = by_frame(fr["frame_index"], T), fr.names("camera_names")
-        rgb = fr["frames"][[fnames.index(c) for c in names]]
     written = []
-    for t in evenly(T, cfg.overlay_frames):
-        mt = masks[:, mcol[t]] if masks is not None and mcol[t] >= 0 else np.zeros_like(rendered[:, t])
-        it = rgb[:, fcol[t]] if rgb is not None and fcol[t] >= 0 else None
+    for t in shown:
+        mt, it = overlay.get(t, (np.zeros_like(rendered[:, t]), None))
         p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
         outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
         written.append(p)
