@@ -64,11 +64,11 @@ def read_views(folder: Path) -> tuple[dict, dict]:
     return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}
 
 
-def to_world(cloud, T: np.ndarray, cfg):
-    c = cloud.transform(T)
-    c, _ = c.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)
+def denoise(cloud, camera_centre: np.ndarray, cfg):
+    """A world-frame view without its statistical outliers, normals towards its camera."""
+    c, _ = cloud.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)
     c.estimate_normals()
-    c.orient_normals_towards_camera_location(T[:3, 3])
+    c.orient_normals_towards_camera_location(camera_centre)
     return c
 
 
@@ -155,8 +155,9 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
         return None
     raw, poses = read_views(folder)
     steps = [("read", sum(len(c.points) for c in raw.values()))]
-    before = np.concatenate([np.asarray(c.transform(poses[k]).points) for k, c in read_views(folder)[0].items()])
-    views = {k: to_world(c, poses[k], cfg) for k, c in raw.items()}
+    world = {k: c.transform(poses[k]) for k, c in raw.items()}
+    before = np.concatenate([np.array(c.points) for c in world.values()])
+    views = {k: denoise(c, poses[k][:3, 3], cfg) for k, c in world.items()}
     steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
     fixes = register(views, cfg)
     cloud = o3d.geometry.PointCloud()
