@@ -149,6 +149,7 @@ def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
 def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
     from matplotlib import colormaps
 
+    from animrecon.core.kinematics import tree_levels
     from animrecon.plots import _pyplot, _save, draw_mesh
 
     V = template.vertices.numpy()
@@ -164,12 +165,11 @@ def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
     _save(fig, skel, f"build-template: {template.num_bones} bones over the mesh ({len(V)} vertices)")
     W = template.weights.to_dense().numpy()
     # the bone carrying the most vertices, a bone at mid-depth of the tree and a leaf
-    depth = np.zeros(len(P), int)
-    for b in range(len(P)):
-        depth[b] = depth[P[b]] + 1 if P[b] >= 0 else 0
+    levels = tree_levels(template.parents)
+    d = max(1, (len(levels) - 1) // 2)
     moves = W.max(0) > 0.5  # bones that own some skin (helper bones own none)
     leaves = [b for b in range(len(P)) if b not in set(P[moves].tolist()) and moves[b]]
-    mid = [b for b in range(len(P)) if depth[b] == max(1, depth.max() // 2) and moves[b]]
+    mid = [b for b in (levels[d].tolist() if d < len(levels) else []) if moves[b]]
     show = [int(np.argmax((W > 0.5).sum(0)))]
     for pool in (mid, leaves, leaves[::-1]):
         pick = next((b for b in pool if b not in show), None)
