@@ -78,9 +78,11 @@ def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors:
     """A grid of up to ``max_frames`` evenly spaced frames (columns) x ``views`` (rows).
 
     vertices (T, N, 3), faces (F, 3), colors (N, 3) in 0..1, joints (T, B, 3)."""
+    from animrecon.core.sampling import evenly_spaced
+
     plt = _pyplot()
     T = len(vertices)
-    frames = np.unique(np.linspace(0, T - 1, min(T, max_frames)).round().astype(int))
+    frames = evenly_spaced(T, max_frames)
     fig, axes = plt.subplots(len(views), len(frames), figsize=(3.2 * len(frames), 2.6 * len(views)),
                              squeeze=False)
     for c, t in enumerate(frames):

@@ -21,6 +21,7 @@ import torch
 
 from animrecon.console import note, out as stdout
 from animrecon.core import sfm
+from animrecon.core.sampling import evenly_spaced
 from animrecon.core.cameras import camera_centers, undistort_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
@@ -177,7 +178,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         raise AnimreconError(f"{kp_path}: {C} camera; calibration needs at least 2")
     intr, intr_source = intrinsics_for(project, cfg, names)
     focal = (intr["K"][:, 0, 0] + intr["K"][:, 1, 1]) / 2
-    frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
+    frames = evenly_spaced(T, cfg.max_frames)
     obs = observations(xy, conf, intr["K"], intr["dist"], frames, cfg.min_confidence)
     counts = np.bincount(obs[:, 0].astype(int), minlength=C)
     failed: dict[int, str] = {c: f"only {counts[c]} confident detections (need {cfg.min_matches})"

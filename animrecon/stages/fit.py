@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from animrecon.console import note, out as stdout, progress
+from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.template import read_template
@@ -142,10 +143,6 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: in
     return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background, overlay
 
 
-def evenly(T: int, n: int) -> list[int]:
-    return sorted({int(round(x)) for x in np.linspace(0, T - 1, max(1, min(n, T)))})
-
-
 def settings_from(cfg, off: set[str]) -> FitSettings:
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in TERMS}
     return FitSettings(weights=weights, stage1_kp_iters=cfg.stage1_kp_iters, stage1_iters=cfg.stage1_iters,
@@ -247,7 +244,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
     full = next(iter(sizes))
     rc, size, factor = render_cameras(cam, cfg.render_px)
-    shown = evenly(T, cfg.overlay_frames)
+    shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     if use_views:
         mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), T, size,
                                                          "rgb" not in off, shown)
@@ -258,7 +255,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
                    size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
     fitter = MultiViewFit(tmpl, data, settings_from(cfg, off))
-    s1_frames = evenly(T, cfg.stage1_frames)
+    s1_frames = evenly_spaced(T, max(1, cfg.stage1_frames)).tolist()
 
     resume_path = out.with_name(f".{out.name}.resume.pt")
     state = _load_resume(resume_path, key, device) or {"key": key, "frames": []}
