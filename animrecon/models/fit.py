@@ -62,7 +62,6 @@ class FitData:
 class FitSettings:
     weights: dict[str, float] = field(default_factory=lambda: dict(kp=1.0, mask=1.0, rgb=0.2, sym=1.0, kine=1.0,
                                                                      temp=0.1))
-    stage1_frames: list[int] = field(default_factory=lambda: [0])
     stage1_kp_iters: int = 200
     stage1_iters: int = 100
     stage2_kp_iters: int = 60
@@ -101,11 +100,9 @@ class Poses:
 @dataclass
 class StageResult:
     poses: Poses
-    terms: dict[str, float]          # weighted-free value of each term at the end
-    loss: float                      # the weighted total at the end
     history: list[float]             # total loss per iteration
     switch: int = 0                  # iterations on the keypoints alone, before rendering began
-    per_frame: list = field(default_factory=list)  # Stage II: (loss, terms) of each frame
+    per_frame: list = field(default_factory=list)  # Stage II: (weighted total, unweighted terms) of each frame
 
 
 class MultiViewFit:
@@ -221,10 +218,8 @@ class MultiViewFit:
                 switch = len(history)
             history += self._optimise(groups, iters, lambda r=render: self.energy(frames, p, shape, None, r, False)[0],
                                       on_iter)
-        with torch.no_grad():
-            total, terms = self.energy(frames, p, shape, None, True, False)
         shape = Shape(*(x.detach() for x in (shape.beta, shape.scale, shape.colors)))
-        return shape, StageResult(p.detach(), {k: float(v) for k, v in terms.items()}, float(total), history, switch)
+        return shape, StageResult(p.detach(), history, switch)
 
     def stage2(self, frames: list[int], shape: Shape, init: Poses, previous: torch.Tensor | None,
                on_iter=None) -> StageResult:
@@ -244,8 +239,7 @@ class MultiViewFit:
                 before = previous if i == 0 else p.theta[i - 1]
                 total, terms = self.energy([f], p.frame(i), shape, before, True, True)
                 per_frame.append((float(total), {k: float(v) for k, v in terms.items()}))
-        loss = sum(x[0] for x in per_frame) / len(per_frame)
-        return StageResult(p, per_frame[-1][1], loss, history, switch, per_frame)
+        return StageResult(p, history, switch, per_frame)
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""

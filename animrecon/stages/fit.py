@@ -64,8 +64,8 @@ def target_keypoints(art, template, filled_weight: float) -> tuple[torch.Tensor,
     return torch.as_tensor(target), torch.as_tensor(weight)
 
 
-def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int], float]:
-    """The cameras at the render resolution: (K, dist, R, t as float64 tensors), (W, H), factor."""
+def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int]]:
+    """The cameras at the render resolution: (K, dist, R, t as float64 tensors), (W, H)."""
     W, H = (int(v) for v in cam["image_size"][0])
     f = min(1.0, size_px / max(W, H))
     w, h = max(1, round(W * f)), max(1, round(H * f))
@@ -78,7 +78,7 @@ def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int], float]:
     K[:, 1, 2] += 0.5 * sy - 0.5
     return ({"K": torch.as_tensor(K), "dist": torch.as_tensor(cam["dist"], dtype=torch.float64),
              "R": torch.as_tensor(cam["R"], dtype=torch.float64), "t": torch.as_tensor(cam["t"], dtype=torch.float64)},
-            (w, h), f)
+            (w, h))
 
 
 def resize_stack(stack: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -243,7 +243,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     if len(sizes) > 1:
         raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
     full = next(iter(sizes))
-    rc, size, factor = render_cameras(cam, cfg.render_px)
+    rc, size = render_cameras(cam, cfg.render_px)
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     if use_views:
         mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), T, size,
