@@ -107,6 +107,7 @@ def synth(
     cameras: Optional[int] = typer.Option(None, "--cameras", "-C", help="cameras (overrides the preset)"),
     size: Optional[str] = typer.Option(None, "--size", help="image size WIDTHxHEIGHT (overrides the preset)"),
     model: Optional[Path] = typer.Option(None, "--model", help="PIG model folder, for the pig preset"),
+    population: Optional[int] = typer.Option(None, "--population", help="pig: individuals (and poses) of the shape population"),
     list_: bool = typer.Option(False, "--list", help="describe the presets and exit"),
 ):
     """Write a synthetic project folder: creature, motion, cameras, renders, keypoints, CT, ground truth."""
@@ -128,7 +129,7 @@ def synth(
     from animrecon.stages import synth as stage
 
     stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
-              force=G.force, config=G.config, model=model)
+              force=G.force, config=G.config, model=model, population=population)
 
 
 @app.command("import-keypoints")
@@ -205,7 +206,7 @@ def import_template(
 
 @app.command("clean-cloud")
 def clean_cloud(
-    depth: Optional[Path] = typer.Argument(None, help="folder of depth views (PLY/PCD) and camera_to_world.json (default raw/depth)"),
+    depth: Optional[Path] = typer.Argument(None, help="folder of depth views (PLY/PCD/PNG) and camera_to_world.json (default raw/depth)"),
     out: Path = typer.Option(Path("cloud.ply"), "--out", "-o", help="clean point cloud to write"),
 ):
     """Depth views to one clean cloud of the animal: registration, floor, background, outliers."""
@@ -214,16 +215,43 @@ def clean_cloud(
     stage.run(G.open(), depth, out)
 
 
+@app.command("build-ssm")
+def build_ssm(
+    sources: list[Path] = typer.Argument(..., help="registered meshes in the standard pose (files or folders)"),
+    template: Path = typer.Option(Path("template.h5"), "--template", help="the template they share the topology of"),
+    poses: Optional[list[Path]] = typer.Option(None, "--poses", help="fitted poses (pose/fit/meshes artifact): pose prior; with meshes, SSDR weights"),
+    out: Path = typer.Option(Path("ssm.h5"), "--out", "-o", help="shape model artifact to write"),
+):
+    """Statistical shape model: Procrustes + PCA, pose prior, SSDR weights, quality curves."""
+    from animrecon.stages import build_ssm as stage
+
+    stage.run(G.open(), sources, template, poses, out)
+
+
+@app.command("scan-keypoints")
+def scan_keypoints(
+    sources: Optional[list[Path]] = typer.Argument(None, help="2D keypoint files (or folders), one per depth view (default raw/dlc_depth)"),
+    depth: Optional[Path] = typer.Option(None, "--depth", help="folder of PNG depth views, camera_to_world.json, intrinsics.json (default raw/depth_png)"),
+    out: Path = typer.Option(Path("scan_keypoints.h5"), "--out", "-o", help="3D keypoints artifact to write"),
+    format: str = typer.Option("auto", "--format", "-f", help="2D keypoint format (see import-keypoints)"),
+):
+    """2D keypoints on depth views (DeepLabCut ...) lifted to 3D through depth and intrinsics."""
+    from animrecon.stages import scan_keypoints as stage
+
+    stage.run(G.open(), sources, depth, out, format)
+
+
 @app.command()
 def measure(
     source: Path = typer.Argument(Path("fit.h5"), help="a posed template: fit or pose artifact"),
     template: Path = typer.Option(Path("template.h5"), "--template", help="the template it poses"),
     out: Path = typer.Option(Path("measurements.h5"), "--out", "-o", help="measurements artifact (pose-normalised)"),
+    subject: Optional[str] = typer.Option(None, "--subject", help="the animal's identifier (default: the project folder's name)"),
 ):
     """Body measurements off the pose-normalised mesh (theta = 0) and, for comparison, the raw pose."""
     from animrecon.stages import measure as stage
 
-    stage.run(G.open(), source, template, out)
+    stage.run(G.open(), source, template, out, subject)
 
 
 @app.command("build-template")
@@ -256,7 +284,9 @@ def export_skeleton(
 @app.command()
 def fit(
     template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
-    keypoints: Path = typer.Option(Path("points3d.h5"), "--keypoints", "-k", help="3D keypoints (triangulate-bpst)"),
+    keypoints: Optional[Path] = typer.Option(None, "--keypoints", "-k", help="3D keypoints (default points3d.h5 from triangulate-bpst; with --points scan_keypoints.h5 or a CSV name,x,y,z)"),
+    points: Optional[Path] = typer.Option(None, "--points", help="fit to this point cloud instead (cloud.ply from clean-cloud)"),
+    ssm: Optional[Path] = typer.Option(None, "--ssm", help="with --points: a shape model (build-ssm) for shape, pose prior and weights"),
     cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras"),
     masks: Path = typer.Option(Path("masks.h5"), "--masks", help="silhouettes (segment-import)"),
     frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
@@ -268,9 +298,20 @@ def fit(
     no_rgb: bool = typer.Option(False, "--no-rgb", help="ablation: no colour term"),
     no_temp: bool = typer.Option(False, "--no-temp", help="ablation: no temporal term"),
 ):
-    """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages)."""
+    """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages), or with
+    --points to a point cloud and scan keypoints (cattle SSM pipeline)."""
+    if points is not None:
+        from animrecon.stages import fit_points
+
+        fit_points.run(G.open(), points, template, keypoints, ssm, out)
+        return
+    if ssm is not None:
+        from animrecon.errors import AnimreconError
+
+        raise AnimreconError("--ssm goes with --points (the multi-view fit fits per-bone scales)")
     from animrecon.stages import fit as stage
 
+    keypoints = keypoints or Path("points3d.h5")
     off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
                                ("temp", no_temp)) if v)
     stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames)

@@ -42,8 +42,8 @@ def section(name: str):
 
 def option(default, help: str):  # noqa: A002 - mirrors typer/argparse naming
     """A config field with a default and a help line (shown in ``animrecon.yaml``)."""
-    if isinstance(default, list):
-        return field(default_factory=lambda: list(default), metadata={"help": help})
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata={"help": help})
     return field(default=default, metadata={"help": help})
 
 
@@ -184,6 +184,22 @@ class BuildTemplateConfig:
     units: str = option("", "length unit of the scan coordinates; empty: the skeleton spec's")
 
 
+@section("build_ssm")
+@dataclass
+class BuildSSMConfig:
+    """`animrecon build-ssm`: a statistical shape model from registered meshes (cattle SSM pipeline)."""
+
+    components: int = option(23, "principal components kept (at most one fewer than the shapes)")
+    variance: float = option(0.0, "keep the fewest components explaining this share instead (0: use components)")
+    gpa_scale: bool = option(True, "generalized Procrustes removes size too (the fit's global scale restores it)")
+    quality_samples: int = option(100, "random shapes drawn per component count for the specificity")
+    pose_ridge: float = option(1e-4, "added to the pose covariance's diagonal (rad^2), so few poses stay invertible")
+    ssdr: bool = option(True, "SSDR skinning weights when a poses artifact holds its meshes")
+    ssdr_nnz: int = option(8, "SSDR: bones per vertex at most")
+    ssdr_smooth: float = option(1e-4, "SSDR: weight smoothness over the mesh")
+    ssdr_iters: int = option(3, "SSDR: weight-solve iterations (bone motions held fixed)")
+
+
 @section("clean_cloud")
 @dataclass
 class CleanCloudConfig:
@@ -206,14 +222,34 @@ class CleanCloudConfig:
     background_distance: float = option(0.02, "points this close to the background cloud are removed")
 
 
+@section("scan_keypoints")
+@dataclass
+class ScanKeypointsConfig:
+    """`animrecon scan-keypoints`: 2D keypoints on depth views lifted to 3D scan keypoints."""
+
+    min_likelihood: float = option(0.6, "keypoints the detector is less sure of are not lifted")
+    window: int = option(2, "depth is read from the pixels within this radius (px)")
+    near: float = option(0.03, "... that lie this close to the nearest of them (world units)")
+    frame: int = option(0, "the frame of the keypoint files that the depth images show")
+
+
 @section("measure")
 @dataclass
 class MeasureConfig:
     """`animrecon measure`: body measurements read off a posed template's neutral-pose mesh."""
 
-    specs: list[dict] = option([], "measurements: {name, kind, joints, parts, at} each (see core/measurements); "
-                                    "empty: the template's built-in set (the PIG's nine)")
+    specs: list[dict] = option([], "measurements: {name, kind, points, parts, at} each (see core/measurements); "
+                                    "points name bones or landmarks; empty: the template's built-in set (the PIG's nine)")
     slab: float = option(0.01, "half-thickness of the cross-sections (world units)")
+
+
+@section("landmarks")
+@dataclass
+class LandmarksConfig:
+    """Named surface points of the template, for `fit --points` keypoints and `measure`."""
+
+    vertices: dict = option({}, "name: [vertex indices] of the template mesh (their mean); "
+                                "empty: the template's built-in set (the PIG's)")
 
 
 @section("pose")
@@ -251,6 +287,35 @@ class FitConfig:
     filled_weight: float = option(0.3, "E_kp weight of keypoints BPST filled from fewer than 2 views")
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/fit/")
+
+
+@section("fit_points")
+@dataclass
+class FitPointsConfig:
+    """`animrecon fit --points`: the template fitted to a clean point cloud (cattle SSM pipeline)."""
+
+    w_kp: float = option(1.0, "weight of E_kp, landmarks against the scan keypoints (L1 per body length)")
+    w_data: float = option(1.0, "weight of E_data, robust two-way point-to-surface distances")
+    w_pose: float = option(0.01, "weight of E_pose, Mahalanobis distance to the pose prior")
+    w_shape: float = option(0.01, "weight of E_shape, Mahalanobis distance to the shape prior")
+    w_rotate: float = option(1.0, "weight of E_rotate, rotation about the axes of rotate_axes")
+    w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
+    w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales (no shape model)")
+    kp_iters: int = option(100, "iterations on the keypoints and priors alone (pose and similarity)")
+    iters: int = option(250, "iterations on every term")
+    lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
+    patience: int = option(30, "stop after this many iterations without improvement")
+    tol: float = option(1e-5, "relative loss improvement that counts as one")
+    sigma: float = option(0.01, "E_data: robust kernel scale (world units), about the scan's noise")
+    model_to_scan: float = option(0.5, "E_data: weight of the model -> scan direction")
+    gate: float = option(2.0, "E_data: model -> scan pairs count within gate x sigma only")
+    normal_min: float = option(0.0, "E_data: pairs whose normals' cosine is below this are dropped")
+    refresh: int = option(5, "nearest neighbours are searched again every this many iterations")
+    pose_sd: float = option(0.3, "pose prior without a shape model's: theta ~ N(0, pose_sd^2) (rad)")
+    shape_sd: float = option(0.05, "shape prior without a shape model: per-bone scales ~ N(1, shape_sd^2)")
+    rotate_axes: dict = option({}, "E_rotate: bone name (or '*': every bone) -> local axes [x, y, z] whose "
+                                   "rotation costs, e.g. {'*': [x]}")
+    max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)")
 
 
 @section("evaluate")

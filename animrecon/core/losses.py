@@ -61,3 +61,36 @@ def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch
     if len(seq) < 2:
         return theta.sum() * 0
     return ((seq[1:] - seq[:-1]) ** 2).sum() / (len(seq) - 1)
+
+
+def geman_mcclure(r2: torch.Tensor, sigma: float) -> torch.Tensor:
+    """The Geman-McClure robust kernel of squared residuals: r2 / (r2 + sigma^2), in [0, 1)."""
+    return r2 / (r2 + sigma ** 2)
+
+
+def point_to_surface(points: torch.Tensor, nearest: torch.Tensor, normals: torch.Tensor, sigma: float,
+                     tangent: float = 0.1, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """E_data, one direction: robust mean distance of points (P, 3) to their nearest surface
+    samples (P, 3) with unit normals (P, 3): point-to-plane along the normal plus ``tangent``
+    times the squared residual across it, through :func:`geman_mcclure` (``sigma`` in world
+    units). ``weight`` (P,) >= 0, e.g. 0 where the normals disagree."""
+    r = points - nearest
+    along = (r * normals).sum(-1)
+    across = (r * r).sum(-1) - along ** 2
+    rho = geman_mcclure(along ** 2 + tangent * across.clamp(min=0), sigma)
+    if weight is None:
+        return rho.mean()
+    return (weight * rho).sum() / weight.sum().clamp(min=1e-12)
+
+
+def mahalanobis(x: torch.Tensor, mean: torch.Tensor, precision: torch.Tensor) -> torch.Tensor:
+    """E_pose / E_shape (cattle SSM eqs. 5-6): (x - mu)^T P (x - mu) / D for x (D,) and a
+    precision matrix P (D, D) (the inverse covariance), so that a draw from the prior scores 1."""
+    d = x - mean
+    return d @ precision @ d / d.numel()
+
+
+def axis_rotation(theta: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+    """E_rotate: sum of squared theta components (..., B, 3) where ``axes`` (B, 3) is true:
+    rotations about those local axes (a spine's roll, a leg's abduction) cost."""
+    return (theta ** 2 * axes.to(theta.dtype)).sum((-1, -2)).mean()

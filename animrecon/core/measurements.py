@@ -1,14 +1,18 @@
 """Body measurements read off a mesh in its standard (neutral) pose.
 
-The model frame: x runs tail to head, y across, z up, and the floor is ``z = floor``. A
-measurement is defined by a :class:`MeasureSpec`: its kind, the joints it refers to and the
-part labels of the cross-sections it uses. Kinds:
+The model frame: x runs tail to head, y across, z up, and the floor is ``z = floor`` (the
+lowest vertex unless given). A measurement is a :class:`MeasureSpec`: its kind, the named
+points it refers to (joints or landmarks: each resolves to a 3D position) and the part labels
+of the cross-sections it uses. Kinds, as in the cattle measurement standard:
 
-- ``length``: distance along x between two joints;
-- ``height``: highest point of the allowed parts within ``slab`` of a joint's x, above the floor;
-- ``depth`` / ``width``: z / y extent of the cross-section (allowed parts) at a joint's x;
+- ``length``: distance along the body axis (x) between two points (hip length: hook to pin);
+- ``breadth``: distance across the body (y) between two points (ilium width: hook to hook);
+- ``distance``: straight-line distance between two points (oblique length: shoulder to pin);
+- ``height``: highest point of the allowed parts within ``slab`` of a point's x, above the floor;
+- ``depth`` / ``width``: z / y extent of the cross-section (allowed parts) at a point's x, or
+  at the fraction ``at`` of the way between two points;
 - ``girth``: perimeter of the convex hull of that cross-section (a tape around the body);
-- ``limb_girth``: girth of a limb section halfway between two joints, across the limb axis.
+- ``limb_girth``: girth of a limb section at ``at`` between two points, across the limb axis.
 """
 
 from __future__ import annotations
@@ -18,14 +22,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull
 
+KINDS = ("length", "breadth", "distance", "height", "depth", "width", "girth", "limb_girth")
+TWO_POINTS = ("length", "breadth", "distance", "limb_girth")
+
 
 @dataclass(frozen=True)
 class MeasureSpec:
     name: str
     kind: str
-    joints: tuple[str, ...]
+    points: tuple[str, ...]
     parts: tuple[int, ...] = ()
-    at: float = 0.0  # for sections between two joints: the fraction from the first
+    at: float = 0.0  # for sections between two points: the fraction from the first
 
 
 def _section(vertices, labels, parts, x0, slab):
@@ -43,14 +50,18 @@ def _perimeter(points2d: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(np.vstack([ring, ring[:1]]), axis=0), axis=1).sum())
 
 
-def measure(vertices: np.ndarray, labels: np.ndarray, joints: dict[str, np.ndarray], spec: MeasureSpec,
+def measure(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.ndarray], spec: MeasureSpec,
             floor: float, slab: float) -> float:
     """One measurement (see the module doc); NaN when its section is empty."""
-    j = [np.asarray(joints[n]) for n in spec.joints]
+    p = [np.asarray(points[n], float) for n in spec.points]
     if spec.kind == "length":
-        return float(abs(j[0][0] - j[1][0]))
+        return float(abs(p[0][0] - p[1][0]))
+    if spec.kind == "breadth":
+        return float(abs(p[0][1] - p[1][1]))
+    if spec.kind == "distance":
+        return float(np.linalg.norm(p[0] - p[1]))
     if spec.kind == "limb_girth":
-        a, b = j
+        a, b = p
         axis = (b - a) / np.linalg.norm(b - a)
         centre = a + spec.at * (b - a)
         rel = vertices - centre
@@ -59,7 +70,7 @@ def measure(vertices: np.ndarray, labels: np.ndarray, joints: dict[str, np.ndarr
         u /= np.linalg.norm(u)
         w = np.cross(axis, u)
         return _perimeter(np.stack([rel[keep] @ u, rel[keep] @ w], 1))
-    x0 = j[0][0] if len(j) == 1 else j[0][0] + spec.at * (j[1][0] - j[0][0])
+    x0 = p[0][0] if len(p) == 1 else p[0][0] + spec.at * (p[1][0] - p[0][0])
     sec = _section(vertices, labels, spec.parts, x0, slab)
     if not len(sec):
         return float("nan")
@@ -74,9 +85,17 @@ def measure(vertices: np.ndarray, labels: np.ndarray, joints: dict[str, np.ndarr
     raise ValueError(f"unknown measurement kind {spec.kind!r}")
 
 
-def measure_all(vertices: np.ndarray, labels: np.ndarray, joint_names: list[str], joint_positions: np.ndarray,
+def named_points(joint_names: list[str], joints: np.ndarray, landmarks: dict[str, list[int]],
+                 vertices: np.ndarray) -> dict[str, np.ndarray]:
+    """Name -> position (3,): each joint (B, 3), and each landmark as the mean of its vertices."""
+    out = dict(zip(joint_names, np.asarray(joints)))
+    out.update({k: np.asarray(vertices)[list(v)].mean(0) for k, v in landmarks.items()})
+    return out
+
+
+def measure_all(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.ndarray],
                 specs: list[MeasureSpec], floor: float | None = None, slab: float = 0.01) -> np.ndarray:
-    """Every measurement of ``specs`` (M,) for one neutral-pose mesh (N, 3) with joints (B, 3)."""
-    joints = dict(zip(joint_names, joint_positions))
+    """Every measurement of ``specs`` (M,) for one neutral-pose mesh (N, 3); ``points`` from
+    :func:`named_points`."""
     floor = float(vertices[:, 2].min()) if floor is None else floor
-    return np.array([measure(vertices, labels, joints, s, floor, slab) for s in specs])
+    return np.array([measure(vertices, labels, points, s, floor, slab) for s in specs])

@@ -131,20 +131,38 @@ def load_pig(path: Path, max_influences: int = 16, min_weight: float = 1e-4,
     )
 
 
+# Surface landmarks of the PIG mesh (vertex indices, rest pose), picked once by rule on the
+# rest mesh: nose and poll the most forward / highest HEAD vertex; withers, mid back and tail
+# head the highest MAIN_BODY (TAIL) vertex on the midline at front_hip, spine2 and tail1;
+# shoulder the most forward front-leg or body vertex at the height between clavicle and leg
+# joint; hook (tuber coxae) the most lateral dorsal body vertex 1 cm ahead of the hip; pin
+# (tuber ischii) the rearmost lateral body vertex above the hind leg joint; hip joint
+# (trochanter) the most lateral vertex within 2 cm of the hind leg joint; hooves the lowest
+# vertex of each leg. Left is +y.
+PIG_LANDMARKS = {
+    "nose": [10897], "poll": [8346], "withers": [8344], "mid_back": [8335], "tail_head": [10801],
+    "R_shoulder": [6866], "L_shoulder": [1524], "R_hook": [7678], "L_hook": [2336],
+    "R_pin": [7833], "L_pin": [2491], "R_hip_joint": [7705], "L_hip_joint": [2363],
+    "R_front_hoof": [10516], "L_front_hoof": [5069], "R_hind_hoof": [9017], "L_hind_hoof": [3625],
+}
+
+
 def pig_measurements():
-    """Nine body measurements of the PIG model (metres), as for cattle: read off the
-    neutral-pose mesh with :func:`animrecon.core.measurements.measure_all`."""
+    """The nine body measurements of the cattle standard, on the PIG (metres), read off the
+    neutral-pose mesh with :func:`animrecon.core.measurements.measure_all`; points are PIG
+    bones or :data:`PIG_LANDMARKS`. The chest section lies just behind the front legs."""
     from animrecon.core.measurements import MeasureSpec as M
 
-    body, lf_leg = (1,), (5,)
+    body = (1,)
+    chest = ("front_hip", "spine3")
     return [
-        M("body_length", "length", ("neck1", "tail1")),
-        M("withers_height", "height", ("front_hip",), body),
-        M("hip_height", "height", ("hip",), body),
-        M("chest_depth", "depth", ("front_hip", "spine3"), body, at=0.3),
-        M("chest_width", "width", ("front_hip", "spine3"), body, at=0.3),
-        M("hip_width", "width", ("hip",), body),
-        M("heart_girth", "girth", ("front_hip", "spine3"), body, at=0.3),
-        M("abdominal_girth", "girth", ("hip", "front_hip"), body, at=0.5),
-        M("cannon_circumference", "limb_girth", ("LF_knee", "LF_foot"), lf_leg, at=0.5),
+        M("withers_height", "height", ("withers",), body),
+        M("hip_height", "height", ("R_hook", "L_hook"), body, at=0.5),
+        M("chest_depth", "depth", chest, body, at=0.3),
+        M("chest_width", "width", chest, body, at=0.3),
+        M("heart_girth", "girth", chest, body, at=0.3),
+        M("ilium_width", "breadth", ("R_hook", "L_hook")),
+        M("hip_joint_width", "breadth", ("R_hip_joint", "L_hip_joint")),
+        M("oblique_body_length", "distance", ("R_shoulder", "R_pin")),
+        M("hip_length", "length", ("R_hook", "R_pin")),
     ]

@@ -91,19 +91,29 @@ POSE = register(Schema(
 ))
 
 FIT = register(Schema(
-    "animrecon.fit", (1, 0),
-    "A template fitted to a recording (animrecon fit): the pose datasets plus colours and losses.",
+    "animrecon.fit", (1, 1),
+    "A template fitted to a recording (`animrecon fit`) or to a point cloud (`fit --points`): the pose "
+    "datasets plus losses; each mode adds its own.",
     {
         **POSE.datasets,
-        "colors": D("N 3", "fitted per-vertex RGB f in 0..1"),
-        "loss": D("T", "weighted total energy of each frame at the end of Stage II"),
-        "terms": D("T E", "each energy term (unweighted) of each frame at the end of Stage II"),
-        "term_names": D("E", "names of the energy terms: kp, mask, rgb, sym, kine, temp"),
+        "loss": D("T", "weighted total energy of each frame at the end of the fit"),
+        "terms": D("T E", "each energy term (unweighted) of each frame at the end of the fit"),
+        "term_names": D("E", "names of the energy terms (multi-view: kp, mask, rgb, sym, kine, temp; "
+                             "points: kp, data, pose, shape, rotate, kine, sym)"),
         "weights": D("E", "the weight of each term"),
-        "stage1_frames": D("S", "frames Stage I fitted the shape on"),
-        "stage1_history": D("I", "Stage I total loss per iteration"),
-        "stage2_history": D("T J", "Stage II total loss per iteration of each frame (NaN after it stopped)"),
-        "stage2_seconds": D("T", "Stage II wall-clock time of each frame", "s"),
+        "colors": D("N 3", "multi-view: fitted per-vertex RGB f in 0..1", required=False),
+        "stage1_frames": D("S", "multi-view: frames Stage I fitted the shape on", required=False),
+        "stage1_history": D("I", "multi-view: Stage I total loss per iteration", required=False),
+        "stage2_history": D("T J", "multi-view: Stage II total loss per iteration of each frame (NaN after it "
+                                   "stopped)", required=False),
+        "stage2_seconds": D("T", "multi-view: Stage II wall-clock time of each frame", "s", required=False),
+        "history": D("I", "points: total loss per iteration (attribute data_from: where E_data joined)",
+                     required=False),
+        "rest_vertices": D("N 3", "points with a shape model: the individual's rest mesh", "world", required=False),
+        "rest_joints": D("B 3", "points with a shape model: the individual's rest joints", "world", required=False),
+        "shape_coeffs": D("C", "points with a shape model: whitened PCA coefficients z", required=False),
+        "landmarks": D("T L 3", "points: the template's landmarks on the fitted mesh", "world", required=False),
+        "landmark_names": D("L", "points: landmark names", required=False),
     },
 ))
 
@@ -196,6 +206,32 @@ MEASUREMENTS = register(Schema(
         "values": D("A M", "measured values, NaN where not measured", "world"),
         "names": D("M", "measurement names"),
         "subjects": D("A", "subject identifiers"),
+    },
+))
+
+
+SSM = register(Schema(
+    "animrecon.ssm", (1, 0),
+    "A statistical shape model of one template's topology (`animrecon build-ssm`): shape = mean + "
+    "sum_i z_i sqrt(variance_i) component_i, z ~ N(0, I).",
+    {
+        "mean": D("N 3", "mean rest mesh after generalized Procrustes alignment", "world"),
+        "components": D("C N 3", "principal components, orthonormal as (C, 3N)"),
+        "variances": D("C", "variance along each component", "world^2"),
+        "explained": D("C", "share of the total variance each component explains"),
+        "joint_mean": D("B 3", "rest joints of the mean (the template's joint regressor)", "world"),
+        "joint_components": D("C B 3", "how the joints follow each component"),
+        "faces": D("F 3", "triangles (the template's)"),
+        "bone_names": D("B", "the template's bones"),
+        "weights": D("N B", "SSDR skinning weights (py-dem-bones); absent: the template's", required=False),
+        "pose_mean": D("B 3", "pose prior: mean theta", "rad", required=False),
+        "pose_cov": D("D D", "pose prior: covariance of theta flattened (3B)", "rad^2", required=False),
+        "quality/components": D("Q", "numbers of components of the quality curves"),
+        "quality/compactness": D("Q", "cumulative explained variance share"),
+        "quality/generalization": D("Q", "leave-one-out mean vertex error (NaN where too few shapes)", "world"),
+        "quality/specificity": D("Q", "mean vertex distance of model samples to the nearest training shape",
+                                 "world"),
+        "training_names": D("M", "the training meshes"),
     },
 ))
 

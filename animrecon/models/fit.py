@@ -105,6 +105,35 @@ class StageResult:
     per_frame: list = field(default_factory=list)  # Stage II: (weighted total, unweighted terms) of each frame
 
 
+def adam(groups: list[dict], iters: int, closure, lr_min: float, tol: float, patience: int,
+         on_iter=None) -> list[float]:
+    """Adam over parameter ``groups`` with cosine learning-rate decay to ``lr_min``; stops
+    early once the loss has not improved by ``tol`` (relative) for ``patience`` iterations.
+    ``closure()`` returns the loss. Returns the loss of each iteration."""
+    if iters <= 0:
+        return []
+    opt = torch.optim.Adam(groups)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=iters, eta_min=lr_min)
+    history, best, since = [], math.inf, 0
+    for _ in range(iters):
+        opt.zero_grad(set_to_none=True)
+        loss = closure()
+        loss.backward()
+        opt.step()
+        sched.step()
+        value = float(loss.detach())
+        history.append(value)
+        if on_iter is not None:
+            on_iter()
+        if value < best * (1 - tol):
+            best, since = value, 0
+        else:
+            since += 1
+            if since >= patience:
+                break
+    return history
+
+
 class MultiViewFit:
     """The fit of one template to one recording (see the module doc)."""
 
@@ -176,28 +205,7 @@ class MultiViewFit:
 
     # ----------------------------------------------------------------------------- optimise
     def _optimise(self, groups: list[dict], iters: int, closure, on_iter=None) -> list[float]:
-        if iters <= 0:
-            return []
-        opt = torch.optim.Adam(groups)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=iters, eta_min=0.05 * self.s.lr)
-        history, best, since = [], math.inf, 0
-        for _ in range(iters):
-            opt.zero_grad(set_to_none=True)
-            loss = closure()
-            loss.backward()
-            opt.step()
-            sched.step()
-            value = float(loss.detach())
-            history.append(value)
-            if on_iter is not None:
-                on_iter()
-            if value < best * (1 - self.s.tol):
-                best, since = value, 0
-            else:
-                since += 1
-                if since >= self.s.patience:
-                    break
-        return history
+        return adam(groups, iters, closure, 0.05 * self.s.lr, self.s.tol, self.s.patience, on_iter)
 
     def _pose_groups(self, p: Poses) -> list[dict]:
         lr = self.s.lr

@@ -110,6 +110,16 @@ class Template:
                           rotation=torch.zeros(*batch, 3, **like),
                           translation=torch.zeros(*batch, 3, **like))
 
+    def reshaped(self, vertices: torch.Tensor, joints: torch.Tensor, weights: torch.Tensor | None = None) -> "Template":
+        """The same rig with another individual's rest mesh (N, 3) and joint positions (B, 3)
+        (bind frames keep their orientation), and optionally other skinning weights (N, B).
+        Differentiable in ``vertices`` and ``joints``."""
+        R = self.rest_transforms[:, :3, :3].to(joints.dtype)
+        top = torch.cat([R, joints[:, :, None]], -1)
+        rest = torch.cat([top, self.rest_transforms[:, 3:].to(joints.dtype)], 1)
+        return replace(self, vertices=vertices, rest_transforms=rest,
+                       weights=self.weights if weights is None else weights)
+
     def forward(self, params: PoseParams) -> Output:
         """Pose the template (BioMTBee eq. 2); batch dims follow ``params.theta``."""
         T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,

@@ -1,16 +1,18 @@
 """``animrecon clean-cloud``: depth views -> one clean point cloud of the animal (open3d).
 
-Input: one PLY/PCD per view in its camera frame and ``camera_to_world.json``
-(``{"camera_to_world": {view: 4x4}}``, as ``animrecon synth pig`` writes), in ``raw/depth/``
+Input: one PLY/PCD cloud (camera frame) or PNG depth image per view and
+``camera_to_world.json`` (``{"camera_to_world": {view: 4x4}}``; PNGs also ``intrinsics.json``,
+see :mod:`animrecon.io.depth`), as ``animrecon synth pig`` writes them, in ``raw/depth/``
 by default. Steps, each counted in the report:
 
 1. each view to the world by its camera-to-world transform; statistical outlier removal;
    normals, oriented towards that camera;
-2. registration: each view refined by point-to-plane ICP against the others (from the given
-   transforms; ``icp_distance`` 0 trusts them);
-3. the crop box (the passage), then an optional empty-scene background;
-4. the floor: the largest RANSAC plane within ``floor_max_tilt_deg`` of ``up``; its points and
-   everything below ``keep_above`` are removed;
+2. the crop box (the passage), then an optional empty-scene background;
+3. the floor: the largest RANSAC plane of all views within ``floor_max_tilt_deg`` of ``up``;
+   its points and everything below ``keep_above`` are removed;
+4. registration: each view refined by point-to-plane ICP against the others, on what is left
+   of them (the animal: floor and walls would pull the views along themselves), from the
+   given transforms (``icp_distance`` 0 trusts them);
 5. radius outlier removal; the largest DBSCAN cluster (the animal); voxel down-sampling.
 
 Writes ``cloud.ply`` (points, normals), ``reports/clean_cloud.json`` (the floor plane, the
@@ -28,39 +30,36 @@ import numpy as np
 from animrecon.console import note
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
+from animrecon.io.depth import camera_to_world, depth_to_points, read_depth_png
 from animrecon.io.mesh import write_point_cloud
 from animrecon.project import Project
 
 DEFAULT_DEPTH = Path("raw") / "depth"
-CLOUD_SUFFIXES = (".ply", ".pcd")
+VIEW_SUFFIXES = (".ply", ".pcd", ".png")
 
 
 def read_views(folder: Path) -> tuple[dict, dict]:
-    """View name -> open3d cloud (camera frame), and view name -> 4x4 camera-to-world."""
+    """View name -> open3d cloud (camera frame), and view name -> 4x4 camera-to-world; views
+    are PLY/PCD clouds or PNG depth images (:mod:`animrecon.io.depth`)."""
     import open3d as o3d
 
-    poses_path = folder / "camera_to_world.json"
-    if not poses_path.exists():
-        raise AnimreconError(f"{poses_path}: not found (the 4x4 camera-to-world transform of each view)")
-    try:
-        poses = json.loads(poses_path.read_text())["camera_to_world"]
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
-        raise AnimreconError(f"{poses_path}: expected {{\"camera_to_world\": {{view: 4x4}}}} ({exc})") from None
     clouds = {}
-    for f in sorted(p for p in folder.iterdir() if p.suffix.lower() in CLOUD_SUFFIXES):
-        if f.stem not in poses:
-            raise AnimreconError(f"{poses_path}: camera_to_world has no view '{f.stem}' (for {f.name})")
-        T = np.asarray(poses[f.stem], float)
-        if T.shape != (4, 4) or not np.isfinite(T).all():
-            raise AnimreconError(f"{poses_path}: camera_to_world.{f.stem}: expected a finite 4x4 matrix")
-        cloud = o3d.io.read_point_cloud(str(f))
+    for f in sorted(p for p in folder.iterdir() if p.suffix.lower() in VIEW_SUFFIXES):
+        if f.stem in clouds:
+            raise AnimreconError(f"{f}: a second file for view '{f.stem}'; keep one per view")
+        T = camera_to_world(folder, f.stem)
+        if f.suffix.lower() == ".png":
+            z, K = read_depth_png(f)
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(depth_to_points(z, K)))
+        else:
+            cloud = o3d.io.read_point_cloud(str(f))
         if len(cloud.points) == 0:
-            raise AnimreconError(f"{f}: no points (not a readable PLY/PCD point cloud?)")
+            raise AnimreconError(f"{f}: no points (not a readable depth view?)")
         if not np.isfinite(np.asarray(cloud.points)).all():
             cloud = cloud.remove_non_finite_points()
         clouds[f.stem] = (cloud, T)
     if not clouds:
-        raise AnimreconError(f"{folder}: no PLY/PCD depth views")
+        raise AnimreconError(f"{folder}: no depth views (PLY, PCD or PNG)")
     return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}
 
 
@@ -82,15 +81,24 @@ def register(views: dict, cfg) -> dict:
         return fixes
     reg = o3d.pipelines.registration
     for k, c in views.items():
-        others = o3d.geometry.PointCloud()
-        for j, o in views.items():
-            if j != k:
-                others += o
-        r = reg.registration_icp(c, others, cfg.icp_distance, np.eye(4), reg.TransformationEstimationPointToPlane())
+        others = merge(o for j, o in views.items() if j != k)
+        if len(c.points) < 10 or len(others.points) < 10:
+            continue
+        loss = reg.TukeyLoss(k=cfg.icp_distance / 2)
+        r = reg.registration_icp(c, others, cfg.icp_distance, np.eye(4), reg.TransformationEstimationPointToPlane(loss))
         if r.fitness > 0.05:
             fixes[k] = r.transformation
             c.transform(r.transformation)
     return fixes
+
+
+def merge(clouds):
+    import open3d as o3d
+
+    out = o3d.geometry.PointCloud()
+    for c in clouds:
+        out += c
+    return out
 
 
 def crop(cloud, box: list[float], source: str):
@@ -159,25 +167,24 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     before = np.concatenate([np.array(c.points) for c in world.values()])
     views = {k: denoise(c, poses[k][:3, 3], cfg) for k, c in world.items()}
     steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
-    fixes = register(views, cfg)
-    cloud = o3d.geometry.PointCloud()
-    for c in views.values():
-        cloud += c
-    cloud = crop(cloud, cfg.crop, str(project.config_file))
-    steps.append(("crop box", len(cloud.points)))
+    views = {k: crop(c, cfg.crop, str(project.config_file)) for k, c in views.items()}
+    steps.append(("crop box", sum(len(c.points) for c in views.values())))
     if cfg.background:
         bg = o3d.io.read_point_cloud(str(project.path(cfg.background)))
         if len(bg.points) == 0:
             raise AnimreconError(f"{project.path(cfg.background)}: no points in the background cloud")
-        d = np.asarray(cloud.compute_point_cloud_distance(bg))
-        cloud = cloud.select_by_index(np.flatnonzero(d > cfg.background_distance))
-        steps.append(("background", len(cloud.points)))
+        views = {k: c.select_by_index(np.flatnonzero(np.asarray(c.compute_point_cloud_distance(bg))
+                                                     > cfg.background_distance)) for k, c in views.items()}
+        steps.append(("background", sum(len(c.points) for c in views.values())))
+    cloud = merge(views.values())
     if len(cloud.points) < 10:
         raise AnimreconError(f"{folder}: only {len(cloud.points)} points are left inside clean_cloud.crop")
     floor = find_floor(cloud, cfg, str(folder))
-    height = np.asarray(cloud.points) @ floor[:3] + floor[3]
-    cloud = cloud.select_by_index(np.flatnonzero(height > cfg.keep_above))
-    steps.append(("floor", len(cloud.points)))
+    views = {k: c.select_by_index(np.flatnonzero(np.asarray(c.points) @ floor[:3] + floor[3] > cfg.keep_above))
+             for k, c in views.items()}
+    steps.append(("floor", sum(len(c.points) for c in views.values())))
+    fixes = register(views, cfg)
+    cloud = merge(views.values())
     if cfg.radius > 0 and len(cloud.points):
         cloud, _ = cloud.remove_radius_outlier(cfg.radius_min_points, cfg.radius)
         steps.append(("radius outliers", len(cloud.points)))
@@ -195,7 +202,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     pts = np.asarray(cloud.points)
     write_point_cloud(out, pts, normals=np.asarray(cloud.normals))
     reports = project.path("reports")
-    report = {"cloud": str(out), "floor_plane": floor.tolist(), "up": list(cfg.up), "steps": dict(steps),
+    report = {"cloud": str(out), "floor_plane": floor.tolist(), "keep_above": cfg.keep_above, "up": list(cfg.up), "steps": dict(steps),
               "icp_refinement": {k: v.tolist() for k, v in fixes.items()}, "stage_key": key}
     with atomic_path(reports / "clean_cloud.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2) + "\n")

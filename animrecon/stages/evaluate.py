@@ -6,7 +6,9 @@ Which metrics are computed follows from the two artifacts' schemas:
   name); pose vs pose also joint-angle violation rates (needs the template's limits),
   Pearson correlation of joint-angle trajectories and bilateral segment-length discrepancy;
 - masks vs masks: multi-view mask IoU;
-- measurements vs measurements: MAE and MAPE per measurement;
+- measurements vs measurements (artifacts, or a CSV of manual measurements; see
+  :mod:`animrecon.io.measurements`): MAE and MAPE per measurement over the subjects both name,
+  and a bar chart ``reports/<pred>_mape.png``;
 - cameras vs cameras: rotation, centre and reprojection errors after similarity alignment.
 """
 
@@ -120,10 +122,57 @@ def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
     return {**res, "cameras": cams, "frames": len(frames)}
 
 
+def measurement_metrics(pred_path: Path, gt_path: Path) -> dict:
+    """MAE and MAPE per measurement (and overall) over the subjects and measurements that the
+    prediction and the truth both name."""
+    from animrecon.io.measurements import read_measurements
+
+    sp, np_, vp = read_measurements(pred_path)
+    sg, ng, vg = read_measurements(gt_path)
+    subjects = [s for s in sp if s in set(sg)]
+    names = [n for n in np_ if n in set(ng)]
+    if not subjects:
+        raise AnimreconError(f"{pred_path}: no subject in common with {gt_path} ({', '.join(sp[:3])} vs "
+                             f"{', '.join(sg[:3])}); name them alike (measure --subject)")
+    if not names:
+        raise AnimreconError(f"{pred_path}: no measurement names in common with {gt_path}")
+    take = lambda v, s_all, n_all: v[np.ix_([s_all.index(s) for s in subjects], [n_all.index(n) for n in names])]  # noqa: E731
+    p, g = take(vp, sp, np_), take(vg, sg, ng)
+    errs = M.measurement_errors(p, g)
+    per = {n: {"mae": errs["mae"][i], "mape": errs["mape"][i]} for i, n in enumerate(names)}
+    return {"subjects": subjects, "per_measurement": per, "mape_mean": float(np.nanmean(errs["mape"])),
+            "mae_mean": float(np.nanmean(errs["mae"])), "values": {"pred": p.tolist(), "gt": g.tolist()}}
+
+
+def mape_png(path: Path, result: dict, units: str) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    per = result["per_measurement"]
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(per) + 1.5))
+    names = list(per)
+    vals = [per[n]["mape"] for n in names]
+    ax.barh(names, vals, color=["tab:red" if v > 3 else "tab:blue" for v in vals])
+    for i, n in enumerate(names):
+        ax.text(vals[i], i, f" {vals[i]:.2f}% (MAE {per[n]['mae']:.3g} {units})", va="center", fontsize=8)
+    ax.axvline(3, color="grey", ls="--", lw=0.8)
+    ax.invert_yaxis()
+    ax.set_xlabel("MAPE (%)")
+    ax.set_xlim(0, max(max(vals) * 1.6, 4))
+    _save(fig, path, f"measurements vs truth: {len(result['subjects'])} subjects, mean MAPE "
+                     f"{result['mape_mean']:.2f}%")
+
+
 def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,
              pck_threshold: float | None = None) -> dict:
     """All metrics that apply to the two artifacts, as a JSON-able dict."""
     cfg = project.config("evaluate", pck_threshold=pck_threshold)
+    if Path(pred_path).suffix.lower() == ".csv" or Path(gt_path).suffix.lower() == ".csv":
+        res = measurement_metrics(project.path(pred_path), project.path(gt_path))
+        h5 = [project.path(x) for x in (pred_path, gt_path) if Path(x).suffix.lower() != ".csv"]
+        units = read_artifact(h5[0], "animrecon.measurements").units if h5 else ""
+        return {"pred": str(project.path(pred_path)), "gt": str(project.path(gt_path)), "units": units,
+                "measurements": res}
     pred = read_artifact(project.path(pred_path), SCHEMAS)
     gt = read_artifact(project.path(gt_path), SCHEMAS)
     ps, gs = pred.schema.name, gt.schema.name
@@ -138,11 +187,7 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
     elif ps == gs == "animrecon.masks":
         result["masks"] = mask_metrics(pred, gt)
     elif ps == gs == "animrecon.measurements":
-        names = gt.names("names")
-        if pred.names("names") != names:
-            raise AnimreconError(f"{pred.path}: measurement names differ from {gt.path}'s")
-        errs = M.measurement_errors(pred["values"], gt["values"])
-        result["measurements"] = {n: {"mae": errs["mae"][i], "mape": errs["mape"][i]} for i, n in enumerate(names)}
+        result["measurements"] = measurement_metrics(pred.path, gt.path)
     elif ps == gs == "animrecon.cameras":
         result["cameras"] = camera_metrics(pred, gt, cfg.reprojection_points)
     else:
@@ -176,8 +221,11 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
                      ("bilateral length discrepancy (rel.)", _fmt(100 * a["bilateral"]["rel"]), "%")]
     if "masks" in result:
         rows.append(("multi-view mask IoU", _fmt(result["masks"]["iou"]), ""))
-    for name, v in result.get("measurements", {}).items():
-        rows += [(f"{name} MAE", _fmt(v["mae"]), u), (f"{name} MAPE", _fmt(v["mape"]), "%")]
+    if "measurements" in result:
+        m = result["measurements"]
+        for name, v in m["per_measurement"].items():
+            rows.append((f"{name}: MAE / MAPE", f"{_fmt(v['mae'])} / {_fmt(v['mape'])}", f"{u} / %"))
+        rows += [("measurements: mean MAPE", _fmt(m["mape_mean"]), "%"), ("subjects", str(len(m["subjects"])), "")]
     if "cameras" in result:
         c = result["cameras"]
         rows += [("camera rotation error (mean)", _fmt(c["mean_rotation_deg"]), "deg"),
@@ -192,7 +240,8 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
 DEFAULT_PAIRS = ((Path("cameras.h5"), Path("truth/cameras.h5")),
                  (Path("points3d.h5"), Path("truth/keypoints3d.h5")),
                  (Path("fit.h5"), Path("truth/pose.h5")),
-                 (Path("fit_masks.h5"), Path("masks.h5")))
+                 (Path("fit_masks.h5"), Path("masks.h5")),
+                 (Path("measurements.h5"), Path("truth/measurements.h5")))
 
 
 def run(project: Project, pred: Path | None = None, gt: Path | None = None, out: Path | None = None,
@@ -218,6 +267,10 @@ def run(project: Project, pred: Path | None = None, gt: Path | None = None, out:
         for row in summary_rows(result):
             table.add_row(*row)
         stdout.print(table)
+        if "measurements" in result:
+            png = project.path("reports") / f"{Path(p).stem}_mape.png"
+            mape_png(png, result["measurements"], result.get("units") or "")
+            note(f"chart: {png}")
         results.append(result)
     final = results[0] if len(results) == 1 else {"pairs": results}
     out = project.path(out or Path("reports") / "metrics.json")

@@ -7,8 +7,10 @@ kept: the standard pose measurements are defined in) and **raw** (its own joint 
 comparison). Measurements (:mod:`animrecon.core.measurements`) come from ``measure.specs`` in
 the config, or the template's built-in set (the PIG's nine).
 
-Writes ``measurements.h5`` (normalised; subjects ``frame_XXXX``), ``measurements_raw.h5`` and
-``measurements.csv`` (both, one row per frame and kind).
+The subject is ``--subject`` or the project folder's name (one animal per folder, as batch
+runs keep them; ``NAME/frame_XXXX`` for a sequence). Writes ``measurements.h5``
+(normalised), ``measurements_raw.h5`` and ``measurements.csv`` (both, one row per frame and
+kind).
 """
 
 from __future__ import annotations
@@ -19,39 +21,64 @@ import numpy as np
 import torch
 
 from animrecon.console import note, out as stdout
-from animrecon.core.measurements import MeasureSpec, measure_all
+from animrecon.core.measurements import KINDS, TWO_POINTS, MeasureSpec, measure_all, named_points
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.measurements import write_measurements_csv
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams
 from animrecon.project import Project
 
-KINDS = ("length", "height", "depth", "width", "girth", "limb_girth")
-SPEC_KEYS = {"name", "kind", "joints", "parts", "at"}
+SPEC_KEYS = {"name", "kind", "points", "parts", "at"}
 
 
-def resolve_specs(cfg, template, where: str) -> list[MeasureSpec]:
-    """The configured measurements, checked against the template's bones and parts."""
+def resolve_landmarks(vertices: dict, template, where: str) -> dict[str, list[int]]:
+    """``landmarks.vertices`` (or the template's built-in set), checked against the mesh."""
+    if not vertices:
+        from animrecon.io.pig import BONE_NAMES, PIG_LANDMARKS
+
+        vertices = PIG_LANDMARKS if list(template.bone_names) == list(BONE_NAMES) else {}
+    N = template.num_vertices
+    out = {}
+    for name, idx in vertices.items():
+        idx = [idx] if isinstance(idx, int) else idx
+        if not isinstance(idx, list) or not idx or not all(isinstance(i, int) and not isinstance(i, bool) for i in idx):
+            raise AnimreconError(f"{where}: landmarks.vertices.{name}: expected a list of vertex indices, got {idx!r}")
+        bad = [i for i in idx if not 0 <= i < N]
+        if bad:
+            raise AnimreconError(f"{where}: landmarks.vertices.{name}: vertex {bad[0]} is not on the template mesh "
+                                 f"({N} vertices); declare this template's own landmarks")
+        out[str(name)] = idx
+    return out
+
+
+def resolve_specs(cfg, template, landmarks: dict, where: str) -> list[MeasureSpec]:
+    """The configured measurements, checked against the template's bones, landmarks and parts."""
     if not cfg.specs:
         from animrecon.io.pig import BONE_NAMES, pig_measurements
 
-        if list(template.bone_names) == list(BONE_NAMES):
-            return pig_measurements()
-        raise AnimreconError(f"{where}: measure.specs is empty and the template has no built-in measurements; "
-                             "declare them as {name, kind, joints, parts, at}")
+        if list(template.bone_names) != list(BONE_NAMES):
+            raise AnimreconError(f"{where}: measure.specs is empty and the template has no built-in measurements; "
+                                 "declare them as {name, kind, points, parts, at}")
+        raw = [{"name": s.name, "kind": s.kind, "points": list(s.points), "parts": list(s.parts), "at": s.at}
+               for s in pig_measurements()]
+    else:
+        raw = cfg.specs
+    known = set(template.bone_names) | set(landmarks)
     specs = []
-    for i, s in enumerate(cfg.specs):
+    for i, s in enumerate(raw):
         at = f"{where}: measure.specs[{i}]"
         bad = set(s) - SPEC_KEYS
         if bad or "name" not in s or s.get("kind") not in KINDS:
-            raise AnimreconError(f"{at}: expected {{name, kind ({', '.join(KINDS)}), joints, parts, at}}, got {s!r}")
-        joints = tuple(str(j) for j in s.get("joints", []))
-        need = 2 if s["kind"] in ("length", "limb_girth") else 1
-        if len(joints) < need:
-            raise AnimreconError(f"{at}: a {s['kind']} needs {need} joints")
-        missing = [j for j in joints if j not in template.bone_names]
+            raise AnimreconError(f"{at}: expected {{name, kind ({', '.join(KINDS)}), points, parts, at}}, got {s!r}")
+        points = tuple(str(j) for j in s.get("points", []))
+        need = 2 if s["kind"] in TWO_POINTS else 1
+        if len(points) < need:
+            raise AnimreconError(f"{at}: a {s['kind']} needs {need} points")
+        missing = [j for j in points if j not in known]
         if missing:
-            raise AnimreconError(f"{at}: landmark joint '{missing[0]}' is not a bone of the template")
+            raise AnimreconError(f"{at}: point '{missing[0]}' is neither a bone of the template nor a declared "
+                                 "landmark (landmarks.vertices)")
         parts = []
         for p in s.get("parts", []):
             if isinstance(p, str):
@@ -59,11 +86,20 @@ def resolve_specs(cfg, template, where: str) -> list[MeasureSpec]:
                     raise AnimreconError(f"{at}: part '{p}' is not a part of the template ({', '.join(template.part_names)})")
                 p = template.part_names.index(p)
             parts.append(int(p))
-        specs.append(MeasureSpec(str(s["name"]), s["kind"], joints, tuple(parts), float(s.get("at", 0.0))))
+        specs.append(MeasureSpec(str(s["name"]), s["kind"], points, tuple(parts), float(s.get("at", 0.0))))
     return specs
 
 
-def measure_frames(template, art, specs, slab: float) -> tuple[np.ndarray, np.ndarray]:
+def individual(template, art):
+    """The template reshaped to the fitted individual when the artifact carries its rest mesh
+    (``rest_vertices``, ``rest_joints``: a shape-model fit), else the template itself."""
+    if "rest_vertices" not in art:
+        return template
+    like = dict(dtype=template.vertices.dtype)
+    return template.reshaped(torch.as_tensor(art["rest_vertices"], **like), torch.as_tensor(art["rest_joints"], **like))
+
+
+def measure_frames(template, art, specs, landmarks: dict, slab: float) -> tuple[np.ndarray, np.ndarray]:
     """(normalised, raw) values (T, M)."""
     f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
     theta = art["theta"]
@@ -74,17 +110,19 @@ def measure_frames(template, art, specs, slab: float) -> tuple[np.ndarray, np.nd
     for t in range(len(theta)):
         for kind, th in (("normalised", np.zeros_like(theta[t])), ("raw", theta[t])):
             o = template(PoseParams(theta=f64(th), beta=beta, scale=scale))
-            out[kind].append(measure_all(o.vertices.numpy(), labels, template.bone_names, o.joints.numpy(), specs,
-                                         slab=slab))
+            v = o.vertices.numpy()
+            points = named_points(template.bone_names, o.joints.numpy(), landmarks, v)
+            out[kind].append(measure_all(v, labels, points, specs, slab=slab))
     return np.array(out["normalised"]), np.array(out["raw"])
 
 
 def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("template.h5"),
-        out: Path = Path("measurements.h5")) -> Path | None:
-    cfg = project.config("measure")
+        out: Path = Path("measurements.h5"), subject: str | None = None) -> Path | None:
+    cfg, lcfg = project.config("measure"), project.config("landmarks")
     source, template_path, out = project.path(source), project.path(template), project.path(out)
     raw_out, csv = out.with_name(f"{out.stem}_raw.h5"), out.with_suffix(".csv")
-    text = project.config_text(cfg)
+    subject = subject or project.root.resolve().name
+    text = project.config_text(cfg, lcfg) + f"# subject: {subject}\n"
     inputs = {"source": source, "template": template_path}
     for p in inputs.values():
         if not p.exists():
@@ -96,19 +134,19 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     art = read_artifact(source, ("animrecon.pose", "animrecon.fit"))
     if art.names("bone_names") != tmpl.bone_names:
         raise AnimreconError(f"{source}: bone_names differ from those of {template_path.name}")
-    specs = resolve_specs(cfg, tmpl, str(project.config_file))
-    norm, raw = measure_frames(tmpl, art, specs, cfg.slab)
+    where = str(project.config_file)
+    landmarks = resolve_landmarks(lcfg.vertices, tmpl, where)
+    specs = resolve_specs(cfg, tmpl, landmarks, where)
+    norm, raw = measure_frames(individual(tmpl, art), art, specs, landmarks, cfg.slab)
     names = np.array([s.name for s in specs], dtype=object)
-    subjects = np.array([f"frame_{t:04d}" for t in range(len(norm))], dtype=object)
+    subjects = np.array([subject] if len(norm) == 1 else [f"{subject}/frame_{t:04d}" for t in range(len(norm))],
+                        dtype=object)
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(out, "animrecon.measurements", {"values": norm, "names": names, "subjects": subjects}, **common)
     write_artifact(raw_out, "animrecon.measurements", {"values": raw, "names": names, "subjects": subjects}, **common)
-    lines = ["subject,pose," + ",".join(names)]
-    for t in range(len(norm)):
-        for kind, v in (("normalised", norm[t]), ("raw", raw[t])):
-            lines.append(f"{subjects[t]},{kind}," + ",".join("" if not np.isfinite(x) else f"{x:.6g}" for x in v))
-    with atomic_path(csv) as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
+    rows = [(subjects[t], kind, v) for t in range(len(norm)) for kind, v in (("normalised", norm[t]), ("raw", raw[t]))]
+    write_measurements_csv(csv, [r[0] for r in rows], list(names), np.array([r[2] for r in rows]),
+                           text={"pose": [r[1] for r in rows]})
     from rich.table import Table
 
     table = Table(title=f"{source.name}: measurements ({tmpl.units}), frame 0")

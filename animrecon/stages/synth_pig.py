@@ -6,10 +6,15 @@ Layout written::
     DIR/template.h5, template.ply          the PIG template (metres)
     DIR/raw/depth/{left,right,top}.ply     partial, noisy clouds in each camera's frame
     DIR/raw/depth/camera_to_world.json     ground-truth 4x4 camera-to-world transforms
-    DIR/raw/population/shape_XXX.ply, pose_XXX.ply   registered meshes, one topology
+    DIR/raw/depth_png/{view}.png           the same views as 16-bit depth images (millimetres),
+    DIR/raw/depth_png/camera_to_world.json, intrinsics.json   with their poses and intrinsics
+    DIR/raw/dlc_depth/{view}DLC_....h5     2D surface landmarks per depth view, DeepLabCut's layout
+    DIR/raw/population/shapes/shape_XXX.ply, poses/pose_XXX.ply   registered meshes, one topology
     DIR/truth/depth_cameras.h5             the depth cameras (world to camera)
     DIR/truth/pose.h5                      the animal in the depth scene
-    DIR/truth/measurements.h5              nine measurements: the scene animal, then each shape
+    DIR/truth/measurements.h5              nine measurements: the scene animal (subject: the
+                                           folder's name), then each shape of the population
+    DIR/truth/measurements.csv             the scene animal's, as a table of manual measurements
     DIR/truth/population_shape.h5, population_pose.h5
 """
 
@@ -22,11 +27,14 @@ import numpy as np
 import torch
 
 from animrecon.console import note
-from animrecon.core.measurements import measure_all
+from animrecon.core.measurements import measure_all, named_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
 from animrecon.io.mesh import write_mesh, write_point_cloud
-from animrecon.io.pig import FILES, load_pig, pig_measurements
+from animrecon.io.depth import depth_to_points
+from animrecon.io.dlc import write_dlc_h5
+from animrecon.io.measurements import write_measurements_csv
+from animrecon.io.pig import FILES, PIG_LANDMARKS, load_pig, pig_measurements
 from animrecon.io.template import write_template
 from animrecon.models.template import PoseParams, Template
 from animrecon.project import Project
@@ -65,7 +73,8 @@ def scene_meshes(floor_z: float, rng: np.random.Generator):
 
 
 def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: float, rng: np.random.Generator):
-    """Noisy depth clouds per camera (camera frame), with holes and outliers."""
+    """Per camera: a noisy depth image (H, W) in metres along the optical axis (0: no
+    return), with blob-shaped holes and outliers, and the noiseless one."""
     import open3d as o3d
     from scipy.ndimage import gaussian_filter
 
@@ -73,28 +82,61 @@ def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: fl
     scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
     for m in scene_meshes(floor_z, rng):
         scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
-    clouds = []
+    noisy, clean = [], []
     for (origin, dirs), R in zip(camera_rays(cams), cams["R"]):
-        rays = ray_array(origin, dirs)
-        t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        d_cam = dirs @ R.T
-        z = t_hit * d_cam[..., 2]
+        t_hit = scene.cast_rays(o3d.core.Tensor(ray_array(origin, dirs)))["t_hit"].numpy()
+        z = t_hit * (dirs @ R.T)[..., 2]
         ok = np.isfinite(z) & (z > 0.5) & (z < 4.5)  # Kinect v2 range
         z = np.where(ok, z, 0.0)
+        clean.append(z.copy())
         z = z + (0.0015 + 0.0019 * (z - 0.4) ** 2) * rng.standard_normal(z.shape)
         holes = gaussian_filter(rng.standard_normal(z.shape), 6) > 0.12  # blob-shaped dropouts
         ok &= ~holes
         outlier = rng.random(z.shape) < 0.003
         z = np.where(outlier, rng.uniform(0.6, 4.0, z.shape), z)
-        ok |= outlier
-        xy = d_cam[..., :2] / d_cam[..., 2:3]
-        pts = np.concatenate([xy * z[..., None], z[..., None]], -1)[ok]
-        clouds.append(pts)
-    return clouds
+        noisy.append(np.where(ok | outlier, z, 0.0))
+    return noisy, clean
+
+
+def landmark_views(points: np.ndarray, cams: dict, clean: list[np.ndarray], sigma_px: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """2D landmarks (C, 1, L, 2) as a detector reports them, and likelihoods (C, 1, L): a
+    landmark is seen where the noiseless depth at its pixel is its own depth (not occluded)."""
+    C, L = len(cams["names"]), len(points)
+    xy, lik = np.zeros((C, 1, L, 2)), np.zeros((C, 1, L))
+    for c, (K, R, t, (W, H)) in enumerate(zip(cams["K"], cams["R"], cams["t"], cams["image_size"])):
+        cam = points @ R.T + t
+        uv = cam[:, :2] / cam[:, 2:] * [K[0, 0], K[1, 1]] + K[:2, 2]
+        px = np.round(uv).astype(int)
+        inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H) & (cam[:, 2] > 0)
+        zc = np.zeros(L)
+        zc[inside] = clean[c][px[inside, 1], px[inside, 0]]
+        seen = inside & (np.abs(zc - cam[:, 2]) < 0.015)
+        xy[c, 0] = np.where(seen[:, None], uv + sigma_px * rng.standard_normal((L, 2)),
+                            rng.uniform([0, 0], [W, H], (L, 2)))
+        lik[c, 0] = np.where(seen, rng.uniform(0.85, 1.0, L), rng.uniform(0.0, 0.1, L))
+    return xy, lik
+
+
+def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_world: dict) -> None:
+    """16-bit PNG depth images (millimetres, 0 = no return) with their poses and intrinsics."""
+    import cv2
+
+    for name, z in zip(cams["names"], images):
+        mm = np.clip(np.round(z * 1000), 0, 65535).astype(np.uint16)
+        with atomic_path(folder / f"{name}.png") as tmp:
+            ok, buf = cv2.imencode(".png", mm)
+            tmp.write_bytes(buf.tobytes())
+    intrinsics = {"units": "m", "depth_scale": 0.001,
+                  "K": {n: K.tolist() for n, K in zip(cams["names"], cams["K"])}}
+    for name, data in (("camera_to_world.json", {"units": "m", "camera_to_world": to_world}),
+                       ("intrinsics.json", intrinsics)):
+        with atomic_path(folder / name) as tmp:
+            tmp.write_text(json.dumps(data, indent=2) + "\n")
 
 
 def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
-    from animrecon.stages.synth import created_stamp
+    from animrecon.stages.synth import DLC_SCORER, created_stamp
 
     model = Path(cfg.pig_model) if cfg.pig_model else None
     if model is None or not all((model / f).exists() for f in FILES):
@@ -106,6 +148,7 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     write_template(root / "template.h5", template, config=text, stage_key=key, created=stamp, inputs={"model": model})
     common = dict(units="m", config=text, stage_key=key, created=stamp)
     specs = pig_measurements()
+    landmarks = PIG_LANDMARKS
     f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
 
     def pose(theta, beta, scale):
@@ -114,7 +157,7 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
 
     def measurements(beta, scale):
         v, j, _ = pose(np.zeros((template.num_bones, 3)), beta, scale)
-        return measure_all(v, template.part_labels.numpy(), template.bone_names, j, specs)
+        return measure_all(v, template.part_labels.numpy(), named_points(template.bone_names, j, landmarks, v), specs)
 
     # the animal in the depth scene: its own shape, a walking pose, on the floor
     beta, scale = individual_shape(template, rng_shape, bone_sd=0.05, size_sd=0.08)
@@ -130,7 +173,8 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     cams = depth_rig(target=np.array([0.1, 0.0, 0.2]))
     write_artifact(root / "truth" / "depth_cameras.h5", "animrecon.cameras",
                    {**cams, "names": np.array(cams["names"], dtype=object)}, **common)
-    clouds = depth_views(V, template.faces.numpy(), cams, 0.0, rng_depth)
+    images, clean = depth_views(V, template.faces.numpy(), cams, 0.0, rng_depth)
+    clouds = [depth_to_points(z, K) for z, K in zip(images, cams["K"])]
     depth_dir = root / "raw" / "depth"
     to_world = {}
     for name, pts, R, t in zip(cams["names"], clouds, cams["R"], cams["t"]):
@@ -140,6 +184,12 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         to_world[name] = T.tolist()
     with atomic_path(depth_dir / "camera_to_world.json") as tmp:
         tmp.write_text(json.dumps({"units": "m", "camera_to_world": to_world}, indent=2) + "\n")
+    write_depth_pngs(root / "raw" / "depth_png", images, cams, to_world)
+    names = list(landmarks)
+    xy, lik = landmark_views(np.stack([V[landmarks[n]].mean(0) for n in names]), cams, clean,
+                             cfg.keypoint_sigma_px, rng_depth)
+    for c, name in enumerate(cams["names"]):
+        write_dlc_h5(root / "raw" / "dlc_depth" / f"{name}{DLC_SCORER}.h5", xy[c], lik[c], names, DLC_SCORER)
 
     # population: N shapes in the rest pose, one individual in N poses
     N = max(preset.population, 2)
@@ -152,18 +202,19 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
             b, s = individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08) if kind == "shape" else (b0, s0)
             th = np.zeros((template.num_bones, 3)) if kind == "shape" else random_pose(template, rng_pop, sd=0.25)
             v = pose(th, b, s)[0]
-            write_mesh(root / "raw" / "population" / f"{kind}_{i:03d}.ply", v, faces)
+            write_mesh(root / "raw" / "population" / f"{kind}s" / f"{kind}_{i:03d}.ply", v, faces)
             rows.append((f"{kind}_{i:03d}", v, th, b, s))
         names, vs, ths, bs, ss = zip(*rows)
         write_artifact(root / "truth" / f"population_{kind}.h5", "animrecon.meshes", {
             "vertices": np.stack(vs), "faces": faces, "names": np.array(names, dtype=object),
             "theta": np.stack(ths), "beta": np.stack(bs), "scale": np.stack(ss)}, compress=True, **common)
         pops[kind] = (names, bs, ss)
-    subjects = ["scene"] + list(pops["shape"][0])
+    subjects = [root.resolve().name] + list(pops["shape"][0])
     values = np.stack([measurements(beta, scale)] + [measurements(b, s) for b, s in zip(*pops["shape"][1:])])
     write_artifact(root / "truth" / "measurements.h5", "animrecon.measurements", {
         "values": values, "names": np.array([s.name for s in specs], dtype=object),
         "subjects": np.array(subjects, dtype=object)}, **common)
+    write_measurements_csv(root / "truth" / "measurements.csv", subjects[:1], [s.name for s in specs], values[:1])
     note(f"depth views: {', '.join(f'{n} {len(c)} points' for n, c in zip(cams['names'], clouds))}")
     # what a user sets once for their passage: the box between its walls, clutter outside it
     passage = [-1.4, 1.4, -0.56, 0.56, -0.1, 1.2]

@@ -18,8 +18,9 @@ class Preset:
     population: int = 0      # individuals (and poses) of the shape population; 0 = none
     depth: bool = False      # depth point clouds
 
-    def with_overrides(self, cameras=None, frames=None, size=None) -> "Preset":
-        changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size)) if v is not None}
+    def with_overrides(self, cameras=None, frames=None, size=None, population=None) -> "Preset":
+        changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
+                                     ("population", population)) if v is not None}
         return replace(self, **changes)
 
 

@@ -38,8 +38,9 @@ def test_masks_and_measurements(tmp_path):
         write_artifact(tmp_path / f"{name}_x.h5", "animrecon.measurements",
                        {"values": np.array(vals), "names": names("height", "length"), "subjects": names("cow1")}, units="m")
     res = evaluate(Project(tmp_path), "pred_x.h5", "gt_x.h5")
-    assert res["measurements"]["height"]["mae"] == pytest.approx(0.1)
-    assert res["measurements"]["height"]["mape"] == pytest.approx(10.0)
+    per = res["measurements"]["per_measurement"]
+    assert per["height"]["mae"] == pytest.approx(0.1) and per["height"]["mape"] == pytest.approx(10.0)
+    assert res["measurements"]["mape_mean"] == pytest.approx(5.0) and res["measurements"]["subjects"] == ["cow1"]
 
 
 def test_keypoints_matched_by_name(tmp_path):

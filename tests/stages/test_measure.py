@@ -26,32 +26,44 @@ def test_normalised_measurements_match_the_truth(project, capsys):
     m = read_artifact(project / "measurements.h5", "animrecon.measurements")
     raw = read_artifact(project / "measurements_raw.h5", "animrecon.measurements")
     truth = read_artifact(project / "truth" / "measurements.h5", "animrecon.measurements")
-    assert m.names("names") == truth.names("names") and m.names("subjects") == ["frame_0000"]
+    assert m.names("names") == truth.names("names") and m.names("subjects") == ["pig"]  # the folder's name
     np.testing.assert_allclose(m["values"][0], truth["values"][0], rtol=1e-9)  # the truth is the neutral pose
     assert np.abs(raw["values"][0] / truth["values"][0] - 1).max() > 0.02  # the walking pose changes them
     lines = (project / "measurements.csv").read_text().splitlines()
-    assert lines[0].startswith("subject,pose,body_length") and len(lines) == 3
+    assert lines[0].startswith("subject,pose,withers_height") and len(lines) == 3
     assert "heart_girth" in capsys.readouterr().out
 
 
-def write_specs(project, specs):
+def write_config(project, section, **values):
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
-    cfg["measure"]["specs"] = specs
+    cfg.setdefault(section, {}).update(values)
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
 
 
-def test_declared_specs_and_missing_landmarks(project, capsys):
-    write_specs(project, [{"name": "length", "kind": "length", "joints": ["neck1", "tail1"]},
-                          {"name": "hips", "kind": "width", "joints": ["hip"], "parts": [1]}])
-    assert main(["-p", str(project), "measure", "truth/pose.h5", "-o", "mine.h5"]) == 0
+def test_declared_specs_and_landmarks(project, capsys):
+    write_config(project, "landmarks", vertices={"top": [8344], "hook_r": [7678], "hook_l": [2336]})
+    write_config(project, "measure", specs=[
+        {"name": "length", "kind": "length", "points": ["neck1", "tail1"]},
+        {"name": "hips", "kind": "width", "points": ["hip"], "parts": ["MAIN_BODY"]},
+        {"name": "hooks", "kind": "breadth", "points": ["hook_r", "hook_l"]},
+        {"name": "top", "kind": "height", "points": ["top"], "parts": [1]}])
+    assert main(["-p", str(project), "measure", "truth/pose.h5", "-o", "mine.h5", "--subject", "cow7"]) == 0
     m = read_artifact(project / "mine.h5", "animrecon.measurements")
-    assert m.names("names") == ["length", "hips"] and np.isfinite(m["values"]).all()
-    write_specs(project, [{"name": "withers", "kind": "height", "joints": ["withers"]}])
-    one_line_error(capsys, ["-p", project, "--force", "measure", "truth/pose.h5", "-o", "x.h5"],
-                   "measure.specs[0]", "landmark joint 'withers' is not a bone of the template")
-    write_specs(project, [{"name": "w", "kind": "volume", "joints": ["hip"]}])
-    one_line_error(capsys, ["-p", project, "--force", "measure", "truth/pose.h5", "-o", "x.h5"], "measure.specs[0]",
-                   "expected {name, kind")
+    assert m.names("names") == ["length", "hips", "hooks", "top"] and m.names("subjects") == ["cow7"]
+    truth = read_artifact(project / "truth" / "measurements.h5", "animrecon.measurements")
+    # the same landmarks and kinds as the built-in ilium width and withers height
+    np.testing.assert_allclose(m["values"][0, 2], truth["values"][0, truth.names("names").index("ilium_width")])
+    np.testing.assert_allclose(m["values"][0, 3], truth["values"][0, truth.names("names").index("withers_height")])
+    bad = [("measure", {"specs": [{"name": "w", "kind": "height", "points": ["withers2"]}]},
+            "point 'withers2' is neither a bone of the template nor a declared landmark"),
+           ("measure", {"specs": [{"name": "w", "kind": "volume", "points": ["hip"]}]}, "expected {name, kind"),
+           ("measure", {"specs": [{"name": "w", "kind": "breadth", "points": ["hip"]}]}, "a breadth needs 2 points"),
+           ("landmarks", {"vertices": {"top": [99999]}}, "landmarks.vertices.top: vertex 99999 is not on the template"),
+           ("landmarks", {"vertices": {"top": "withers"}}, "expected a list of vertex indices")]
+    for section, values, message in bad:
+        write_config(project, section, **values)
+        one_line_error(capsys, ["-p", project, "--force", "measure", "truth/pose.h5", "-o", "x.h5"], message)
+        write_config(project, "landmarks", vertices={"top": [8344]})
     assert not (project / "x.h5").exists()
 
 

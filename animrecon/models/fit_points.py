@@ -1,0 +1,241 @@
+"""A skinned template fitted to one point cloud of an animal (cattle SSM pipeline), no files.
+
+Parameters: joint angles theta (B, 3); shape, as whitened PCA coefficients z (C,) when a
+shape model is given (:class:`animrecon.models.ssm.ShapeModel`) or else as per-bone scales
+beta (B, 3); an isotropic global scale s; a global rotation and translation. Vertices follow
+the template's LBS (:meth:`Template.forward`, as in the multi-view fit), after
+:meth:`Template.reshaped` for a shape model.
+
+Energy (:mod:`animrecon.core.losses`): ``w_kp E_kp + w_data E_data + w_pose E_pose + w_shape
+E_shape + w_rotate E_rotate + w_kine E_kine + w_sym E_sym``:
+
+- E_kp: landmarks of the template (vertex means) against the scan keypoints (L1 per body length);
+- E_data: robust (Geman-McClure) point-to-surface distances both ways, scan -> nearest model
+  vertex and model vertex -> nearest scan point, pairs whose normals disagree dropped; the
+  model -> scan pairs only within ``gate`` x sigma, so that the sides no camera saw (the belly,
+  the far flank of a leg) are not pulled onto what was seen, nor the hooves onto the lowest
+  points the floor removal left;
+- E_pose: Mahalanobis distance of theta to the pose prior (or N(0, pose_sd^2) without one);
+- E_shape: Mahalanobis distance of the shape to its prior (|z|^2 / C, or beta ~ N(1, shape_sd^2));
+- E_rotate: squared rotation about configured local axes; E_kine: joint-limit hinge;
+  E_sym: bilateral symmetry of beta (without a shape model).
+
+Optimisation: the global similarity starts from Umeyama between the template's rest landmarks
+and the scan keypoints (eq. 1); then Adam (:func:`animrecon.models.fit.adam`), first on the
+keypoints and priors alone (pose and similarity), then on every term. Nearest neighbours are
+found without gradient every ``refresh`` iterations (scipy's cKDTree, as ICP does); the
+distances to them are differentiable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from animrecon.core import losses as L
+from animrecon.core.procrustes import umeyama
+from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.models.fit import adam
+from animrecon.models.template import PoseParams, Template
+
+TERMS = ("kp", "data", "pose", "shape", "rotate", "kine", "sym")
+
+
+@dataclass
+class PointsData:
+    """points (P, 3) and unit normals (P, 3) or None of the scan (world); keypoints (L, 3)
+    NaN where missing with weights (L,); landmarks (L, N): each row averages the template
+    vertices of one landmark (rows sum to 1); the floor plane and the height below which the
+    clean-up removed every point (model vertices there have no scan partner)."""
+
+    points: torch.Tensor
+    normals: torch.Tensor | None
+    keypoints: torch.Tensor
+    kp_weight: torch.Tensor
+    landmarks: torch.Tensor
+    floor: torch.Tensor | None = None  # (4,) plane a, b, c, d (unit normal up) the clean-up cut at
+    floor_cut: float = 0.0             # ... this height: no scan points there by construction
+
+
+@dataclass
+class PointsSettings:
+    weights: dict[str, float] = field(default_factory=lambda: dict(kp=1.0, data=1.0, pose=0.01, shape=0.01,
+                                                                     rotate=1.0, kine=1.0, sym=1.0))
+    kp_iters: int = 100
+    iters: int = 250
+    lr: float = 0.02
+    patience: int = 30
+    tol: float = 1e-5
+    sigma: float = 0.01          # robust kernel scale of E_data (world units)
+    model_to_scan: float = 0.5   # weight of the model -> scan direction in E_data
+    gate: float = 2.0            # ... whose pairs count only within gate x sigma (unseen sides do not)
+    normal_min: float = 0.0      # pairs whose normals' cosine is below this are dropped
+    refresh: int = 5             # nearest neighbours are searched again every this many iterations
+    pose_sd: float = 0.3         # rad: the pose prior without a pose model
+    shape_sd: float = 0.05       # the per-bone scale prior without a shape model
+
+
+@dataclass
+class PointParams:
+    theta: torch.Tensor        # (B, 3)
+    shape: torch.Tensor        # (C,) whitened coefficients, or (B, 3) per-bone scales
+    scale: torch.Tensor        # (1,)
+    rotation: torch.Tensor     # (3,)
+    translation: torch.Tensor  # (3,)
+
+    def detach(self) -> "PointParams":
+        return PointParams(*(x.detach().clone() for x in (self.theta, self.shape, self.scale, self.rotation,
+                                                           self.translation)))
+
+
+def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Area-weighted unit vertex normals (N, 3) of a mesh."""
+    v = vertices[faces]
+    n = torch.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0], dim=-1)
+    out = torch.zeros_like(vertices).index_add_(0, faces.reshape(-1), n.repeat_interleave(3, 0))
+    return out / out.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+
+
+class PointCloudFit:
+    """The fit of one template to one scan (see the module doc)."""
+
+    def __init__(self, template: Template, data: PointsData, settings: PointsSettings, ssm=None,
+                 rotate_axes: torch.Tensor | None = None):
+        from scipy.spatial import cKDTree
+
+        self.template, self.data, self.s, self.ssm = template, data, settings, ssm
+        like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
+        self.like = like
+        B = template.num_bones
+        free = ~template.locked_axes.to(torch.bool)
+        free[template.parents < 0] = False
+        self.free = free.to(**like)
+        self.rotate_axes = torch.zeros(B, 3, **like) if rotate_axes is None else rotate_axes.to(**like)
+        rest = template.vertices
+        span = rest.amax(0) - rest.amin(0)
+        self.body = float(span.norm())
+        self.scan_tree = cKDTree(data.points.detach().cpu().numpy())
+        self.weights = None if ssm is None or ssm.weights is None else self._sparse(ssm.weights)
+        if ssm is not None and ssm.pose_mean is not None:
+            self.pose_mean = torch.as_tensor(ssm.pose_mean, **like).reshape(-1)
+            self.pose_precision = torch.linalg.pinv(torch.as_tensor(ssm.pose_cov, **like))
+        else:
+            self.pose_mean = torch.zeros(3 * B, **like)
+            self.pose_precision = torch.eye(3 * B, **like) / settings.pose_sd ** 2
+        self.pose_keep = self.free.reshape(-1) > 0
+        self._pairs, self._step = None, -1
+
+    def _sparse(self, W: np.ndarray) -> torch.Tensor:
+        from animrecon.models.template import sparse_from_coo
+
+        r, c = np.nonzero(W > 1e-6)
+        w = W[r, c] / np.bincount(r, weights=W[r, c], minlength=len(W))[r]
+        return sparse_from_coo(r, c, w, W.shape, self.like["dtype"]).to(self.like["device"])
+
+    # ----------------------------------------------------------------------------- model
+    def shaped(self, shape: torch.Tensor) -> tuple[Template, torch.Tensor | None]:
+        """The template reshaped by a shape model's coefficients (and beta None), or the
+        template itself with per-bone scales ``shape`` as beta."""
+        if self.ssm is None:
+            return self.template, shape
+        V, J = self.ssm.shape(shape)
+        return self.template.reshaped(V, J, self.weights), None
+
+    def posed(self, p: PointParams, neutral: bool = False):
+        """The template's Output for parameters p; ``neutral``: theta = 0 and no global
+        rotation or translation (the pose-normalised individual, in the model frame)."""
+        t, beta = self.shaped(p.shape)
+        theta = torch.zeros_like(p.theta) if neutral else p.theta * self.free
+        scale = p.scale.expand(3)
+        if neutral:
+            return t(PoseParams(theta, beta, scale))
+        return t(PoseParams(theta, beta, scale, p.rotation, p.translation))
+
+    # ----------------------------------------------------------------------------- set-up
+    def initial(self) -> PointParams:
+        """Similarity from the rest landmarks to the scan keypoints (Umeyama); theta 0, mean shape."""
+        d, B = self.data, self.template.num_bones
+        if self.ssm is None:
+            shape = torch.ones(B, 3, **self.like)
+        else:
+            shape = torch.zeros(self.ssm.num_components, **self.like)
+        p = PointParams(torch.zeros(B, 3, **self.like), shape, torch.ones(1, **self.like),
+                        torch.zeros(3, **self.like), torch.zeros(3, **self.like))
+        with torch.no_grad():
+            rest = d.landmarks @ self.posed(p, neutral=True).vertices
+        sim = umeyama(rest, d.keypoints, weights=d.kp_weight)
+        p.scale = sim.scale.reshape(1).clone()
+        p.rotation, p.translation = matrix_to_rotvec(sim.R), sim.t.clone()
+        return p
+
+    # ----------------------------------------------------------------------------- energy
+    def energy(self, p: PointParams, data: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        d, s, w = self.data, self.s, self.s.weights
+        out = self.posed(p)
+        V = out.vertices
+        terms = {"kp": L.keypoint_l1((d.landmarks @ V)[None], d.keypoints[None], d.kp_weight[None], self.body)}
+        theta = (p.theta * self.free).reshape(-1)
+        terms["pose"] = L.mahalanobis(theta[self.pose_keep], self.pose_mean[self.pose_keep],
+                                      self.pose_precision[self.pose_keep][:, self.pose_keep])
+        if self.ssm is None:
+            terms["shape"] = ((p.shape - 1) ** 2).mean() / s.shape_sd ** 2
+            terms["sym"] = L.symmetry(p.shape, self.template.bone_pairs)
+        else:
+            terms["shape"] = (p.shape ** 2).mean()
+        terms["rotate"] = L.axis_rotation(p.theta * self.free, self.rotate_axes)
+        terms["kine"] = L.joint_limits(p.theta * self.free, self.template.joint_limits)
+        if data:
+            self._step += 1
+            if self._pairs is None or self._step % self.s.refresh == 0:
+                self._pairs = self.correspondences(V)
+            terms["data"] = self.data_term(V, self._pairs)
+        total = sum(w.get(k, 0.0) * v for k, v in terms.items())
+        return total, terms
+
+    def correspondences(self, V: torch.Tensor) -> dict:
+        """Nearest model vertex of each scan point and nearest scan point of each vertex, the
+        model's normals there, and which pairs' normals agree (no gradient)."""
+        from scipy.spatial import cKDTree
+
+        d, s = self.data, self.s
+        n_model = vertex_normals(V.detach(), self.template.faces)
+        Vd = V.detach().cpu().numpy()
+        dev = V.device
+        to_model = torch.as_tensor(cKDTree(Vd).query(d.points.detach().cpu().numpy(), workers=-1)[1], device=dev)
+        dist, to_scan = self.scan_tree.query(Vd, workers=-1)
+        to_scan = torch.as_tensor(to_scan, device=dev)
+        near = torch.as_tensor(dist < s.gate * s.sigma, device=dev)
+        if d.floor is not None:  # the clean-up cut everything this low: no partners there
+            near &= V.detach() @ d.floor[:3] + d.floor[3] > d.floor_cut + s.gate * s.sigma
+        nm = n_model[to_model]
+        ns = n_model if d.normals is None else d.normals[to_scan]
+        ones = torch.ones(len(V), dtype=V.dtype, device=dev)
+        return {"to_model": to_model, "to_scan": to_scan, "n_model": nm, "n_scan": ns,
+                "w1": None if d.normals is None else ((d.normals * nm).sum(-1) > s.normal_min).to(V.dtype),
+                "w2": near.to(V.dtype) * (ones if d.normals is None else ((n_model * ns).sum(-1) > s.normal_min))}
+
+    def data_term(self, V: torch.Tensor, c: dict) -> torch.Tensor:
+        """E_data: both directions of the robust point-to-surface distance (module doc), for
+        correspondences ``c`` (:meth:`correspondences`)."""
+        d, s = self.data, self.s
+        e1 = L.point_to_surface(d.points, V[c["to_model"]], c["n_model"], s.sigma, weight=c["w1"])
+        e2 = L.point_to_surface(V, d.points[c["to_scan"]], c["n_scan"], s.sigma, weight=c["w2"])
+        return e1 + s.model_to_scan * e2
+
+    # ----------------------------------------------------------------------------- optimise
+    def fit(self, p: PointParams, on_iter=None) -> tuple[PointParams, list[float], int]:
+        """Adam, keypoints first then every term; returns the result, the loss per iteration
+        and the iteration at which the data term joined."""
+        p = PointParams(*(x.detach().clone().requires_grad_() for x in (p.theta, p.shape, p.scale, p.rotation,
+                                                                       p.translation)))
+        lr, s = self.s.lr, self.s
+        pose = [{"params": [p.theta], "lr": lr}, {"params": [p.rotation], "lr": lr / 2},
+                {"params": [p.translation], "lr": lr * self.body / 4},
+                {"params": [p.scale], "lr": lr / 4 * float(p.scale.detach())}]
+        shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr / 4}]
+        history = adam(pose, s.kp_iters, lambda: self.energy(p, data=False)[0], 0.05 * lr, s.tol, s.patience, on_iter)
+        switch = len(history)
+        history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05 * lr, s.tol, s.patience, on_iter)
+        return p.detach(), history, switch

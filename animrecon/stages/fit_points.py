@@ -1,0 +1,205 @@
+"""``animrecon fit --points``: the template fitted to one clean point cloud of an animal.
+
+Reads the template, the cloud (``cloud.ply`` from ``clean-cloud``: points and normals), the
+scan keypoints (``scan_keypoints.h5`` from ``scan-keypoints``, or a CSV ``name,x,y,z``)
+whose names are landmarks of the template (``landmarks.vertices``), and optionally a shape
+model (``--ssm ssm.h5`` from ``build-ssm``: PCA shape, pose prior, SSDR weights). The floor
+plane comes from ``reports/clean_cloud.json`` when that report belongs to the cloud. The fit
+is :mod:`animrecon.models.fit_points`.
+
+Writes ``fit.h5`` (``animrecon.fit``: pose, shape, losses, landmarks), the fitted mesh
+(``fit.ply``, world) and the pose-normalised one (``fit_normalised.ply``: theta = 0, model
+frame, what ``measure`` measures), and ``reports/fit_points.png`` (the mesh over the cloud, side
+and top, the normalised mesh, the loss curve).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, progress
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import write_artifact
+from animrecon.io.keypoints3d import read_scan_keypoints
+from animrecon.io.mesh import read_point_cloud, write_mesh
+from animrecon.io.template import read_template
+from animrecon.models.fit_points import TERMS, PointCloudFit, PointsData, PointsSettings
+from animrecon.project import Project
+from animrecon.stages.measure import resolve_landmarks
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def settings_from(cfg) -> PointsSettings:
+    return PointsSettings(weights={k: getattr(cfg, f"w_{k}") for k in TERMS}, kp_iters=cfg.kp_iters, iters=cfg.iters,
+                          lr=cfg.lr, patience=cfg.patience, tol=cfg.tol, sigma=cfg.sigma,
+                          model_to_scan=cfg.model_to_scan, gate=cfg.gate, normal_min=cfg.normal_min,
+                          refresh=cfg.refresh, pose_sd=cfg.pose_sd, shape_sd=cfg.shape_sd)
+
+
+def rotate_axes(spec: dict, template, where: str) -> torch.Tensor:
+    """``fit_points.rotate_axes`` as a (B, 3) mask."""
+    mask = torch.zeros(template.num_bones, 3, dtype=torch.bool)
+    for bone, axes in spec.items():
+        if bone != "*" and bone not in template.bone_names:
+            raise AnimreconError(f"{where}: fit_points.rotate_axes: '{bone}' is not a bone of the template")
+        axes = [axes] if isinstance(axes, str) else axes
+        if not isinstance(axes, list) or any(a not in AXES for a in axes):
+            raise AnimreconError(f"{where}: fit_points.rotate_axes.{bone}: expected a list of x, y, z, got {axes!r}")
+        rows = slice(None) if bone == "*" else template.bone_names.index(bone)
+        for a in axes:
+            mask[rows, AXES[a]] = True
+    return mask
+
+
+def scan_targets(path: Path, landmarks: dict, template, dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list]:
+    """Targets (L, 3), weights (L,) and the averaging matrix (L, N) of the landmarks the scan
+    keypoints name; the keypoints that name no landmark are reported and left out."""
+    names, xyz, conf = read_scan_keypoints(path)
+    use = [i for i, n in enumerate(names) if n in landmarks]
+    ignored = [n for n in names if n not in landmarks]
+    found = [i for i in use if np.isfinite(xyz[i]).all() and conf[i] > 0]
+    if len(found) < 3:
+        raise AnimreconError(f"{path}: {len(found)} keypoints name a landmark of the template and were found "
+                             f"(need 3 for the similarity alignment); landmarks: {', '.join(list(landmarks)[:6])} ...")
+    M = torch.zeros(len(use), template.num_vertices, dtype=dtype)
+    for r, i in enumerate(use):
+        idx = landmarks[names[i]]
+        M[r, idx] = 1.0 / len(idx)
+    w = np.where(np.isfinite(xyz[use]).all(-1), conf[use], 0.0)
+    return (torch.as_tensor(xyz[use], dtype=dtype), torch.as_tensor(w, dtype=dtype), M,
+            [names[i] for i in use] + ([f"(ignored: {', '.join(ignored)})"] if ignored else []))
+
+
+def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
+    """The floor plane and the cut height from clean-cloud's report, when it made ``cloud``."""
+    report = project.path("reports") / "clean_cloud.json"
+    if not report.exists():
+        return None, 0.0
+    try:
+        r = json.loads(report.read_text())
+        if Path(r["cloud"]).resolve() != cloud.resolve():
+            return None, 0.0
+        return np.asarray(r["floor_plane"], float), float(r.get("keep_above", 0.0))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return None, 0.0
+
+
+def run(project: Project, points: Path, template: Path = Path("template.h5"), keypoints: Path | None = None,
+        ssm: Path | None = None, out: Path = Path("fit.h5")) -> Path | None:
+    cfg, lcfg = project.config("fit_points"), project.config("landmarks")
+    paths = {"template": project.path(template), "points": project.path(points),
+             "keypoints": project.path(keypoints or "scan_keypoints.h5")}
+    if ssm is not None:
+        paths["ssm"] = project.path(ssm)
+    for name, p in paths.items():
+        if not p.exists():
+            hint = {"points": " (make it with `animrecon clean-cloud`)",
+                    "keypoints": " (make it with `animrecon scan-keypoints`, or pass a CSV name,x,y,z)",
+                    "ssm": " (make it with `animrecon build-ssm`)"}.get(name, "")
+            raise AnimreconError(f"{p}: file not found{hint}")
+    out = project.path(out)
+    mesh_out, norm_out = out.with_suffix(".ply"), out.with_name(f"{out.stem}_normalised.ply")
+    text = project.config_text(cfg, lcfg)
+    key = project.start_stage("fit --points", text, paths, [out])
+    if key is None:
+        return None
+    device = project.device()
+    dtype = torch.float32  # a point cloud at millimetres: float32 is plenty and twice as fast
+    where = str(project.config_file)
+    tmpl = read_template(paths["template"], dtype=dtype, device=device)
+    landmarks = resolve_landmarks(lcfg.vertices, tmpl, where)
+    if not landmarks:
+        raise AnimreconError(f"{where}: landmarks.vertices is empty and the template has no built-in landmarks; "
+                             "declare the vertices the scan keypoints name")
+    target, weight, M, used = scan_targets(paths["keypoints"], landmarks, tmpl, dtype)
+    cloud = read_point_cloud(paths["points"])
+    P = np.asarray(cloud.points)
+    if len(P) < 100 or not np.isfinite(P).all():
+        raise AnimreconError(f"{paths['points']}: {len(P)} points (need at least 100 finite ones)")
+    normals = np.asarray(cloud.normals) if cloud.has_normals() else None
+    if cfg.max_points and len(P) > cfg.max_points:
+        keep = np.linspace(0, len(P) - 1, cfg.max_points).astype(int)
+        P, normals = P[keep], None if normals is None else normals[keep]
+    shape_model = None
+    if ssm is not None:
+        from animrecon.io.ssm import read_ssm
+
+        shape_model = read_ssm(paths["ssm"], tmpl)
+    floor, cut = floor_of(project, paths["points"])
+    dev = lambda x: None if x is None else torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
+    data = PointsData(dev(P), dev(normals), target.to(device), weight.to(device), M.to(device), dev(floor), cut)
+    fitter = PointCloudFit(tmpl, data, settings_from(cfg), shape_model, rotate_axes(cfg.rotate_axes, tmpl, where))
+    t0 = time.perf_counter()
+    with progress() as bar:
+        task = bar.add_task(f"fit to {len(P):,} points", total=cfg.kp_iters + cfg.iters)
+        p, history, switch = fitter.fit(fitter.initial(), on_iter=lambda: bar.advance(task))
+        bar.update(task, completed=cfg.kp_iters + cfg.iters)
+    seconds = time.perf_counter() - t0
+    with torch.no_grad():
+        fitter._pairs = None
+        total, terms = fitter.energy(p)
+        posed, neutral = fitter.posed(p), fitter.posed(p, neutral=True)
+    cpu = lambda x: x.detach().double().cpu().numpy()  # noqa: E731
+    B = tmpl.num_bones
+    data_out = {
+        "theta": cpu(p.theta * fitter.free)[None], "beta": cpu(p.shape) if shape_model is None else np.ones((B, 3)),
+        "scale": cpu(p.scale.expand(3)), "rotation": cpu(p.rotation)[None], "translation": cpu(p.translation)[None],
+        "vertices": cpu(posed.vertices)[None], "joints": cpu(posed.joints)[None], "keypoints": cpu(posed.keypoints)[None],
+        "bone_names": np.array(tmpl.bone_names, dtype=object),
+        "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
+        "loss": np.array([float(total)]), "terms": np.array([[float(terms.get(k, np.nan)) for k in TERMS]]),
+        "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
+        "history": np.array(history), "landmarks": cpu(M @ posed.vertices)[None],
+        "landmark_names": np.array(used[:len(M)], dtype=object),
+    }
+    if shape_model is not None:
+        V, J = shape_model.shape(p.shape)
+        data_out |= {"rest_vertices": cpu(V), "rest_joints": cpu(J), "shape_coeffs": cpu(p.shape)}
+    common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
+    faces = tmpl.faces.cpu().numpy()
+    write_mesh(mesh_out, cpu(posed.vertices), faces)
+    write_mesh(norm_out, cpu(neutral.vertices), faces)
+    write_artifact(out, "animrecon.fit", data_out, compress=True,
+                   attrs={"data_from": switch, "seconds": seconds, "points": len(P)}, **common)
+    png = project.path("reports") / f"{out.stem}_points.png"
+    report_png(png, P, cpu(posed.vertices), cpu(neutral.vertices), faces, history, switch, terms)
+    note(f"[green]wrote[/] {out}, {mesh_out.name}, {norm_out.name}: {len(P):,} points, {len(M)} landmarks, "
+         f"{len(history)} iterations in {seconds:.1f} s; E_data {float(terms['data']):.3g}; {png}")
+    return out
+
+
+def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.ndarray, faces: np.ndarray,
+               history: list[float], switch: int, terms: dict) -> None:
+    """The fitted mesh (grey) over the cloud (coloured by its distance to the mesh), side and
+    top; the normalised mesh; the loss curve."""
+    from scipy.spatial import cKDTree
+
+    from animrecon.plots import _pyplot, _save, draw_mesh
+
+    plt = _pyplot()
+    dist = cKDTree(vertices).query(cloud)[0]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
+    cap = float(np.quantile(dist, 0.95)) or 1e-3
+    shown = np.linspace(0, len(cloud) - 1, min(len(cloud), 5000)).astype(int)
+    for ax, (i, j, view) in zip(axes[0], ((0, 2, "side"), (0, 1, "top"))):
+        draw_mesh(ax, vertices, faces, None, view)
+        sc = ax.scatter(cloud[shown, i], cloud[shown, j], s=0.5, c=np.minimum(dist[shown], cap), cmap="magma",
+                        vmin=0, vmax=cap)
+        ax.set_title(f"fit (grey) under the cloud, {view}", fontsize=9)
+    fig.colorbar(sc, ax=axes[0, 1], shrink=0.8, label="cloud to mesh")
+    draw_mesh(axes[1, 0], neutral, faces, None, "side")
+    axes[1, 0].set_title("pose-normalised (theta = 0), side: what measure reads", fontsize=9)
+    ax = axes[1, 1]
+    ax.semilogy(history, lw=1)
+    ax.axvline(switch, color="grey", ls="--", lw=0.8)
+    ax.text(switch, max(history), " + E_data", fontsize=8, va="top")
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("total energy")
+    ax.set_title("loss: " + ", ".join(f"{k} {float(v):.2g}" for k, v in terms.items()), fontsize=8)
+    _save(fig, path, f"fit --points: median cloud-to-mesh distance {np.median(dist):.4g}, 95% {cap:.4g}")

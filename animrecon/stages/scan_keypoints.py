@@ -1,0 +1,101 @@
+"""``animrecon scan-keypoints``: 2D keypoints on depth views lifted to 3D scan keypoints.
+
+Reads one 2D keypoint file per depth view (DeepLabCut, SLEAP ...: any format of
+``import-keypoints``; a file belongs to the view whose name begins its file name) and the
+depth folder of PNG views (:mod:`animrecon.io.depth`). Each keypoint seen with at least
+``min_likelihood`` takes the robust depth at its pixel (:func:`animrecon.io.depth.depth_at`),
+is back-projected through the intrinsics and moved to the world by its view's pose; the views
+that see a keypoint are combined by their median. Writes ``scan_keypoints.h5``
+(``animrecon.keypoints3d``, one frame; NaN where no view saw the keypoint) for
+``animrecon fit --points``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.console import note
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import write_artifact
+from animrecon.io.depth import camera_to_world, read_depth_png
+from animrecon.io.keypoints2d import KEYPOINT_FORMATS
+from animrecon.project import Project
+
+DEFAULT_KEYPOINTS = Path("raw") / "dlc_depth"
+DEFAULT_DEPTH = Path("raw") / "depth_png"
+
+
+def keypoint_files(sources: list[Path]) -> list[Path]:
+    files = []
+    for s in sources:
+        if not s.exists():
+            raise AnimreconError(f"{s}: not found (2D keypoint files of the depth views)")
+        files += sorted(p for p in s.iterdir() if p.is_file()) if s.is_dir() else [s]
+    if not files:
+        raise AnimreconError(f"{', '.join(map(str, sources))}: no 2D keypoint files")
+    return files
+
+
+def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg) -> np.ndarray:
+    """World points (M, 3) of pixels uv (M, 2) on the depth image z; NaN without depth."""
+    from animrecon.io.depth import depth_at
+
+    d = depth_at(z, uv, cfg.window, cfg.near)
+    cam = np.stack([(uv[:, 0] - K[0, 2]) / K[0, 0] * d, (uv[:, 1] - K[1, 2]) / K[1, 1] * d, d], 1)
+    return cam @ T[:3, :3].T + T[:3, 3]
+
+
+def run(project: Project, sources: list[Path] | None = None, depth: Path | None = None,
+        out: Path = Path("scan_keypoints.h5"), fmt: str = "auto") -> Path | None:
+    cfg = project.config("scan_keypoints")
+    folder = project.path(depth or DEFAULT_DEPTH)
+    if not folder.is_dir():
+        raise AnimreconError(f"{folder}: not found (a folder of PNG depth views with camera_to_world.json and "
+                             "intrinsics.json)")
+    views = sorted(p.stem for p in folder.glob("*.png"))
+    if not views:
+        raise AnimreconError(f"{folder}: no PNG depth views")
+    files = keypoint_files([project.path(s) for s in (sources or [DEFAULT_KEYPOINTS])])
+    out = project.path(out)
+    inputs = {f"keypoints_{i}": f for i, f in enumerate(files)} | {f"depth_{v}": folder / f"{v}.png" for v in views}
+    key = project.start_stage("scan-keypoints", project.config_text(cfg), inputs, [out], shown=out)
+    if key is None:
+        return None
+    names: list[str] = []
+    estimates: list[tuple[str, np.ndarray, np.ndarray]] = []  # (view, names index, world points)
+    for f in files:
+        view = max((v for v in views if f.name.startswith(v)), key=len, default=None)
+        if view is None:
+            raise AnimreconError(f"{f}: no depth view of {folder} ({', '.join(views)}) begins its name")
+        track = KEYPOINT_FORMATS.load(f, fmt)
+        if not 0 <= cfg.frame < len(track.xy):
+            raise AnimreconError(f"{f}: has {len(track.xy)} frames; scan_keypoints.frame is {cfg.frame}")
+        z, K = read_depth_png(folder / f"{view}.png")
+        T = camera_to_world(folder, view)
+        xy, conf = track.xy[cfg.frame], track.confidence[cfg.frame]
+        seen = (conf >= cfg.min_likelihood) & np.isfinite(xy).all(1)
+        world = np.full((len(xy), 3), np.nan)
+        world[seen] = lift(xy[seen], z, K, T, cfg)
+        for n in track.names:
+            if n not in names:
+                names.append(n)
+        estimates.append((view, np.array([names.index(n) for n in track.names]), world))
+    stack = np.full((len(estimates), len(names), 3), np.nan)
+    for i, (_, idx, world) in enumerate(estimates):
+        stack[i, idx] = world
+    count = np.isfinite(stack).all(-1).sum(0)
+    kp = np.full((len(names), 3), np.nan)
+    kp[count > 0] = np.nanmedian(stack[:, count > 0], axis=0)
+    conf = np.minimum(count / 2.0, 1.0)  # one view: half the confidence of two
+    if (count > 0).sum() < 3:
+        raise AnimreconError(f"{files[0].parent}: only {(count > 0).sum()} keypoints were seen with depth "
+                             f"(likelihood >= {cfg.min_likelihood}); a scan needs at least 3")
+    write_artifact(out, "animrecon.keypoints3d", {"keypoints": kp[None], "confidence": conf[None],
+                                                   "keypoint_names": np.array(names, dtype=object)},
+                   units="m", config=project.config_text(cfg), inputs=inputs, stage_key=key)
+    missing = [n for n, c in zip(names, count) if c == 0]
+    note(f"[green]wrote[/] {out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(files)} views"
+         + (f"; not seen: {', '.join(missing)}" if missing else ""))
+    return out
