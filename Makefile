@@ -34,7 +34,9 @@ test: setup
 # The example pipelines in fresh project folders under demo/:
 #  demo/bee: `animrecon synth small`, a synthetic bumblebee recording with ground truth;
 #  demo/pig: import the real PIG template, pose it, write and inspect the artifacts, and
-#            evaluate a perturbed copy against the original.
+#            evaluate a perturbed copy against the original;
+#  demo/livestock: body measurements from synthetic depth views of the PIG (clean-cloud,
+#            scan-keypoints, fit --points, measure, evaluate) and a shape model (build-ssm).
 demo: setup
 	rm -rf demo
 	mkdir -p demo/bee
@@ -43,6 +45,9 @@ demo: setup
 	$(BIN)/animrecon init demo/pig
 	cp examples/pig/Makefile examples/pig/angles.yaml demo/pig/
 	$(MAKE) -C demo/pig ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+	mkdir -p demo/livestock
+	cp examples/livestock/Makefile demo/livestock/
+	$(MAKE) -C demo/livestock ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
 
 bench: setup
 	$(PY) -m pip install -q -e '.[bench]'

@@ -92,8 +92,12 @@ def gpa(shapes: np.ndarray, reference: np.ndarray, scale: bool = True, iters: in
         mean = new
         if done:
             break
+    if scale:  # back to world units: the aligned shapes' mean has the inputs' mean size
+        m = Y.mean(0)
+        c = m.mean(0)
+        Y = (Y - c) * (size.mean() / (m - c).norm()) + c
     ref = torch.as_tensor(reference, dtype=torch.float64)
-    to_ref = umeyama(mean[None], ref[None], with_scale=False)
+    to_ref = umeyama(Y.mean(0)[None], ref[None], with_scale=False)
     return to_ref.apply(Y).numpy()
 
 

@@ -69,3 +69,29 @@ def test_temporal_value_with_and_without_the_previous_frame():
     assert torch.isclose(L.temporal(theta[:1], prev), torch.tensor(0.09, **f64))
     assert L.temporal(theta[:1]) == 0
     assert gradcheck(lambda t: L.temporal(t, prev), (theta.clone().requires_grad_(),))
+
+
+def test_point_to_surface_by_hand():
+    pts = torch.tensor([[0.0, 0, 1], [2.0, 0, 0]], **f64)
+    near = torch.zeros(2, 3, **f64)
+    n = torch.tensor([[0.0, 0, 1], [0.0, 0, 1]], **f64)
+    # first: along 1, across 0 -> 1 / (1 + 1); second: along 0, across 4 -> 0.1 * 4 / (0.4 + 1)
+    expect = (0.5 + 0.4 / 1.4) / 2
+    assert torch.isclose(L.point_to_surface(pts, near, n, sigma=1.0), torch.tensor(expect, **f64))
+    w = torch.tensor([1.0, 0.0], **f64)
+    assert torch.isclose(L.point_to_surface(pts, near, n, 1.0, weight=w), torch.tensor(0.5, **f64))
+    assert L.geman_mcclure(torch.tensor(1e6, **f64), 1.0) < 1  # bounded: far outliers cannot dominate
+    assert gradcheck(lambda p: L.point_to_surface(p, near, n, 0.7), (torch.rand(2, 3, **f64).requires_grad_(),))
+
+
+def test_mahalanobis_and_axis_rotation():
+    x = torch.tensor([1.0, 2.0], **f64)
+    P = torch.tensor([[2.0, 0.0], [0.0, 0.5]], **f64)
+    assert torch.isclose(L.mahalanobis(x, torch.zeros(2, **f64), P), torch.tensor((2 + 2) / 2, **f64))
+    draws = torch.randn(20000, 3, **f64) @ torch.diag(torch.tensor([1.0, 2, 3], **f64))
+    prec = torch.diag(torch.tensor([1.0, 1 / 4, 1 / 9], **f64))
+    assert abs(float(torch.stack([L.mahalanobis(d, torch.zeros(3, **f64), prec) for d in draws[:2000]]).mean()) - 1) < 0.1
+    theta = torch.tensor([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]], **f64)
+    axes = torch.tensor([[True, False, False], [False, False, True]])
+    assert torch.isclose(L.axis_rotation(theta, axes), torch.tensor(0.01 + 0.36, **f64))
+    assert gradcheck(lambda t: L.axis_rotation(t, axes), (theta.clone().requires_grad_(),))

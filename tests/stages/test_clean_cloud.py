@@ -70,3 +70,23 @@ def test_bad_transforms(project, capsys):
     one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world has no view 'top'")
     path.unlink()
     one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world.json: not found")
+
+
+def test_depth_pngs_give_the_same_cloud(project, capsys):
+    assert main(["-p", str(project), "clean-cloud", "raw/depth_png", "-o", "png.ply"]) == 0
+    assert main(["-p", str(project), "clean-cloud", "-o", "ply.ply"]) == 0
+    a, b = (np.asarray(read_point_cloud(project / f).points) for f in ("png.ply", "ply.ply"))
+    assert abs(len(a) - len(b)) < 0.02 * len(b)  # millimetre depth steps move a few voxels
+    assert np.abs(np.median(a, 0) - np.median(b, 0)).max() < 0.003
+    folder = project / "raw" / "depth_png"
+    shutil.copy(project / "raw" / "depth" / "top.ply", folder / "top.ply")
+    one_line_error(capsys, ["-p", project, "clean-cloud", "raw/depth_png", "-o", "x.ply"], "a second file for view 'top'")
+    (folder / "top.ply").unlink()
+    intr = json.loads((folder / "intrinsics.json").read_text())
+    intr["K"]["left"] = [[1, 0], [0, 1]]
+    (folder / "intrinsics.json").write_text(json.dumps(intr))
+    one_line_error(capsys, ["-p", project, "clean-cloud", "raw/depth_png", "-o", "x.ply"], "intrinsics.json: K.left",
+                   "finite 3x3")
+    (folder / "intrinsics.json").unlink()
+    one_line_error(capsys, ["-p", project, "clean-cloud", "raw/depth_png", "-o", "x.ply"], "intrinsics.json: not found")
+    assert not (project / "x.ply").exists()
