@@ -57,6 +57,7 @@ bench: setup
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_fit.py
 	$(PY) bench/bench_build_template.py
+	$(PY) bench/bench_livestock.py --pig $(PIG)
 
 clean:
 	rm -rf demo .pytest_cache
