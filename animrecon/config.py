@@ -66,6 +66,7 @@ class SynthConfig:
     swap_rate: float = option(0.02, "fraction of left/right keypoint pairs swapped")
     image_noise: float = option(0.01, "std. dev. of RGB sensor noise (0..1 intensity)")
     pig_model: str = option("", "folder of the PIG model, for the pig preset (or pass --model)")
+    ssm: str = option("", "pig: draw the scene animal's shape from this shape model (build-ssm) instead of bone scales")
 
 
 @section("import_keypoints")

@@ -74,7 +74,7 @@ TEMPLATE = register(Schema(
 ))
 
 POSE = register(Schema(
-    "animrecon.pose", (1, 0),
+    "animrecon.pose", (1, 1),
     "A template posed over T frames: parameters and the resulting geometry.",
     {
         "theta": D("T B 3", "per-frame relative bone rotations, axis-angle", "rad"),
@@ -87,6 +87,9 @@ POSE = register(Schema(
         "keypoints": D("T K 3", "posed keypoints M V", "world"),
         "bone_names": D("B", "bone names"),
         "keypoint_names": D("K", "keypoint names"),
+        "rest_vertices": D("N 3", "with a shape model: the individual's rest mesh (the template's otherwise)", "world",
+                           required=False),
+        "rest_joints": D("B 3", "with a shape model: the individual's rest joints", "world", required=False),
     },
 ))
 
@@ -109,8 +112,6 @@ FIT = register(Schema(
         "stage2_seconds": D("T", "multi-view: Stage II wall-clock time of each frame", "s", required=False),
         "history": D("I", "points: total loss per iteration (attribute data_from: where E_data joined)",
                      required=False),
-        "rest_vertices": D("N 3", "points with a shape model: the individual's rest mesh", "world", required=False),
-        "rest_joints": D("B 3", "points with a shape model: the individual's rest joints", "world", required=False),
         "shape_coeffs": D("C", "points with a shape model: whitened PCA coefficients z", required=False),
         "landmarks": D("T L 3", "points: the template's landmarks on the fitted mesh", "world", required=False),
         "landmark_names": D("L", "points: landmark names", required=False),

@@ -31,14 +31,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from animrecon.core import losses as L
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.models.fit import adam
-from animrecon.models.template import PoseParams, Template
+from animrecon.models.template import PoseParams, Template, sparse_from_dense
 
 TERMS = ("kp", "data", "pose", "shape", "rotate", "kine", "sym")
 
@@ -117,7 +116,8 @@ class PointCloudFit:
         span = rest.amax(0) - rest.amin(0)
         self.body = float(span.norm())
         self.scan_tree = cKDTree(data.points.detach().cpu().numpy())
-        self.weights = None if ssm is None or ssm.weights is None else self._sparse(ssm.weights)
+        self.weights = None if ssm is None or ssm.weights is None else \
+            sparse_from_dense(ssm.weights, like["dtype"]).to(like["device"])
         if ssm is not None and ssm.pose_mean is not None:
             self.pose_mean = torch.as_tensor(ssm.pose_mean, **like).reshape(-1)
             self.pose_precision = torch.linalg.pinv(torch.as_tensor(ssm.pose_cov, **like))
@@ -126,13 +126,6 @@ class PointCloudFit:
             self.pose_precision = torch.eye(3 * B, **like) / settings.pose_sd ** 2
         self.pose_keep = self.free.reshape(-1) > 0
         self._pairs, self._step = None, -1
-
-    def _sparse(self, W: np.ndarray) -> torch.Tensor:
-        from animrecon.models.template import sparse_from_coo
-
-        r, c = np.nonzero(W > 1e-6)
-        w = W[r, c] / np.bincount(r, weights=W[r, c], minlength=len(W))[r]
-        return sparse_from_coo(r, c, w, W.shape, self.like["dtype"]).to(self.like["device"])
 
     # ----------------------------------------------------------------------------- model
     def shaped(self, shape: torch.Tensor) -> tuple[Template, torch.Tensor | None]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
 
+import numpy as np
 import torch
 
 from animrecon.core.checks import check_shape
@@ -156,6 +157,15 @@ def sparse_from_coo(rows, cols, values, shape, dtype=torch.float32) -> torch.Ten
     idx = torch.stack([torch.as_tensor(rows, dtype=torch.long), torch.as_tensor(cols, dtype=torch.long)])
     return torch.sparse_coo_tensor(idx, torch.as_tensor(values, dtype=dtype), shape,
                                    check_invariants=True).coalesce()
+
+
+def sparse_from_dense(W, dtype=torch.float32, eps: float = 1e-6) -> torch.Tensor:
+    """Sparse (N, B) weights from a dense array, entries below ``eps`` dropped and each row
+    renormalised to sum to 1."""
+    W = np.asarray(W, dtype=np.float64)
+    r, c = np.nonzero(W > eps)
+    w = W[r, c] / np.bincount(r, weights=W[r, c], minlength=len(W))[r]
+    return sparse_from_coo(r, c, w, W.shape, dtype)
 
 
 def rigid_keypoint_segments(template: Template, samples: int = 32, tolerance: float = 0.002,

@@ -206,6 +206,8 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     cfg = project.config("synth", **overrides)
     text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
     inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
+    if preset.creature == "pig" and cfg.ssm:
+        inputs["ssm"] = project.path(cfg.ssm)
     manifest_path = out / "synth.json"
     primary = out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5")
     key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)

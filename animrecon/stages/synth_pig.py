@@ -11,7 +11,8 @@ Layout written::
     DIR/raw/dlc_depth/{view}DLC_....h5     2D surface landmarks per depth view, DeepLabCut's layout
     DIR/raw/population/shapes/shape_XXX.ply, poses/pose_XXX.ply   registered meshes, one topology
     DIR/truth/depth_cameras.h5             the depth cameras (world to camera)
-    DIR/truth/pose.h5                      the animal in the depth scene
+    DIR/truth/pose.h5                      the animal in the depth scene (with ``synth.ssm``, its
+                                           shape is a draw from that shape model)
     DIR/truth/measurements.h5              nine measurements: the scene animal (subject: the
                                            folder's name), then each shape of the population
     DIR/truth/measurements.csv             the scene animal's, as a table of manual measurements
@@ -36,7 +37,7 @@ from animrecon.io.dlc import write_dlc_h5
 from animrecon.io.measurements import write_measurements_csv
 from animrecon.io.pig import FILES, PIG_LANDMARKS, load_pig, pig_measurements
 from animrecon.io.template import write_template
-from animrecon.models.template import PoseParams, Template
+from animrecon.models.template import PoseParams, Template, sparse_from_dense
 from animrecon.project import Project
 from animrecon.synth.motion import individual_shape, squash_into_limits
 from animrecon.synth.presets import Preset
@@ -151,25 +152,37 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     landmarks = PIG_LANDMARKS
     f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
 
-    def pose(theta, beta, scale):
-        out = template(PoseParams(theta=f64(theta), beta=f64(beta), scale=f64(scale)))
+    def pose(theta, beta, scale, rig=template):
+        out = rig(PoseParams(theta=f64(theta), beta=f64(beta), scale=f64(scale)))
         return out.vertices.numpy(), out.joints.numpy(), out.keypoints.numpy()
 
-    def measurements(beta, scale):
-        v, j, _ = pose(np.zeros((template.num_bones, 3)), beta, scale)
+    def measurements(beta, scale, rig=template):
+        v, j, _ = pose(np.zeros((template.num_bones, 3)), beta, scale, rig)
         return measure_all(v, template.part_labels.numpy(), named_points(template.bone_names, j, landmarks, v), specs)
 
-    # the animal in the depth scene: its own shape, a walking pose, on the floor
+    # the animal in the depth scene: its own shape (bone scales, or a draw from a shape
+    # model), a walking pose, on the floor
     beta, scale = individual_shape(template, rng_shape, bone_sd=0.05, size_sd=0.08)
+    rig, shaped = template, {}
+    if cfg.ssm:
+        from animrecon.io.ssm import read_ssm
+
+        model = read_ssm(project.path(cfg.ssm), template)
+        z = np.clip(rng_shape.standard_normal(model.num_components), -2.5, 2.5)
+        Vr, Jr = model.shape(torch.as_tensor(z))
+        weights = None if model.weights is None else sparse_from_dense(model.weights, torch.float64)
+        rig = template.reshaped(Vr, Jr, weights)
+        beta = np.ones_like(beta)
+        shaped = {"rest_vertices": Vr.numpy(), "rest_joints": Jr.numpy()}
     theta = random_pose(template, rng_pose)
-    V, J, KP = pose(theta, beta, scale)
+    V, J, KP = pose(theta, beta, scale, rig)
     lift = -V[:, 2].min()
     V, J, KP = V + [0, 0, lift], J + [0, 0, lift], KP + [0, 0, lift]
     write_artifact(root / "truth" / "pose.h5", "animrecon.pose", {
         "theta": theta[None], "beta": beta, "scale": scale, "rotation": np.zeros((1, 3)),
         "translation": np.array([[0.0, 0.0, lift]]), "vertices": V[None], "joints": J[None], "keypoints": KP[None],
         "bone_names": np.array(template.bone_names, dtype=object),
-        "keypoint_names": np.array(template.keypoint_names, dtype=object)}, compress=True, **common)
+        "keypoint_names": np.array(template.keypoint_names, dtype=object), **shaped}, compress=True, **common)
     cams = depth_rig(target=np.array([0.1, 0.0, 0.2]))
     write_artifact(root / "truth" / "depth_cameras.h5", "animrecon.cameras",
                    {**cams, "names": np.array(cams["names"], dtype=object)}, **common)
@@ -210,7 +223,7 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
             "theta": np.stack(ths), "beta": np.stack(bs), "scale": np.stack(ss)}, compress=True, **common)
         pops[kind] = (names, bs, ss)
     subjects = [root.resolve().name] + list(pops["shape"][0])
-    values = np.stack([measurements(beta, scale)] + [measurements(b, s) for b, s in zip(*pops["shape"][1:])])
+    values = np.stack([measurements(beta, scale, rig)] + [measurements(b, s) for b, s in zip(*pops["shape"][1:])])
     write_artifact(root / "truth" / "measurements.h5", "animrecon.measurements", {
         "values": values, "names": np.array([s.name for s in specs], dtype=object),
         "subjects": np.array(subjects, dtype=object)}, **common)

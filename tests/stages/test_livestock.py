@@ -122,7 +122,7 @@ def test_fit_points_errors(project, tiny, capsys):  # noqa: F811
     assert not (project / "x.h5").exists()
 
 
-def test_build_ssm_and_fit_with_it(cow, tmp_path, capsys):
+def test_build_ssm_and_fit_with_it(cow, tmp_path, pig_dir, capsys):
     project = tmp_path / "pig"
     shutil.copytree(cow, project)
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
@@ -148,6 +148,19 @@ def test_build_ssm_and_fit_with_it(cow, tmp_path, capsys):
     truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
     assert np.median(np.linalg.norm(fit["vertices"][0] - truth["vertices"][0], axis=1)) < 0.012
     assert main(["-p", str(project), "measure", "fit_ssm.h5", "-o", "m.h5"]) == 0  # reads the individual's rest mesh
+    # synth draws an animal from the model: the truth carries its rest mesh, measure reads it
+    other = tmp_path / "drawn"
+    assert main(["init", str(other)]) == 0
+    shutil.copy(project / "ssm.h5", other / "ssm.h5")
+    cfg = yaml.safe_load((other / "animrecon.yaml").read_text())
+    cfg["synth"]["ssm"] = "ssm.h5"
+    (other / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["synth", "pig", "--out", str(other), "--model", str(pig_dir), "--seed", "4", "--population", "3"]) == 0
+    drawn = read_artifact(other / "truth" / "pose.h5", "animrecon.pose")
+    assert np.abs(drawn["rest_vertices"] - ssm["mean"]).max() > 1e-3 and (drawn["beta"] == 1).all()
+    assert main(["-p", str(other), "measure", "truth/pose.h5"]) == 0
+    assert main(["-p", str(other), "evaluate", "measurements.h5", "truth/measurements.csv"]) == 0
+    assert json.loads((other / "reports" / "metrics.json").read_text())["measurements"]["mape_mean"] < 1e-3
 
 
 def test_build_ssm_errors(cow, tmp_path, capsys):
