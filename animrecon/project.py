@@ -110,6 +110,17 @@ class Project:
         }
         return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()
 
+    @staticmethod
+    def require(paths: Mapping[str, Path], hints: Mapping[str, str] | None = None) -> None:
+        """A one-line error for the first of ``paths`` (role -> path) that does not exist,
+        with the role's hint (how to make it), if any."""
+        from animrecon.errors import AnimreconError
+
+        for role, p in paths.items():
+            if not Path(p).exists():
+                hint = (hints or {}).get(role)
+                raise AnimreconError(f"{p}: file not found" + (f" ({hint})" if hint else ""))
+
     def start_stage(self, stage: str, config_text: str, inputs: Mapping[str, Path],
                     outputs: list[Path], shown: Path | None = None) -> str | None:
         """The stage key to record in the outputs, or None (after saying so) when the outputs

@@ -112,16 +112,13 @@ def run(project: Project, sources: list[Path], template: Path = Path("template.h
         poses: list[Path] | None = None, out: Path = Path("ssm.h5")) -> Path | None:
     cfg = project.config("build_ssm")
     template_path = project.path(template)
-    if not template_path.exists():
-        raise AnimreconError(f"{template_path}: file not found")
+    project.require({"template": template_path})
     files = mesh_files([project.path(s) for s in sources])
     if len(files) < 3:
         raise AnimreconError(f"{', '.join(map(str, sources))}: {len(files)} registered meshes; a shape model needs "
                              "at least 3")
     pose_paths = [project.path(p) for p in poses or []]
-    for p in pose_paths:
-        if not p.exists():
-            raise AnimreconError(f"{p}: file not found")
+    project.require({f"poses_{i}": p for i, p in enumerate(pose_paths)})
     out = project.path(out)
     inputs = {"template": template_path} | {f"mesh_{i}": f for i, f in enumerate(files)} \
         | {f"poses_{i}": p for i, p in enumerate(pose_paths)}

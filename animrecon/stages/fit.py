@@ -217,12 +217,9 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         paths["masks"] = project.path(masks)
     if "rgb" not in off and project.path(frames).exists():
         paths["frames"] = project.path(frames)
-    for name, p in paths.items():
-        if not p.exists():
-            hint = {"masks": " (make it with `animrecon segment-import`, or fit with --no-mask --no-rgb)",
-                    "keypoints": " (make it with `animrecon triangulate-bpst`)",
-                    "cameras": " (make it with `animrecon calibrate`)"}.get(name, "")
-            raise AnimreconError(f"{p}: file not found{hint}")
+    project.require(paths, {"masks": "make it with `animrecon segment-import`, or fit with --no-mask --no-rgb",
+                            "keypoints": "make it with `animrecon triangulate-bpst`",
+                            "cameras": "make it with `animrecon calibrate`"})
     out = project.path(out)
     masks_out = out.with_name(f"{out.stem}_masks.h5")
     text = project.config_text(cfg) + f"# switched off: {sorted(off)}\n# frames: {frame_limit}\n"

@@ -97,12 +97,9 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
              "keypoints": project.path(keypoints or "scan_keypoints.h5")}
     if ssm is not None:
         paths["ssm"] = project.path(ssm)
-    for name, p in paths.items():
-        if not p.exists():
-            hint = {"points": " (make it with `animrecon clean-cloud`)",
-                    "keypoints": " (make it with `animrecon scan-keypoints`, or pass a CSV name,x,y,z)",
-                    "ssm": " (make it with `animrecon build-ssm`)"}.get(name, "")
-            raise AnimreconError(f"{p}: file not found{hint}")
+    project.require(paths, {"points": "make it with `animrecon clean-cloud`",
+                            "keypoints": "make it with `animrecon scan-keypoints`, or pass a CSV name,x,y,z",
+                            "ssm": "make it with `animrecon build-ssm`"})
     out = project.path(out)
     mesh_out, norm_out = out.with_suffix(".ply"), out.with_name(f"{out.stem}_normalised.ply")
     text = project.config_text(cfg, lcfg)

@@ -124,9 +124,7 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     subject = subject or project.root.resolve().name
     text = project.config_text(cfg, lcfg) + f"# subject: {subject}\n"
     inputs = {"source": source, "template": template_path}
-    for p in inputs.values():
-        if not p.exists():
-            raise AnimreconError(f"{p}: file not found")
+    project.require(inputs)
     key = project.start_stage("measure", text, inputs, [out, raw_out])
     if key is None:
         return None
