@@ -317,6 +317,22 @@ def fit(
     stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames)
 
 
+@app.command("track-gs")
+def track_gs(
+    template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
+    init: Path = typer.Option(Path("fit.h5"), "--init", help="a pose per frame (fit or pose artifact): the reference pose and the untracked coordinates"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras"),
+    masks: Path = typer.Option(Path("masks.h5"), "--masks", help="silhouettes (segment-import)"),
+    frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
+    out: Path = typer.Option(Path("track.h5"), "--out", "-o", help="track artifact to write (.mot beside it)"),
+    max_frames: Optional[int] = typer.Option(None, "--max-frames", help="track only the first N frames"),
+):
+    """Joint angles from pixels: Gaussian splats fitted at a reference frame, rigged to the model, tracked (GHOST)."""
+    from animrecon.stages import track_gs as stage
+
+    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames)
+
+
 @app.command()
 def pose(
     template: Path = typer.Argument(Path("template.h5"), help="template artifact"),

@@ -319,6 +319,36 @@ class FitPointsConfig:
     max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)")
 
 
+@section("track_gs")
+@dataclass
+class TrackGSConfig:
+    """`animrecon track-gs`: joint angles from pixels by Gaussian splats rigged to the model (GHOST)."""
+
+    gaussians: int = option(3000, "splats, initialised on the model's surface at the reference pose")
+    ref_frame: int = option(0, "the reference frame: its pose comes from --init, its views fit the splats")
+    ref_iters: int = option(300, "reference fit iterations")
+    ref_lr: float = option(0.01, "reference fit learning rate (orientations, log scales, colours; means x body)")
+    w_mask: float = option(0.5, "weight of the L1 alpha-to-mask term (reference and tracking)")
+    w_normal: float = option(0.05, "reference: 2DGS normal consistency with the rendered depth")
+    w_distortion: float = option(0.0, "reference: 2DGS depth distortion (per body length)")
+    relocate_every: int = option(50, "reference: relocate dead splats (MCMC) every this many iterations")
+    dead_opacity: float = option(0.005, "reference: splats below this opacity are dead")
+    rigging: Literal["template", "distance"] = option("template", "blend weights: the template's skinning "
+                                                                  "weights at each splat, or GHOST's softmax of bone distances")
+    tau: float = option(0.02, "rigging 'distance': softmax temperature, as a share of the body length")
+    bones_per_splat: int = option(4, "each splat follows its this many most weighted bones")
+    dofs: list[str] = option([], "coordinates to track (root_rx .. root_tz, BONE_x/y/z); empty: every free one")
+    track_iters: int = option(40, "iterations per frame")
+    lr: float = option(0.003, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
+    w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")
+    w_anchor: float = option(0.0, "weight of an anchor to the previous frame's angles (0: off)")
+    extrapolate: bool = option(False, "start each frame at constant velocity from the two before (else: the previous)")
+    patience: int = option(15, "stop a frame after this many iterations without improvement")
+    render_px: int = option(128, "longest image side (px) at which views are compared")
+    fps: float = option(100.0, "frame rate, for the time column of the .mot file")
+    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
+
+
 @section("evaluate")
 @dataclass
 class EvaluateConfig:

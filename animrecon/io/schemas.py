@@ -237,6 +237,35 @@ SSM = register(Schema(
 ))
 
 
+TRACK = register(Schema(
+    "animrecon.track", (1, 0),
+    "Joint coordinates tracked from pixels by rigged 2D Gaussian splats (`animrecon track-gs`, GHOST).",
+    {
+        "q": D("T D", "the rig's coordinates per frame: angles in rad, root translation in world units"),
+        "q_deg": D("T D", "the same with angles in degrees (translations unchanged)"),
+        "dof_names": D("D", "coordinate names (root_rx .. root_tz, then bone_axis; or MJCF joint names)"),
+        "tracked": D("D", "true where a coordinate was tracked (the others followed the initial pose)"),
+        "angular": D("D", "true where a coordinate is an angle"),
+        "frames": D("T", "frame numbers"),
+        "loss": D("T", "final photometric + limit energy of each frame (the reference frame: its fit)"),
+        "iterations": D("T", "optimiser iterations of each frame"),
+        "seconds": D("T", "wall-clock seconds of each frame", "s"),
+        "reference_history": D("I", "reference fit: loss per iteration"),
+        "theta": D("T B 3", "template rigs: the pose as joint axis-angles", "rad", required=False),
+        "rotation": D("T 3", "template rigs: global rotation", "rad", required=False),
+        "translation": D("T 3", "template rigs: global translation", "world", required=False),
+        "bone_names": D("B", "the rig's bones"),
+        "splats/means": D("G 3", "reference splats: centres", "world"),
+        "splats/quats": D("G 4", "reference splats: orientation quaternions wxyz"),
+        "splats/scales": D("G 2", "reference splats: scales along their two tangents", "world"),
+        "splats/opacities": D("G", "reference splats: opacities"),
+        "splats/colors": D("G 3", "reference splats: RGB in 0..1"),
+        "splats/bones": D("G J", "the bones each splat follows"),
+        "splats/weights": D("G J", "their blend weights (rows sum to 1)"),
+    },
+))
+
+
 def markdown() -> str:
     """docs/artifacts.md, generated from the schemas above."""
     out = [

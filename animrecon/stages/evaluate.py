@@ -9,7 +9,10 @@ Which metrics are computed follows from the two artifacts' schemas:
 - measurements vs measurements (artifacts, or a CSV of manual measurements; see
   :mod:`animrecon.io.measurements`): MAE and MAPE per measurement over the subjects both name,
   and a bar chart ``reports/<pred>_mape.png``;
-- cameras vs cameras: rotation, centre and reprojection errors after similarity alignment.
+- cameras vs cameras: rotation, centre and reprojection errors after similarity alignment;
+- track vs pose (truth) or track vs track (two methods, GHOST Table 1): per-coordinate RMSE
+  (degrees for angles) and Pearson correlation of the trajectories, over the coordinates the
+  prediction tracked (named alike; a pose's theta gives ``BONE_x/y/z``).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from animrecon.project import Project
 
 POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
-SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements")
+SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements", "animrecon.track")
 
 
 def _matched_keypoints(pred: Artifact, gt: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -122,6 +125,43 @@ def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
     return {**res, "cameras": cams, "frames": len(frames)}
 
 
+def coordinates_of(art: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(names, values (T, D) in radians / world units, angular (D,)) of a track artifact, or of
+    a pose's root rotation, translation and theta components as a template rig names them."""
+    if art.schema.name == "animrecon.track":
+        return art.names("dof_names"), art["q"], art["angular"].astype(bool)
+    bones = art.names("bone_names")
+    names = [f"root_r{a}" for a in "xyz"] + [f"root_t{a}" for a in "xyz"] + [f"{b}_{a}" for b in bones for a in "xyz"]
+    T = len(art["theta"])
+    values = np.concatenate([art["rotation"], art["translation"], art["theta"].reshape(T, -1)], 1)
+    return names, values, np.array([not n.startswith("root_t") for n in names])
+
+
+def track_metrics(pred: Artifact, gt: Artifact) -> dict:
+    """Per-coordinate RMSE and Pearson r over the coordinates the prediction tracked."""
+    names_p, vp, ang = coordinates_of(pred)
+    names_g, vg, _ = coordinates_of(gt)
+    tracked = pred["tracked"].astype(bool) if "tracked" in pred else np.ones(len(names_p), bool)
+    shared = [n for i, n in enumerate(names_p) if tracked[i] and n in set(names_g)]
+    if not shared:
+        raise AnimreconError(f"{pred.path}: no tracked coordinate is named in {gt.path}")
+    T = min(len(vp), len(vg))
+    ip, ig = [names_p.index(n) for n in shared], [names_g.index(n) for n in shared]
+    a, b = vp[:T, ip], vg[:T, ig]
+    angular = ang[ip]
+    scale = np.where(angular, 180 / np.pi, 1.0)
+    rmse = np.sqrt(np.mean(((a - b) * scale) ** 2, axis=0))
+    r = M.pearson(a, b).numpy()
+    per = {n: {"rmse": float(rmse[i]), "pearson": float(r[i]), "unit": "deg" if angular[i] else "world"}
+           for i, n in enumerate(shared)}
+    moving = angular & (np.ptp(b, axis=0) > np.deg2rad(1))  # correlation means little for still joints
+    return {"coordinates": len(shared), "frames": T, "per_coordinate": per,
+            "rmse_deg_mean": float(rmse[angular].mean()) if angular.any() else None,
+            "rmse_deg_median": float(np.median(rmse[angular])) if angular.any() else None,
+            "pearson_mean_moving": float(np.nanmean(r[moving])) if moving.any() else None,
+            "moving": int(moving.sum())}
+
+
 def measurement_metrics(pred_path: Path, gt_path: Path) -> dict:
     """MAE and MAPE per measurement (and overall) over the subjects and measurements that the
     prediction and the truth both name."""
@@ -188,6 +228,8 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
         result["masks"] = mask_metrics(pred, gt)
     elif ps == gs == "animrecon.measurements":
         result["measurements"] = measurement_metrics(pred.path, gt.path)
+    elif ps == "animrecon.track" and gs in POSE_SCHEMAS + ("animrecon.track",):
+        result["track"] = track_metrics(pred, gt)
     elif ps == gs == "animrecon.cameras":
         result["cameras"] = camera_metrics(pred, gt, cfg.reprojection_points)
     else:
@@ -226,6 +268,11 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
         for name, v in m["per_measurement"].items():
             rows.append((f"{name}: MAE / MAPE", f"{_fmt(v['mae'])} / {_fmt(v['mape'])}", f"{u} / %"))
         rows += [("measurements: mean MAPE", _fmt(m["mape_mean"]), "%"), ("subjects", str(len(m["subjects"])), "")]
+    if "track" in result:
+        k = result["track"]
+        rows += [("tracked coordinates compared", str(k["coordinates"]), ""),
+                 ("joint-angle RMSE (mean / median)", f"{_fmt(k['rmse_deg_mean'])} / {_fmt(k['rmse_deg_median'])}", "deg"),
+                 (f"Pearson r (mean over {k['moving']} moving angles)", _fmt(k["pearson_mean_moving"]), "")]
     if "cameras" in result:
         c = result["cameras"]
         rows += [("camera rotation error (mean)", _fmt(c["mean_rotation_deg"]), "deg"),

@@ -16,7 +16,8 @@ import torch
 from animrecon.console import note, progress
 from animrecon.core import triangulation as tri
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.opensim import write_trc
 from animrecon.project import Project
 
 FILLED, NEVER_SEEN = 1, 2
@@ -58,21 +59,6 @@ def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
             break
         start = stop - overlap
     return out
-
-
-def write_trc(path: Path, points: np.ndarray, names: list[str], fps: float, units: str) -> None:
-    """OpenSim TRC (tab separated, frames from 1)."""
-    T, K, _ = points.shape
-    lines = [f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
-             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
-             f"{fps:g}\t{fps:g}\t{T}\t{K}\t{units}\t{fps:g}\t1\t{T}",
-             "Frame#\tTime\t" + "\t".join(f"{n}\t\t" for n in names),
-             "\t\t" + "\t".join(f"X{k + 1}\tY{k + 1}\tZ{k + 1}" for k in range(K)), ""]
-    for t in range(T):
-        vals = "\t".join("" if not np.isfinite(v) else f"{v:.6f}" for v in points[t].ravel())
-        lines.append(f"{t + 1}\t{t / fps:.6f}\t{vals}")
-    with atomic_path(path) as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
 
 
 def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str], units: str) -> None:

@@ -1,0 +1,131 @@
+"""Kinematic rigs behind one interface, for Gaussians (or anything) that follow bones.
+
+A rig has tracked coordinates ``q`` (D,) with names and limits, and gives each bone's world
+frame (..., B, 4, 4) for a ``q``: :class:`TemplateRig` for animrecon's skinned templates (the
+root's rotation and translation, then the free axes of every joint's axis-angle theta),
+:class:`MJCFRig` for MuJoCo models (:mod:`animrecon.models.mjcf`; its bodies are the bones).
+Bone segments (head at the bone's origin, tail at its children's, or onwards for a leaf) are
+what rigging weights are measured against.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from animrecon.core.kinematics import forward_kinematics
+from animrecon.core.rotations import matrix_to_rotvec, rotvec_to_matrix
+
+
+def homogeneous(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
+    top = torch.cat([R, p[..., None]], -1)
+    bottom = torch.zeros(top.shape[:-2] + (1, 4), dtype=R.dtype, device=R.device)
+    bottom[..., 0, 3] = 1
+    return torch.cat([top, bottom], -2)
+
+
+def segments_from_frames(frames: torch.Tensor, parents: np.ndarray, min_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bone segments (heads, tails) (B, 3): head at each frame's origin, tail at its children's
+    mean origin; a leaf continues its parent's direction for half its parent's length (at least
+    ``min_length``)."""
+    heads = frames[:, :3, 3].detach().double().cpu().numpy()
+    tails = heads.copy()
+    for b in range(len(heads)):
+        kids = np.flatnonzero(parents == b)
+        if len(kids):
+            tails[b] = heads[kids].mean(0)
+        elif parents[b] >= 0:
+            d = heads[b] - heads[parents[b]]
+            n = np.linalg.norm(d)
+            tails[b] = heads[b] + (d / n * max(0.5 * n, min_length) if n > 0 else [min_length, 0, 0])
+        if np.linalg.norm(tails[b] - heads[b]) < min_length:  # keep every segment a segment
+            tails[b] = heads[b] + frames[b, :3, 0].detach().double().cpu().numpy() * min_length
+    return heads, tails
+
+
+class TemplateRig:
+    """A skinned template's tree: q = [root rotation (3), root translation (3), theta's free
+    axes]; the individual's bone and global scales are fixed (from a fit)."""
+
+    def __init__(self, template, beta: torch.Tensor | None = None, scale: torch.Tensor | None = None):
+        self.template = template
+        like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
+        B = template.num_bones
+        self.beta = torch.ones(B, 3, **like) if beta is None else beta.to(**like)
+        self.scale = torch.ones(3, **like) if scale is None else scale.to(**like)
+        free = ~template.locked_axes.cpu().bool()
+        free[template.parents.cpu() < 0] = False
+        self.free = free
+        self.index = torch.nonzero(free.reshape(-1))[:, 0]
+        axes = "xyz"
+        self.dof_names = [f"root_r{a}" for a in axes] + [f"root_t{a}" for a in axes] + \
+            [f"{template.bone_names[i // 3]}_{axes[i % 3]}" for i in self.index.tolist()]
+        self.parents = template.parents.cpu().numpy()
+        self.bone_names = list(template.bone_names)
+
+    @property
+    def num_bones(self) -> int:
+        return self.template.num_bones
+
+    def limits(self) -> np.ndarray:
+        lim = self.template.joint_limits.detach().double().cpu().numpy().reshape(-1, 2)[self.index.numpy()]
+        return np.concatenate([np.full((6, 2), [-np.inf, np.inf]), lim])
+
+    def coordinates(self, theta, rotation, translation) -> torch.Tensor:
+        """q (..., D) of a pose: theta (..., B, 3), rotation (..., 3), translation (..., 3)."""
+        th = torch.as_tensor(theta, **self._like())
+        flat = th.reshape(*th.shape[:-2], -1)[..., self.index.to(th.device)]
+        return torch.cat([torch.as_tensor(rotation, **self._like()), torch.as_tensor(translation, **self._like()), flat],
+                         -1)
+
+    def pose(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(theta (..., B, 3), rotation (..., 3), translation (..., 3)) of coordinates q."""
+        B = self.num_bones
+        flat = torch.zeros(*q.shape[:-1], 3 * B, dtype=q.dtype, device=q.device)
+        flat = flat.index_copy(-1, self.index.to(q.device), q[..., 6:])
+        return flat.reshape(*q.shape[:-1], B, 3), q[..., :3], q[..., 3:6]
+
+    def _like(self):
+        return dict(dtype=self.template.vertices.dtype, device=self.template.vertices.device)
+
+    def frames(self, q: torch.Tensor) -> torch.Tensor:
+        """World bone frames (..., B, 4, 4): the template's bone transforms under theta with the
+        individual's scales, then the global similarity (scale, rotation, translation)."""
+        theta, rot, trans = self.pose(q)
+        t = self.template
+        T = forward_kinematics(theta, t.rest_transforms.to(q), t.parents, self.beta.to(q), levels=t._levels)
+        S = rotvec_to_matrix(rot) * self.scale.to(q)  # R diag(s)
+        R = S[..., None, :, :] @ T[..., :3, :3]
+        p = (S[..., None, :, :] @ T[..., :3, 3:])[..., 0] + trans[..., None, :]
+        return homogeneous(R, p)
+
+    def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
+        return segments_from_frames(self.frames(q), self.parents, min_length)
+
+    @staticmethod
+    def rotvec_of(R: torch.Tensor) -> torch.Tensor:
+        return matrix_to_rotvec(R)
+
+
+class MJCFRig:
+    """A MuJoCo model's bodies (the world excluded) as bones; q its tracked coordinates."""
+
+    def __init__(self, model):
+        self.model = model
+        self.dof_names = model.dof_names
+        self.parents = np.asarray(model.parents[1:]) - 1  # world children become roots (-1)
+        self.bone_names = list(model.body_names[1:])
+
+    @property
+    def num_bones(self) -> int:
+        return len(self.bone_names)
+
+    def limits(self) -> np.ndarray:
+        return self.model.limits()
+
+    def frames(self, q: torch.Tensor) -> torch.Tensor:
+        p, R = self.model.forward(self.model.expand(q))
+        return homogeneous(R[..., 1:, :, :], p[..., 1:, :])
+
+    def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
+        return segments_from_frames(self.frames(q), self.parents, min_length)

@@ -1,0 +1,257 @@
+"""``animrecon track-gs``: joint angles from pixels, Gaussian splats rigged to the model (GHOST).
+
+Reads the template, ``cameras.h5``, ``frames.h5`` and ``masks.h5`` (segment-import) and an
+initial pose per frame (``--init``: a pose or fit artifact, e.g. ``fit.h5`` of the keypoint
+fit): its pose at ``track_gs.ref_frame`` places the splats, and its other frames give the
+coordinates that are not tracked. Views are undistorted, compared at ``track_gs.render_px``
+and masked onto a white background. See :mod:`animrecon.models.track_gs`.
+
+Writes ``track.h5`` (``animrecon.track``: coordinates per frame in radians and degrees,
+losses, the reference splats and their rigging), ``track.mot`` (OpenSim motion, degrees),
+``reports/track_reference.png`` (the reference splats against its views),
+``reports/track_angles.png`` (trajectories of the tracked coordinates against the initial
+pose's) and ``reports/track_overlay_XXXX.png``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.console import note, progress
+from animrecon.core.sampling import evenly_spaced
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.opensim import write_mot
+from animrecon.io.template import read_template
+from animrecon.models.gaussians import RiggedSplats, rig_weights, surface_splats
+from animrecon.models.rig import TemplateRig
+from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frame
+from animrecon.models.template import PoseParams
+from animrecon.project import Project
+from animrecon.render.splats import Splats, render_splats
+from animrecon.stages.fit import by_frame, render_cameras
+
+
+def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray) -> tuple:
+    """Undistorted, resized views of ``frames``: images (T, C, h, w, 3) masked onto white,
+    masks (T, C, h, w); raises if a frame has no mask or image in some camera."""
+    import cv2
+
+    names = cam.names("names")
+    out = {}
+    for what, path, key, schema in (("masks", masks_path, "masks", "animrecon.masks"),
+                                    ("frames", frames_path, "frames", "animrecon.frames")):
+        art = read_artifact(path, schema)
+        have = art.names("camera_names")
+        missing = [c for c in names if c not in have]
+        if missing:
+            raise AnimreconError(f"{path}: camera_names has no {', '.join(missing)}")
+        index = art["frames"] if what == "masks" else art["frame_index"]
+        col = by_frame(index, int(frames.max()) + 1)[frames]
+        if (col < 0).any():
+            raise AnimreconError(f"{path}: dataset '{key}' has no frame {int(frames[np.argmax(col < 0)])} "
+                                 f"(track-gs needs {what} for every tracked frame)")
+        out[what] = art[key][[have.index(c) for c in names]][:, col]  # (C, T, H, W[, 3])
+    C, T = out["masks"].shape[:2]
+    ims = np.zeros((T, C, size[1], size[0], 3), np.float32)
+    ms = np.zeros((T, C, size[1], size[0]), np.float32)
+    for c in range(C):
+        K, dist = cam["K"][c], cam["dist"][c]
+        for t in range(T):
+            m = cv2.undistort((out["masks"][c, t] > 0).astype(np.float32), K, dist)
+            im = cv2.undistort(out["frames"][c, t], K, dist).astype(np.float32) / 255.0
+            ms[t, c] = cv2.resize(m, size, interpolation=cv2.INTER_AREA)
+            ims[t, c] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)
+    ims = ims * ms[..., None] + (1 - ms[..., None])
+    return torch.as_tensor(ims), torch.as_tensor(ms)
+
+
+def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
+    if not cfg_dofs:
+        return torch.arange(len(names))
+    missing = [d for d in cfg_dofs if d not in names]
+    if missing:
+        raise AnimreconError(f"{where}: track_gs.dofs: '{missing[0]}' is not a coordinate of the model "
+                             f"({', '.join(names[:8])} ...)")
+    return torch.tensor([names.index(d) for d in cfg_dofs])
+
+
+def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
+        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
+        out: Path = Path("track.h5"), frame_limit: int | None = None) -> Path | None:
+    cfg = project.config("track_gs")
+    paths = {"template": project.path(template), "init": project.path(init), "cameras": project.path(cameras),
+             "masks": project.path(masks), "frames": project.path(frames)}
+    project.require(paths, {"init": "a pose per frame: `animrecon fit` (fit.h5) or a pose artifact",
+                            "masks": "make it with `animrecon segment-import`",
+                            "frames": "make it with `animrecon segment-import`",
+                            "cameras": "make it with `animrecon calibrate`"})
+    out = project.path(out)
+    text = project.config_text(cfg) + f"# frames: {frame_limit}\n"
+    key = project.start_stage("track-gs", text, paths, [out])
+    if key is None:
+        return None
+    where = str(project.config_file)
+    tmpl = read_template(paths["template"], dtype=torch.float64)
+    pose = read_artifact(paths["init"], ("animrecon.pose", "animrecon.fit"))
+    if pose.names("bone_names") != tmpl.bone_names:
+        raise AnimreconError(f"{paths['init']}: bone_names differ from those of {paths['template'].name}")
+    T = len(pose["theta"]) if frame_limit is None else min(frame_limit, len(pose["theta"]))
+    if not 0 <= cfg.ref_frame < T:
+        raise AnimreconError(f"{where}: track_gs.ref_frame {cfg.ref_frame} is not one of the {T} frames")
+    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+    beta = f64(pose["beta"]) if "beta" in pose else None
+    scale = f64(pose["scale"]) if "scale" in pose else None
+    rig = TemplateRig(tmpl, beta, scale)
+    q_init = rig.coordinates(pose["theta"][:T], pose["rotation"][:T], pose["translation"][:T])  # (T, D)
+    tracked = tracked_index(cfg.dofs, rig.dof_names, where)
+    limits = torch.as_tensor(rig.limits())
+    cam = read_artifact(paths["cameras"], "animrecon.cameras")
+    rc, size = render_cameras(cam, cfg.render_px)
+    images, mks = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T))
+    white = torch.ones(3)
+    views = [Views(rc["K"].float(), rc["R"].float(), rc["t"].float(), size, images[t], mks[t], white) for t in range(T)]
+    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, w_mask=cfg.w_mask, w_normal=cfg.w_normal,
+                             w_distortion=cfg.w_distortion, relocate_every=cfg.relocate_every,
+                             dead_opacity=cfg.dead_opacity, track_iters=cfg.track_iters, lr=cfg.lr,
+                             w_limits=cfg.w_limits, w_anchor=cfg.w_anchor, patience=cfg.patience)
+    r0 = cfg.ref_frame
+    posed = tmpl(PoseParams(f64(pose["theta"][r0]), beta, scale, f64(pose["rotation"][r0]),
+                            f64(pose["translation"][r0])))
+    V = posed.vertices.numpy()
+    body = float(np.linalg.norm(V.max(0) - V.min(0)))
+    rng = np.random.default_rng(project.config("project").seed)
+    init_splats = surface_splats(V, tmpl.faces.numpy(), tmpl.vertex_colors.numpy(), cfg.gaussians, rng)
+    init_splats = Splats(*(x.float() for x in (init_splats.means, init_splats.quats, init_splats.scales,
+                                               init_splats.opacities, init_splats.colors)))
+    q = q_init.clone()
+    losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
+    with progress() as bar:
+        task = bar.add_task(f"reference fit: {cfg.gaussians} splats, frame {r0}", total=cfg.ref_iters)
+        t0 = time.perf_counter()
+        ref, ref_history, moved = fit_reference(init_splats, views[r0], body, settings, project.config("project").seed,
+                                                on_iter=lambda: bar.advance(task))
+        seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
+        ref64 = Splats(*(x.double() for x in (ref.means, ref.quats, ref.scales, ref.opacities, ref.colors)))
+        frames_ref = rig.frames(q_init[r0])
+        if cfg.rigging == "template":
+            from scipy.spatial import cKDTree
+
+            W = tmpl.weights.to_dense().numpy()[cKDTree(V).query(ref64.means.numpy())[1]]
+        else:
+            heads, tails = rig.segments(q_init[r0], 0.02 * body)
+            W = rig_weights(ref64.means.numpy(), heads, tails, cfg.tau * body)
+        rigged = RiggedSplats.from_dense(ref64, W, cfg.bones_per_splat)
+        inv_ref = torch.linalg.inv(frames_ref)
+        task = bar.add_task("tracking", total=T - 1)
+        order = list(range(r0 + 1, T)) + list(range(r0 - 1, -1, -1))  # forwards, then backwards from it
+        for t in order:
+            step = 1 if t > r0 else -1  # away from the reference
+            prev, before = t - step, t - 2 * step
+            tracked_before = (before - r0) * step >= 0  # on this side of the reference, or it
+            start = 2 * q[prev] - q[before] if cfg.extrapolate and tracked_before else q[prev]
+            base = q_init[t].clone()
+            t0 = time.perf_counter()
+            q[t], hist = track_frame(rigged, rig, inv_ref, start, base, tracked, limits, views[t], body, settings,
+                                     anchor=q[prev])
+            seconds[t], losses[t], iters[t] = time.perf_counter() - t0, hist[-1] if hist else np.nan, len(hist)
+            bar.advance(task)
+    angular = np.array([not n.startswith("root_t") for n in rig.dof_names])
+    qn = q.numpy()
+    q_deg = np.where(angular, np.degrees(qn), qn)
+    mask = np.zeros(len(rig.dof_names), bool)
+    mask[tracked.numpy()] = True
+    theta, rot, trans = rig.pose(q)
+    common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
+    write_artifact(out, "animrecon.track", {
+        "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
+        "angular": angular, "frames": np.arange(T), "loss": losses, "iterations": iters, "seconds": seconds,
+        "reference_history": np.array(ref_history), "theta": theta.numpy(), "rotation": rot.numpy(),
+        "translation": trans.numpy(), "bone_names": np.array(tmpl.bone_names, dtype=object),
+        "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),
+        "splats/opacities": ref64.opacities.numpy(), "splats/colors": ref64.colors.numpy(),
+        "splats/bones": rigged.bones.numpy(), "splats/weights": rigged.weights.numpy(),
+    }, compress=True, attrs={"relocated": moved, "reference_frame": r0, "rigging": cfg.rigging}, **common)
+    mot = out.with_suffix(".mot")
+    write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], cfg.fps)
+    reports = project.path("reports")
+    reference_png(reports / "track_reference.png", ref, views[r0])
+    angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.numpy()), q_init.numpy()),
+               rig.dof_names, mask, r0, tmpl.units)
+    shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
+    for t in shown:
+        with torch.no_grad():
+            s = rigged.posed(rig.frames(q[t]) @ inv_ref)
+        overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
+    track_s = seconds[[t for t in range(T) if t != r0]]
+    note(f"[green]wrote[/] {out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "
+         f"{seconds[r0]:.1f} s ({moved} splats relocated), tracking "
+         f"{np.median(track_s) if len(track_s) else 0:.2f} s per frame; reports/track_*.png")
+    return out
+
+
+def _render(s: Splats, v: Views):
+    s = Splats(*(x.float() for x in (s.means, s.quats, s.scales, s.opacities, s.colors)))
+    with torch.no_grad():
+        return render_splats(s, v.K, v.R, v.t, v.size, v.background, extras=False)
+
+
+def reference_png(path: Path, ref: Splats, v: Views) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    r = _render(ref, v)
+    plt = _pyplot()
+    C = len(v.K)
+    fig, axes = plt.subplots(3, C, figsize=(2.6 * C, 6.2), squeeze=False)
+    for c in range(C):
+        for row, (img, title) in enumerate(((v.images[c], "view (masked)"), (r.rgb[c], "splats"),
+                                            ((r.rgb[c] - v.images[c]).abs().mean(-1), "|difference|"))):
+            ax = axes[row, c]
+            ax.imshow(img.clamp(0, 1).numpy(), cmap="magma" if row == 2 else None, vmin=0, vmax=0.5 if row == 2 else 1)
+            ax.set_title(f"camera {c}: {title}", fontsize=8)
+            ax.axis("off")
+    _save(fig, path, f"track-gs reference: {len(ref.means)} splats, mean |difference| "
+                     f"{float((r.rgb - v.images).abs().mean()):.4f}")
+
+
+def overlay_png(path: Path, s: Splats, v: Views, t: int) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    r = _render(s, v)
+    plt = _pyplot()
+    C = len(v.K)
+    fig, axes = plt.subplots(1, C, figsize=(3 * C, 3), squeeze=False)
+    for c in range(C):
+        blend = 0.5 * v.images[c] + 0.5 * r.rgb[c]
+        ax = axes[0, c]
+        ax.imshow(blend.clamp(0, 1).numpy())
+        ax.contour(r.alpha[c].numpy(), levels=[0.5], colors="tab:cyan", linewidths=0.7)
+        ax.set_title(f"camera {c}", fontsize=8)
+        ax.axis("off")
+    _save(fig, path, f"track-gs frame {t}: the rigged splats (cyan outline) over the view")
+
+
+def angles_png(path: Path, q_deg: np.ndarray, init_deg: np.ndarray, names: list[str], tracked: np.ndarray,
+               ref: int, units: str) -> None:
+    from animrecon.plots import _pyplot, _save
+
+    plt = _pyplot()
+    idx = np.flatnonzero(tracked)
+    moving = idx[np.argsort(-np.ptp(q_deg[:, idx], axis=0))][:12]  # the 12 that move most
+    cols = 4
+    rows = max(1, int(np.ceil(len(moving) / cols)))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 2.3 * rows), squeeze=False)
+    for ax, d in zip(axes.ravel(), moving):
+        ax.plot(init_deg[:, d], color="grey", lw=1, label="initial pose")
+        ax.plot(q_deg[:, d], color="tab:blue", lw=1.2, label="track-gs")
+        ax.axvline(ref, color="tab:orange", lw=0.6, ls="--")
+        ax.set_title(names[d], fontsize=8)
+        ax.set_ylabel(units if names[d].startswith("root_t") else "deg", fontsize=7)
+    for ax in axes.ravel()[len(moving):]:
+        ax.axis("off")
+    axes[0, 0].legend(fontsize=7)
+    _save(fig, path, "track-gs: the tracked coordinates that move most (dashed: the reference frame)")

@@ -1,0 +1,83 @@
+"""animrecon track-gs on the tiny synth bee: from an initial pose off by a shift, the tracked
+root coordinates come back towards the truth; the outputs (track.h5, .mot, PNGs); evaluate of a
+track; and the error paths (an unknown coordinate, frames without masks, another template's pose)."""
+
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact, write_artifact
+from tests.helpers import one_line_error
+from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
+
+QUICK = {"gaussians": 800, "ref_iters": 60, "track_iters": 25, "render_px": 96, "lr": 0.01, "overlay_frames": 1,
+         "dofs": ["root_rx", "root_ry", "root_rz", "root_tx", "root_ty", "root_tz"]}
+SHIFT = np.array([0.25, -0.2, 0.15])  # mm
+
+
+@pytest.fixture(scope="module")
+def base(tiny, tmp_path_factory):  # noqa: F811
+    dst = tmp_path_factory.mktemp("track") / "proj"
+    shutil.copytree(tiny, dst)
+    shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
+    assert main(["-p", str(dst), "segment-import"]) == 0
+    cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
+    cfg["track_gs"] = QUICK
+    (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    truth = read_artifact(dst / "truth" / "pose.h5", "animrecon.pose")
+    data = dict(truth.data) | {k: np.array(truth.names(k), dtype=object) for k in ("bone_names", "keypoint_names")}
+    data["translation"] = truth["translation"] + np.where(np.arange(len(truth["theta"]))[:, None] > 0, SHIFT, 0)
+    write_artifact(dst / "init.h5", "animrecon.pose", data, units=truth.units)
+    return dst
+
+
+@pytest.fixture
+def project(base, tmp_path):
+    dst = tmp_path / "proj"
+    shutil.copytree(base, dst)
+    return dst
+
+
+def test_track_gs_pulls_the_root_back(project):
+    assert main(["-p", str(project), "track-gs", "--init", "init.h5", "--max-frames", "4"]) == 0
+    tr = read_artifact(project / "track.h5", "animrecon.track")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    assert tr["q"].shape[0] == 4 and tr["tracked"].sum() == 6 and tr.names("dof_names")[:3] == ["root_rx", "root_ry", "root_rz"]
+    err_init = np.linalg.norm(SHIFT)
+    err = np.linalg.norm(tr["translation"][1:] - truth["translation"][1:4], axis=1)
+    assert err.max() < 0.6 * err_init, err  # pixels pull the shifted root back
+    np.testing.assert_allclose(tr["q_deg"][:, :3], np.degrees(tr["q"][:, :3]))
+    np.testing.assert_allclose(tr["q_deg"][:, 3:6], tr["q"][:, 3:6])  # translations stay in mm
+    assert tr["splats/means"].shape == (800, 3) and np.allclose(tr["splats/weights"].sum(1), 1)
+    mot = (project / "track.mot").read_text().splitlines()
+    assert mot[1] == "version=1" and "inDegrees=yes" in mot and mot[6].split("\t")[:2] == ["time", "root_rx"]
+    assert len(mot) == 7 + 4
+    for name in ("track_reference.png", "track_angles.png", "track_overlay_0000.png"):
+        assert (project / "reports" / name).exists(), name
+    assert main(["-p", str(project), "evaluate", "track.h5", "truth/pose.h5", "-o", "m.json"]) == 0
+    import json
+
+    res = json.loads((project / "m.json").read_text())["track"]
+    assert res["coordinates"] == 6 and res["per_coordinate"]["root_tx"]["unit"] == "world"
+
+
+def test_track_gs_errors(project, tiny, capsys):  # noqa: F811
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["track_gs"]["dofs"] = ["root_rx", "wrist_x"]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "track-gs", "--init", "init.h5", "-o", "x.h5"],
+                   "track_gs.dofs: 'wrist_x' is not a coordinate of the model")
+    cfg["track_gs"]["dofs"] = QUICK["dofs"]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    masks = read_artifact(project / "masks.h5", "animrecon.masks")
+    write_artifact(project / "masks.h5", "animrecon.masks", {"masks": masks["masks"][:, :3],
+                   "camera_names": np.array(masks.names("camera_names"), dtype=object), "frames": masks["frames"][:3]},
+                   units="px")
+    one_line_error(capsys, ["-p", project, "track-gs", "--init", "init.h5", "-o", "x.h5"], "masks.h5",
+                   "has no frame 3", "masks for every tracked frame")
+    one_line_error(capsys, ["-p", project, "track-gs", "--init", "nowhere.h5", "-o", "x.h5"],
+                   "nowhere.h5: file not found", "animrecon fit")
+    assert not (project / "x.h5").exists()
