@@ -1,0 +1,112 @@
+"""track-gs (GHOST): the 2DGS rasterizer's speed, and tracking accuracy on the synthetic bee.
+
+1. Rasterizer: forward + backward of random splats (1k, 10k) into 4 and 6 views at 128x128,
+   colour and alpha only (what tracking uses) and with depth, normals and distortion; median of
+   5 runs; target < 1 s for 10k splats x 4 views.
+2. Tracking: `animrecon synth small` (4 cameras, 30 frames), segment-import, then track-gs from
+   the true pose of frame 0 with every coordinate tracked (the untracked ones and the
+   reference pose from the truth): joint-angle RMSE (degrees) and Pearson r against the
+   truth over the frames, seconds per frame; with ``--views`` several camera counts
+   (GHOST Fig. 4: 1, 2, 4, 8) from their own synth runs.
+
+    python bench/bench_track_gs.py [--frames 12] [--views 4] [--work DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+
+def cli(*args) -> float:
+    import contextlib
+    import io
+
+    from animrecon.cli import main
+
+    t = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = main(["--quiet", *map(str, args)])
+    if code != 0:
+        raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
+    return time.perf_counter() - t
+
+
+def rasterizer() -> None:
+    import roma
+
+    from animrecon.render.splats import Splats, render_splats
+
+    print("1. 2DGS rasterizer, forward + backward, 128x128, float32 (median of 5)")
+    print("| splats | views | colour + alpha (s) | + depth, normals, distortion (s) | pairs |")
+    print("|---|---|---|---|---|")
+    for G in (1000, 10000):
+        for C in (4, 6):
+            g = torch.Generator().manual_seed(0)
+            params = [torch.randn(G, 3, generator=g) * 0.3, torch.randn(G, 4, generator=g),
+                      torch.rand(G, 2, generator=g) * 0.03 + 0.005, torch.rand(G, generator=g) * 0.8 + 0.1,
+                      torch.rand(G, 3, generator=g)]
+            K = torch.tensor([[150.0, 0, 63.5], [0, 150.0, 63.5], [0, 0, 1]]).expand(C, 3, 3)
+            R = roma.rotvec_to_rotmat(torch.stack([torch.tensor([0.0, a, 0.0]) for a in torch.linspace(0, 2.5, C)]))
+            t = torch.tensor([0.0, 0.0, 2.5]).expand(C, 3)
+            row = []
+            for extras in (False, True):
+                times = []
+                for _ in range(5):
+                    ps = [p.clone().requires_grad_() for p in params]
+                    t0 = time.perf_counter()
+                    out = render_splats(Splats(*ps), K, R, t, (128, 128), extras=extras)
+                    loss = out.rgb.sum() + out.alpha.sum()
+                    if extras:
+                        loss = loss + out.depth.sum() + out.normal.sum() + out.distortion.sum()
+                    loss.backward()
+                    times.append(time.perf_counter() - t0)
+                row.append(float(np.median(times)))
+            print(f"| {G:,} | {C} | {row[0]:.3f} | {row[1]:.3f} | {out.pairs:,} |")
+
+
+def tracking(work: Path, frames: int, views: list[int]) -> None:
+    print(f"\n2. track-gs on synth small, {frames} frames, every coordinate tracked, reference = frame 0's true pose")
+    print("| views | angles | RMSE mean (deg) | RMSE median (deg) | Pearson r (moving) | s / frame | reference fit (s) |")
+    print("|---|---|---|---|---|---|---|")
+    for C in views:
+        p = work / f"bee_{C}views"
+        cli("synth", "small", "--out", p, "--cameras", C, "--seed", 3)
+        cli("-p", p, "segment-import")
+        cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
+        cfg["track_gs"] = {"gaussians": 4000, "ref_iters": 200, "render_px": 256, "w_anchor": 0.01}
+        (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+        cli("-p", p, "track-gs", "--init", "truth/pose.h5", "--cameras", "truth/cameras.h5", "--max-frames", frames)
+        cli("-p", p, "evaluate", "track.h5", "truth/pose.h5", "-o", "reports/track_metrics.json")
+        m = json.loads((p / "reports" / "track_metrics.json").read_text())["track"]
+        from animrecon.io.artifact import read_artifact
+
+        tr = read_artifact(p / "track.h5", "animrecon.track")
+        secs = np.delete(tr["seconds"], tr.attrs.get("reference_frame", 0))
+        print(f"| {C} | {m['coordinates'] - 3} | {m['rmse_deg_mean']:.2f} | {m['rmse_deg_median']:.2f} | "
+              f"{m['pearson_mean_moving']:.2f} | {np.median(secs):.1f} | {tr['seconds'][0]:.1f} |", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--views", type=int, nargs="+", default=[4])
+    ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--skip-tracking", action="store_true")
+    args = ap.parse_args()
+    rasterizer()
+    if not args.skip_tracking:
+        work = args.work or Path(tempfile.mkdtemp(prefix="bench_track_gs_"))
+        work.mkdir(parents=True, exist_ok=True)
+        tracking(work, args.frames, args.views)
+
+
+if __name__ == "__main__":
+    main()
