@@ -26,20 +26,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import cli  # noqa: E402  (bench/common.py, beside this script)
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def cli(*args) -> None:
-    import contextlib
-    import io
-
-    from animrecon.cli import main
-
-    with contextlib.redirect_stdout(io.StringIO()):
-        code = main(["--quiet", *map(str, args)])
-    if code != 0:
-        raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
 
 
 def posed_distance(built, truth, n: int = 10, deg: float = 15.0) -> float:

@@ -25,23 +25,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import cli  # noqa: E402  (bench/common.py, beside this script)
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def cli(*args) -> float:
-    """Run animrecon in-process; seconds taken."""
-    import contextlib
-    import io
-
-    from animrecon.cli import main
-
-    t = time.perf_counter()
-    with contextlib.redirect_stdout(io.StringIO()):
-        code = main(["--quiet", *map(str, args)])
-    if code != 0:
-        raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
-    return time.perf_counter() - t
 
 
 def mape(pred_path: Path, truth_csv: Path) -> tuple[list[str], np.ndarray]:

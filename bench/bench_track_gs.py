@@ -23,20 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import yaml
-
-
-def cli(*args) -> float:
-    import contextlib
-    import io
-
-    from animrecon.cli import main
-
-    t = time.perf_counter()
-    with contextlib.redirect_stdout(io.StringIO()):
-        code = main(["--quiet", *map(str, args)])
-    if code != 0:
-        raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
-    return time.perf_counter() - t
+from common import cli  # noqa: E402  (bench/common.py, beside this script)
 
 
 def rasterizer() -> None:

@@ -11,3 +11,19 @@ def one_line_error(capsys, args, *needles):
     assert len(lines) == 1 and lines[0].startswith("error: "), lines
     for n in needles:
         assert n in lines[0]
+
+
+def imported_copy(src, dst, section: str, values: dict):
+    """A copy of a synth project with its true cameras as cameras.h5, masks and frames imported
+    (segment-import), and config ``section`` set to ``values``."""
+    import shutil
+
+    import yaml
+
+    shutil.copytree(src, dst)
+    shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
+    assert main(["-p", str(dst), "segment-import"]) == 0
+    cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
+    cfg[section] = values
+    (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    return dst

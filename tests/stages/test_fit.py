@@ -9,7 +9,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact, write_artifact
-from tests.helpers import one_line_error
+from tests.helpers import imported_copy, one_line_error
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 QUICK = {"stage1_frames": 2, "stage1_kp_iters": 40, "stage1_iters": 4, "stage2_kp_iters": 15, "stage2_iters": 3,
@@ -19,14 +19,7 @@ QUICK = {"stage1_frames": 2, "stage1_kp_iters": 40, "stage1_iters": 4, "stage2_k
 @pytest.fixture(scope="module")
 def base(tiny, tmp_path_factory):  # noqa: F811
     """The tiny project with masks and frames imported, the true cameras and a short config."""
-    dst = tmp_path_factory.mktemp("fit") / "proj"
-    shutil.copytree(tiny, dst)
-    shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
-    assert main(["-p", str(dst), "segment-import"]) == 0
-    cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
-    cfg["fit"] = QUICK
-    (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    return dst
+    return imported_copy(tiny, tmp_path_factory.mktemp("fit") / "proj", "fit", QUICK)
 
 
 @pytest.fixture

@@ -10,7 +10,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact, write_artifact
-from tests.helpers import one_line_error
+from tests.helpers import imported_copy, one_line_error
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 QUICK = {"gaussians": 800, "ref_iters": 60, "track_iters": 25, "render_px": 96, "lr": 0.01, "overlay_frames": 1,
@@ -20,13 +20,7 @@ SHIFT = np.array([0.25, -0.2, 0.15])  # mm
 
 @pytest.fixture(scope="module")
 def base(tiny, tmp_path_factory):  # noqa: F811
-    dst = tmp_path_factory.mktemp("track") / "proj"
-    shutil.copytree(tiny, dst)
-    shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
-    assert main(["-p", str(dst), "segment-import"]) == 0
-    cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
-    cfg["track_gs"] = QUICK
-    (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    dst = imported_copy(tiny, tmp_path_factory.mktemp("track") / "proj", "track_gs", QUICK)
     truth = read_artifact(dst / "truth" / "pose.h5", "animrecon.pose")
     data = dict(truth.data) | {k: np.array(truth.names(k), dtype=object) for k in ("bone_names", "keypoint_names")}
     data["translation"] = truth["translation"] + np.where(np.arange(len(truth["theta"]))[:, None] > 0, SHIFT, 0)
