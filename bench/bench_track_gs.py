@@ -68,7 +68,7 @@ def tracking(work: Path, frames: int, views: list[int]) -> None:
         cli("synth", "small", "--out", p, "--cameras", C, "--seed", 3)
         cli("-p", p, "segment-import")
         cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
-        cfg["track_gs"] = {"gaussians": 4000, "ref_iters": 200, "render_px": 256, "w_anchor": 0.01}
+        cfg["track_gs"] = {"gaussians": 4000, "ref_iters": 200, "render_px": 256}
         (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
         cli("-p", p, "track-gs", "--init", "truth/pose.h5", "--cameras", "truth/cameras.h5", "--max-frames", frames)
         cli("-p", p, "evaluate", "track.h5", "truth/pose.h5", "-o", "reports/track_metrics.json")

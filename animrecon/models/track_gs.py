@@ -50,10 +50,10 @@ class TrackSettings:
     w_distortion: float = 0.0
     relocate_every: int = 50
     dead_opacity: float = 0.005
-    track_iters: int = 40
-    lr: float = 0.003             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
+    track_iters: int = 60
+    lr: float = 0.006             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
     w_limits: float = 0.01
-    w_anchor: float = 0.0
+    w_anchor: float = 0.01
     patience: int = 15
     tol: float = 1e-4
     extras: dict = field(default_factory=dict)
