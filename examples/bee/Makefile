@@ -37,4 +37,13 @@ built.h5: synth.json
 	$(ANIMRECON) export-skeleton template.h5 -o skeleton.yaml
 	$(ANIMRECON) build-template raw/ct/scan.tif -s skeleton.yaml -o built.h5
 
-.PHONY: all
+# joint angles refined from pixels by rigged Gaussian splats, from the fit (GHOST; a few
+# minutes on a CPU: `make track`; reports/track_*.png, track.mot)
+track.h5: fit.h5 masks.h5
+	$(ANIMRECON) track-gs --init fit.h5 --max-frames $(TRACK_FRAMES)
+	$(ANIMRECON) evaluate track.h5 truth/pose.h5 --out reports/track_metrics.json
+
+TRACK_FRAMES ?= 10
+track: track.h5
+
+.PHONY: all track
