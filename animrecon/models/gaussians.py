@@ -100,7 +100,7 @@ class RiggedSplats:
 
     @classmethod
     def from_dense(cls, reference: Splats, weights: np.ndarray, k: int = 4) -> "RiggedSplats":
-        W = torch.as_tensor(weights, dtype=reference.means.dtype)
+        W = torch.as_tensor(weights, dtype=reference.means.dtype, device=reference.means.device)
         vals, idx = W.topk(min(k, W.shape[1]), dim=1)
         return cls(reference, idx, vals / vals.sum(1, keepdim=True))
 

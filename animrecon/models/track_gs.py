@@ -69,7 +69,8 @@ def normal_consistency(render, views: Views) -> torch.Tensor:
     D, N, A = render.depth, render.normal, render.alpha
     C, H, W = D.shape
     K = views.K
-    ys, xs = torch.meshgrid(torch.arange(H, dtype=D.dtype), torch.arange(W, dtype=D.dtype), indexing="ij")
+    ys, xs = torch.meshgrid(torch.arange(H, dtype=D.dtype, device=D.device), torch.arange(W, dtype=D.dtype, device=D.device),
+                            indexing="ij")
     X = (xs[None] - K[:, 0, 2, None, None]) / K[:, 0, 0, None, None] * D
     Y = (ys[None] - K[:, 1, 2, None, None]) / K[:, 1, 1, None, None] * D
     P = torch.stack([X, Y, D], -1)
@@ -108,7 +109,7 @@ def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, see
               {"params": [p.log_scales], "lr": lr}, {"params": [p.logit_opacity], "lr": 5 * lr},
               {"params": [p.colors], "lr": lr}]
     history, moved = [], 0
-    gen = torch.Generator().manual_seed(seed)
+    gen = torch.Generator(device=init.means.device).manual_seed(seed)
     extras = s.w_normal > 0 or s.w_distortion > 0
     done = 0
     while done < s.ref_iters:
@@ -146,8 +147,8 @@ def track_frame(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: to
     get their own learning rates when the rig has them."""
     q0 = base.clone()
     values = init[tracked].detach().clone().requires_grad_()
-    is_root = torch.tensor([n.startswith("root_r") for n in rig.dof_names])[tracked]
-    is_trans = torch.tensor([n.startswith("root_t") for n in rig.dof_names])[tracked]
+    is_root = torch.tensor([n.startswith("root_r") for n in rig.dof_names], device=init.device)[tracked]
+    is_trans = torch.tensor([n.startswith("root_t") for n in rig.dof_names], device=init.device)[tracked]
     scale = torch.where(is_trans, torch.full_like(values, body / 4),
                         torch.where(is_root, torch.full_like(values, 0.5), torch.ones_like(values)))
     # one Adam group, the parameters pre-scaled: step sizes lr x scale per coordinate

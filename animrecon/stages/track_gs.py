@@ -96,25 +96,27 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     if key is None:
         return None
     where = str(project.config_file)
-    tmpl = read_template(paths["template"], dtype=torch.float64)
+    device = project.device()
+    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
     pose = read_artifact(paths["init"], ("animrecon.pose", "animrecon.fit"))
     if pose.names("bone_names") != tmpl.bone_names:
         raise AnimreconError(f"{paths['init']}: bone_names differ from those of {paths['template'].name}")
     T = len(pose["theta"]) if frame_limit is None else min(frame_limit, len(pose["theta"]))
     if not 0 <= cfg.ref_frame < T:
         raise AnimreconError(f"{where}: track_gs.ref_frame {cfg.ref_frame} is not one of the {T} frames")
-    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64, device=device)  # noqa: E731
     beta = f64(pose["beta"]) if "beta" in pose else None
     scale = f64(pose["scale"]) if "scale" in pose else None
     rig = TemplateRig(tmpl, beta, scale)
     q_init = rig.coordinates(pose["theta"][:T], pose["rotation"][:T], pose["translation"][:T])  # (T, D)
-    tracked = tracked_index(cfg.dofs, rig.dof_names, where)
-    limits = torch.as_tensor(rig.limits())
+    tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
+    limits = torch.as_tensor(rig.limits(), device=device)
     cam = read_artifact(paths["cameras"], "animrecon.cameras")
     rc, size = render_cameras(cam, cfg.render_px)
     images, mks = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T))
-    white = torch.ones(3)
-    views = [Views(rc["K"].float(), rc["R"].float(), rc["t"].float(), size, images[t], mks[t], white) for t in range(T)]
+    white = torch.ones(3, device=device)
+    dev = lambda x: x.float().to(device)  # noqa: E731
+    views = [Views(dev(rc["K"]), dev(rc["R"]), dev(rc["t"]), size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
     settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, w_mask=cfg.w_mask, w_normal=cfg.w_normal,
                              w_distortion=cfg.w_distortion, relocate_every=cfg.relocate_every,
                              dead_opacity=cfg.dead_opacity, track_iters=cfg.track_iters, lr=cfg.lr,
@@ -122,11 +124,11 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     r0 = cfg.ref_frame
     posed = tmpl(PoseParams(f64(pose["theta"][r0]), beta, scale, f64(pose["rotation"][r0]),
                             f64(pose["translation"][r0])))
-    V = posed.vertices.numpy()
+    V = posed.vertices.cpu().numpy()
     body = float(np.linalg.norm(V.max(0) - V.min(0)))
     rng = np.random.default_rng(project.config("project").seed)
-    init_splats = surface_splats(V, tmpl.faces.numpy(), tmpl.vertex_colors.numpy(), cfg.gaussians, rng)
-    init_splats = Splats(*(x.float() for x in (init_splats.means, init_splats.quats, init_splats.scales,
+    init_splats = surface_splats(V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), cfg.gaussians, rng)
+    init_splats = Splats(*(dev(x) for x in (init_splats.means, init_splats.quats, init_splats.scales,
                                                init_splats.opacities, init_splats.colors)))
     q = q_init.clone()
     losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
@@ -141,10 +143,10 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         if cfg.rigging == "template":
             from scipy.spatial import cKDTree
 
-            W = tmpl.weights.to_dense().numpy()[cKDTree(V).query(ref64.means.numpy())[1]]
+            W = tmpl.weights.to_dense().cpu().numpy()[cKDTree(V).query(ref64.means.cpu().numpy())[1]]
         else:
             heads, tails = rig.segments(q_init[r0], 0.02 * body)
-            W = rig_weights(ref64.means.numpy(), heads, tails, cfg.tau * body)
+            W = rig_weights(ref64.means.cpu().numpy(), heads, tails, cfg.tau * body)
         rigged = RiggedSplats.from_dense(ref64, W, cfg.bones_per_splat)
         inv_ref = torch.linalg.inv(frames_ref)
         task = bar.add_task("tracking", total=T - 1)
@@ -161,11 +163,12 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
             seconds[t], losses[t], iters[t] = time.perf_counter() - t0, hist[-1] if hist else np.nan, len(hist)
             bar.advance(task)
     angular = np.array([not n.startswith("root_t") for n in rig.dof_names])
-    qn = q.numpy()
+    qn = q.cpu().numpy()
     q_deg = np.where(angular, np.degrees(qn), qn)
     mask = np.zeros(len(rig.dof_names), bool)
-    mask[tracked.numpy()] = True
-    theta, rot, trans = rig.pose(q)
+    mask[tracked.cpu().numpy()] = True
+    theta, rot, trans = (x.cpu() for x in rig.pose(q))
+    ref64 = Splats(*(x.cpu() for x in (ref64.means, ref64.quats, ref64.scales, ref64.opacities, ref64.colors)))
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     write_artifact(out, "animrecon.track", {
         "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
@@ -174,13 +177,13 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         "translation": trans.numpy(), "bone_names": np.array(tmpl.bone_names, dtype=object),
         "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),
         "splats/opacities": ref64.opacities.numpy(), "splats/colors": ref64.colors.numpy(),
-        "splats/bones": rigged.bones.numpy(), "splats/weights": rigged.weights.numpy(),
+        "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
     }, compress=True, attrs={"relocated": moved, "reference_frame": r0, "rigging": cfg.rigging}, **common)
     mot = out.with_suffix(".mot")
     write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], cfg.fps)
     reports = project.path("reports")
     reference_png(reports / "track_reference.png", ref, views[r0])
-    angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.numpy()), q_init.numpy()),
+    angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.cpu().numpy()), q_init.cpu().numpy()),
                rig.dof_names, mask, r0, tmpl.units)
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     for t in shown:
@@ -211,7 +214,7 @@ def reference_png(path: Path, ref: Splats, v: Views) -> None:
         for row, (img, title) in enumerate(((v.images[c], "view (masked)"), (r.rgb[c], "splats"),
                                             ((r.rgb[c] - v.images[c]).abs().mean(-1), "|difference|"))):
             ax = axes[row, c]
-            ax.imshow(img.clamp(0, 1).numpy(), cmap="magma" if row == 2 else None, vmin=0, vmax=0.5 if row == 2 else 1)
+            ax.imshow(img.clamp(0, 1).cpu().numpy(), cmap="magma" if row == 2 else None, vmin=0, vmax=0.5 if row == 2 else 1)
             ax.set_title(f"camera {c}: {title}", fontsize=8)
             ax.axis("off")
     _save(fig, path, f"track-gs reference: {len(ref.means)} splats, mean |difference| "
@@ -228,8 +231,8 @@ def overlay_png(path: Path, s: Splats, v: Views, t: int) -> None:
     for c in range(C):
         blend = 0.5 * v.images[c] + 0.5 * r.rgb[c]
         ax = axes[0, c]
-        ax.imshow(blend.clamp(0, 1).numpy())
-        ax.contour(r.alpha[c].numpy(), levels=[0.5], colors="tab:cyan", linewidths=0.7)
+        ax.imshow(blend.clamp(0, 1).cpu().numpy())
+        ax.contour(r.alpha[c].cpu().numpy(), levels=[0.5], colors="tab:cyan", linewidths=0.7)
         ax.set_title(f"camera {c}", fontsize=8)
         ax.axis("off")
     _save(fig, path, f"track-gs frame {t}: the rigged splats (cyan outline) over the view")
