@@ -8,6 +8,9 @@
    reference pose from the truth): joint-angle RMSE (degrees) and Pearson r against the
    truth over the frames, seconds per frame; with ``--views`` several camera counts
    (GHOST Fig. 4: 1, 2, 4, 8) from their own synth runs.
+3. Against a keypoint-only pipeline on the same data (BPST from the noisy 2D keypoints with the
+   true cameras, then `fit --no-mask --no-rgb`): RMSE of the leg bones' rotation about their
+   long axis (the bee's bone x axes) and of all leg angles, track-gs vs fit.
 
     python bench/bench_track_gs.py [--frames 12] [--views 4] [--work DIR]
 """
@@ -81,6 +84,47 @@ def tracking(work: Path, frames: int, views: list[int]) -> None:
               f"{m['pearson_mean_moving']:.2f} | {np.median(secs):.1f} | {tr['seconds'][0]:.1f} |", flush=True)
 
 
+LEG = ("coxa", "femur", "trochanter", "tibia", "basitarsus", "tarsus")
+
+
+def group_rmse(pred: Path, truth: Path, frames: int, names: list[str]) -> dict:
+    """RMSE (deg) of the leg bones' long-axis (x) angles and of all their angles, over the
+    coordinates ``names`` (the free ones both methods have)."""
+    from animrecon.io.artifact import read_artifact
+    from animrecon.stages.evaluate import coordinates_of
+
+    names_p, vp, _ = coordinates_of(read_artifact(pred))
+    names_g, vg, _ = coordinates_of(read_artifact(truth))
+    out = {}
+    for label, keep in (("long axis", lambda n: n.endswith("_x")), ("all", lambda n: True)):
+        sel = [n for n in names if any(n.split("_")[1:2] == [b] for b in LEG) and keep(n)]
+        a = vp[:frames, [names_p.index(n) for n in sel]]
+        b = vg[:frames, [names_g.index(n) for n in sel]]
+        moving = np.ptp(b, axis=0) > 1e-6
+        err = np.degrees(np.sqrt(np.mean((a - b) ** 2, axis=0)))
+        out[label] = (float(err.mean()), int(len(sel)), int(moving.sum()))
+    return out
+
+
+def versus_keypoints(p: Path, frames: int) -> None:
+    import shutil
+
+    shutil.copy(p / "truth" / "cameras.h5", p / "cameras.h5")
+    cli("-p", p, "import-keypoints")
+    cli("-p", p, "triangulate-bpst")
+    cli("-p", p, "fit", "--no-mask", "--no-rgb", "--max-frames", frames)
+    print(f"\n3. leg angles of the 4-view run ({frames} frames): track-gs vs the keypoint-only pipeline (BPST + fit)")
+    print("| method | long-axis (x) RMSE (deg) | all leg angles RMSE (deg) |")
+    print("|---|---|---|")
+    from animrecon.io.artifact import read_artifact
+
+    track = read_artifact(p / "track.h5", "animrecon.track")
+    names = [n for n, t in zip(track.names("dof_names"), track["tracked"]) if t]  # the free coordinates
+    for label, art in (("track-gs", p / "track.h5"), ("BPST + fit --no-mask --no-rgb", p / "fit.h5")):
+        g = group_rmse(art, p / "truth" / "pose.h5", frames, names)
+        print(f"| {label} | {g['long axis'][0]:.2f} ({g['long axis'][1]} angles) | {g['all'][0]:.2f} ({g['all'][1]}) |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=12)
@@ -93,6 +137,8 @@ def main() -> None:
         work = args.work or Path(tempfile.mkdtemp(prefix="bench_track_gs_"))
         work.mkdir(parents=True, exist_ok=True)
         tracking(work, args.frames, args.views)
+        if 4 in args.views:
+            versus_keypoints(work / "bee_4views", args.frames)
 
 
 if __name__ == "__main__":
