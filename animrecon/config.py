@@ -341,7 +341,9 @@ class TrackGSConfig:
     track_iters: int = option(60, "iterations per frame")
     lr: float = option(0.006, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
     w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")
-    w_anchor: float = option(0.01, "weight of an anchor to the previous frame's angles (0: off; beyond GHOST)")
+    w_anchor: float = option(0.01, "weight of an anchor to the previous frame's angles, across a batch smoothness "
+                                   "(0: off; beyond GHOST)")
+    batch_frames: int = option(1, "consecutive frames optimised together (beyond GHOST; more on a GPU)")
     extrapolate: bool = option(True, "start each frame at constant velocity from the two before (else: the previous)")
     patience: int = option(15, "stop a frame after this many iterations without improvement")
     render_px: int = option(128, "longest image side (px) at which views are compared")

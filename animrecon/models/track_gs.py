@@ -7,9 +7,10 @@
    fell below ``dead_opacity`` are relocated (MCMC, :func:`animrecon.models.gaussians.relocate`).
 2. **Rigging**: the reference splats get frozen blend weights
    (:class:`animrecon.models.gaussians.RiggedSplats`).
-3. **Tracking** (:func:`track_frame`): the tracked coordinates of each frame by Adam on the L1
-   photometric loss plus the joint-limit hinge (GHOST eq. 4, ``w_limits``), from the previous
-   frame's (extrapolated at constant velocity), with an optional anchor to the previous frame;
+3. **Tracking** (:func:`track_frames`): the tracked coordinates of each frame (or of a few
+   consecutive frames together) by Adam on the L1 photometric loss plus the joint-limit hinge
+   (GHOST eq. 4, ``w_limits``), from the previous frame's (extrapolated at constant velocity),
+   with an anchor to the previous frame that, across a batch, is temporal smoothness;
    untracked coordinates follow a given base pose (e.g. a keypoint fit).
 
 Images are compared masked (the animal over the render's background) and undistorted.
@@ -139,39 +140,50 @@ def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, see
                                           p.splats().opacities, p.splats().colors))), history, moved
 
 
-def track_frame(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: torch.Tensor, base: torch.Tensor,
-                tracked: torch.Tensor, limits: torch.Tensor, views: Views, body: float, s: TrackSettings,
-                anchor: torch.Tensor | None = None, on_iter=None) -> tuple[torch.Tensor, list[float]]:
-    """Coordinates q (D,) of one frame: the ``tracked`` (index) entries optimised from ``init``
-    (D,), the others from ``base`` (D,); ``limits`` (D, 2); root coordinates (named root_*)
-    get their own learning rates when the rig has them."""
+def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: torch.Tensor, base: torch.Tensor,
+                 tracked: torch.Tensor, limits: torch.Tensor, views: list[Views], body: float, s: TrackSettings,
+                 anchor: torch.Tensor | None = None, on_iter=None) -> tuple[torch.Tensor, list[float]]:
+    """Coordinates q (F, D) of F consecutive frames optimised together: the ``tracked`` (index)
+    entries from ``init`` (F, D), the others from ``base`` (F, D); ``limits`` (D, 2). The
+    energy is the frames' mean photometric term plus the joint-limit hinge and ``w_anchor``
+    times the squared steps between consecutive frames' angles, the first from ``anchor`` (D,),
+    the frame before them (with F = 1: an anchor to the previous frame; beyond, smoothness).
+    Root coordinates (named root_*) take their own step sizes."""
+    F = len(views)
     q0 = base.clone()
-    values = init[tracked].detach().clone().requires_grad_()
-    is_root = torch.tensor([n.startswith("root_r") for n in rig.dof_names], device=init.device)[tracked]
-    is_trans = torch.tensor([n.startswith("root_t") for n in rig.dof_names], device=init.device)[tracked]
-    scale = torch.where(is_trans, torch.full_like(values, body / 4),
-                        torch.where(is_root, torch.full_like(values, 0.5), torch.ones_like(values)))
+    dev = init.device
+    is_root = torch.tensor([n.startswith("root_r") for n in rig.dof_names], device=dev)[tracked]
+    is_trans = torch.tensor([n.startswith("root_t") for n in rig.dof_names], device=dev)[tracked]
+    values = init[:, tracked].detach()
+    scale = torch.where(is_trans, torch.full_like(values[0], body / 4),
+                        torch.where(is_root, torch.full_like(values[0], 0.5), torch.ones_like(values[0])))
     # one Adam group, the parameters pre-scaled: step sizes lr x scale per coordinate
-    z = (values / scale).detach().clone().requires_grad_()
+    z = (values / scale).clone().requires_grad_()
     lo, hi = limits[tracked, 0], limits[tracked, 1]
     finite = torch.isfinite(lo) & torch.isfinite(hi)
+    angles = ~(is_trans | is_root)
 
     def loss():
-        v = z * scale
-        q = q0.index_copy(0, tracked, v)
-        posed = rigged.posed(rig.frames(q) @ inv_reference)
-        posed = Splats(*(x.to(views.images.dtype) for x in (posed.means, posed.quats, posed.scales, posed.opacities,
-                                                            posed.colors)))
-        r = render_splats(posed, views.K, views.R, views.t, views.size, views.background, extras=False)
-        total = photometric(r, views, s.w_mask)
+        v = z * scale  # (F, Dt)
+        q = q0.index_copy(1, tracked, v)
+        motions = rig.frames(q) @ inv_reference  # (F, B, 4, 4)
+        total = 0.0
+        for f in range(F):
+            posed = rigged.posed(motions[f])
+            posed = Splats(*(x.to(views[f].images.dtype) for x in (posed.means, posed.quats, posed.scales,
+                                                                   posed.opacities, posed.colors)))
+            r = render_splats(posed, views[f].K, views[f].R, views[f].t, views[f].size, views[f].background,
+                              extras=False)
+            total = total + photometric(r, views[f], s.w_mask) / F
         hinge = torch.where(finite, torch.relu(lo - v) ** 2 + torch.relu(v - hi) ** 2, torch.zeros_like(v))
-        total = total + s.w_limits * hinge.sum()
+        total = total + s.w_limits * hinge.sum() / F
         if anchor is not None and s.w_anchor > 0:
-            total = total + s.w_anchor * ((v - anchor[tracked]) ** 2 * (~(is_trans | is_root))).sum()
+            chain = torch.cat([anchor[tracked][None], v])
+            total = total + s.w_anchor * ((chain[1:] - chain[:-1]) ** 2 * angles).sum() / F
         return total
 
     history = adam([{"params": [z], "lr": s.lr}], s.track_iters, loss, 0.1 * s.lr, s.tol, s.patience, on_iter)
-    return q0.index_copy(0, tracked, (z * scale).detach()), history
+    return q0.index_copy(1, tracked, (z * scale).detach()), history
 
 
 def degrees(x: torch.Tensor) -> torch.Tensor:

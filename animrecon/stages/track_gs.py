@@ -29,7 +29,7 @@ from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
 from animrecon.models.gaussians import RiggedSplats, rig_weights, surface_splats
 from animrecon.models.rig import TemplateRig
-from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frame
+from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frames
 from animrecon.models.template import PoseParams
 from animrecon.project import Project
 from animrecon.render.splats import Splats, render_splats
@@ -150,18 +150,22 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         rigged = RiggedSplats.from_dense(ref64, W, cfg.bones_per_splat)
         inv_ref = torch.linalg.inv(frames_ref)
         task = bar.add_task("tracking", total=T - 1)
-        order = list(range(r0 + 1, T)) + list(range(r0 - 1, -1, -1))  # forwards, then backwards from it
-        for t in order:
-            step = 1 if t > r0 else -1  # away from the reference
-            prev, before = t - step, t - 2 * step
-            tracked_before = (before - r0) * step >= 0  # on this side of the reference, or it
-            start = 2 * q[prev] - q[before] if cfg.extrapolate and tracked_before else q[prev]
-            base = q_init[t].clone()
+        B = max(1, cfg.batch_frames)
+        forward, backward = list(range(r0 + 1, T)), list(range(r0 - 1, -1, -1))  # away from the reference
+        windows = [w[i:i + B] for w in (forward, backward) for i in range(0, len(w), B)]
+        for window in windows:
+            step = 1 if window[0] > r0 else -1
+            prev, before = window[0] - step, window[0] - 2 * step
+            velocity = q[prev] - q[before] if cfg.extrapolate and (before - r0) * step >= 0 else torch.zeros_like(q[prev])
+            start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
             t0 = time.perf_counter()
-            q[t], hist = track_frame(rigged, rig, inv_ref, start, base, tracked, limits, views[t], body, settings,
-                                     anchor=q[prev])
-            seconds[t], losses[t], iters[t] = time.perf_counter() - t0, hist[-1] if hist else np.nan, len(hist)
-            bar.advance(task)
+            q_w, hist = track_frames(rigged, rig, inv_ref, start, q_init[window].clone(), tracked, limits,
+                                     [views[t] for t in window], body, settings, anchor=q[prev])
+            q[window] = q_w
+            for t in window:
+                seconds[t], losses[t], iters[t] = (time.perf_counter() - t0) / len(window), \
+                    hist[-1] if hist else np.nan, len(hist)
+            bar.advance(task, len(window))
     angular = np.array([not n.startswith("root_t") for n in rig.dof_names])
     qn = q.cpu().numpy()
     q_deg = np.where(angular, np.degrees(qn), qn)

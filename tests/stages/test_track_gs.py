@@ -75,3 +75,15 @@ def test_track_gs_errors(project, tiny, capsys):  # noqa: F811
     one_line_error(capsys, ["-p", project, "track-gs", "--init", "nowhere.h5", "-o", "x.h5"],
                    "nowhere.h5: file not found", "animrecon fit")
     assert not (project / "x.h5").exists()
+
+
+def test_frames_tracked_in_batches(project):
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["track_gs"]["batch_frames"] = 2
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "track-gs", "--init", "init.h5", "--max-frames", "5"]) == 0
+    tr = read_artifact(project / "track.h5", "animrecon.track")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    err = np.linalg.norm(tr["translation"][1:] - truth["translation"][1:5], axis=1)
+    assert tr["q"].shape[0] == 5 and err.max() < 0.6 * np.linalg.norm(SHIFT), err
+    assert tr["iterations"][1] == tr["iterations"][2]  # frames 1 and 2 were one batch
