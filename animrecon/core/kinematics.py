@@ -108,10 +108,11 @@ def forward_kinematics(theta: torch.Tensor, rest_transforms: torch.Tensor, paren
         t = t.index_copy(-2, idx, (Rp @ off[..., idx, :, None])[..., 0] + tp)
     if beta is not None:
         R = R * beta[..., None, :]  # R diag(beta): scale the columns
-    return _homogeneous(R, t)
+    return homogeneous(R, t)
 
 
-def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+def homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    """4x4 transforms (..., 4, 4) from rotations (..., 3, 3) and translations (..., 3)."""
     top = torch.cat([R, t[..., None]], dim=-1)
     bottom = torch.zeros(top.shape[:-2] + (1, 4), dtype=R.dtype, device=R.device)
     bottom[..., 0, 3] = 1
@@ -122,7 +123,7 @@ def skinning_matrices(bone_transforms: torch.Tensor, rest_transforms: torch.Tens
     """``T_b A_b^-1`` (..., B, 4, 4): rest-pose world point -> posed world point, per bone."""
     A = rest_transforms.to(bone_transforms)
     RA, tA = A[..., :3, :3], A[..., :3, 3]
-    A_inv = _homogeneous(RA.transpose(-1, -2), -(RA.transpose(-1, -2) @ tA[..., None])[..., 0])
+    A_inv = homogeneous(RA.transpose(-1, -2), -(RA.transpose(-1, -2) @ tA[..., None])[..., 0])
     return bone_transforms @ A_inv
 
 

@@ -13,15 +13,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from animrecon.core.kinematics import forward_kinematics
-from animrecon.core.rotations import matrix_to_rotvec, rotvec_to_matrix
-
-
-def homogeneous(R: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
-    top = torch.cat([R, p[..., None]], -1)
-    bottom = torch.zeros(top.shape[:-2] + (1, 4), dtype=R.dtype, device=R.device)
-    bottom[..., 0, 3] = 1
-    return torch.cat([top, bottom], -2)
+from animrecon.core.kinematics import forward_kinematics, homogeneous
+from animrecon.core.rotations import rotvec_to_matrix
 
 
 def segments_from_frames(frames: torch.Tensor, parents: np.ndarray, min_length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -43,6 +36,13 @@ def segments_from_frames(frames: torch.Tensor, parents: np.ndarray, min_length: 
     return heads, tails
 
 
+def template_coordinate_names(bone_names: list[str]) -> list[str]:
+    """Every coordinate of a template pose: root rotation and translation, then each bone's
+    theta axes (``BONE_x/y/z``); a rig tracks the free ones."""
+    axes = "xyz"
+    return [f"root_r{a}" for a in axes] + [f"root_t{a}" for a in axes] + [f"{b}_{a}" for b in bone_names for a in axes]
+
+
 class TemplateRig:
     """A skinned template's tree: q = [root rotation (3), root translation (3), theta's free
     axes]; the individual's bone and global scales are fixed (from a fit)."""
@@ -57,9 +57,8 @@ class TemplateRig:
         free[template.parents.cpu() < 0] = False
         self.free = free
         self.index = torch.nonzero(free.reshape(-1))[:, 0]
-        axes = "xyz"
-        self.dof_names = [f"root_r{a}" for a in axes] + [f"root_t{a}" for a in axes] + \
-            [f"{template.bone_names[i // 3]}_{axes[i % 3]}" for i in self.index.tolist()]
+        every = template_coordinate_names(template.bone_names)
+        self.dof_names = every[:6] + [every[6 + i] for i in self.index.tolist()]
         self.parents = template.parents.cpu().numpy()
         self.bone_names = list(template.bone_names)
 
@@ -101,10 +100,6 @@ class TemplateRig:
 
     def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
         return segments_from_frames(self.frames(q), self.parents, min_length)
-
-    @staticmethod
-    def rotvec_of(R: torch.Tensor) -> torch.Tensor:
-        return matrix_to_rotvec(R)
 
 
 class MJCFRig:

@@ -18,8 +18,7 @@ Images are compared masked (the animal over the render's background) and undisto
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 
@@ -57,7 +56,6 @@ class TrackSettings:
     w_anchor: float = 0.01
     patience: int = 15
     tol: float = 1e-4
-    extras: dict = field(default_factory=dict)
 
 
 def photometric(render, views: Views, w_mask: float) -> torch.Tensor:
@@ -184,7 +182,3 @@ def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: t
 
     history = adam([{"params": [z], "lr": s.lr}], s.track_iters, loss, 0.1 * s.lr, s.tol, s.patience, on_iter)
     return q0.index_copy(1, tracked, (z * scale).detach()), history
-
-
-def degrees(x: torch.Tensor) -> torch.Tensor:
-    return x * (180.0 / math.pi)
