@@ -134,8 +134,7 @@ def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, see
                 if n:
                     p.logit_opacity.data.copy_(torch.logit(sp.opacities.clamp(1e-4, 1 - 1e-4)))
                 moved += n
-    return Splats(*(x.detach() for x in (p.splats().means, p.splats().quats, p.splats().scales,
-                                          p.splats().opacities, p.splats().colors))), history, moved
+    return p.splats().detach(), history, moved
 
 
 def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: torch.Tensor, base: torch.Tensor,
@@ -167,9 +166,7 @@ def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: t
         motions = rig.frames(q) @ inv_reference  # (F, B, 4, 4)
         total = 0.0
         for f in range(F):
-            posed = rigged.posed(motions[f])
-            posed = Splats(*(x.to(views[f].images.dtype) for x in (posed.means, posed.quats, posed.scales,
-                                                                   posed.opacities, posed.colors)))
+            posed = rigged.posed(motions[f]).to(dtype=views[f].images.dtype)
             r = render_splats(posed, views[f].K, views[f].R, views[f].t, views[f].size, views[f].background,
                               extras=False)
             total = total + photometric(r, views[f], s.w_mask) / F

@@ -51,6 +51,14 @@ class Splats:
     opacities: torch.Tensor
     colors: torch.Tensor
 
+    def to(self, device=None, dtype=None) -> "Splats":
+        """A copy on ``device`` / in ``dtype``."""
+        return Splats(*(x.to(device=device, dtype=dtype) for x in (self.means, self.quats, self.scales,
+                                                                     self.opacities, self.colors)))
+
+    def detach(self) -> "Splats":
+        return Splats(*(x.detach() for x in (self.means, self.quats, self.scales, self.opacities, self.colors)))
+
     def rotations(self) -> torch.Tensor:
         q = self.quats / self.quats.norm(dim=-1, keepdim=True).clamp(min=1e-12)
         return quat_wxyz_to_matrix(q)

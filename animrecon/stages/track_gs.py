@@ -128,8 +128,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     body = float(np.linalg.norm(V.max(0) - V.min(0)))
     rng = np.random.default_rng(project.config("project").seed)
     init_splats = surface_splats(V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), cfg.gaussians, rng)
-    init_splats = Splats(*(dev(x) for x in (init_splats.means, init_splats.quats, init_splats.scales,
-                                               init_splats.opacities, init_splats.colors)))
+    init_splats = init_splats.to(device=device, dtype=torch.float32)
     q = q_init.clone()
     losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
     with progress() as bar:
@@ -138,7 +137,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         ref, ref_history, moved = fit_reference(init_splats, views[r0], body, settings, project.config("project").seed,
                                                 on_iter=lambda: bar.advance(task))
         seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
-        ref64 = Splats(*(x.double() for x in (ref.means, ref.quats, ref.scales, ref.opacities, ref.colors)))
+        ref64 = ref.to(dtype=torch.float64)
         frames_ref = rig.frames(q_init[r0])
         if cfg.rigging == "template":
             from scipy.spatial import cKDTree
@@ -172,7 +171,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     mask = np.zeros(len(rig.dof_names), bool)
     mask[tracked.cpu().numpy()] = True
     theta, rot, trans = (x.cpu() for x in rig.pose(q))
-    ref64 = Splats(*(x.cpu() for x in (ref64.means, ref64.quats, ref64.scales, ref64.opacities, ref64.colors)))
+    ref64 = ref64.to(device="cpu")
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     write_artifact(out, "animrecon.track", {
         "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
@@ -202,7 +201,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
 
 
 def _render(s: Splats, v: Views):
-    s = Splats(*(x.float() for x in (s.means, s.quats, s.scales, s.opacities, s.colors)))
+    s = s.to(dtype=torch.float32)
     with torch.no_grad():
         return render_splats(s, v.K, v.R, v.t, v.size, v.background, extras=False)
 
