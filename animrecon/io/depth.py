@@ -65,11 +65,15 @@ def read_depth_png(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return img.astype(np.float64) * scale, K
 
 
+def backproject(u: np.ndarray, v: np.ndarray, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Camera-frame points (M, 3) of pixels (u, v) (M,) at depths (M,) (pinhole, no distortion)."""
+    return np.stack([(u - K[0, 2]) / K[0, 0] * depth, (v - K[1, 2]) / K[1, 1] * depth, depth], 1)
+
+
 def depth_to_points(z: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Camera-frame points (M, 3) of a depth image's valid pixels (pinhole, no distortion)."""
+    """Camera-frame points (M, 3) of a depth image's valid pixels."""
     v, u = np.nonzero(z > 0)
-    d = z[v, u]
-    return np.stack([(u - K[0, 2]) / K[0, 0] * d, (v - K[1, 2]) / K[1, 1] * d, d], 1)
+    return backproject(u, v, z[v, u], K)
 
 
 def depth_at(z: np.ndarray, uv: np.ndarray, radius: int = 2, near: float = 0.03) -> np.ndarray:

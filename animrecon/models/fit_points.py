@@ -164,7 +164,10 @@ class PointCloudFit:
         return p
 
     # ----------------------------------------------------------------------------- energy
-    def energy(self, p: PointParams, data: bool = True) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    def energy(self, p: PointParams, data: bool = True,
+               fresh: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The weighted total and each term. Correspondences are searched again every
+        ``refresh`` calls, or now with ``fresh`` (to score a result)."""
         d, s, w = self.data, self.s, self.s.weights
         out = self.posed(p)
         V = out.vertices
@@ -181,7 +184,7 @@ class PointCloudFit:
         terms["kine"] = L.joint_limits(p.theta * self.free, self.template.joint_limits)
         if data:
             self._step += 1
-            if self._pairs is None or self._step % self.s.refresh == 0:
+            if fresh or self._pairs is None or self._step % self.s.refresh == 0:
                 self._pairs = self.correspondences(V)
             terms["data"] = self.data_term(V, self._pairs)
         total = sum(w.get(k, 0.0) * v for k, v in terms.items())

@@ -139,8 +139,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         bar.update(task, completed=cfg.kp_iters + cfg.iters)
     seconds = time.perf_counter() - t0
     with torch.no_grad():
-        fitter._pairs = None
-        total, terms = fitter.energy(p)
+        total, terms = fitter.energy(p, fresh=True)
         posed, neutral = fitter.posed(p), fitter.posed(p, neutral=True)
     cpu = lambda x: x.detach().double().cpu().numpy()  # noqa: E731
     B = tmpl.num_bones

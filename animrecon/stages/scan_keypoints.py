@@ -40,10 +40,9 @@ def keypoint_files(sources: list[Path]) -> list[Path]:
 
 def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg) -> np.ndarray:
     """World points (M, 3) of pixels uv (M, 2) on the depth image z; NaN without depth."""
-    from animrecon.io.depth import depth_at
+    from animrecon.io.depth import backproject, depth_at
 
-    d = depth_at(z, uv, cfg.window, cfg.near)
-    cam = np.stack([(uv[:, 0] - K[0, 2]) / K[0, 0] * d, (uv[:, 1] - K[1, 2]) / K[1, 1] * d, d], 1)
+    cam = backproject(uv[:, 0], uv[:, 1], depth_at(z, uv, cfg.window, cfg.near), K)
     return cam @ T[:3, :3].T + T[:3, 3]
 
 

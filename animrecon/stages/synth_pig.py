@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from animrecon.console import note
+from animrecon.core.cameras import project
 from animrecon.core.measurements import measure_all, named_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
@@ -105,9 +106,10 @@ def landmark_views(points: np.ndarray, cams: dict, clean: list[np.ndarray], sigm
     landmark is seen where the noiseless depth at its pixel is its own depth (not occluded)."""
     C, L = len(cams["names"]), len(points)
     xy, lik = np.zeros((C, 1, L, 2)), np.zeros((C, 1, L))
-    for c, (K, R, t, (W, H)) in enumerate(zip(cams["K"], cams["R"], cams["t"], cams["image_size"])):
+    f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64)  # noqa: E731
+    pixels = project(f64(points)[None], *(f64(cams[k]) for k in ("K", "dist", "R", "t"))).numpy()  # (C, L, 2)
+    for c, (R, t, (W, H), uv) in enumerate(zip(cams["R"], cams["t"], cams["image_size"], pixels)):
         cam = points @ R.T + t
-        uv = cam[:, :2] / cam[:, 2:] * [K[0, 0], K[1, 1]] + K[:2, 2]
         px = np.round(uv).astype(int)
         inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H) & (cam[:, 2] > 0)
         zc = np.zeros(L)
