@@ -57,9 +57,9 @@ def rotate_axes(spec: dict, template, where: str) -> torch.Tensor:
     return mask
 
 
-def scan_targets(path: Path, landmarks: dict, template, dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list]:
-    """Targets (L, 3), weights (L,) and the averaging matrix (L, N) of the landmarks the scan
-    keypoints name; the keypoints that name no landmark are reported and left out."""
+def scan_targets(path: Path, landmarks: dict, template, dtype):
+    """Targets (L, 3), weights (L,), the averaging matrix (L, N) and the names of the landmarks
+    the scan keypoints name; the keypoints that name no landmark are reported and left out."""
     names, xyz, conf = read_scan_keypoints(path)
     use = [i for i, n in enumerate(names) if n in landmarks]
     ignored = [n for n in names if n not in landmarks]
@@ -67,13 +67,14 @@ def scan_targets(path: Path, landmarks: dict, template, dtype) -> tuple[torch.Te
     if len(found) < 3:
         raise AnimreconError(f"{path}: {len(found)} keypoints name a landmark of the template and were found "
                              f"(need 3 for the similarity alignment); landmarks: {', '.join(list(landmarks)[:6])} ...")
+    if ignored:
+        note(f"[yellow]note:[/] {path.name}: {', '.join(ignored)} name no landmark of the template; left out")
     M = torch.zeros(len(use), template.num_vertices, dtype=dtype)
     for r, i in enumerate(use):
         idx = landmarks[names[i]]
         M[r, idx] = 1.0 / len(idx)
     w = np.where(np.isfinite(xyz[use]).all(-1), conf[use], 0.0)
-    return (torch.as_tensor(xyz[use], dtype=dtype), torch.as_tensor(w, dtype=dtype), M,
-            [names[i] for i in use] + ([f"(ignored: {', '.join(ignored)})"] if ignored else []))
+    return torch.as_tensor(xyz[use], dtype=dtype), torch.as_tensor(w, dtype=dtype), M, [names[i] for i in use]
 
 
 def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
@@ -152,7 +153,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         "loss": np.array([float(total)]), "terms": np.array([[float(terms.get(k, np.nan)) for k in TERMS]]),
         "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
         "history": np.array(history), "landmarks": cpu(M @ posed.vertices)[None],
-        "landmark_names": np.array(used[:len(M)], dtype=object),
+        "landmark_names": np.array(used, dtype=object),
     }
     if shape_model is not None:
         V, J = shape_model.shape(p.shape)
