@@ -43,6 +43,12 @@ def matrix(data: dict, key: str, view: str, shape: tuple[int, int], source: Path
     return M
 
 
+def depth_units(folder: Path) -> str:
+    """The length unit a depth folder records (``units`` in camera_to_world.json; metres if absent)."""
+    units = read_json(folder / "camera_to_world.json", "the 4x4 camera-to-world transform of each view").get("units", "m")
+    return str(units)
+
+
 def camera_to_world(folder: Path, view: str) -> np.ndarray:
     path = folder / "camera_to_world.json"
     return matrix(read_json(path, "the 4x4 camera-to-world transform of each view"), "camera_to_world", view,

@@ -19,7 +19,7 @@ import numpy as np
 from animrecon.console import note
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
-from animrecon.io.depth import camera_to_world, read_depth_png
+from animrecon.io.depth import camera_to_world, depth_units, read_depth_png
 from animrecon.io.keypoints2d import KEYPOINT_FORMATS
 from animrecon.project import Project
 
@@ -59,7 +59,8 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
     files = keypoint_files([project.path(s) for s in (sources or [DEFAULT_KEYPOINTS])])
     out = project.path(out)
     inputs = {f"keypoints_{i}": f for i, f in enumerate(files)} | {f"depth_{v}": folder / f"{v}.png" for v in views}
-    key = project.start_stage("scan-keypoints", project.config_text(cfg), inputs, [out], shown=out)
+    text = project.config_text(cfg)
+    key = project.start_stage("scan-keypoints", text, inputs, [out], shown=out)
     if key is None:
         return None
     names: list[str] = []
@@ -93,7 +94,7 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
                              f"(likelihood >= {cfg.min_likelihood}); a scan needs at least 3")
     write_artifact(out, "animrecon.keypoints3d", {"keypoints": kp[None], "confidence": conf[None],
                                                    "keypoint_names": np.array(names, dtype=object)},
-                   units="m", config=project.config_text(cfg), inputs=inputs, stage_key=key)
+                   units=depth_units(folder), config=text, inputs=inputs, stage_key=key)
     missing = [n for n, c in zip(names, count) if c == 0]
     note(f"[green]wrote[/] {out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(files)} views"
          + (f"; not seen: {', '.join(missing)}" if missing else ""))
