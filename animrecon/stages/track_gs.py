@@ -61,9 +61,12 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
     ms = np.zeros((T, C, size[1], size[0]), np.float32)
     for c in range(C):
         K, dist = cam["K"][c], cam["dist"][c]
+        H, W = out["masks"].shape[2:4]
+        # cv2.undistort's own maps (fixed point, so the same pixels), made once per camera, not per image
+        mx, my = cv2.initUndistortRectifyMap(K, dist, None, K, (W, H), cv2.CV_16SC2)
         for t in range(T):
-            m = cv2.undistort((out["masks"][c, t] > 0).astype(np.float32), K, dist)
-            im = cv2.undistort(out["frames"][c, t], K, dist).astype(np.float32) / 255.0
+            m = cv2.remap((out["masks"][c, t] > 0).astype(np.float32), mx, my, cv2.INTER_LINEAR)
+            im = cv2.remap(out["frames"][c, t], mx, my, cv2.INTER_LINEAR).astype(np.float32) / 255.0
             ms[t, c] = cv2.resize(m, size, interpolation=cv2.INTER_AREA)
             ims[t, c] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)
     ims = ims * ms[..., None] + (1 - ms[..., None])
