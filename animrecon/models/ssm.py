@@ -55,9 +55,9 @@ def joint_regressor(template) -> np.ndarray:
     """(B, N): joints as linear functions of the rest vertices. The template's keypoint map
     where its keypoints are its joints (the PIG's J_regressor); otherwise each bone's skinning
     weights, normalised, move its joint with the vertices it drives (see :func:`regress_joints`)."""
-    W = template.weights.to_dense().double().cpu().numpy()
     if list(template.keypoint_names) == list(template.bone_names):
         return template.keypoint_map.to_dense().double().cpu().numpy()
+    W = template.weights.to_dense().double().cpu().numpy()
     return (W / np.maximum(W.sum(0, keepdims=True), 1e-12)).T
 
 
