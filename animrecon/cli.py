@@ -326,11 +326,13 @@ def track_gs(
     frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
     out: Path = typer.Option(Path("track.h5"), "--out", "-o", help="track artifact to write (.mot beside it)"),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", help="track only the first N frames"),
+    parts: Optional[Path] = typer.Option(None, "--parts", help="part-label masks (segment-import with part_map): "
+                                         "each splat learns its part; background ones are dropped"),
 ):
     """Joint angles from pixels: Gaussian splats fitted at a reference frame, rigged to the model, tracked (GHOST)."""
     from animrecon.stages import track_gs as stage
 
-    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames)
+    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames, parts)
 
 
 @app.command()

@@ -327,10 +327,14 @@ class TrackGSConfig:
     gaussians: int = option(3000, "splats, initialised on the model's surface at the reference pose")
     ref_frame: int = option(0, "the reference frame: its pose comes from --init, its views fit the splats")
     ref_iters: int = option(300, "reference fit iterations")
-    ref_lr: float = option(0.01, "reference fit learning rate (orientations, log scales, colours; means x body)")
+    ref_lr: float = option(0.01, "reference fit learning rate (orientations, log scales, colours)")
+    ref_move: float = option(0.05, "reference fit: the splat means' step, as this share of ref_lr body lengths "
+                                   "(0: they stay on the model's surface)")
     w_mask: float = option(0.5, "weight of the L1 alpha-to-mask term (reference and tracking)")
     w_normal: float = option(0.05, "reference: 2DGS normal consistency with the rendered depth")
     w_distortion: float = option(0.0, "reference: 2DGS depth distortion (per body length)")
+    w_parts: float = option(0.1, "reference, with --parts: cross-entropy of the splats' composited part "
+                                 "probabilities against the part labels")
     relocate_every: int = option(50, "reference: relocate dead splats (MCMC) every this many iterations")
     dead_opacity: float = option(0.005, "reference: splats below this opacity are dead")
     rigging: Literal["template", "distance"] = option("template", "blend weights: the template's skinning "
@@ -341,12 +345,16 @@ class TrackGSConfig:
     track_iters: int = option(60, "iterations per frame")
     lr: float = option(0.006, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
     w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")
+    pyramid: int = option(3, "tracking compares images at this many scales (each half the one before; 1: GHOST's "
+                             "one scale)")
     w_anchor: float = option(0.01, "weight of an anchor to the previous frame's angles, across a batch smoothness "
                                    "(0: off; beyond GHOST)")
     batch_frames: int = option(1, "consecutive frames optimised together (beyond GHOST; more on a GPU)")
     extrapolate: bool = option(True, "start each frame at constant velocity from the two before (else: the previous)")
     patience: int = option(15, "stop a frame after this many iterations without improvement")
-    render_px: int = option(128, "longest image side (px) at which views are compared")
+    render_px: int = option(128, "longest side (px) of the views as compared")
+    crop: float = option(0.15, "compare the box around each view's mask, grown by this share of its side "
+                               "(0: the whole frame)")
     fps: float = option(100.0, "frame rate, for the time column of the .mot file")
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
 

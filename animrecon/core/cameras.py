@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from animrecon.core.checks import check_shape
@@ -151,3 +152,35 @@ class Cameras:
         conv = lambda a: a.to(device=device, dtype=dtype)  # noqa: E731
         return Cameras(conv(self.K), conv(self.dist), conv(self.R), conv(self.t),
                        self.image_size.to(device=device), list(self.names))
+
+
+def crop_box(mask: np.ndarray, aspect: float, margin: float, min_side: int = 16) -> tuple[int, int, int, int] | None:
+    """An integer box (x0, y0, w, h) of width / height ~ ``aspect`` around a mask's nonzero
+    pixels, grown by ``margin`` times its larger side on every side; None for an empty mask.
+    The box may leave the image (the caller pads)."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    x0, x1, y0, y1 = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+    w, h = x1 - x0, y1 - y0
+    w, h = max(w, h * aspect), max(h, w / aspect)
+    pad = margin * max(w, h)
+    w, h = max(min_side, w + 2 * pad), max(min_side / aspect, h + 2 * pad)
+    w = max(w, h * aspect)
+    h = w / aspect
+    cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    W, H = int(np.ceil(w)), int(np.ceil(h))
+    return int(np.floor(cx - W / 2)), int(np.floor(cy - H / 2)), W, H
+
+
+def crop_intrinsics(K: np.ndarray, box: tuple[int, int, int, int], size: tuple[int, int]) -> np.ndarray:
+    """K of the pixels ``box`` (x0, y0, w, h) resized to ``size`` (W, H), pixel centres at
+    integers: x' = (x - x0 + 0.5) W / w - 0.5."""
+    x0, y0, w, h = box
+    sx, sy = size[0] / w, size[1] / h
+    out = np.asarray(K, dtype=np.float64).copy()
+    out[0] *= sx
+    out[1] *= sy
+    out[0, 2] = (K[0, 2] - x0 + 0.5) * sx - 0.5
+    out[1, 2] = (K[1, 2] - y0 + 0.5) * sy - 0.5
+    return out

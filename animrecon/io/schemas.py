@@ -262,6 +262,8 @@ TRACK = register(Schema(
         "splats/colors": D("G 3", "reference splats: RGB in 0..1"),
         "splats/bones": D("G J", "the bones each splat follows"),
         "splats/weights": D("G J", "their blend weights (rows sum to 1)"),
+        "splats/parts": D("G", "each splat's template part (from the template, refined by --parts masks)",
+                          required=False),
     },
 ))
 

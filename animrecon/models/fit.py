@@ -105,15 +105,16 @@ class StageResult:
     per_frame: list = field(default_factory=list)  # Stage II: (weighted total, unweighted terms) of each frame
 
 
-def adam(groups: list[dict], iters: int, closure, lr_min: float, tol: float, patience: int,
+def adam(groups: list[dict], iters: int, closure, floor: float, tol: float, patience: int,
          on_iter=None) -> list[float]:
-    """Adam over parameter ``groups`` with cosine learning-rate decay to ``lr_min``; stops
-    early once the loss has not improved by ``tol`` (relative) for ``patience`` iterations.
-    ``closure()`` returns the loss. Returns the loss of each iteration."""
+    """Adam over parameter ``groups`` with each group's learning rate decayed along a cosine
+    to ``floor`` times its own; stops early once the loss has not improved by ``tol``
+    (relative) for ``patience`` iterations. ``closure()`` returns the loss. Returns the loss
+    of each iteration."""
     if iters <= 0:
         return []
     opt = torch.optim.Adam(groups)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=iters, eta_min=lr_min)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * k / iters)))
     history, best, since = [], math.inf, 0
     for _ in range(iters):
         opt.zero_grad(set_to_none=True)
@@ -205,7 +206,7 @@ class MultiViewFit:
 
     # ----------------------------------------------------------------------------- optimise
     def _optimise(self, groups: list[dict], iters: int, closure, on_iter=None) -> list[float]:
-        return adam(groups, iters, closure, 0.05 * self.s.lr, self.s.tol, self.s.patience, on_iter)
+        return adam(groups, iters, closure, 0.05, self.s.tol, self.s.patience, on_iter)
 
     def _pose_groups(self, p: Poses) -> list[dict]:
         lr = self.s.lr

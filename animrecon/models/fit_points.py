@@ -231,7 +231,7 @@ class PointCloudFit:
                 {"params": [p.translation], "lr": lr * self.body / 4},
                 {"params": [p.scale], "lr": lr / 4 * float(p.scale.detach())}]
         shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr / 4}]
-        history = adam(pose, s.kp_iters, lambda: self.energy(p, data=False)[0], 0.05 * lr, s.tol, s.patience, on_iter)
+        history = adam(pose, s.kp_iters, lambda: self.energy(p, data=False)[0], 0.05, s.tol, s.patience, on_iter)
         switch = len(history)
-        history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05 * lr, s.tol, s.patience, on_iter)
+        history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05, s.tol, s.patience, on_iter)
         return p.detach(), history, switch

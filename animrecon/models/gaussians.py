@@ -35,12 +35,31 @@ def markley_average(quats: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     return torch.where(q[..., :1] < 0, -q, q)
 
 
-def rig_weights(points: np.ndarray, heads: np.ndarray, tails: np.ndarray, tau: float) -> np.ndarray:
-    """(G, B) blend weights: softmax over bones of -distance to each bone segment / tau."""
+def rig_weights(points: np.ndarray, heads: np.ndarray, tails: np.ndarray, tau: float,
+                allowed: np.ndarray | None = None) -> np.ndarray:
+    """(G, B) blend weights: softmax over bones of -distance to each bone segment / tau, over
+    the ``allowed`` (G, B) bones only (e.g. those of each splat's body part; a splat with none
+    allowed takes every bone)."""
     d = segment_distances(points, heads, tails)
+    if allowed is not None:
+        allowed = allowed | ~allowed.any(1, keepdims=True)
+        d = np.where(allowed, d, np.inf)
     z = -(d - d.min(1, keepdims=True)) / tau
     w = np.exp(z)
     return w / w.sum(1, keepdims=True)
+
+
+def nearest_in_part(points: np.ndarray, labels: np.ndarray, vertices: np.ndarray, vertex_parts: np.ndarray) -> np.ndarray:
+    """For each point (G, 3) the index of the nearest vertex of its own part (``labels`` (G,)
+    against ``vertex_parts`` (N,)); of any part where its part has no vertex."""
+    from scipy.spatial import cKDTree
+
+    out = cKDTree(vertices).query(points)[1]
+    for part in np.unique(labels):
+        pick, own = labels == part, np.flatnonzero(vertex_parts == part)
+        if len(own):
+            out[pick] = own[cKDTree(vertices[own]).query(points[pick])[1]]
+    return out
 
 
 def surface_splats(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, count: int,
@@ -68,11 +87,11 @@ def surface_splats(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray |
                   t(np.full(count, opacity)), t(np.clip(col, 0, 1)))
 
 
-def relocate(splats: Splats, dead: torch.Tensor, rng: torch.Generator) -> int:
+def relocate(splats: Splats, dead: torch.Tensor, rng: torch.Generator, extra: tuple[torch.Tensor, ...] = ()) -> int:
     """Move the ``dead`` (G,) bool splats onto live ones drawn by opacity (in place, no grad):
-    each takes its target's place, colour and orientation, and both share the target's opacity
-    as ``1 - sqrt(1 - o)`` (MCMC relocation, so their blend matches the one splat's). Returns
-    how many moved."""
+    each takes its target's place, colour and orientation (and rows of the ``extra`` (G, ...)
+    tensors), and both share the target's opacity as ``1 - sqrt(1 - o)`` (MCMC relocation, so
+    their blend matches the one splat's). Returns how many moved."""
     n = int(dead.sum())
     live = torch.nonzero(~dead)[:, 0]
     if n == 0 or len(live) == 0:
@@ -82,7 +101,7 @@ def relocate(splats: Splats, dead: torch.Tensor, rng: torch.Generator) -> int:
         pick = live[torch.multinomial(o / o.sum(), n, replacement=True, generator=rng)]
         idx = torch.nonzero(dead)[:, 0]
         shared = 1 - torch.sqrt((1 - splats.opacities[pick]).clamp(min=0))
-        for x in (splats.means, splats.quats, splats.scales, splats.colors):
+        for x in (splats.means, splats.quats, splats.scales, splats.colors, *extra):
             x[idx] = x[pick]
         splats.opacities[idx] = shared
         splats.opacities[pick] = shared
@@ -91,28 +110,48 @@ def relocate(splats: Splats, dead: torch.Tensor, rng: torch.Generator) -> int:
 
 @dataclass
 class RiggedSplats:
-    """Reference splats (at the reference pose) and their frozen blend weights: for each splat
-    its ``k`` most influential bones (G, k) and their renormalised weights (G, k)."""
+    """Reference splats (at the reference pose) and their frozen rigging: for each splat its
+    ``k`` most influential bones (G, k), their renormalised weights (G, k), and its mean in
+    the rig's rest frames (G, 3). ``inv_rest`` and ``inv_reference`` (B, 4, 4) are the
+    inverses of the bones' rest and reference frames."""
 
     reference: Splats
     bones: torch.Tensor
     weights: torch.Tensor
+    rest_means: torch.Tensor
+    inv_rest: torch.Tensor
+    inv_reference: torch.Tensor
 
     @classmethod
-    def from_dense(cls, reference: Splats, weights: np.ndarray, k: int = 4) -> "RiggedSplats":
+    def from_dense(cls, reference: Splats, weights: np.ndarray, frames: torch.Tensor, rest: torch.Tensor,
+                   k: int = 4) -> "RiggedSplats":
+        """Rig ``reference`` splats, seen with the bones at world ``frames`` (B, 4, 4), by
+        dense ``weights`` (G, B); ``rest`` (B, 4, 4) are the frames the rig's skinning is
+        relative to (a template's rest bones), so a splat on the surface moves as the mesh's
+        linear blend skinning moves it."""
         W = torch.as_tensor(weights, dtype=reference.means.dtype, device=reference.means.device)
         vals, idx = W.topk(min(k, W.shape[1]), dim=1)
-        return cls(reference, idx, vals / vals.sum(1, keepdim=True))
+        vals = vals / vals.sum(1, keepdim=True)
+        inv_rest = torch.linalg.inv(rest.to(W))
+        A = _blend(frames.to(W) @ inv_rest, idx, vals)  # the reference's blended transforms (G, 4, 4)
+        x = torch.cat([reference.means, torch.ones_like(reference.means[:, :1])], 1)
+        rest_means = torch.linalg.solve(A, x[:, :, None])[:, :3, 0]
+        return cls(reference, idx, vals, rest_means, inv_rest, torch.linalg.inv(frames.to(W)))
 
-    def posed(self, motions: torch.Tensor) -> Splats:
-        """The splats moved by bone motions (B, 4, 4) from the reference pose (LBS means,
-        Markley-averaged orientations)."""
+    def posed(self, frames: torch.Tensor) -> Splats:
+        """The splats with the bones at world ``frames`` (B, 4, 4): means by linear blend
+        skinning from the rest frames (GHOST eq. 2), orientations by the weighted Markley
+        average of the bones' rotations from the reference (eq. 3)."""
         ref = self.reference
-        W = self.weights.to(motions.dtype)
-        M = motions[self.bones]  # (G, k, 4, 4)
-        A = (W[..., None, None] * M).sum(1)  # blended transforms
-        means = (A[:, :3, :3] @ ref.means[:, :, None])[..., 0] + A[:, :3, 3]
-        Rk = quat_wxyz_to_matrix(ref.quats / ref.quats.norm(dim=-1, keepdim=True))
-        per_bone = matrix_to_quat_wxyz(M[..., :3, :3] @ Rk[:, None])  # (G, k, 4)
-        quats = markley_average(per_bone, W)
+        W = self.weights.to(frames.dtype)
+        A = _blend(frames @ self.inv_rest.to(frames), self.bones, W)
+        means = (A[:, :3, :3] @ self.rest_means.to(frames)[:, :, None])[..., 0] + A[:, :3, 3]
+        M = (frames @ self.inv_reference.to(frames))[self.bones, :3, :3]  # (G, k, 3, 3) rotations
+        Rk = quat_wxyz_to_matrix(ref.quats / ref.quats.norm(dim=-1, keepdim=True)).to(frames)
+        quats = markley_average(matrix_to_quat_wxyz(M @ Rk[:, None]), W)
         return Splats(means, quats, ref.scales, ref.opacities, ref.colors)
+
+
+def _blend(motions: torch.Tensor, bones: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """Per-splat blended transforms (G, 4, 4) of per-bone ``motions`` (B, 4, 4)."""
+    return (weights[..., None, None] * motions[bones]).sum(1)

@@ -101,6 +101,10 @@ class TemplateRig:
     def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
         return segments_from_frames(self.frames(q), self.parents, min_length)
 
+    def rest_frames(self) -> torch.Tensor:
+        """The frames (B, 4, 4) the template's skinning is relative to: its rest bones."""
+        return self.template.rest_transforms
+
 
 class MJCFRig:
     """A MuJoCo model's bodies (the world excluded) as bones; q its tracked coordinates."""
@@ -119,8 +123,15 @@ class MJCFRig:
         return self.model.limits()
 
     def frames(self, q: torch.Tensor) -> torch.Tensor:
-        p, R = self.model.forward(self.model.expand(q))
+        return self._frames(self.model.expand(q))
+
+    def _frames(self, qpos: torch.Tensor) -> torch.Tensor:
+        p, R = self.model.forward(qpos)
         return homogeneous(R[..., 1:, :, :], p[..., 1:, :])
+
+    def rest_frames(self) -> torch.Tensor:
+        """The bodies' frames (B, 4, 4) at ``qpos0``."""
+        return self._frames(torch.as_tensor(self.model.qpos0, dtype=torch.float64))
 
     def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
         return segments_from_frames(self.frames(q), self.parents, min_length)

@@ -30,7 +30,8 @@ from animrecon.render.splats import Splats, render_splats
 @dataclass
 class Views:
     """One frame's views at the render size: K, R, t (C, ...), size (W, H), images (C, H, W, 3)
-    masked onto ``background``, masks (C, H, W) in 0..1."""
+    masked onto ``background``, masks (C, H, W) in 0..1, and optionally part labels (C, H, W)
+    long (0: background, -1: unknown)."""
 
     K: torch.Tensor
     R: torch.Tensor
@@ -39,27 +40,56 @@ class Views:
     images: torch.Tensor
     masks: torch.Tensor
     background: torch.Tensor
+    parts: torch.Tensor | None = None
+
+
+@dataclass
+class Reference:
+    """The fitted reference: splats, the loss per iteration, how many splats were relocated,
+    and each splat's part label (G,) (0: background)."""
+
+    splats: Splats
+    history: list[float]
+    relocated: int
+    labels: torch.Tensor
 
 
 @dataclass
 class TrackSettings:
     ref_iters: int = 300
-    ref_lr: float = 0.01          # means in body lengths x this; orientation, scales, colours
+    ref_lr: float = 0.01          # orientation, scales, colours; means: body lengths x this x ref_move
+    ref_move: float = 0.05
     w_mask: float = 0.5
     w_normal: float = 0.05
     w_distortion: float = 0.0
+    w_parts: float = 0.1
     relocate_every: int = 50
     dead_opacity: float = 0.005
     track_iters: int = 60
     lr: float = 0.006             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
     w_limits: float = 0.01
+    pyramid: int = 3
     w_anchor: float = 0.01
     patience: int = 15
     tol: float = 1e-4
 
 
-def photometric(render, views: Views, w_mask: float) -> torch.Tensor:
-    return (render.rgb - views.images).abs().mean() + w_mask * (render.alpha - views.masks).abs().mean()
+def photometric(render, views: Views, w_mask: float, levels: int = 1) -> torch.Tensor:
+    """L1 of colour plus ``w_mask`` times L1 of alpha against the mask, averaged over an image
+    pyramid of ``levels`` (each level 2x2-averaged from the one before): the coarse levels
+    still see a thin limb that has moved off its pixels, so tracking has a wider basin."""
+    a = torch.cat([render.rgb, render.alpha[..., None]], -1).permute(0, 3, 1, 2)  # (C, 4, H, W)
+    b = torch.cat([views.images, views.masks[..., None]], -1).permute(0, 3, 1, 2)
+    w = torch.tensor([1.0, 1.0, 1.0, 3 * w_mask], dtype=a.dtype, device=a.device)[:, None, None]  # per channel
+    total = 0.0
+    for level in range(levels):
+        if level:
+            if min(a.shape[-2:]) < 4:
+                levels = level
+                break
+            a, b = torch.nn.functional.avg_pool2d(a, 2, ceil_mode=True), torch.nn.functional.avg_pool2d(b, 2, ceil_mode=True)
+        total = total + ((a - b).abs() * w).mean() * 4 / 3
+    return total / levels
 
 
 def normal_consistency(render, views: Views) -> torch.Tensor:
@@ -84,29 +114,45 @@ def normal_consistency(render, views: Views) -> torch.Tensor:
 
 
 class ReferenceParams:
-    """The reference splats as unconstrained parameters (log scales, logit opacities)."""
+    """The reference splats as unconstrained parameters (log scales, logit opacities) and
+    part logits (G, P)."""
 
-    def __init__(self, s: Splats):
+    def __init__(self, s: Splats, labels: torch.Tensor, parts: int):
         self.means = s.means.detach().clone().requires_grad_()
         self.quats = s.quats.detach().clone().requires_grad_()
         self.log_scales = s.scales.detach().clamp(min=1e-9).log().requires_grad_()
         self.logit_opacity = torch.logit(s.opacities.detach().clamp(1e-4, 1 - 1e-4)).requires_grad_()
         self.colors = s.colors.detach().clone().requires_grad_()
+        onehot = torch.nn.functional.one_hot(labels.long(), parts).to(s.means.dtype)
+        self.part_logits = (3.0 * onehot).requires_grad_()  # the model's own part, softly
 
     def splats(self) -> Splats:
         return Splats(self.means, self.quats, self.log_scales.exp(), torch.sigmoid(self.logit_opacity),
                       self.colors.clamp(0, 1))
 
 
-def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, seed: int = 0,
-                  on_iter=None) -> tuple[Splats, list[float], int]:
-    """The reference splats fitted to one frame's views; (splats, loss per iteration, splats
-    relocated in all)."""
-    p = ReferenceParams(init)
+def part_cross_entropy(probs: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Mean of -log p(label) over the pixels with a label (>= 0); probs (C, H, W, P)."""
+    known = labels >= 0
+    p = probs.gather(-1, labels.clamp(min=0)[..., None])[..., 0]
+    return -(torch.log(p.clamp(min=1e-6)) * known).sum() / known.sum().clamp(min=1)
+
+
+def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, labels: torch.Tensor, parts: int,
+                  seed: int = 0, on_iter=None) -> Reference:
+    """The reference splats fitted to one frame's views, starting from ``init`` with part
+    ``labels`` (G,) of ``parts`` (the model's part at each splat; background 0 included).
+    With ``views.parts`` the part probabilities are composited like colour and fitted to the
+    labels by cross-entropy (``w_parts``); each splat's label is then its likeliest part."""
+    p = ReferenceParams(init, labels, parts)
     lr = s.ref_lr
-    groups = [{"params": [p.means], "lr": lr * body * 0.05}, {"params": [p.quats], "lr": lr},
+    groups = [{"params": [p.means], "lr": lr * body * s.ref_move}, {"params": [p.quats], "lr": lr},
               {"params": [p.log_scales], "lr": lr}, {"params": [p.logit_opacity], "lr": 5 * lr},
               {"params": [p.colors], "lr": lr}]
+    use_parts = views.parts is not None and s.w_parts > 0
+    if use_parts:
+        groups.append({"params": [p.part_logits], "lr": 20 * lr})
+        background = torch.cat([views.background, torch.nn.functional.one_hot(torch.tensor(0), parts).to(views.background)])
     history, moved = [], 0
     gen = torch.Generator(device=init.means.device).manual_seed(seed)
     extras = s.w_normal > 0 or s.w_distortion > 0
@@ -115,29 +161,39 @@ def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, see
         chunk = min(s.relocate_every or s.ref_iters, s.ref_iters - done)
 
         def loss():
-            r = render_splats(p.splats(), views.K, views.R, views.t, views.size, views.background, extras=extras)
+            sp = p.splats()
+            if use_parts:
+                sp = Splats(sp.means, sp.quats, sp.scales, sp.opacities,
+                            torch.cat([sp.colors, torch.softmax(p.part_logits, -1)], 1))
+            r = render_splats(sp, views.K, views.R, views.t, views.size, background if use_parts else views.background,
+                              extras=extras)
+            if use_parts:
+                probs = r.rgb[..., 3:]
+                r.rgb = r.rgb[..., :3]
             total = photometric(r, views, s.w_mask)
+            if use_parts:
+                total = total + s.w_parts * part_cross_entropy(probs, views.parts)
             if s.w_normal > 0:
                 total = total + s.w_normal * normal_consistency(r, views)
             if s.w_distortion > 0:
                 total = total + s.w_distortion * r.distortion.mean() / body
             return total
 
-        history += adam(groups, chunk, loss, 0.3 * lr, 0.0, chunk + 1, on_iter)
+        history += adam(groups, chunk, loss, 0.3, 0.0, chunk + 1, on_iter)
         done += chunk
         if done < s.ref_iters:
             with torch.no_grad():
                 dead = torch.sigmoid(p.logit_opacity) < s.dead_opacity
                 sp = Splats(p.means.data, p.quats.data, p.log_scales.data, torch.sigmoid(p.logit_opacity.data),
                             p.colors.data)
-                n = relocate(sp, dead, gen)
+                n = relocate(sp, dead, gen, extra=(p.part_logits.data,))
                 if n:
                     p.logit_opacity.data.copy_(torch.logit(sp.opacities.clamp(1e-4, 1 - 1e-4)))
                 moved += n
-    return p.splats().detach(), history, moved
+    return Reference(p.splats().detach(), history, moved, p.part_logits.detach().argmax(1))
 
 
-def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: torch.Tensor, base: torch.Tensor,
+def track_frames(rigged: RiggedSplats, rig, init: torch.Tensor, base: torch.Tensor,
                  tracked: torch.Tensor, limits: torch.Tensor, views: list[Views], body: float, s: TrackSettings,
                  anchor: torch.Tensor | None = None, on_iter=None) -> tuple[torch.Tensor, list[float]]:
     """Coordinates q (F, D) of F consecutive frames optimised together: the ``tracked`` (index)
@@ -163,13 +219,13 @@ def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: t
     def loss():
         v = z * scale  # (F, Dt)
         q = q0.index_copy(1, tracked, v)
-        motions = rig.frames(q) @ inv_reference  # (F, B, 4, 4)
+        frames = rig.frames(q)  # (F, B, 4, 4)
         total = 0.0
         for f in range(F):
-            posed = rigged.posed(motions[f]).to(dtype=views[f].images.dtype)
+            posed = rigged.posed(frames[f]).to(dtype=views[f].images.dtype)
             r = render_splats(posed, views[f].K, views[f].R, views[f].t, views[f].size, views[f].background,
                               extras=False)
-            total = total + photometric(r, views[f], s.w_mask) / F
+            total = total + photometric(r, views[f], s.w_mask, s.pyramid) / F
         hinge = torch.where(finite, torch.relu(lo - v) ** 2 + torch.relu(v - hi) ** 2, torch.zeros_like(v))
         total = total + s.w_limits * hinge.sum() / F
         if anchor is not None and s.w_anchor > 0:
@@ -177,5 +233,5 @@ def track_frames(rigged: RiggedSplats, rig, inv_reference: torch.Tensor, init: t
             total = total + s.w_anchor * ((chain[1:] - chain[:-1]) ** 2 * angles).sum() / F
         return total
 
-    history = adam([{"params": [z], "lr": s.lr}], s.track_iters, loss, 0.1 * s.lr, s.tol, s.patience, on_iter)
+    history = adam([{"params": [z], "lr": s.lr}], s.track_iters, loss, 0.1, s.tol, s.patience, on_iter)
     return q0.index_copy(1, tracked, (z * scale).detach()), history

@@ -43,7 +43,8 @@ CUTOFF = math.sqrt(2 * math.log(255.0))  # 3.33: where alpha = opacity G falls b
 @dataclass
 class Splats:
     """means (G, 3) world, quats (G, 4) wxyz (normalised here), scales (G, 2) > 0, opacities
-    (G,) in [0, 1], colors (G, 3) in [0, 1]."""
+    (G,) in [0, 1], colors (G, 3) in [0, 1] (or any number of channels (G, K), composited
+    alike: e.g. colour and part probabilities in one pass)."""
 
     means: torch.Tensor
     quats: torch.Tensor
@@ -66,7 +67,7 @@ class Splats:
 
 @dataclass
 class SplatImage:
-    """Per camera: rgb (C, H, W, 3), alpha (C, H, W), depth (C, H, W) (0 where empty), normal
+    """Per camera: rgb (C, H, W, 3) (K channels for colors (G, K)), alpha (C, H, W), depth (C, H, W) (0 where empty), normal
     (C, H, W, 3) in the camera frame, distortion (C, H, W) (the last three None without
     ``extras``), and pairs: the (splat, pixel) pairs composited (a cost figure)."""
 
@@ -125,9 +126,9 @@ def _pairs(box: torch.Tensor, keep: torch.Tensor, size: tuple[int, int], max_sid
 
 
 def _features(splats: Splats, Rs: torch.Tensor, Rc: torch.Tensor, tc: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
-    """Per splat in one camera, packed for a single gather per pair (G, 20): centre (3), unit
+    """Per splat in one camera, packed for a single gather per pair (G, 17 + K): centre (3), unit
     normal (3), t_u / s_u (3), t_v / s_v (3), projected centre (2), opacity (1), centre depth
-    (1), plane offset p . n (1), colour (3)."""
+    (1), plane offset p . n (1), colour (3, or K)."""
     pc = splats.means @ Rc.T + tc
     Rcam = Rc @ Rs
     n = Rcam[..., 2]
@@ -142,10 +143,10 @@ def _features(splats: Splats, Rs: torch.Tensor, Rc: torch.Tensor, tc: torch.Tens
 
 def _pair_values(f: torch.Tensor, px: torch.Tensor, py: torch.Tensor, K: torch.Tensor):
     """alpha, depth z, the unit normal and the colour of each (splat, pixel) pair from the
-    gathered features f (N, 20) (see :func:`_features` and the module doc)."""
+    gathered features f (N, 17 + K) (see :func:`_features` and the module doc)."""
     dt = f.dtype
     # one split (its backward is one concatenation; column slices would each fill a full-size zero)
-    p, n, tu, tv, cxy, opacity, zc, offset, color = torch.split(f, [3, 3, 3, 3, 2, 1, 1, 1, 3], dim=1)
+    p, n, tu, tv, cxy, opacity, zc, offset, color = torch.split(f, [3, 3, 3, 3, 2, 1, 1, 1, f.shape[1] - 17], dim=1)
     pxf, pyf = px.to(dt), py.to(dt)
     d = torch.stack([(pxf - K[0, 2]) / K[0, 0], (pyf - K[1, 2]) / K[1, 1], torch.ones_like(pxf)], 1)
     dn = (d * n).sum(-1)
@@ -176,9 +177,13 @@ def _accumulate(vals: torch.Tensor, pix: torch.Tensor, pixels: int) -> torch.Ten
 
 def render_splats(splats: Splats, K: torch.Tensor, R: torch.Tensor, t: torch.Tensor, size: tuple[int, int],
                   background: tuple[float, float, float] | torch.Tensor = (0.0, 0.0, 0.0), near: float = 1e-3,
-                  max_side: int | None = None, extras: bool = True) -> SplatImage:
+                  max_side: int | None = None, extras: bool = True, backend: str = "auto") -> SplatImage:
     """Render splats into C cameras: K (C, 3, 3), R (C, 3, 3), t (C, 3), size (W, H).
-    ``extras`` False skips depth, normals and distortion (None then): colour and alpha only."""
+    ``extras`` False skips depth, normals and distortion (None then): colour and alpha only.
+    ``backend``: "torch" (this module), "gsplat" (``gsplat.rasterization_2dgs``, CUDA only),
+    or "auto": gsplat for splats on a CUDA device when it is installed, else torch."""
+    if backend == "gsplat" or (backend == "auto" and splats.means.is_cuda and _have_gsplat()):
+        return _render_gsplat(splats, K, R, t, size, background, near, extras)
     W, H = size
     C = K.shape[0]
     dev, dt = splats.means.device, splats.means.dtype
@@ -189,7 +194,7 @@ def render_splats(splats: Splats, K: torch.Tensor, R: torch.Tensor, t: torch.Ten
     pairs_total = 0
     for c in range(C):
         Kc, Rc, tc = K[c].to(dt), R[c].to(dt), t[c].to(dt)
-        feat = _features(splats, Rs, Rc, tc, Kc)  # (G, 20)
+        feat = _features(splats, Rs, Rc, tc, Kc)  # (G, 17 + K)
         with torch.no_grad():  # which pairs count, in compositing order: integers only
             Rcam = Rc @ Rs
             box, front = _bbox(feat[:, :3], Rcam[..., 0] * scales[:, :1], Rcam[..., 1] * scales[:, 1:], Kc, near)
@@ -216,7 +221,7 @@ def render_splats(splats: Splats, K: torch.Tensor, R: torch.Tensor, t: torch.Ten
         w = alpha * torch.exp(exclusive(torch.log1p(-alpha)))
         A = acc(w)
         rgb = acc(w[:, None] * ck) + (1 - A)[:, None] * bg
-        outs["rgb"].append(rgb.reshape(H, W, 3))
+        outs["rgb"].append(rgb.reshape(H, W, -1))
         outs["alpha"].append(A.reshape(H, W))
         if extras:
             facing = torch.where(nk[:, 2:] > 0, -nk, nk)  # normals towards the camera (it looks along +z)
@@ -228,3 +233,35 @@ def render_splats(splats: Splats, K: torch.Tensor, R: torch.Tensor, t: torch.Ten
         pairs_total += int(live.sum())
     return SplatImage(*(torch.stack(outs[k]) if outs[k] else None
                         for k in ("rgb", "alpha", "depth", "normal", "distortion")), pairs=pairs_total)
+
+
+def _have_gsplat() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("gsplat") is not None
+
+
+def _render_gsplat(splats: Splats, K, R, t, size, background, near, extras) -> SplatImage:
+    """The same images through gsplat's CUDA 2DGS rasterizer (its tiles, its low-pass
+    ``eps2d``; its L1 depth distortion): colour channels as given, expected depth, normals
+    turned back into the camera frame."""
+    from gsplat import rasterization_2dgs
+
+    W, H = size
+    dt, dev = splats.means.dtype, splats.means.device
+    C = K.shape[0]
+    view = torch.zeros(C, 4, 4, dtype=dt, device=dev)
+    view[:, :3, :3], view[:, :3, 3], view[:, 3, 3] = R.to(dt), t.to(dt), 1
+    channels = splats.colors.shape[1]
+    bg = torch.as_tensor(background, dtype=dt, device=dev).expand(C, channels)
+    scales = torch.cat([splats.scales, torch.full_like(splats.scales[:, :1], 1e-6)], 1)
+    colors, alphas, normals, _, distort, _, meta = rasterization_2dgs(
+        splats.means, splats.quats, scales, splats.opacities, splats.colors, view, K.to(dt), W, H, near_plane=near,
+        backgrounds=bg,  # (gsplat appends the depth channel's zero itself)
+        render_mode="RGB+ED" if extras else "RGB", distloss=extras)
+    alpha = alphas[..., 0]
+    if not extras:
+        return SplatImage(colors, alpha, None, None, None, pairs=int(meta["flatten_ids"].numel()))
+    normal = torch.einsum("cij,chwj->chwi", R.to(dt), normals)
+    return SplatImage(colors[..., :channels], alpha, colors[..., channels], normal, distort[..., 0],
+                      pairs=int(meta["flatten_ids"].numel()))

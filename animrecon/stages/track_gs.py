@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from animrecon.console import note, progress
 from animrecon.core.sampling import evenly_spaced
@@ -27,50 +28,103 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
-from animrecon.models.gaussians import RiggedSplats, rig_weights, surface_splats
+from animrecon.models.gaussians import RiggedSplats, nearest_in_part, rig_weights, surface_splats
 from animrecon.models.rig import TemplateRig
 from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frames
 from animrecon.models.template import PoseParams
 from animrecon.project import Project
 from animrecon.render.splats import Splats, render_splats
-from animrecon.stages.fit import by_frame, render_cameras
+from animrecon.stages.fit import by_frame
 
 
-def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray) -> tuple:
-    """Undistorted, resized views of ``frames``: images (T, C, h, w, 3) masked onto white,
-    masks (T, C, h, w); raises if a frame has no mask or image in some camera."""
+def crop_resized(image: np.ndarray, box: tuple[int, int, int, int], size: tuple[int, int], fill: float,
+                 labels: bool = False) -> np.ndarray:
+    """The pixels of ``box`` (x0, y0, w, h; it may leave the image, padded with ``fill``)
+    resized to ``size`` (W, H): area-averaged when shrinking, bilinear when growing; nearest
+    for ``labels``."""
     import cv2
+
+    x0, y0, w, h = box
+    H, W = image.shape[:2]
+    pad = max(0, -x0, -y0, x0 + w - W, y0 + h - H)
+    if pad:
+        image = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=[fill] * 3)
+    window = image[y0 + pad:y0 + pad + h, x0 + pad:x0 + pad + w]
+    how = cv2.INTER_NEAREST if labels else cv2.INTER_AREA if w >= size[0] else cv2.INTER_LINEAR
+    return cv2.resize(window, size, interpolation=how)
+
+
+def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray,
+               crop: float = 0.0, parts_path: Path | None = None, num_parts: int = 0) -> tuple:
+    """Undistorted views of ``frames`` at the render size (W, H): images (T, C, H, W, 3) masked
+    onto white, masks (T, C, H, W), their intrinsics (T, C, 3, 3), and with ``parts_path``
+    part labels (T, C, H, W) (else None). With ``crop`` > 0 each view is the box around its
+    mask grown by that share (so the animal, not the room, fills the render), else the whole
+    frame. Raises if a frame has no mask or image in some camera, or a label is not one of
+    the ``num_parts`` parts."""
+    import cv2
+
+    from animrecon.core.cameras import crop_box, crop_intrinsics
 
     names = cam.names("names")
     out = {}
-    for what, path, key, schema in (("masks", masks_path, "masks", "animrecon.masks"),
-                                    ("frames", frames_path, "frames", "animrecon.frames")):
+    sources = [("masks", masks_path, "masks", "animrecon.masks"), ("frames", frames_path, "frames", "animrecon.frames")]
+    if parts_path is not None:
+        sources.append(("parts", parts_path, "masks", "animrecon.masks"))
+    for what, path, key, schema in sources:
         art = read_artifact(path, schema)
         have = art.names("camera_names")
         missing = [c for c in names if c not in have]
         if missing:
             raise AnimreconError(f"{path}: camera_names has no {', '.join(missing)}")
-        index = art["frames"] if what == "masks" else art["frame_index"]
+        index = art["frame_index"] if what == "frames" else art["frames"]
         col = by_frame(index, int(frames.max()) + 1)[frames]
         if (col < 0).any():
             raise AnimreconError(f"{path}: dataset '{key}' has no frame {int(frames[np.argmax(col < 0)])} "
                                  f"(track-gs needs {what} for every tracked frame)")
         out[what] = art[key][[have.index(c) for c in names]][:, col]  # (C, T, H, W[, 3])
+        if out[what].shape[2:4] != out["masks"].shape[2:4]:
+            raise AnimreconError(f"{path}: dataset '{key}' is {out[what].shape[3]}x{out[what].shape[2]} px, "
+                                 f"{masks_path.name} {out['masks'].shape[3]}x{out['masks'].shape[2]}")
+        if what == "parts" and out[what].max(initial=0) >= num_parts:
+            raise AnimreconError(f"{path}: dataset 'masks' has part label {int(out[what].max())}; the template has "
+                                 f"{num_parts - 1} parts (segment-import's part_map names them)")
     C, T = out["masks"].shape[:2]
     ims = np.zeros((T, C, size[1], size[0], 3), np.float32)
     ms = np.zeros((T, C, size[1], size[0]), np.float32)
+    Ks = np.zeros((T, C, 3, 3))
+    labels = np.zeros((T, C, size[1], size[0]), np.int64) if parts_path is not None else None
+    H, W = out["masks"].shape[2:4]
     for c in range(C):
         K, dist = cam["K"][c], cam["dist"][c]
-        H, W = out["masks"].shape[2:4]
         # cv2.undistort's own maps (fixed point, so the same pixels), made once per camera, not per image
         mx, my = cv2.initUndistortRectifyMap(K, dist, None, K, (W, H), cv2.CV_16SC2)
         for t in range(T):
             m = cv2.remap((out["masks"][c, t] > 0).astype(np.float32), mx, my, cv2.INTER_LINEAR)
             im = cv2.remap(out["frames"][c, t], mx, my, cv2.INTER_LINEAR).astype(np.float32) / 255.0
-            ms[t, c] = cv2.resize(m, size, interpolation=cv2.INTER_AREA)
-            ims[t, c] = cv2.resize(im, size, interpolation=cv2.INTER_AREA)
+            box = crop_box(m > 0.5, size[0] / size[1], crop) if crop > 0 else None
+            box = box or (0, 0, W, H)
+            ms[t, c] = crop_resized(m, box, size, 0.0)
+            ims[t, c] = crop_resized(im, box, size, 1.0)
+            Ks[t, c] = crop_intrinsics(K, box, size)
+            if labels is not None:
+                lab = cv2.remap(out["parts"][c, t].astype(np.float32), mx, my, cv2.INTER_NEAREST)
+                labels[t, c] = crop_resized(lab, box, size, 0.0, labels=True).round()
     ims = ims * ms[..., None] + (1 - ms[..., None])
-    return torch.as_tensor(ims), torch.as_tensor(ms)
+    return torch.as_tensor(ims), torch.as_tensor(ms), torch.as_tensor(Ks), \
+        None if labels is None else torch.as_tensor(labels)
+
+
+def part_bones(template, parts: int) -> np.ndarray:
+    """(P, B) bool: the bones that dominate some vertex of each part (every bone for a
+    template without part labels)."""
+    B = template.num_bones
+    if template.part_labels is None:
+        return np.ones((parts, B), bool)
+    out = np.zeros((parts, B), bool)
+    dominant = template.weights.to_dense().argmax(1).cpu().numpy()
+    out[template.part_labels.cpu().numpy(), dominant] = True
+    return out
 
 
 def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
@@ -85,14 +139,17 @@ def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Te
 
 def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
-        out: Path = Path("track.h5"), frame_limit: int | None = None) -> Path | None:
+        out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None) -> Path | None:
     cfg = project.config("track_gs")
     paths = {"template": project.path(template), "init": project.path(init), "cameras": project.path(cameras),
              "masks": project.path(masks), "frames": project.path(frames)}
+    if parts is not None:
+        paths["parts"] = project.path(parts)
     project.require(paths, {"init": "a pose per frame: `animrecon fit` (fit.h5) or a pose artifact",
                             "masks": "make it with `animrecon segment-import`",
                             "frames": "make it with `animrecon segment-import`",
-                            "cameras": "make it with `animrecon calibrate`"})
+                            "cameras": "make it with `animrecon calibrate`",
+                            "parts": "part-label masks: `animrecon segment-import` with segment_import.part_map"})
     out = project.path(out)
     text = project.config_text(cfg) + f"# frames: {frame_limit}\n"
     key = project.start_stage("track-gs", text, paths, [out])
@@ -115,15 +172,22 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
     limits = torch.as_tensor(rig.limits(), device=device)
     cam = read_artifact(paths["cameras"], "animrecon.cameras")
-    rc, size = render_cameras(cam, cfg.render_px)
-    images, mks = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T))
+    W, H = (int(v) for v in cam["image_size"][0])
+    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
+        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
+    P = len(tmpl.part_names) if tmpl.part_names else 1
+    images, mks, Ks, labels = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T), cfg.crop,
+                                         paths.get("parts"), P)
     white = torch.ones(3, device=device)
-    dev = lambda x: x.float().to(device)  # noqa: E731
-    views = [Views(dev(rc["K"]), dev(rc["R"]), dev(rc["t"]), size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
-    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, w_mask=cfg.w_mask, w_normal=cfg.w_normal,
-                             w_distortion=cfg.w_distortion, relocate_every=cfg.relocate_every,
+    dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
+    R, t_ = dev(cam["R"]), dev(cam["t"])
+    views = [Views(dev(Ks[t]), R, t_, size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
+    if labels is not None:
+        views[cfg.ref_frame].parts = labels[cfg.ref_frame].to(device)
+    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, ref_move=cfg.ref_move, w_mask=cfg.w_mask, w_normal=cfg.w_normal,
+                             w_distortion=cfg.w_distortion, w_parts=cfg.w_parts, relocate_every=cfg.relocate_every,
                              dead_opacity=cfg.dead_opacity, track_iters=cfg.track_iters, lr=cfg.lr,
-                             w_limits=cfg.w_limits, w_anchor=cfg.w_anchor, patience=cfg.patience)
+                             w_limits=cfg.w_limits, pyramid=cfg.pyramid, w_anchor=cfg.w_anchor, patience=cfg.patience)
     r0 = cfg.ref_frame
     posed = tmpl(PoseParams(f64(pose["theta"][r0]), beta, scale, f64(pose["rotation"][r0]),
                             f64(pose["translation"][r0])))
@@ -132,25 +196,31 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     rng = np.random.default_rng(project.config("project").seed)
     init_splats = surface_splats(V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), cfg.gaussians, rng)
     init_splats = init_splats.to(device=device, dtype=torch.float32)
+    vertex_parts = tmpl.part_labels.cpu().numpy() if tmpl.part_labels is not None else np.ones(len(V), int)
+    init_labels = torch.as_tensor(vertex_parts[cKDTree(V).query(init_splats.means.double().cpu().numpy())[1]],
+                                  device=device)
     q = q_init.clone()
     losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
     with progress() as bar:
         task = bar.add_task(f"reference fit: {cfg.gaussians} splats, frame {r0}", total=cfg.ref_iters)
         t0 = time.perf_counter()
-        ref, ref_history, moved = fit_reference(init_splats, views[r0], body, settings, project.config("project").seed,
-                                                on_iter=lambda: bar.advance(task))
+        fitted = fit_reference(init_splats, views[r0], body, settings, init_labels, P, project.config("project").seed,
+                               on_iter=lambda: bar.advance(task))
+        ref_history, moved = fitted.history, fitted.relocated
         seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
+        # splats labelled background belong to no bone: dropped
+        keep = fitted.labels > 0 if tmpl.part_labels is not None else torch.ones_like(fitted.labels, dtype=torch.bool)
+        ref = Splats(*(x[keep] for x in (fitted.splats.means, fitted.splats.quats, fitted.splats.scales,
+                                          fitted.splats.opacities, fitted.splats.colors)))
+        part_of = fitted.labels[keep].cpu().numpy()
         ref64 = ref.to(dtype=torch.float64)
-        frames_ref = rig.frames(q_init[r0])
-        if cfg.rigging == "template":
-            from scipy.spatial import cKDTree
-
-            W = tmpl.weights.to_dense().cpu().numpy()[cKDTree(V).query(ref64.means.cpu().numpy())[1]]
+        means = ref64.means.cpu().numpy()
+        if cfg.rigging == "template":  # the skinning weights of the nearest vertex of the splat's part
+            W = tmpl.weights.to_dense().cpu().numpy()[nearest_in_part(means, part_of, V, vertex_parts)]
         else:
             heads, tails = rig.segments(q_init[r0], 0.02 * body)
-            W = rig_weights(ref64.means.cpu().numpy(), heads, tails, cfg.tau * body)
-        rigged = RiggedSplats.from_dense(ref64, W, cfg.bones_per_splat)
-        inv_ref = torch.linalg.inv(frames_ref)
+            W = rig_weights(means, heads, tails, cfg.tau * body, part_bones(tmpl, P)[part_of])
+        rigged = RiggedSplats.from_dense(ref64, W, rig.frames(q_init[r0]), rig.rest_frames(), cfg.bones_per_splat)
         task = bar.add_task("tracking", total=T - 1)
         B = max(1, cfg.batch_frames)
         forward, backward = list(range(r0 + 1, T)), list(range(r0 - 1, -1, -1))  # away from the reference
@@ -161,7 +231,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
             velocity = q[prev] - q[before] if cfg.extrapolate and (before - r0) * step >= 0 else torch.zeros_like(q[prev])
             start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
             t0 = time.perf_counter()
-            q_w, hist = track_frames(rigged, rig, inv_ref, start, q_init[window].clone(), tracked, limits,
+            q_w, hist = track_frames(rigged, rig, start, q_init[window].clone(), tracked, limits,
                                      [views[t] for t in window], body, settings, anchor=q[prev])
             q[window] = q_w
             for t in window:
@@ -184,7 +254,8 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),
         "splats/opacities": ref64.opacities.numpy(), "splats/colors": ref64.colors.numpy(),
         "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
-    }, compress=True, attrs={"relocated": moved, "reference_frame": r0, "rigging": cfg.rigging}, **common)
+        "splats/parts": part_of,
+    }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": r0, "rigging": cfg.rigging}, **common)
     mot = out.with_suffix(".mot")
     write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], cfg.fps)
     reports = project.path("reports")
@@ -194,7 +265,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     for t in shown:
         with torch.no_grad():
-            s = rigged.posed(rig.frames(q[t]) @ inv_ref)
+            s = rigged.posed(rig.frames(q[t]))
         overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
     track_s = seconds[[t for t in range(T) if t != r0]]
     note(f"[green]wrote[/] {out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "

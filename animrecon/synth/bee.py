@@ -78,7 +78,7 @@ LIMIT_FAMILY = {"ThC": "ThC", "CTr": "CTr", "TrF": "CTr", "FTi": "FTi", "TiB": "
                 "petiole": "BE", "abdomen": "BE", "scape": "CE", "pedicel": "CE", "flagellum": "CE", "free": "root"}
 
 COLORS = {"black": (0.07, 0.06, 0.06), "yellow": (0.95, 0.76, 0.16), "white": (0.93, 0.91, 0.86),
-          "limb": (0.12, 0.09, 0.07)}
+          "limb": (0.12, 0.09, 0.07), "stripe": (0.75, 0.62, 0.38)}
 S_MIRROR = np.diag([1.0, -1.0, 1.0])
 
 
@@ -190,7 +190,12 @@ def build_bee(n_around_body: int = 24, n_around_limb: int = 8) -> Template:
         ring = body.rings[s] + start
         rings[key] = ring[:1] if key == "thorax_top" else ring  # the dorsal vertex / ring centre
 
-    limb_color = lambda tube: np.tile(COLORS["limb"], (len(tube.vertices), 1))  # noqa: E731
+    def limb_color(tube):  # dark, with a pale stripe down one side: turns about the long axis show
+        c = np.tile(COLORS["limb"], (len(tube.vertices), 1))
+        n = len(tube.rings[0])
+        c[np.concatenate([ring[: max(1, n // 4)] for ring in tube.rings])] = COLORS["stripe"]
+        return c
+
     starts: dict[str, tuple[int, int]] = {}
     chains = [(f"{side}_antenna", [f"{side}_{s}" for s in ANTENNA_SEGMENTS], ANTENNA_BASE,
                [(L, r, r, d) for L, r, d in ANTENNA_GEOMETRY], 4, 0.06, 6) for side in ("L", "R")]

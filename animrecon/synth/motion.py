@@ -61,6 +61,7 @@ def bee_motion(template: Template, frames: int, fps: float, rng: np.random.Gener
         side = 1.0 if leg[0] == "L" else -1.0
         theta[:, idx[f"{leg}_coxa"], 2] = side * 0.35 * np.sin(psi)           # protraction / retraction
         theta[:, idx[f"{leg}_coxa"], 1] = 0.10 * np.cos(psi)
+        theta[:, idx[f"{leg}_coxa"], 0] = side * 0.25 * np.sin(psi + 0.9)     # rotation about its long axis
         theta[:, idx[f"{leg}_trochanter"], 1] = -0.35 * np.clip(np.cos(psi), 0, None) ** 2  # lift in swing
         theta[:, idx[f"{leg}_tibia"], 1] = 0.30 * np.sin(psi + 0.6)
         theta[:, idx[f"{leg}_basitarsus"], 1] = 0.20 * np.sin(psi + 1.2)

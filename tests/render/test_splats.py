@@ -1,9 +1,11 @@
 """The 2DGS rasterizer against a direct per-pixel evaluation of every splat (no culling),
 its gradients (gradcheck), and a splat seen edge-on."""
 
+import importlib.util
 import math
 
 import numpy as np
+import pytest
 import torch
 from torch.autograd import gradcheck
 
@@ -71,6 +73,20 @@ def test_alpha_and_colour_match_a_direct_evaluation():
     assert (out.alpha > 0.5).any() and out.depth is not None and torch.isfinite(out.distortion).all()
 
 
+def test_any_number_of_channels_composites_like_colour():
+    splats, K, R, t, size = scene()
+    g = torch.Generator().manual_seed(5)
+    extra = torch.rand(len(splats.means), 4, generator=g, **f64)
+    wide = Splats(splats.means, splats.quats, splats.scales, splats.opacities, torch.cat([splats.colors, extra], 1))
+    bg = torch.tensor([0.2, 0.3, 0.4, 1.0, 0.0, 0.0, 0.5], **f64)
+    out = render_splats(wide, K, R, t, size, background=bg, extras=False)
+    assert out.rgb.shape == (1, size[1], size[0], 7)
+    for cols in (slice(0, 3), slice(3, 6), slice(4, 7)):
+        one = render_splats(Splats(splats.means, splats.quats, splats.scales, splats.opacities, wide.colors[:, cols]),
+                            K, R, t, size, background=bg[cols], extras=False)
+        torch.testing.assert_close(out.rgb[..., cols], one.rgb)
+
+
 def test_gradients_of_a_few_splats():
     splats, K, R, t, size = scene(G=4, seed=3)
     size = (16, 12)
@@ -97,3 +113,20 @@ def test_a_splat_seen_edge_on_has_finite_gradients():
     (out.rgb.sum() + out.depth.sum() + out.normal.sum() + out.distortion.sum()).backward()
     for x in (means, quats, scales):
         assert torch.isfinite(x.grad).all()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available() or importlib.util.find_spec("gsplat") is None,
+                    reason="gsplat's 2DGS rasterizer runs on CUDA only")
+def test_gsplat_agrees_with_the_torch_path():
+    splats, K, R, t, size = scene(G=200, seed=4)
+    cuda = Splats(*(x.float().cuda() for x in (splats.means, splats.quats, splats.scales, splats.opacities,
+                                                  splats.colors)))
+    args = (K.float().cuda(), R.float().cuda(), t.float().cuda(), size)
+    ours = render_splats(cuda, *args, background=(1.0, 1.0, 1.0), backend="torch")
+    theirs = render_splats(cuda, *args, background=(1.0, 1.0, 1.0), backend="gsplat")
+    # the two low-pass filters differ a little at splat rims: compare on average, and where solid
+    assert float((ours.alpha - theirs.alpha).abs().mean()) < 0.02
+    assert float((ours.rgb - theirs.rgb).abs().mean()) < 0.02
+    solid = (ours.alpha > 0.9) & (theirs.alpha > 0.9)
+    assert float((ours.depth - theirs.depth).abs()[solid].median()) < 0.02
+    assert float((ours.normal - theirs.normal).norm(dim=-1)[solid].median()) < 0.05

@@ -87,3 +87,32 @@ def test_frames_tracked_in_batches(project):
     err = np.linalg.norm(tr["translation"][1:] - truth["translation"][1:5], axis=1)
     assert tr["q"].shape[0] == 5 and err.max() < 0.6 * np.linalg.norm(SHIFT), err
     assert tr["iterations"][1] == tr["iterations"][2]  # frames 1 and 2 were one batch
+
+
+def test_part_masks_label_the_splats(project, capsys):
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["segment_import"] = {"labels": True, "part_map": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"]}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "segment-import", "truth/parts", "--out", "parts.h5", "--frames-out", "f2.h5"]) == 0
+    assert main(["-p", str(project), "track-gs", "--init", "init.h5", "--max-frames", "2", "--parts", "parts.h5"]) == 0
+    tr = read_artifact(project / "track.h5", "animrecon.track")
+    labels = tr["splats/parts"]
+    assert len(labels) == len(tr["splats/means"]) == 800 - tr.attrs["dropped"] and set(np.unique(labels)) <= {1, 2, 3, 4, 5}
+    # the learnt labels agree with the template's part at each splat's nearest vertex
+    from scipy.spatial import cKDTree
+
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    from animrecon.io.template import read_template
+
+    parts = read_template(project / "template.h5").part_labels.numpy()
+    near = parts[cKDTree(truth["vertices"][0]).query(tr["splats/means"])[1]]
+    assert (near == labels).mean() > 0.9
+    # a label the template does not have
+    p = read_artifact(project / "parts.h5", "animrecon.masks")
+    bad = p["masks"].copy()
+    bad[0, 0, 0, 0] = 9
+    write_artifact(project / "parts.h5", "animrecon.masks", {"masks": bad, "camera_names": np.array(p.names("camera_names"), dtype=object),
+                   "frames": p["frames"]}, units="px")
+    one_line_error(capsys, ["-p", project, "track-gs", "--init", "init.h5", "--parts", "parts.h5", "-o", "y.h5"],
+                   "parts.h5", "part label 9")
+    assert not (project / "y.h5").exists()
