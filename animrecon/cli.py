@@ -108,6 +108,7 @@ def synth(
     size: Optional[str] = typer.Option(None, "--size", help="image size WIDTHxHEIGHT (overrides the preset)"),
     model: Optional[Path] = typer.Option(None, "--model", help="PIG model folder, for the pig preset"),
     population: Optional[int] = typer.Option(None, "--population", help="pig: individuals (and poses) of the shape population"),
+    fps: Optional[float] = typer.Option(None, "--fps", help="frame rate (overrides the preset): the same motion, sampled finer"),
     list_: bool = typer.Option(False, "--list", help="describe the presets and exit"),
 ):
     """Write a synthetic project folder: creature, motion, cameras, renders, keypoints, CT, ground truth."""
@@ -129,7 +130,7 @@ def synth(
     from animrecon.stages import synth as stage
 
     stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
-              force=G.force, config=G.config, model=model, population=population)
+              force=G.force, config=G.config, model=model, population=population, fps=fps)
 
 
 @app.command("import-keypoints")

@@ -341,9 +341,10 @@ class TrackGSConfig:
                                                                   "weights at each splat, or GHOST's softmax of bone distances")
     tau: float = option(0.02, "rigging 'distance': softmax temperature, as a share of the body length")
     bones_per_splat: int = option(4, "each splat follows its this many most weighted bones")
-    dofs: list[str] = option([], "coordinates to track (root_rx .. root_tz, BONE_x/y/z); empty: every free one")
+    dofs: list[str] = option([], "coordinates to track (root_rx .. root_tz, BONE_x/y/z, or patterns such as "
+                                   "'*_coxa_?'); empty: every free one")
     track_iters: int = option(60, "iterations per frame")
-    lr: float = option(0.006, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
+    lr: float = option(0.012, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
     w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")
     pyramid: int = option(3, "tracking compares images at this many scales (each half the one before; 1: GHOST's "
                              "one scale)")

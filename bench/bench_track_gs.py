@@ -3,16 +3,19 @@
 1. Rasterizer: forward + backward of random splats (1k, 10k) into 4 and 6 views at 128x128,
    colour and alpha only (what tracking uses) and with depth, normals and distortion; median of
    5 runs; target < 1 s for 10k splats x 4 views.
-2. Tracking: `animrecon synth small` (4 cameras, 30 frames), segment-import, then track-gs from
-   the true pose of frame 0 with every coordinate tracked (the untracked ones and the
-   reference pose from the truth): joint-angle RMSE (degrees) and Pearson r against the
-   truth over the frames, seconds per frame; with ``--views`` several camera counts
-   (GHOST Fig. 4: 1, 2, 4, 8) from their own synth runs.
+2. Tracking: `animrecon synth small --fps 400` (the walking bee, 320x240, legs striped so that
+   turns about their long axis show), segment-import, then track-gs from the true pose of
+   frame 0 (the reference; the untracked coordinates follow the truth too) tracking the
+   bee's major DoF (``MAJOR``: root, head, abdomen, the coxae's three axes, the
+   trochanter and tibia hinges, the antennae's scape and pedicel; the distal tarsi, under a
+   pixel wide, are left to the pose given); ``--all`` tracks every free coordinate. Joint
+   angle RMSE (degrees) and Pearson r against the truth, seconds per frame; with ``--views``
+   several camera counts (GHOST Fig. 4: 1, 2, 4, 8) from their own synth runs.
 3. Against a keypoint-only pipeline on the same data (BPST from the noisy 2D keypoints with the
    true cameras, then `fit --no-mask --no-rgb`): RMSE of the leg bones' rotation about their
-   long axis (the bee's bone x axes) and of all leg angles, track-gs vs fit.
+   long axis (the coxae's x axes) and of all tracked leg angles, track-gs vs fit.
 
-    python bench/bench_track_gs.py [--frames 12] [--views 4] [--work DIR]
+    python bench/bench_track_gs.py [--frames 12] [--views 4] [--all] [--work DIR]
 """
 
 from __future__ import annotations
@@ -62,16 +65,22 @@ def rasterizer() -> None:
             print(f"| {G:,} | {C} | {row[0]:.3f} | {row[1]:.3f} | {out.pairs:,} |")
 
 
-def tracking(work: Path, frames: int, views: list[int]) -> None:
-    print(f"\n2. track-gs on synth small, {frames} frames, every coordinate tracked, reference = frame 0's true pose")
-    print("| views | angles | RMSE mean (deg) | RMSE median (deg) | Pearson r (moving) | s / frame | reference fit (s) |")
-    print("|---|---|---|---|---|---|---|")
+MAJOR = ["root_*", "head_?", "abdomen*", "*_coxa_?", "*_trochanter_y", "*_tibia_y", "*_scape_?", "*_flagellum1_?"]
+SETTINGS = {"gaussians": 4000, "ref_iters": 200, "render_px": 128, "crop": 0.15, "lr": 0.012, "w_anchor": 0.002}
+
+
+def tracking(work: Path, frames: int, views: list[int], every: bool) -> None:
+    which = "every free coordinate" if every else "the major DoF"
+    print(f"\n2. track-gs on synth small --fps 400, {frames} frames, {which} tracked, reference = frame 0's true pose")
+    print("| views | angles | RMSE mean (deg) | RMSE median (deg) | Pearson r (moving > 1 deg) | r (moving > 5 deg) "
+          "| s / frame | reference fit (s) |")
+    print("|---|---|---|---|---|---|---|---|")
     for C in views:
         p = work / f"bee_{C}views"
-        cli("synth", "small", "--out", p, "--cameras", C, "--seed", 3)
+        cli("synth", "small", "--out", p, "--cameras", C, "--seed", 3, "--fps", 400, "--frames", max(frames, 24))
         cli("-p", p, "segment-import")
         cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
-        cfg["track_gs"] = {"gaussians": 4000, "ref_iters": 200, "render_px": 256}
+        cfg["track_gs"] = SETTINGS | ({} if every else {"dofs": MAJOR})
         (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
         cli("-p", p, "track-gs", "--init", "truth/pose.h5", "--cameras", "truth/cameras.h5", "--max-frames", frames)
         cli("-p", p, "evaluate", "track.h5", "truth/pose.h5", "-o", "reports/track_metrics.json")
@@ -80,8 +89,15 @@ def tracking(work: Path, frames: int, views: list[int]) -> None:
 
         tr = read_artifact(p / "track.h5", "animrecon.track")
         secs = np.delete(tr["seconds"], tr.attrs.get("reference_frame", 0))
+        gt = read_artifact(p / "truth" / "pose.h5", "animrecon.pose")
+        from animrecon.stages.evaluate import coordinates_of
+
+        names_g, vg, _ = coordinates_of(gt)
+        big = [c["pearson"] for n, c in m["per_coordinate"].items()
+               if c["unit"] == "deg" and np.ptp(vg[:frames, names_g.index(n)]) > np.deg2rad(5)]
         print(f"| {C} | {m['coordinates'] - 3} | {m['rmse_deg_mean']:.2f} | {m['rmse_deg_median']:.2f} | "
-              f"{m['pearson_mean_moving']:.2f} | {np.median(secs):.1f} | {tr['seconds'][0]:.1f} |", flush=True)
+              f"{m['pearson_mean_moving']:.2f} | {np.nanmean(big):.2f} ({len(big)}) | {np.median(secs):.1f} | "
+              f"{tr['seconds'][0]:.1f} |", flush=True)
 
 
 LEG = ("coxa", "femur", "trochanter", "tibia", "basitarsus", "tarsus")
@@ -114,7 +130,7 @@ def versus_keypoints(p: Path, frames: int) -> None:
     cli("-p", p, "triangulate-bpst")
     cli("-p", p, "fit", "--no-mask", "--no-rgb", "--max-frames", frames)
     print(f"\n3. leg angles of the 4-view run ({frames} frames): track-gs vs the keypoint-only pipeline (BPST + fit)")
-    print("| method | long-axis (x) RMSE (deg) | all leg angles RMSE (deg) |")
+    print("| method | long-axis (coxa x) RMSE (deg) | tracked leg angles RMSE (deg) |")
     print("|---|---|---|")
     from animrecon.io.artifact import read_artifact
 
@@ -130,13 +146,14 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--views", type=int, nargs="+", default=[4])
     ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--all", action="store_true", help="track every free coordinate, not the major DoF")
     ap.add_argument("--skip-tracking", action="store_true")
     args = ap.parse_args()
     rasterizer()
     if not args.skip_tracking:
         work = args.work or Path(tempfile.mkdtemp(prefix="bench_track_gs_"))
         work.mkdir(parents=True, exist_ok=True)
-        tracking(work, args.frames, args.views)
+        tracking(work, args.frames, args.views, args.all)
         if 4 in args.views:
             versus_keypoints(work / "bee_4views", args.frames)
 

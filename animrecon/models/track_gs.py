@@ -66,7 +66,7 @@ class TrackSettings:
     relocate_every: int = 50
     dead_opacity: float = 0.005
     track_iters: int = 60
-    lr: float = 0.006             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
+    lr: float = 0.012             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
     w_limits: float = 0.01
     pyramid: int = 3
     w_anchor: float = 0.01

@@ -185,7 +185,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
 
 def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None, cameras: int | None = None,
         size: tuple[int, int] | None = None, force: bool = False, config: Path | None = None,
-        model: Path | None = None, population: int | None = None) -> Path | None:
+        model: Path | None = None, population: int | None = None, fps: float | None = None) -> Path | None:
     """Write the synthetic project folder ``out`` for ``preset_name``; None when up to date."""
     if preset_name not in PRESETS:
         import difflib
@@ -194,9 +194,11 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise AnimreconError(f"unknown preset '{preset_name}'{hint}; see `animrecon synth --list`")
     preset = PRESETS[preset_name].with_overrides(cameras=cameras, frames=frames, size=size,
-                                                        population=population)
+                                                        population=population, fps=fps)
     if preset.creature == "bee" and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
         raise AnimreconError("--cameras and --frames must be at least 1 and --size at least 8x8")
+    if not preset.fps > 0:
+        raise AnimreconError(f"--fps must be positive, got {preset.fps}")
     out = Path(out)
     fresh = not (out / CONFIG_NAME).exists()
     if fresh:

@@ -128,13 +128,20 @@ def part_bones(template, parts: int) -> np.ndarray:
 
 
 def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
+    """The coordinates named in ``track_gs.dofs`` (names or shell patterns such as
+    ``*_coxa_?``), in the model's order; every one when the list is empty."""
     if not cfg_dofs:
         return torch.arange(len(names))
-    missing = [d for d in cfg_dofs if d not in names]
-    if missing:
-        raise AnimreconError(f"{where}: track_gs.dofs: '{missing[0]}' is not a coordinate of the model "
-                             f"({', '.join(names[:8])} ...)")
-    return torch.tensor([names.index(d) for d in cfg_dofs])
+    import fnmatch
+
+    chosen = set()
+    for entry in cfg_dofs:
+        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, entry)]
+        if not hits:
+            raise AnimreconError(f"{where}: track_gs.dofs: '{entry}' is not a coordinate of the model "
+                                 f"({', '.join(names[:8])} ...)")
+        chosen.update(hits)
+    return torch.tensor(sorted(chosen))
 
 
 def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),

@@ -18,9 +18,9 @@ class Preset:
     population: int = 0      # individuals (and poses) of the shape population; 0 = none
     depth: bool = False      # depth point clouds
 
-    def with_overrides(self, cameras=None, frames=None, size=None, population=None) -> "Preset":
+    def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None) -> "Preset":
         changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
-                                     ("population", population)) if v is not None}
+                                     ("population", population), ("fps", fps)) if v is not None}
         return replace(self, **changes)
 
 

@@ -116,3 +116,14 @@ def test_part_masks_label_the_splats(project, capsys):
     one_line_error(capsys, ["-p", project, "track-gs", "--init", "init.h5", "--parts", "parts.h5", "-o", "y.h5"],
                    "parts.h5", "part label 9")
     assert not (project / "y.h5").exists()
+
+
+def test_dofs_by_name_or_pattern():
+    from animrecon.errors import AnimreconError
+    from animrecon.stages.track_gs import tracked_index
+
+    names = ["root_rx", "root_ry", "root_tx", "L1_coxa_x", "L1_coxa_z", "R1_coxa_x", "L1_tibia_y"]
+    assert tracked_index(["L?_coxa_?", "root_rx"], names, "cfg").tolist() == [0, 3, 4]
+    assert tracked_index([], names, "cfg").tolist() == list(range(7))
+    with pytest.raises(AnimreconError, match="'*_femur_y' is not a coordinate"):
+        tracked_index(["*_femur_y"], names, "cfg")

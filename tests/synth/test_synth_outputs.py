@@ -169,6 +169,8 @@ def test_list_and_errors(capsys, tmp_path):
     assert not (tmp_path / "x").exists()
     assert main(["synth", "tiny", "--size", "big", "--out", str(tmp_path / "y")]) == 2
     assert "WIDTHxHEIGHT" in capsys.readouterr().err
+    assert main(["synth", "tiny", "--fps", "0", "--out", str(tmp_path / "z")]) == 2
+    assert "--fps must be positive" in capsys.readouterr().err and not (tmp_path / "z").exists()
 
 
 def test_triangulate_bpst_on_tiny(tiny, capsys):
