@@ -329,11 +329,13 @@ def track_gs(
     max_frames: Optional[int] = typer.Option(None, "--max-frames", help="track only the first N frames"),
     parts: Optional[Path] = typer.Option(None, "--parts", help="part-label masks (segment-import with part_map): "
                                          "each splat learns its part; background ones are dropped"),
+    model: Optional[str] = typer.Option(None, "--model", help="track an MJCF model (a .xml file, or a myo-sim name "
+                                        "such as myoarm) instead of TEMPLATE; --init is then an OpenSim .mot"),
 ):
     """Joint angles from pixels: Gaussian splats fitted at a reference frame, rigged to the model, tracked (GHOST)."""
     from animrecon.stages import track_gs as stage
 
-    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames, parts)
+    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames, parts, model)
 
 
 @app.command()

@@ -343,6 +343,8 @@ class TrackGSConfig:
     bones_per_splat: int = option(4, "each splat follows its this many most weighted bones")
     dofs: list[str] = option([], "coordinates to track (root_rx .. root_tz, BONE_x/y/z, or patterns such as "
                                    "'*_coxa_?'); empty: every free one")
+    couple: dict = option({}, "MJCF models: joint couplings {joint: [source_joint, c0, c1, ...]} (source null: "
+                              "held at qpos0 + c0), beside the model's own equalities")
     track_iters: int = option(60, "iterations per frame")
     lr: float = option(0.012, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
     w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")

@@ -34,3 +34,38 @@ def write_mot(path: Path, values: np.ndarray, names: list[str], fps: float, in_d
         lines.append(f"{t / fps:.6f}\t" + "\t".join("nan" if not np.isfinite(v) else f"{v:.6f}" for v in values[t]))
     with atomic_path(Path(path)) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
+
+
+def read_mot(path: Path) -> tuple[list[str], np.ndarray, bool]:
+    """An OpenSim motion (or storage) file: coordinate names (the columns after ``time``),
+    values (T, D) and whether angles are in degrees (the header's ``inDegrees``; yes when
+    absent, OpenSim's default for IK output). Raises on a file that is not one."""
+    from animrecon.errors import AnimreconError
+
+    path = Path(path)
+    if not path.exists():
+        raise AnimreconError(f"{path}: file not found (an OpenSim .mot motion)")
+    lines = path.read_text(errors="replace").splitlines()
+    try:
+        end = next(i for i, line in enumerate(lines) if line.strip().lower() == "endheader")
+    except StopIteration:
+        raise AnimreconError(f"{path}: no 'endheader' line: not an OpenSim motion file") from None
+    header = {k.strip().lower(): v.strip().lower() for k, _, v in (line.partition("=") for line in lines[:end])}
+    columns = lines[end + 1].split("\t") if end + 1 < len(lines) else []
+    columns = [c.strip() for c in columns] if len(columns) > 1 else lines[end + 1].split()
+    if not columns or columns[0].lower() != "time":
+        raise AnimreconError(f"{path}: the line after 'endheader' should name the columns, 'time' first")
+    rows = []
+    for i, line in enumerate(lines[end + 2:], start=end + 3):
+        if not line.strip():
+            continue
+        try:
+            values = [float(v) for v in line.split()]
+        except ValueError:
+            raise AnimreconError(f"{path}: line {i}: not numbers") from None
+        if len(values) != len(columns):
+            raise AnimreconError(f"{path}: line {i}: {len(values)} values for {len(columns)} columns")
+        rows.append(values)
+    if not rows:
+        raise AnimreconError(f"{path}: no rows of values")
+    return columns[1:], np.array(rows)[:, 1:], header.get("indegrees", "yes") != "no"

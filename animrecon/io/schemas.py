@@ -254,6 +254,8 @@ TRACK = register(Schema(
         "theta": D("T B 3", "template rigs: the pose as joint axis-angles", "rad", required=False),
         "rotation": D("T 3", "template rigs: global rotation", "rad", required=False),
         "translation": D("T 3", "template rigs: global translation", "world", required=False),
+        "qpos": D("T Q", "MJCF rigs: MuJoCo's qpos per frame (untracked joints at qpos0, couplings applied)",
+                  required=False),
         "bone_names": D("B", "the rig's bones"),
         "splats/means": D("G 3", "reference splats: centres", "world"),
         "splats/quats": D("G 4", "reference splats: orientation quaternions wxyz"),
@@ -262,7 +264,7 @@ TRACK = register(Schema(
         "splats/colors": D("G 3", "reference splats: RGB in 0..1"),
         "splats/bones": D("G J", "the bones each splat follows"),
         "splats/weights": D("G J", "their blend weights (rows sum to 1)"),
-        "splats/parts": D("G", "each splat's template part (from the template, refined by --parts masks)",
+        "splats/parts": D("G", "each splat's part (the model's, refined by --parts masks; MJCF: body index + 1)",
                           required=False),
     },
 ))

@@ -63,9 +63,10 @@ def nearest_in_part(points: np.ndarray, labels: np.ndarray, vertices: np.ndarray
 
 
 def surface_splats(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, count: int,
-                   rng: np.random.Generator, opacity: float = 0.8) -> Splats:
+                   rng: np.random.Generator, opacity: float = 0.8) -> tuple[Splats, np.ndarray]:
     """``count`` splats on a mesh (float64 arrays): area-weighted samples in the faces' planes,
-    sized so that together they cover the surface about twice, coloured by the vertices."""
+    sized so that together they cover the surface about twice, coloured by the vertices; and
+    the face (count,) each lies on."""
     tri = vertices[faces]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = 0.5 * np.linalg.norm(n, axis=1)
@@ -84,7 +85,7 @@ def surface_splats(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray |
     col = np.full((count, 3), 0.6) if colors is None else (colors[faces[f]] * bary[..., None]).sum(1)
     t = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     return Splats(t(means), matrix_to_quat_wxyz(t(R)), t(np.full((count, 2), radius * 0.6)),
-                  t(np.full(count, opacity)), t(np.clip(col, 0, 1)))
+                  t(np.full(count, opacity)), t(np.clip(col, 0, 1))), f
 
 
 def relocate(splats: Splats, dead: torch.Tensor, rng: torch.Generator, extra: tuple[torch.Tensor, ...] = ()) -> int:

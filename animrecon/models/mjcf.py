@@ -41,6 +41,17 @@ class Coupling:
 
 
 @dataclass
+class Skin:
+    """A model's visible geometry as one triangle mesh, each vertex in its body's frame:
+    vertices (N, 3), faces (F, 3), body (N,) (MuJoCo body index), colors (N, 3) in 0..1."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    body: np.ndarray
+    colors: np.ndarray
+
+
+@dataclass
 class MJCFModel:
     """A compiled MJCF kinematic tree (see the module doc). Bodies are MuJoCo's, the world
     (body 0) included; joints and qpos addresses are MuJoCo's."""
@@ -61,6 +72,7 @@ class MJCFModel:
     couplings: list[Coupling] = field(default_factory=list)
     source: str = ""
     tracked: list[int] = field(default_factory=list)  # joint ids of the tracked coordinates
+    skin: Skin | None = None   # the visible geoms (what splats start on)
     _levels: list = field(default_factory=list, repr=False)
 
     def __post_init__(self):
@@ -241,7 +253,47 @@ def from_mujoco(m, source: str = "") -> MJCFModel:
                  for i in range(m.neq) if m.eq_type[i] == mujoco.mjtEq.mjEQ_JOINT and active[i]]
     return MJCFModel(bodies, parents, m.body_pos.copy(), m.body_quat.copy(), joints, m.jnt_type.copy(),
                      m.jnt_bodyid.copy(), m.jnt_qposadr.copy(), m.jnt_pos.copy(), m.jnt_axis.copy(),
-                     m.jnt_range.copy(), m.jnt_limited.copy(), m.qpos0.copy(), couplings, source)
+                     m.jnt_range.copy(), m.jnt_limited.copy(), m.qpos0.copy(), couplings, source,
+                     skin=geom_skin(m))
+
+
+def geom_skin(m) -> Skin | None:
+    """The visible geoms (groups 0-2, not transparent, planes and height fields left out) of a
+    compiled model as one mesh in body frames: meshes as compiled, primitives tessellated
+    (trimesh). None when nothing is visible."""
+    import trimesh
+
+    PLANE, HFIELD, SPHERE, CAPSULE, ELLIPSOID, CYLINDER, MESH = 0, 1, 2, 3, 4, 5, 7  # mjtGeom (6: box)
+    parts = []
+    for g in range(m.ngeom):
+        kind, size = int(m.geom_type[g]), m.geom_size[g]
+        if m.geom_group[g] > 2 or m.geom_rgba[g, 3] <= 0 or kind in (PLANE, HFIELD) or m.geom_bodyid[g] == 0:
+            continue
+        if kind == MESH:
+            k = int(m.geom_dataid[g])
+            v0, nv, f0, nf = m.mesh_vertadr[k], m.mesh_vertnum[k], m.mesh_faceadr[k], m.mesh_facenum[k]
+            V, F = np.asarray(m.mesh_vert[v0:v0 + nv], np.float64), np.asarray(m.mesh_face[f0:f0 + nf], np.int64)
+        else:
+            if kind == SPHERE:
+                mesh = trimesh.creation.icosphere(2, radius=size[0])
+            elif kind == ELLIPSOID:
+                mesh = trimesh.creation.icosphere(2, radius=1.0)
+                mesh.vertices *= size[:3]
+            elif kind == CAPSULE:
+                mesh = trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=[16, 16])
+            elif kind == CYLINDER:
+                mesh = trimesh.creation.cylinder(radius=size[0], height=2 * size[1], sections=16)
+            else:  # BOX
+                mesh = trimesh.creation.box(extents=2 * size[:3])
+            V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        R = quat_wxyz_to_matrix(torch.as_tensor(m.geom_quat[g], dtype=torch.float64)).numpy()
+        parts.append((V @ R.T + m.geom_pos[g], F, int(m.geom_bodyid[g]), m.geom_rgba[g, :3]))
+    if not parts:
+        return None
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts])
+    return Skin(np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets)]),
+                np.concatenate([np.full(len(p[0]), p[2]) for p in parts]),
+                np.vstack([np.tile(np.clip(p[3], 0, 1), (len(p[0]), 1)) for p in parts]))
 
 
 def load_mjcf(source: str | Path) -> MJCFModel:

@@ -15,6 +15,7 @@ import torch
 
 from animrecon.core.kinematics import forward_kinematics, homogeneous
 from animrecon.core.rotations import rotvec_to_matrix
+from animrecon.errors import AnimreconError
 
 
 def segments_from_frames(frames: torch.Tensor, parents: np.ndarray, min_length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -65,6 +66,10 @@ class TemplateRig:
     @property
     def num_bones(self) -> int:
         return self.template.num_bones
+
+    def angular(self) -> np.ndarray:
+        """(D,) bool: which coordinates are angles (all but the root translation)."""
+        return np.array([not n.startswith("root_t") for n in self.dof_names])
 
     def limits(self) -> np.ndarray:
         lim = self.template.joint_limits.detach().double().cpu().numpy().reshape(-1, 2)[self.index.numpy()]
@@ -122,6 +127,12 @@ class MJCFRig:
     def limits(self) -> np.ndarray:
         return self.model.limits()
 
+    def angular(self) -> np.ndarray:
+        """(D,) bool: hinges are angles, slides lengths."""
+        from animrecon.models.mjcf import HINGE
+
+        return self.model.jnt_type[self.model.tracked] == HINGE
+
     def frames(self, q: torch.Tensor) -> torch.Tensor:
         return self._frames(self.model.expand(q))
 
@@ -132,6 +143,16 @@ class MJCFRig:
     def rest_frames(self) -> torch.Tensor:
         """The bodies' frames (B, 4, 4) at ``qpos0``."""
         return self._frames(torch.as_tensor(self.model.qpos0, dtype=torch.float64))
+
+    def surface(self, q: torch.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The model's visible geoms posed at q: world vertices (N, 3), faces (F, 3), the bone
+        of each vertex (N,) (a body index less the world) and colours (N, 3)."""
+        skin = self.model.skin
+        if skin is None:
+            raise AnimreconError(f"{self.model.source}: the model has no visible geom to put splats on")
+        F = self.frames(q).detach().double().cpu().numpy()[skin.body - 1]  # (N, 4, 4)
+        V = (F[:, :3, :3] @ skin.vertices[:, :, None])[..., 0] + F[:, :3, 3]
+        return V, skin.faces, skin.body - 1, skin.colors
 
     def segments(self, q: torch.Tensor, min_length: float) -> tuple[np.ndarray, np.ndarray]:
         return segments_from_frames(self.frames(q), self.parents, min_length)

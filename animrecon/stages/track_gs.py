@@ -3,7 +3,9 @@
 Reads the template, ``cameras.h5``, ``frames.h5`` and ``masks.h5`` (segment-import) and an
 initial pose per frame (``--init``: a pose or fit artifact, e.g. ``fit.h5`` of the keypoint
 fit): its pose at ``track_gs.ref_frame`` places the splats, and its other frames give the
-coordinates that are not tracked. Views are undistorted, compared at ``track_gs.render_px``
+coordinates that are not tracked. With ``--model`` an MJCF model (a file or a myo-sim name)
+takes the template's place: ``--init`` is an OpenSim ``.mot`` of its joints and the splats
+start on its visible geoms. Views are undistorted, compared at ``track_gs.render_px``
 and masked onto a white background. See :mod:`animrecon.models.track_gs`.
 
 Writes ``track.h5`` (``animrecon.track``: coordinates per frame in radians and degrees,
@@ -16,11 +18,12 @@ pose's) and ``reports/track_overlay_XXXX.png``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
 from animrecon.console import note, progress
 from animrecon.core.sampling import evenly_spaced
@@ -59,8 +62,8 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
     """Undistorted views of ``frames`` at the render size (W, H): images (T, C, H, W, 3) masked
     onto white, masks (T, C, H, W), their intrinsics (T, C, 3, 3), and with ``parts_path``
     part labels (T, C, H, W) (else None). With ``crop`` > 0 each view is the box around its
-    mask grown by that share (so the animal, not the room, fills the render), else the whole
-    frame. Raises if a frame has no mask or image in some camera, or a label is not one of
+    mask grown by that share (so the animal, not the room, fills the render, however far it
+    walks), else the whole frame. Raises if a frame has no mask or image in some camera, or a label is not one of
     the ``num_parts`` parts."""
     import cv2
 
@@ -115,15 +118,10 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
         None if labels is None else torch.as_tensor(labels)
 
 
-def part_bones(template, parts: int) -> np.ndarray:
-    """(P, B) bool: the bones that dominate some vertex of each part (every bone for a
-    template without part labels)."""
-    B = template.num_bones
-    if template.part_labels is None:
-        return np.ones((parts, B), bool)
-    out = np.zeros((parts, B), bool)
-    dominant = template.weights.to_dense().argmax(1).cpu().numpy()
-    out[template.part_labels.cpu().numpy(), dominant] = True
+def part_bones(vertex_parts: np.ndarray, vertex_weights: np.ndarray, parts: int) -> np.ndarray:
+    """(P, B) bool: the bones that dominate some vertex of each part."""
+    out = np.zeros((parts, vertex_weights.shape[1]), bool)
+    out[vertex_parts, vertex_weights.argmax(1)] = True
     return out
 
 
@@ -144,45 +142,124 @@ def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Te
     return torch.tensor(sorted(chosen))
 
 
-def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
-        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
-        out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None) -> Path | None:
-    cfg = project.config("track_gs")
-    paths = {"template": project.path(template), "init": project.path(init), "cameras": project.path(cameras),
-             "masks": project.path(masks), "frames": project.path(frames)}
-    if parts is not None:
-        paths["parts"] = project.path(parts)
-    project.require(paths, {"init": "a pose per frame: `animrecon fit` (fit.h5) or a pose artifact",
-                            "masks": "make it with `animrecon segment-import`",
-                            "frames": "make it with `animrecon segment-import`",
-                            "cameras": "make it with `animrecon calibrate`",
-                            "parts": "part-label masks: `animrecon segment-import` with segment_import.part_map"})
-    out = project.path(out)
-    text = project.config_text(cfg) + f"# frames: {frame_limit}\n"
-    key = project.start_stage("track-gs", text, paths, [out])
-    if key is None:
-        return None
-    where = str(project.config_file)
-    device = project.device()
-    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    pose = read_artifact(paths["init"], ("animrecon.pose", "animrecon.fit"))
+@dataclass
+class Subject:
+    """What track-gs tracks: a rig, its initial coordinates (T, D), its surface at the
+    reference pose (world vertices, faces, colours, the part of each vertex (0: background)
+    and the vertices' blend weights over the bones (N, B)), the number of parts, the unit of
+    length, and the pose datasets to write for coordinates q."""
+
+    rig: object
+    q_init: torch.Tensor
+    vertices: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray
+    vertex_parts: np.ndarray
+    vertex_weights: np.ndarray
+    parts: int
+    units: str
+    pose_data: Callable[[torch.Tensor], dict]
+
+
+def template_subject(template_path: Path, init_path: Path, frame_limit: int | None, ref: int, device) -> Subject:
+    tmpl = read_template(template_path, dtype=torch.float64, device=device)
+    pose = read_artifact(init_path, ("animrecon.pose", "animrecon.fit"))
     if pose.names("bone_names") != tmpl.bone_names:
-        raise AnimreconError(f"{paths['init']}: bone_names differ from those of {paths['template'].name}")
+        raise AnimreconError(f"{init_path}: bone_names differ from those of {template_path.name}")
     T = len(pose["theta"]) if frame_limit is None else min(frame_limit, len(pose["theta"]))
-    if not 0 <= cfg.ref_frame < T:
-        raise AnimreconError(f"{where}: track_gs.ref_frame {cfg.ref_frame} is not one of the {T} frames")
     f64 = lambda x: torch.as_tensor(np.asarray(x), dtype=torch.float64, device=device)  # noqa: E731
     beta = f64(pose["beta"]) if "beta" in pose else None
     scale = f64(pose["scale"]) if "scale" in pose else None
     rig = TemplateRig(tmpl, beta, scale)
     q_init = rig.coordinates(pose["theta"][:T], pose["rotation"][:T], pose["translation"][:T])  # (T, D)
+    r = min(max(ref, 0), T - 1)
+    V = tmpl(PoseParams(f64(pose["theta"][r]), beta, scale, f64(pose["rotation"][r]),
+                        f64(pose["translation"][r]))).vertices.cpu().numpy()
+    parts = tmpl.part_labels.cpu().numpy() if tmpl.part_labels is not None else np.ones(len(V), int)
+
+    def pose_data(q):
+        theta, rot, trans = (x.cpu().numpy() for x in rig.pose(q))
+        return {"theta": theta, "rotation": rot, "translation": trans}
+
+    return Subject(rig, q_init, V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), parts,
+                   tmpl.weights.to_dense().cpu().numpy(), len(tmpl.part_names) if tmpl.part_names else 2, tmpl.units,
+                   pose_data)
+
+
+def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int, couple: dict, device) -> Subject:
+    """An MJCF model (a file or a myo-sim name): coordinates from an OpenSim .mot of its joint
+    names (joints it lacks: qpos0), splats on its visible geoms, one part per body."""
+    from animrecon.io.opensim import read_mot
+    from animrecon.models.mjcf import HINGE, load_mjcf
+    from animrecon.models.rig import MJCFRig
+
+    rig = MJCFRig(load_mjcf(model).select(None, couple or None))
+    m = rig.model
+    names, values, degrees = read_mot(init_path)
+    T = len(values) if frame_limit is None else min(frame_limit, len(values))
+    q0 = torch.as_tensor(m.qpos0[m.jnt_qposadr[m.tracked]], dtype=torch.float64)
+    q_init = q0.expand(T, -1).clone()
+    known = [n for n in rig.dof_names if n in names]
+    if not known:
+        raise AnimreconError(f"{init_path}: no column names a joint of {model} ({', '.join(rig.dof_names[:6])} ...)")
+    for n in known:
+        j = rig.dof_names.index(n)
+        col = values[:T, names.index(n)]
+        q_init[:, j] = torch.as_tensor(np.radians(col) if degrees and m.jnt_type[m.tracked[j]] == HINGE else col)
+    q_init = q_init.to(device)
+    r = min(max(ref, 0), T - 1)
+    V, F, bone, colors = rig.surface(q_init[r])
+    W = np.zeros((len(V), rig.num_bones))
+    W[np.arange(len(V)), bone] = 1.0
+
+    def pose_data(q):
+        return {"qpos": m.expand(q).cpu().numpy()}
+
+    return Subject(rig, q_init, V, F, colors, bone + 1, W, rig.num_bones + 1, "m", pose_data)
+
+
+def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
+        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
+        out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
+        model: str | None = None) -> Path | None:
+    cfg = project.config("track_gs")
+    paths = {"init": project.path(init), "cameras": project.path(cameras),
+             "masks": project.path(masks), "frames": project.path(frames)}
+    if model is None:
+        paths["template"] = project.path(template)
+    elif model.lower().endswith(".xml"):
+        paths["model"] = project.path(model)
+    if parts is not None:
+        paths["parts"] = project.path(parts)
+    project.require(paths, {"init": "a pose per frame: `animrecon fit` (fit.h5), a pose artifact, or for --model an "
+                                    "OpenSim .mot",
+                            "masks": "make it with `animrecon segment-import`",
+                            "frames": "make it with `animrecon segment-import`",
+                            "cameras": "make it with `animrecon calibrate`",
+                            "model": "an MJCF file, or a model named in myo-sim (myoarm ...)",
+                            "parts": "part-label masks: `animrecon segment-import` with segment_import.part_map"})
+    out = project.path(out)
+    text = project.config_text(cfg) + f"# frames: {frame_limit}\n" + (f"# model: {model}\n" if model else "")
+    key = project.start_stage("track-gs", text, paths, [out])
+    if key is None:
+        return None
+    where = str(project.config_file)
+    device = project.device()
+    r0 = cfg.ref_frame
+    if model is None:
+        subject = template_subject(paths["template"], paths["init"], frame_limit, r0, device)
+    else:
+        subject = mjcf_subject(str(paths.get("model", model)), paths["init"], frame_limit, r0, cfg.couple, device)
+    rig, q_init, P = subject.rig, subject.q_init, subject.parts
+    T = len(q_init)
+    if not 0 <= r0 < T:
+        raise AnimreconError(f"{where}: track_gs.ref_frame {r0} is not one of the {T} frames")
     tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
     limits = torch.as_tensor(rig.limits(), device=device)
     cam = read_artifact(paths["cameras"], "animrecon.cameras")
     W, H = (int(v) for v in cam["image_size"][0])
     size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
         (max(1, round(cfg.render_px * W / H)), cfg.render_px)
-    P = len(tmpl.part_names) if tmpl.part_names else 1
     images, mks, Ks, labels = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T), cfg.crop,
                                          paths.get("parts"), P)
     white = torch.ones(3, device=device)
@@ -190,22 +267,21 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     R, t_ = dev(cam["R"]), dev(cam["t"])
     views = [Views(dev(Ks[t]), R, t_, size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
     if labels is not None:
-        views[cfg.ref_frame].parts = labels[cfg.ref_frame].to(device)
-    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, ref_move=cfg.ref_move, w_mask=cfg.w_mask, w_normal=cfg.w_normal,
-                             w_distortion=cfg.w_distortion, w_parts=cfg.w_parts, relocate_every=cfg.relocate_every,
-                             dead_opacity=cfg.dead_opacity, track_iters=cfg.track_iters, lr=cfg.lr,
-                             w_limits=cfg.w_limits, pyramid=cfg.pyramid, w_anchor=cfg.w_anchor, patience=cfg.patience)
-    r0 = cfg.ref_frame
-    posed = tmpl(PoseParams(f64(pose["theta"][r0]), beta, scale, f64(pose["rotation"][r0]),
-                            f64(pose["translation"][r0])))
-    V = posed.vertices.cpu().numpy()
+        views[r0].parts = labels[r0].to(device)
+    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, ref_move=cfg.ref_move, w_mask=cfg.w_mask,
+                             w_normal=cfg.w_normal, w_distortion=cfg.w_distortion, w_parts=cfg.w_parts,
+                             relocate_every=cfg.relocate_every, dead_opacity=cfg.dead_opacity,
+                             track_iters=cfg.track_iters, lr=cfg.lr, w_limits=cfg.w_limits, pyramid=cfg.pyramid,
+                             w_anchor=cfg.w_anchor, patience=cfg.patience)
+    V = subject.vertices
     body = float(np.linalg.norm(V.max(0) - V.min(0)))
     rng = np.random.default_rng(project.config("project").seed)
-    init_splats = surface_splats(V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), cfg.gaussians, rng)
+    init_splats, face = surface_splats(V, subject.faces, subject.colors, cfg.gaussians, rng)
     init_splats = init_splats.to(device=device, dtype=torch.float32)
-    vertex_parts = tmpl.part_labels.cpu().numpy() if tmpl.part_labels is not None else np.ones(len(V), int)
-    init_labels = torch.as_tensor(vertex_parts[cKDTree(V).query(init_splats.means.double().cpu().numpy())[1]],
-                                  device=device)
+    vertex_parts = subject.vertex_parts
+    # each splat starts in the part of the face it was sampled on (where parts overlap, as
+    # two capsules at a joint do, the nearest vertex may be the other part's)
+    init_labels = torch.as_tensor(vertex_parts[subject.faces[face, 0]], device=device)
     q = q_init.clone()
     losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
     with progress() as bar:
@@ -216,17 +292,18 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         ref_history, moved = fitted.history, fitted.relocated
         seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
         # splats labelled background belong to no bone: dropped
-        keep = fitted.labels > 0 if tmpl.part_labels is not None else torch.ones_like(fitted.labels, dtype=torch.bool)
+        keep = fitted.labels > 0
         ref = Splats(*(x[keep] for x in (fitted.splats.means, fitted.splats.quats, fitted.splats.scales,
                                           fitted.splats.opacities, fitted.splats.colors)))
         part_of = fitted.labels[keep].cpu().numpy()
         ref64 = ref.to(dtype=torch.float64)
         means = ref64.means.cpu().numpy()
         if cfg.rigging == "template":  # the skinning weights of the nearest vertex of the splat's part
-            W = tmpl.weights.to_dense().cpu().numpy()[nearest_in_part(means, part_of, V, vertex_parts)]
+            W = subject.vertex_weights[nearest_in_part(means, part_of, V, vertex_parts)]
         else:
             heads, tails = rig.segments(q_init[r0], 0.02 * body)
-            W = rig_weights(means, heads, tails, cfg.tau * body, part_bones(tmpl, P)[part_of])
+            W = rig_weights(means, heads, tails, cfg.tau * body,
+                            part_bones(vertex_parts, subject.vertex_weights, P)[part_of])
         rigged = RiggedSplats.from_dense(ref64, W, rig.frames(q_init[r0]), rig.rest_frames(), cfg.bones_per_splat)
         task = bar.add_task("tracking", total=T - 1)
         B = max(1, cfg.batch_frames)
@@ -245,19 +322,18 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
                 seconds[t], losses[t], iters[t] = (time.perf_counter() - t0) / len(window), \
                     hist[-1] if hist else np.nan, len(hist)
             bar.advance(task, len(window))
-    angular = np.array([not n.startswith("root_t") for n in rig.dof_names])
+    angular = rig.angular()
     qn = q.cpu().numpy()
     q_deg = np.where(angular, np.degrees(qn), qn)
     mask = np.zeros(len(rig.dof_names), bool)
     mask[tracked.cpu().numpy()] = True
-    theta, rot, trans = (x.cpu() for x in rig.pose(q))
     ref64 = ref64.to(device="cpu")
-    common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
+    common = dict(units=subject.units, config=text, inputs=paths, stage_key=key)
     write_artifact(out, "animrecon.track", {
         "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
         "angular": angular, "frames": np.arange(T), "loss": losses, "iterations": iters, "seconds": seconds,
-        "reference_history": np.array(ref_history), "theta": theta.numpy(), "rotation": rot.numpy(),
-        "translation": trans.numpy(), "bone_names": np.array(tmpl.bone_names, dtype=object),
+        "reference_history": np.array(ref_history), **subject.pose_data(q),
+        "bone_names": np.array(rig.bone_names, dtype=object),
         "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),
         "splats/opacities": ref64.opacities.numpy(), "splats/colors": ref64.colors.numpy(),
         "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
@@ -268,7 +344,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     reports = project.path("reports")
     reference_png(reports / "track_reference.png", ref, views[r0])
     angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.cpu().numpy()), q_init.cpu().numpy()),
-               rig.dof_names, mask, r0, tmpl.units)
+               rig.dof_names, mask, r0, subject.units)
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     for t in shown:
         with torch.no_grad():

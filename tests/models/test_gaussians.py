@@ -53,7 +53,7 @@ def test_reposing_at_the_reference_returns_the_reference_and_follows_the_mesh():
     out = t(PoseParams(theta, None, None, rot, trans))
     frames = rig.frames(q_ref)
     torch.testing.assert_close(frames[:, :3, 3], out.joints)  # bone origins are the template's joints
-    splats = surface_splats(out.vertices.numpy(), t.faces.numpy(), t.vertex_colors.numpy(), 400,
+    splats, _ = surface_splats(out.vertices.numpy(), t.faces.numpy(), t.vertex_colors.numpy(), 400,
                             np.random.default_rng(0))
     nearest = ((out.vertices[None] - splats.means[:, None]) ** 2).sum(-1).argmin(1)
     W = t.weights.to_dense()[nearest].numpy()

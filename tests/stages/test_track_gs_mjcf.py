@@ -1,0 +1,117 @@
+"""track-gs on an MJCF model: a three-joint arm (tests/data/arm_three_joints.xml) rendered
+through its own visible geoms at known angles (the hard ray-cast renderer, an independent
+reference); track-gs --model from an OpenSim .mot off by 5 degrees comes back towards the
+truth, the forearm's turn about its long axis included; error paths."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.opensim import read_mot, write_mot
+from tests.helpers import one_line_error
+
+ARM = Path(__file__).resolve().parents[1] / "data" / "arm_three_joints.xml"
+T = 4
+
+
+def truth_q():
+    t = np.arange(T)
+    return np.stack([0.3 + 0.05 * t, 0.6 + 0.08 * t, 0.1 + 0.08 * t], 1)  # shoulder, elbow, pronation (rad)
+
+
+@pytest.fixture(scope="module")
+def arm_project(tmp_path_factory):
+    from animrecon.models.mjcf import load_mjcf
+    from animrecon.models.rig import MJCFRig
+    from animrecon.project import init_project
+    from animrecon.synth.render import RayRenderer
+    from animrecon.synth.rig import ring_rig
+
+    root = tmp_path_factory.mktemp("arm") / "proj"
+    init_project(root)
+    rig = MJCFRig(load_mjcf(ARM))
+    assert rig.dof_names == ["shoulder", "elbow", "pronation"]
+    q = truth_q()
+    V0, F, bone, colors = rig.surface(torch.as_tensor(q[0]))
+    cams = ring_rig(4, (160, 120), np.random.default_rng(0), distance=2.0, mm_per_px_full=0.0012,
+                    target=V0.mean(0))
+    cams["dist"][:] = 0
+    renderer = RayRenderer(cams, F, colors, bone + 1)
+    rgb, masks = [], []
+    for t in range(T):
+        v = renderer.render(rig.surface(torch.as_tensor(q[t]))[0])
+        rgb.append(v.rgb)
+        masks.append(v.mask)
+    names = np.array(cams["names"], dtype=object)
+    write_artifact(root / "cameras.h5", "animrecon.cameras", {**cams, "names": names}, units="m")
+    write_artifact(root / "masks.h5", "animrecon.masks", {"masks": np.stack(masks, 1).astype(np.uint8),
+                   "camera_names": names, "frames": np.arange(T)}, units="px")
+    write_artifact(root / "frames.h5", "animrecon.frames", {"frames": np.stack(rgb, 1), "camera_names": names,
+                   "frame_index": np.arange(T)}, units="px")
+    init = np.degrees(q) + np.where(np.arange(T)[:, None] > 0, 5.0, 0.0)  # off by 5 degrees after frame 0
+    write_mot(root / "init.mot", init, ["shoulder", "elbow", "pronation"], 100.0)
+    cfg = yaml.safe_load((root / "animrecon.yaml").read_text()) or {}
+    cfg["track_gs"] = {"gaussians": 1500, "ref_iters": 80, "track_iters": 40, "render_px": 96, "overlay_frames": 1}
+    (root / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    return root
+
+
+def test_mjcf_geoms_follow_mujoco(arm_project):
+    import mujoco
+
+    from animrecon.models.mjcf import load_mjcf
+    from animrecon.models.rig import MJCFRig
+
+    m = mujoco.MjModel.from_xml_path(str(ARM))
+    d = mujoco.MjData(m)
+    d.qpos[:] = [0.4, -0.7, 0.9]
+    mujoco.mj_kinematics(m, d)
+    rig = MJCFRig(load_mjcf(ARM))
+    V, F, bone, colors = rig.surface(torch.as_tensor(d.qpos.copy()))
+    assert set(np.unique(bone)) == {0, 1} and len(F) and colors.shape == V.shape
+    # the sphere geom (the forearm's 4th) sits where MuJoCo puts it
+    g = 4
+    centre = V[np.isclose(colors, m.geom_rgba[g, :3]).all(1)].mean(0)
+    np.testing.assert_allclose(centre, d.geom_xpos[g], atol=1e-6)
+    # the transparent cylinder is no part of the skin
+    assert not np.isclose(colors, 0).all(1).any()
+
+
+def test_track_gs_follows_an_mjcf_arm(arm_project):
+    root = arm_project
+    assert main(["-p", str(root), "track-gs", "--model", str(ARM), "--init", "init.mot"]) == 0
+    tr = read_artifact(root / "track.h5", "animrecon.track")
+    assert tr.names("dof_names") == ["shoulder", "elbow", "pronation"] and tr.units == "m"
+    assert tr["qpos"].shape == (T, 3) and tr.names("bone_names") == ["upper", "forearm"]
+    err = np.degrees(np.abs(tr["q"][1:] - truth_q()[1:]))
+    assert err.max() < 3.5, err  # from 5 degrees off, the forearm's long-axis turn included
+    names, values, degrees = read_mot(root / "track.mot")
+    assert names == ["shoulder", "elbow", "pronation"] and degrees
+    np.testing.assert_allclose(values, tr["q_deg"], atol=1e-5)
+    assert (root / "reports" / "track_overlay_0000.png").exists()
+
+
+def test_mjcf_errors(arm_project, capsys):
+    root = arm_project
+    one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "missing.mot", "-o", "x.h5"],
+                   "missing.mot")
+    (root / "bad.mot").write_text("not a motion file\n")
+    one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "bad.mot", "-o", "x.h5"],
+                   "bad.mot", "endheader")
+    write_mot(root / "other.mot", np.zeros((T, 1)), ["hip_flexion"], 100.0)
+    one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "other.mot", "-o", "x.h5"],
+                   "other.mot", "no column names a joint")
+    (root / "broken.xml").write_text("<mujoco><worldbody><body></mujoco>")
+    one_line_error(capsys, ["-p", root, "track-gs", "--model", str(root / "broken.xml"), "--init", "init.mot",
+                            "-o", "x.h5"], "broken.xml", "cannot parse as MJCF")
+    cfg = yaml.safe_load((root / "animrecon.yaml").read_text())
+    cfg["track_gs"]["dofs"] = ["elbow", "wrist"]
+    (root / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "init.mot", "-o", "x.h5"],
+                   "track_gs.dofs: 'wrist' is not a coordinate")
+    assert not (root / "x.h5").exists()
