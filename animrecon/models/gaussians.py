@@ -7,11 +7,14 @@
   opacity fell below a threshold are moved onto live ones drawn in proportion to opacity,
   and the opacity of the pair shared so the picture does not change.
 - **Rigging** (GHOST A.2): blend weights ``softmax_b(-d(mu_k, segment_b) / tau)``, frozen.
-- **Re-posing** (GHOST eqs. 2-3): means by linear blend skinning of the bones' motions from
-  the reference pose; orientations by the weighted Markley average of the per-bone rotated
-  orientations: the unit eigenvector of ``sum_b w_kb q_kb q_kb^T`` with the largest
-  eigenvalue (roma's ``symmatrix_to_projective_point`` of its negative, stable gradients);
-  scales, opacities and colours fixed.
+- **Re-posing** (GHOST eqs. 2-3): means by linear blend skinning from the rig's rest frames
+  (each splat's mean is first taken back to them through its blend at the reference pose, so
+  a splat on the surface moves exactly as the mesh's LBS moves it; blending the motions from
+  the reference pose instead drifts between bones); orientations by the weighted Markley
+  average of the per-bone rotations from the reference: the unit eigenvector of
+  ``sum_b w_kb q_kb q_kb^T`` with the largest eigenvalue (roma's
+  ``symmatrix_to_projective_point`` of its negative, stable gradients); scales, opacities and
+  colours fixed.
 """
 
 from __future__ import annotations

@@ -3,12 +3,15 @@
 1. **Reference** (:func:`fit_reference`): splats (initialised on the model's surface at the
    reference pose) fitted to that frame's masked views: L1 photometric + L1 alpha-to-mask,
    plus the 2DGS normal-consistency (rendered normals against those of the rendered depth) and
-   depth-distortion regularisers; every ``relocate_every`` iterations the splats whose opacity
-   fell below ``dead_opacity`` are relocated (MCMC, :func:`animrecon.models.gaussians.relocate`).
+   depth-distortion regularisers, and with part-label images a cross-entropy of the splats'
+   composited part probabilities (each splat's label: its likeliest part); every
+   ``relocate_every`` iterations the splats whose opacity fell below ``dead_opacity`` are
+   relocated (MCMC, :func:`animrecon.models.gaussians.relocate`).
 2. **Rigging**: the reference splats get frozen blend weights
    (:class:`animrecon.models.gaussians.RiggedSplats`).
 3. **Tracking** (:func:`track_frames`): the tracked coordinates of each frame (or of a few
-   consecutive frames together) by Adam on the L1 photometric loss plus the joint-limit hinge
+   consecutive frames together) by Adam on the L1 photometric loss (over an image pyramid)
+   plus the joint-limit hinge
    (GHOST eq. 4, ``w_limits``), from the previous frame's (extrapolated at constant velocity),
    with an anchor to the previous frame that, across a batch, is temporal smoothness;
    untracked coordinates follow a given base pose (e.g. a keypoint fit).

@@ -115,3 +115,16 @@ def test_mjcf_errors(arm_project, capsys):
     one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "init.mot", "-o", "x.h5"],
                    "track_gs.dofs: 'wrist' is not a coordinate")
     assert not (root / "x.h5").exists()
+
+
+def test_the_myoarm_as_a_subject(tmp_path):
+    # the named model: its bones as the skin, a .mot naming a few of its joints, couplings
+    from animrecon.stages.track_gs import mjcf_subject
+
+    write_mot(tmp_path / "ik.mot", np.array([[10.0, 80.0], [12.0, 85.0]]), ["shoulder_elv_r", "elbow_flexion_r"], 100.0)
+    s = mjcf_subject("myoarm", tmp_path / "ik.mot", None, 0, {"pro_sup_r": ["elbow_flexion_r", 0.0, 0.5]}, "cpu")
+    names = s.rig.dof_names
+    assert "pro_sup_r" not in names  # now driven by the elbow
+    np.testing.assert_allclose(np.degrees(s.q_init[:, names.index("elbow_flexion_r")].numpy()), [80.0, 85.0])
+    assert len(s.vertices) > 10000 and s.vertex_parts.min() >= 1 and s.vertex_parts.max() < s.parts
+    assert np.allclose(s.vertex_weights.sum(1), 1) and s.units == "m"
