@@ -138,18 +138,27 @@ def coordinates_of(art: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
     return names, values, np.array([not n.startswith("root_t") for n in names])
 
 
-def track_metrics(pred: Artifact, gt: Artifact) -> dict:
-    """Per-coordinate RMSE and Pearson r over the coordinates the prediction tracked."""
+def track_metrics(pred: Artifact, gt: Artifact | Path) -> dict:
+    """Per-coordinate RMSE and Pearson r over the coordinates the prediction tracked, against
+    a pose or track artifact or an OpenSim ``.mot`` (e.g. inverse kinematics; its angles are
+    those the prediction has as angles)."""
     names_p, vp, ang = coordinates_of(pred)
-    names_g, vg, _ = coordinates_of(gt)
+    if isinstance(gt, Path):
+        from animrecon.io.opensim import read_mot
+
+        names_g, vg, degrees = read_mot(gt)
+        gt_path = gt
+    else:
+        names_g, vg, _ = coordinates_of(gt)
+        degrees, gt_path = False, gt.path
     tracked = pred["tracked"].astype(bool) if "tracked" in pred else np.ones(len(names_p), bool)
     shared = [n for i, n in enumerate(names_p) if tracked[i] and n in set(names_g)]
     if not shared:
-        raise AnimreconError(f"{pred.path}: no tracked coordinate is named in {gt.path}")
+        raise AnimreconError(f"{pred.path}: no tracked coordinate is named in {gt_path}")
     T = min(len(vp), len(vg))
     ip, ig = [names_p.index(n) for n in shared], [names_g.index(n) for n in shared]
-    a, b = vp[:T, ip], vg[:T, ig]
     angular = ang[ip]
+    a, b = vp[:T, ip], vg[:T, ig] * np.where(angular & degrees, np.pi / 180, 1.0)
     scale = np.where(angular, 180 / np.pi, 1.0)
     rmse = np.sqrt(np.mean(((a - b) * scale) ** 2, axis=0))
     r = M.pearson(a, b).numpy()
@@ -215,6 +224,11 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
         return {"pred": str(project.path(pred_path)), "gt": str(project.path(gt_path)), "units": units,
                 "measurements": res}
     pred = read_artifact(project.path(pred_path), SCHEMAS)
+    if Path(gt_path).suffix.lower() == ".mot":
+        if pred.schema.name != "animrecon.track":
+            raise AnimreconError(f"{pred.path}: a .mot compares with a track artifact (track-gs), not {pred.schema.name}")
+        return {"pred": str(pred.path), "gt": str(project.path(gt_path)), "units": pred.units,
+                "track": track_metrics(pred, project.path(gt_path))}
     gt = read_artifact(project.path(gt_path), SCHEMAS)
     ps, gs = pred.schema.name, gt.schema.name
     if pred.units and gt.units and pred.units != gt.units and ps != "animrecon.cameras":

@@ -94,6 +94,15 @@ def test_track_gs_follows_an_mjcf_arm(arm_project):
     assert names == ["shoulder", "elbow", "pronation"] and degrees
     np.testing.assert_allclose(values, tr["q_deg"], atol=1e-5)
     assert (root / "reports" / "track_overlay_0000.png").exists()
+    # evaluate against the truth as an OpenSim .mot (as against an inverse-kinematics result)
+    write_mot(root / "truth.mot", np.degrees(truth_q()), ["shoulder", "elbow", "pronation"], 100.0)
+    assert main(["-p", str(root), "evaluate", "track.h5", "truth.mot", "-o", "m.json"]) == 0
+    import json
+
+    res = json.loads((root / "m.json").read_text())["track"]
+    assert res["coordinates"] == 3 and res["rmse_deg_mean"] < 3.0
+    np.testing.assert_allclose(res["per_coordinate"]["elbow"]["rmse"],
+                               np.degrees(np.sqrt(np.mean((tr["q"][:, 1] - truth_q()[:, 1]) ** 2))), rtol=1e-4)
 
 
 def test_mjcf_errors(arm_project, capsys):
@@ -115,6 +124,8 @@ def test_mjcf_errors(arm_project, capsys):
     one_line_error(capsys, ["-p", root, "track-gs", "--model", str(ARM), "--init", "init.mot", "-o", "x.h5"],
                    "track_gs.dofs: 'wrist' is not a coordinate")
     assert not (root / "x.h5").exists()
+    one_line_error(capsys, ["-p", root, "evaluate", "masks.h5", "init.mot", "-o", "m2.json"],
+                   "a .mot compares with a track artifact")
 
 
 def test_the_myoarm_as_a_subject(tmp_path):
