@@ -358,7 +358,7 @@ class TrackGSConfig:
     render_px: int = option(128, "longest side (px) of the views as compared")
     crop: float = option(0.15, "compare the box around each view's mask, grown by this share of its side "
                                "(0: the whole frame)")
-    fps: float = option(100.0, "frame rate, for the time column of the .mot file")
+    fps: float = option(100.0, "frame rate for the .mot file's time column when --init does not record one")
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
 
 

@@ -63,8 +63,8 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
     onto white, masks (T, C, H, W), their intrinsics (T, C, 3, 3), and with ``parts_path``
     part labels (T, C, H, W) (else None). With ``crop`` > 0 each view is the box around its
     mask grown by that share (so the animal, not the room, fills the render, however far it
-    walks), else the whole frame. Raises if a frame has no mask or image in some camera, or a label is not one of
-    the ``num_parts`` parts."""
+    walks), else the whole frame. Raises if a frame has no mask or image in some camera, or a
+    label is not one of the ``num_parts`` parts."""
     import cv2
 
     from animrecon.core.cameras import crop_box, crop_intrinsics
@@ -90,7 +90,7 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
             raise AnimreconError(f"{path}: dataset '{key}' is {out[what].shape[3]}x{out[what].shape[2]} px, "
                                  f"{masks_path.name} {out['masks'].shape[3]}x{out['masks'].shape[2]}")
         if what == "parts" and out[what].max(initial=0) >= num_parts:
-            raise AnimreconError(f"{path}: dataset 'masks' has part label {int(out[what].max())}; the template has "
+            raise AnimreconError(f"{path}: dataset 'masks' has part label {int(out[what].max())}; the model has "
                                  f"{num_parts - 1} parts (segment-import's part_map names them)")
     C, T = out["masks"].shape[:2]
     ims = np.zeros((T, C, size[1], size[0], 3), np.float32)
@@ -159,6 +159,7 @@ class Subject:
     parts: int
     units: str
     pose_data: Callable[[torch.Tensor], dict]
+    fps: float | None = None  # the frame rate --init records, if it does
 
 
 def template_subject(template_path: Path, init_path: Path, frame_limit: int | None, ref: int, device) -> Subject:
@@ -181,9 +182,11 @@ def template_subject(template_path: Path, init_path: Path, frame_limit: int | No
         theta, rot, trans = (x.cpu().numpy() for x in rig.pose(q))
         return {"theta": theta, "rotation": rot, "translation": trans}
 
-    return Subject(rig, q_init, V, tmpl.faces.cpu().numpy(), tmpl.vertex_colors.cpu().numpy(), parts,
+    colors = None if tmpl.vertex_colors is None else tmpl.vertex_colors.cpu().numpy()
+    fps = pose.attrs.get("fps")
+    return Subject(rig, q_init, V, tmpl.faces.cpu().numpy(), colors, parts,
                    tmpl.weights.to_dense().cpu().numpy(), len(tmpl.part_names) if tmpl.part_names else 2, tmpl.units,
-                   pose_data)
+                   pose_data, float(fps) if fps else None)
 
 
 def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int, couple: dict, device) -> Subject:
@@ -340,7 +343,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         "splats/parts": part_of,
     }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": r0, "rigging": cfg.rigging}, **common)
     mot = out.with_suffix(".mot")
-    write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], cfg.fps)
+    write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], subject.fps or cfg.fps)
     reports = project.path("reports")
     reference_png(reports / "track_reference.png", ref, views[r0])
     angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.cpu().numpy()), q_init.cpu().numpy()),
