@@ -13,7 +13,8 @@
    several camera counts (GHOST Fig. 4: 1, 2, 4, 8) from their own synth runs.
 3. Against a keypoint-only pipeline on the same data (BPST from the noisy 2D keypoints with the
    true cameras, then `fit --no-mask --no-rgb`): RMSE of the leg bones' rotation about their
-   long axis (the coxae's x axes) and of all tracked leg angles, track-gs vs fit.
+   long axis (the coxae's x axes) and of all tracked leg angles, track-gs vs fit; and
+   track-gs started from that fit instead of the truth (what a user runs).
 
     python bench/bench_track_gs.py [--frames 12] [--views 4] [--all] [--work DIR]
 """
@@ -136,7 +137,12 @@ def versus_keypoints(p: Path, frames: int) -> None:
 
     track = read_artifact(p / "track.h5", "animrecon.track")
     names = [n for n, t in zip(track.names("dof_names"), track["tracked"]) if t]  # the free coordinates
-    for label, art in (("track-gs", p / "track.h5"), ("BPST + fit --no-mask --no-rgb", p / "fit.h5")):
+    # the realistic pipeline: the reference pose (and the untracked DoF) from the keypoint fit
+    cli("-p", p, "track-gs", "--init", "fit.h5", "--cameras", "truth/cameras.h5", "--max-frames", frames,
+        "-o", "track_from_fit.h5")
+    for label, art in (("track-gs (reference = truth)", p / "track.h5"),
+                       ("track-gs (reference and untracked DoF = the fit)", p / "track_from_fit.h5"),
+                       ("BPST + fit --no-mask --no-rgb", p / "fit.h5")):
         g = group_rmse(art, p / "truth" / "pose.h5", frames, names)
         print(f"| {label} | {g['long axis'][0]:.2f} ({g['long axis'][1]} angles) | {g['all'][0]:.2f} ({g['all'][1]}) |")
 
