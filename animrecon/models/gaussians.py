@@ -57,11 +57,11 @@ def nearest_in_part(points: np.ndarray, labels: np.ndarray, vertices: np.ndarray
     against ``vertex_parts`` (N,)); of any part where its part has no vertex."""
     from scipy.spatial import cKDTree
 
-    out = cKDTree(vertices).query(points)[1]
+    out = np.zeros(len(points), np.int64)
     for part in np.unique(labels):
         pick, own = labels == part, np.flatnonzero(vertex_parts == part)
-        if len(own):
-            out[pick] = own[cKDTree(vertices[own]).query(points[pick])[1]]
+        out[pick] = own[cKDTree(vertices[own]).query(points[pick])[1]] if len(own) else \
+            cKDTree(vertices).query(points[pick])[1]
     return out
 
 

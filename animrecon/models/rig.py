@@ -44,6 +44,11 @@ def template_coordinate_names(bone_names: list[str]) -> list[str]:
     return [f"root_r{a}" for a in axes] + [f"root_t{a}" for a in axes] + [f"{b}_{a}" for b in bone_names for a in axes]
 
 
+def template_angular(names: list[str]) -> np.ndarray:
+    """(D,) bool: which template coordinates are angles (all but the root translation)."""
+    return np.array([not n.startswith("root_t") for n in names])
+
+
 class TemplateRig:
     """A skinned template's tree: q = [root rotation (3), root translation (3), theta's free
     axes]; the individual's bone and global scales are fixed (from a fit)."""
@@ -69,7 +74,7 @@ class TemplateRig:
 
     def angular(self) -> np.ndarray:
         """(D,) bool: which coordinates are angles (all but the root translation)."""
-        return np.array([not n.startswith("root_t") for n in self.dof_names])
+        return template_angular(self.dof_names)
 
     def limits(self) -> np.ndarray:
         lim = self.template.joint_limits.detach().double().cpu().numpy().reshape(-1, 2)[self.index.numpy()]

@@ -52,13 +52,19 @@ class Splats:
     opacities: torch.Tensor
     colors: torch.Tensor
 
+    def _map(self, f) -> "Splats":
+        return Splats(*(f(x) for x in (self.means, self.quats, self.scales, self.opacities, self.colors)))
+
     def to(self, device=None, dtype=None) -> "Splats":
         """A copy on ``device`` / in ``dtype``."""
-        return Splats(*(x.to(device=device, dtype=dtype) for x in (self.means, self.quats, self.scales,
-                                                                     self.opacities, self.colors)))
+        return self._map(lambda x: x.to(device=device, dtype=dtype))
 
     def detach(self) -> "Splats":
-        return Splats(*(x.detach() for x in (self.means, self.quats, self.scales, self.opacities, self.colors)))
+        return self._map(torch.Tensor.detach)
+
+    def select(self, keep: torch.Tensor) -> "Splats":
+        """The splats that ``keep`` (a bool mask or indices over G) picks."""
+        return self._map(lambda x: x[keep])
 
     def rotations(self) -> torch.Tensor:
         q = self.quats / self.quats.norm(dim=-1, keepdim=True).clamp(min=1e-12)

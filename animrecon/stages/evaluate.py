@@ -130,12 +130,12 @@ def coordinates_of(art: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
     a pose's root rotation, translation and theta components as a template rig names them."""
     if art.schema.name == "animrecon.track":
         return art.names("dof_names"), art["q"], art["angular"].astype(bool)
-    from animrecon.models.rig import template_coordinate_names
+    from animrecon.models.rig import template_angular, template_coordinate_names
 
     names = template_coordinate_names(art.names("bone_names"))
     T = len(art["theta"])
     values = np.concatenate([art["rotation"], art["translation"], art["theta"].reshape(T, -1)], 1)
-    return names, values, np.array([not n.startswith("root_t") for n in names])
+    return names, values, template_angular(names)
 
 
 def track_metrics(pred: Artifact, gt: Artifact | Path) -> dict:

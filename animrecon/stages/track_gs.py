@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -271,11 +271,8 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     views = [Views(dev(Ks[t]), R, t_, size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
     if labels is not None:
         views[r0].parts = labels[r0].to(device)
-    settings = TrackSettings(ref_iters=cfg.ref_iters, ref_lr=cfg.ref_lr, ref_move=cfg.ref_move, w_mask=cfg.w_mask,
-                             w_normal=cfg.w_normal, w_distortion=cfg.w_distortion, w_parts=cfg.w_parts,
-                             relocate_every=cfg.relocate_every, dead_opacity=cfg.dead_opacity,
-                             track_iters=cfg.track_iters, lr=cfg.lr, w_limits=cfg.w_limits, pyramid=cfg.pyramid,
-                             w_anchor=cfg.w_anchor, patience=cfg.patience)
+    # every setting the config names, by the same name (tol: the model's default)
+    settings = TrackSettings(**{f.name: getattr(cfg, f.name) for f in fields(TrackSettings) if hasattr(cfg, f.name)})
     V = subject.vertices
     body = float(np.linalg.norm(V.max(0) - V.min(0)))
     rng = np.random.default_rng(project.config("project").seed)
@@ -296,8 +293,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
         # splats labelled background belong to no bone: dropped
         keep = fitted.labels > 0
-        ref = Splats(*(x[keep] for x in (fitted.splats.means, fitted.splats.quats, fitted.splats.scales,
-                                          fitted.splats.opacities, fitted.splats.colors)))
+        ref = fitted.splats.select(keep)
         part_of = fitted.labels[keep].cpu().numpy()
         ref64 = ref.to(dtype=torch.float64)
         means = ref64.means.cpu().numpy()
@@ -347,7 +343,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     reports = project.path("reports")
     reference_png(reports / "track_reference.png", ref, views[r0])
     angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.cpu().numpy()), q_init.cpu().numpy()),
-               rig.dof_names, mask, r0, subject.units)
+               rig.dof_names, mask, angular, r0, subject.units)
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     for t in shown:
         with torch.no_grad():
@@ -402,7 +398,7 @@ def overlay_png(path: Path, s: Splats, v: Views, t: int) -> None:
 
 
 def angles_png(path: Path, q_deg: np.ndarray, init_deg: np.ndarray, names: list[str], tracked: np.ndarray,
-               ref: int, units: str) -> None:
+               angular: np.ndarray, ref: int, units: str) -> None:
     from animrecon.plots import _pyplot, _save
 
     plt = _pyplot()
@@ -416,7 +412,7 @@ def angles_png(path: Path, q_deg: np.ndarray, init_deg: np.ndarray, names: list[
         ax.plot(q_deg[:, d], color="tab:blue", lw=1.2, label="track-gs")
         ax.axvline(ref, color="tab:orange", lw=0.6, ls="--")
         ax.set_title(names[d], fontsize=8)
-        ax.set_ylabel(units if names[d].startswith("root_t") else "deg", fontsize=7)
+        ax.set_ylabel("deg" if angular[d] else units, fontsize=7)
     for ax in axes.ravel()[len(moving):]:
         ax.axis("off")
     axes[0, 0].legend(fontsize=7)
