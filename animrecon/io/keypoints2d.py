@@ -43,6 +43,7 @@ class Track2D:
     names: list[str]
     xy: np.ndarray          # (T, K, 2)
     confidence: np.ndarray  # (T, K)
+    nonfinite: int = 0      # detections whose coordinates or confidence were inf or NaN (now missing)
 
 
 def natural_key(text: str):
@@ -50,14 +51,19 @@ def natural_key(text: str):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", text)]
 
 
-def _clean(xy: np.ndarray, conf: np.ndarray, source: Path) -> tuple[np.ndarray, np.ndarray]:
-    """NaN for missing or non-finite points, with confidence 0 there."""
+def _clean(xy: np.ndarray, conf: np.ndarray, source: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """NaN for missing or non-finite points, with confidence 0 there; and the number of
+    detections that were not finite though not marked missing (an infinite coordinate or
+    confidence, a NaN coordinate beside a positive confidence, a NaN confidence beside
+    coordinates)."""
     xy = np.asarray(xy, dtype=np.float64)
     conf = np.asarray(conf, dtype=np.float64)
     bad = ~np.isfinite(xy).all(-1) | ~np.isfinite(conf)
+    claimed = (np.isinf(xy).any(-1) | np.isinf(conf) | (bad & (np.nan_to_num(conf, nan=0.0) > 0))
+               | (np.isfinite(xy).all(-1) & ~np.isfinite(conf)))
     xy[bad] = np.nan
     conf = np.where(bad, 0.0, conf)
-    return xy, conf
+    return xy, conf, int(claimed.sum())
 
 
 def _dlc_frame(df, source: Path, individual: str | None) -> Track2D:
@@ -103,13 +109,21 @@ def _is_dlc_h5(path: Path) -> bool:
 
 @KEYPOINT_FORMATS.register("dlc-h5", "DeepLabCut .h5 (pandas DataFrame)", _is_dlc_h5)
 def load_dlc_h5(path: Path, individual: str | None = None) -> Track2D:
+    """Read with h5py alone (:mod:`animrecon.io.pandas_h5`): ``pandas.read_hdf`` would
+    unpickle the file's attributes, and a crafted file would run code."""
     import pandas as pd
 
-    try:
-        df = pd.read_hdf(path)
-    except (ValueError, KeyError, OSError) as exc:
-        raise AnimreconError(f"{path}: cannot read as a DeepLabCut .h5 file: {exc}") from None
-    return _dlc_frame(df, path, individual)
+    from animrecon.io.pandas_h5 import read_frame
+
+    frame = read_frame(path)
+    depth = {len(c) for c in frame.columns}
+    if len(depth) != 1 or depth.pop() not in (3, 4):
+        raise AnimreconError(f"{path}: columns are not DeepLabCut's scorer/(individuals)/bodyparts/coords")
+    n = len(frame.columns[0])
+    names = frame.level_names if len(frame.level_names) == n else \
+        ["scorer", "individuals", "bodyparts", "coords"][-n:]
+    columns = pd.MultiIndex.from_tuples(frame.columns, names=names)
+    return _dlc_frame(pd.DataFrame(frame.values, columns=columns), path, individual)
 
 
 def _first_cells(path: Path, n: int = 2) -> list[str]:
@@ -169,6 +183,7 @@ def load_sleap(path: Path, individual: str | None = None) -> Track2D:
         i = track_names.index(individual)
     xy = np.transpose(tracks[i], (2, 1, 0))  # (frames, nodes, 2)
     conf = np.transpose(scores[i], (1, 0)) if scores is not None else np.isfinite(xy).all(-1).astype(float)
+    conf = np.where(np.isnan(xy).all(-1), 0.0, conf)  # SLEAP marks a missing node by NaN coordinates
     return Track2D(names, *_clean(xy, conf, path))
 
 
@@ -268,10 +283,13 @@ def by_camera(paths: list[Path], regex: str, setting: str) -> dict[str, Path]:
     return dict(sorted(out.items(), key=lambda kv: natural_key(kv[0])))
 
 
-def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, list[str]]:
+def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, list[str],
+                                                       list[str]]:
     """Stack per-camera tracks: cameras in natural order, keypoint names as the union in order
     of first appearance, frames padded with NaN. Returns (cameras, names, xy (C, T, K, 2),
-    confidence (C, T, K), notes)."""
+    confidence (C, T, K), notes, warnings). A camera none of whose keypoint names another
+    camera has is a warning (it cannot be triangulated with them); cameras that share no name
+    at all are an error."""
     cams = sorted(tracks, key=natural_key)
     names: list[str] = []
     for c in cams:
@@ -279,16 +297,29 @@ def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.
     T = max(len(tracks[c].xy) for c in cams)
     xy = np.full((len(cams), T, len(names), 2), np.nan)
     conf = np.zeros((len(cams), T, len(names)))
-    notes = []
+    notes, warnings = [], []
+    holders = {n: sum(n in tracks[c].names for c in cams) for n in names}
+    if len(cams) > 1 and max(holders.values(), default=0) < 2:
+        raise AnimreconError("the cameras share no keypoint name ("
+                             + "; ".join(f"{c}: {', '.join(tracks[c].names[:4])}{' ...' if len(tracks[c].names) > 4 else ''}"
+                                         for c in cams)
+                             + "): the files are of different skeletons; re-export them with one set of body parts")
     for i, c in enumerate(cams):
         tr = tracks[c]
         idx = [names.index(n) for n in tr.names]
         n = len(tr.xy)
         xy[i, :n][:, idx] = tr.xy  # basic slices are views: assigns into xy
         conf[i, :n][:, idx] = tr.confidence
-        missing = [n for n in names if n not in tr.names]
-        if missing:
-            notes.append(f"{c}: no {', '.join(missing)} (NaN)")
+        if len(cams) > 1 and all(holders[k] < 2 for k in tr.names):
+            warnings.append(f"{c}: none of its {len(tr.names)} keypoint names ({', '.join(tr.names[:3])} ...) is in "
+                            "another camera's file, so it adds nothing to triangulation")
+        else:
+            missing = [n for n in names if n not in tr.names]
+            if missing:
+                notes.append(f"{c}: no {', '.join(missing)} (NaN)")
         if len(tr.xy) < T:
             notes.append(f"{c}: {len(tr.xy)} frames of {T} (padded with NaN)")
-    return cams, names, xy, conf, notes
+        if tr.nonfinite:
+            warnings.append(f"{c}: {tr.nonfinite} detections had non-finite coordinates or confidence (inf, or NaN "
+                            "though detected); they are treated as missing")
+    return cams, names, xy, conf, notes, warnings

@@ -80,12 +80,38 @@ def test_camera_names_and_natural_order():
 def test_merge_reconciles_names_and_frames():
     a = KEYPOINT_FORMATS.load(DATA / "dlc_single_cam1.csv")  # head, tail; 3 frames
     b = KEYPOINT_FORMATS.load(DATA / "sleap_cam5.analysis.h5")  # head, thorax, tail; 4 frames
-    cams, names, xy, conf, notes = merge_cameras({"cam10": a, "cam2": b})
+    cams, names, xy, conf, notes, warnings = merge_cameras({"cam10": a, "cam2": b})
     assert cams == ["cam2", "cam10"] and names == ["head", "thorax", "tail"]
     assert xy.shape == (2, 4, 3, 2)
     np.testing.assert_allclose(xy[1, 0, 0], [10.5, 20.25])
     assert np.isnan(xy[1, :, 1]).all() and np.isnan(xy[1, 3]).all()
     assert any("no thorax" in n for n in notes) and any("3 frames of 4" in n for n in notes)
+    assert not warnings
+
+
+def test_merge_says_which_cameras_share_no_keypoint_name():
+    from animrecon.io.keypoints2d import Track2D
+
+    def track(names, nonfinite=0):
+        return Track2D(names, np.zeros((2, len(names), 2)), np.ones((2, len(names))), nonfinite)
+
+    with pytest.raises(AnimreconError, match=r"share no keypoint name \(cam1: a, b; cam2: x, y\)"):
+        merge_cameras({"cam1": track(["a", "b"]), "cam2": track(["x", "y"])})
+    *_, notes, warnings = merge_cameras({"cam1": track(["a", "b"]), "cam2": track(["a", "b"]),
+                                         "cam3": track(["x", "y"], nonfinite=4)})
+    assert any(w.startswith("cam3: none of its 2 keypoint names") for w in warnings)
+    assert any(w.startswith("cam3: 4 detections had non-finite") for w in warnings)
+    assert "cam1: no x, y (NaN)" in notes
+
+
+def test_non_finite_detections_become_missing_and_are_counted(tmp_path):
+    path = tmp_path / "cam1.csv"
+    path.write_text("scorer,s,s,s,s,s,s\nbodyparts,a,a,a,b,b,b\ncoords,x,y,likelihood,x,y,likelihood\n"
+                    "0,1,2,0.9,inf,4,0.9\n1,nan,2,0.8,3,4,nan\n2,nan,nan,nan,3,4,0.7\n")
+    t = KEYPOINT_FORMATS.load(path)
+    assert t.nonfinite == 3  # inf; NaN beside a likelihood; NaN likelihood beside coordinates (not: all NaN)
+    assert np.isnan(t.xy[0, 1]).all() and np.isnan(t.xy[1, 0]).all() and np.isnan(t.xy[1, 1]).all()
+    assert t.confidence[0, 1] == 0 and np.isfinite(t.xy[2, 1]).all()
 
 
 def test_bad_files(tmp_path):
