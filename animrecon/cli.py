@@ -375,14 +375,18 @@ def main(argv: list[str] | None = None) -> int:
         app(args=argv, prog_name="animrecon")
     except SystemExit as exc:  # typer's normal exit, usage errors included
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    except AnimreconError as exc:
+    except (AnimreconError, OSError) as exc:
         if G.debug:
             raise
         from rich.console import Console
         from rich.markup import escape
 
+        if isinstance(exc, OSError):  # what the system refused: a full disk, permissions, a read-only folder
+            exc = f"{exc.filename or 'a file'}: {exc.strerror or exc}; the files already there are unchanged"
+        message = " ".join(str(exc).split())  # one line, whatever the message held
         # a console of its own: --quiet silences notes, never errors
-        Console(stderr=True, soft_wrap=True).print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
+        Console(stderr=True, soft_wrap=True, width=100_000).print(f"[bold red]error:[/] {escape(message)}",
+                                                                 highlight=False)
         return 2
     return 0
 

@@ -40,11 +40,13 @@ def section(name: str):
     return register
 
 
-def option(default, help: str):  # noqa: A002 - mirrors typer/argparse naming
-    """A config field with a default and a help line (shown in ``animrecon.yaml``)."""
+def option(default, help: str, *, min: float | None = None):  # noqa: A002 - mirrors typer/argparse naming
+    """A config field with a default, a help line (shown in ``animrecon.yaml``) and, for a
+    number, the least value it may take."""
+    meta = {"help": help, "min": min}
     if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: type(default)(default), metadata={"help": help})
-    return field(default=default, metadata={"help": help})
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
 
 
 @section("project")
@@ -54,6 +56,8 @@ class ProjectConfig:
 
     device: Literal["auto", "cpu", "cuda"] = option("auto", "torch device: auto picks cuda when present")
     seed: int = option(0, "seed for every random choice, so runs are reproducible")
+    lock_wait_s: float = option(3600.0, "how long a stage waits for another one writing the same project "
+                                "(seconds; 0: fail at once)", min=0)
 
 
 @section("synth")
@@ -91,18 +95,18 @@ class CalibrateConfig:
     board_square_length: float = option(1.0, "side of one square, in `units`")
     board_marker_length: float = option(0.75, "side of one ArUco marker (ChArUco), in `units`")
     board_dictionary: str = option("DICT_4X4_50", "ArUco dictionary of a ChArUco board")
-    board_max_frames: int = option(60, "board images used per camera (evenly spaced)")
+    board_max_frames: int = option(60, "board images used per camera (evenly spaced)", min=1)
     focal_px: float = option(0.0, "focal-length guess (pixels) when there is no intrinsics file")
     image_size: list[int] = option([], "image [width, height] for the focal-length guess")
     init: str = option("", "a calibration.toml whose extrinsics to refine instead of starting from scratch")
     min_confidence: float = option(0.5, "detections below this confidence are not used")
-    max_frames: int = option(300, "frames (evenly spaced) whose detections calibrate")
-    min_matches: int = option(12, "2D-3D matches a camera needs to be registered")
+    max_frames: int = option(300, "frames (evenly spaced) whose detections calibrate", min=1)
+    min_matches: int = option(12, "2D-3D matches a camera needs to be registered", min=6)
     threshold_px: float = option(1.0, "RANSAC inlier threshold of the relative pose and PnP (pixels)")
-    starts: int = option(6, "initial camera pairs tried; the solution of lowest robust cost wins")
+    starts: int = option(6, "initial camera pairs tried; the solution of lowest robust cost wins", min=1)
     kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the bundle adjustment")
     ba_threshold_px: float = option(2.0, "scale of the bundle adjustment's robust kernel (pixels)")
-    ba_iterations: int = option(30, "Levenberg-Marquardt iterations")
+    ba_iterations: int = option(30, "Levenberg-Marquardt iterations", min=0)
     refine_focal: bool = option(False, "also refine each camera's focal length in the final bundle adjustment")
     scale_keypoints: list[str] = option([], "two keypoints whose true distance sets the scale")
     scale_length: float = option(0.0, "their distance, in `units`")
@@ -119,12 +123,12 @@ class TriangulateConfig:
     ransac_threshold_px: float = option(5.0, "inlier threshold of the RANSAC-DLT initialisation (pixels)")
     min_confidence: float = option(0.0, "ignore detections below this confidence")
     lambda_t: float = option(1.0, "weight of temporal smoothness")
-    temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk")
+    temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk", min=1)
     lambda_s: float = option(1.0, "weight of segment-length consistency")
     segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: rigid pairs of template.h5")
-    max_iter: int = option(50, "L-BFGS iterations per chunk")
-    chunk_frames: int = option(1000, "frames optimised together (long recordings run in chunks)")
-    chunk_overlap: int = option(20, "frames shared by consecutive chunks")
+    max_iter: int = option(50, "L-BFGS iterations per chunk", min=1)
+    chunk_frames: int = option(1000, "frames optimised together (long recordings run in chunks)", min=2)
+    chunk_overlap: int = option(20, "frames shared by consecutive chunks", min=0)
     fps: float = option(100.0, "frame rate for the TRC export when the keypoints do not record one")
 
 
@@ -140,8 +144,8 @@ class SegmentImportConfig:
     part_map: list[str] = option([], "label value to template part, as 'value:part' (e.g. '1:head')")
     largest_component: bool = option(False, "keep only the largest connected region of each mask")
     fill_holes: bool = option(False, "fill holes inside each mask")
-    open_px: int = option(0, "morphological opening radius (pixels), removes specks")
-    close_px: int = option(0, "morphological closing radius (pixels), closes gaps")
+    open_px: int = option(0, "morphological opening radius (pixels), removes specks", min=0)
+    close_px: int = option(0, "morphological closing radius (pixels), closes gaps", min=0)
     sam_model: str = option("auto", "--sam: model type (vit_h, vit_l, vit_b); auto reads it from the checkpoint name")
     sam_min_confidence: float = option(0.5, "--sam: 2D keypoints at least this confident prompt SAM")
     sam_box_margin: float = option(0.1, "--sam: the keypoints' box grown by this share of its size per side")
@@ -153,7 +157,7 @@ class ImportTemplateConfig:
     """`animrecon import-template`: bring a skinned model from a foreign format."""
 
     format: str = option("auto", "input format: auto, pig-txt")
-    max_influences: int = option(16, "keep at most this many bone weights per vertex (renormalised)")
+    max_influences: int = option(16, "keep at most this many bone weights per vertex (renormalised)", min=1)
     min_weight: float = option(1e-4, "drop skinning weights below this before renormalising")
     joint_limit_deg: float = option(60.0, "symmetric joint limit per axis when the source has none (degrees)")
     color: list[float] = option([0.85, 0.62, 0.58], "vertex colour (RGB in 0..1) when the source has none")
@@ -167,17 +171,17 @@ class BuildTemplateConfig:
     format: str = option("auto", "volume format: auto, tiff, dicom, nrrd, nifti, npy")
     voxel_size: float = option(0.0, "voxel size (isotropic) when the file records none; 0: from the file")
     crop: list[int] = option([], "crop box in voxels: [z0, z1, y0, y1, x0, x1]; empty: the whole volume")
-    downsample: int = option(1, "keep every n-th voxel along each axis (after the crop)")
+    downsample: int = option(1, "keep every n-th voxel along each axis (after the crop)", min=1)
     denoise_sigma: float = option(0.5, "Gaussian denoising before the threshold (voxels)")
     iso_level: float = option(0.0, "threshold between air and the animal; 0: Otsu's")
     max_level: float = option(0.0, "values above this count as outside (a metal mounting pin); 0: none")
-    close_voxels: int = option(1, "morphological closing before the largest component (voxels)")
+    close_voxels: int = option(1, "morphological closing before the largest component (voxels)", min=0)
     smooth_voxels: float = option(1.0, "smoothing of the component before marching cubes (voxels)")
-    target_vertices: int = option(4070, "decimate the surface to about this many vertices (BioMTBee: 4,070)")
-    remesh_iterations: int = option(10, "isotropic remeshing iterations after the decimation (0: none)")
+    target_vertices: int = option(4070, "decimate the surface to about this many vertices (BioMTBee: 4,070)", min=4)
+    remesh_iterations: int = option(10, "isotropic remeshing iterations after the decimation (0: none)", min=0)
     simplify_meshes: bool = option(False, "--from-mesh: decimate (and remesh) a given mesh too")
     fill_holes: bool = option(False, "--from-mesh: close small holes of a given mesh (trimesh) before the checks")
-    max_influences: int = option(4, "at most this many bone weights per vertex")
+    max_influences: int = option(4, "at most this many bone weights per vertex", min=1)
     heat: float = option(1.0, "heat diffusion's bone attraction c (Baran & Popovic)")
     keypoint_max_distance: float = option(0.05, "a keypoint outside the surface by more than this share of the body length is an error")
     bone_tolerance: float = option(0.02, "a bone head this share of the body length outside the surface is an error")
@@ -190,15 +194,15 @@ class BuildTemplateConfig:
 class BuildSSMConfig:
     """`animrecon build-ssm`: a statistical shape model from registered meshes (cattle SSM pipeline)."""
 
-    components: int = option(23, "principal components kept (at most one fewer than the shapes)")
+    components: int = option(23, "principal components kept (at most one fewer than the shapes)", min=1)
     variance: float = option(0.0, "keep the fewest components explaining this share instead (0: use components)")
     gpa_scale: bool = option(True, "generalized Procrustes removes size too (the fit's global scale restores it)")
-    quality_samples: int = option(100, "random shapes drawn per component count for the specificity")
+    quality_samples: int = option(100, "random shapes drawn per component count for the specificity", min=1)
     pose_ridge: float = option(1e-4, "added to the pose covariance's diagonal (rad^2), so few poses stay invertible")
     ssdr: bool = option(True, "SSDR skinning weights when a poses artifact holds its meshes")
-    ssdr_nnz: int = option(8, "SSDR: bones per vertex at most")
+    ssdr_nnz: int = option(8, "SSDR: bones per vertex at most", min=1)
     ssdr_smooth: float = option(1e-4, "SSDR: weight smoothness over the mesh")
-    ssdr_iters: int = option(3, "SSDR: weight-solve iterations (bone motions held fixed)")
+    ssdr_iters: int = option(3, "SSDR: weight-solve iterations (bone motions held fixed)", min=0)
 
 
 @section("clean_cloud")
@@ -212,10 +216,10 @@ class CleanCloudConfig:
     floor_min_share: float = option(0.05, "the floor must hold at least this share of the points")
     floor_max_tilt_deg: float = option(20.0, "the floor plane's normal is within this of `up`")
     keep_above: float = option(0.01, "keep only points at least this far above the floor")
-    statistical_neighbors: int = option(20, "statistical outlier removal: neighbours")
+    statistical_neighbors: int = option(20, "statistical outlier removal: neighbours", min=1)
     statistical_std: float = option(2.0, "statistical outlier removal: std. ratio")
     radius: float = option(0.02, "radius outlier removal: radius (world units; 0: off)")
-    radius_min_points: int = option(6, "radius outlier removal: neighbours within the radius")
+    radius_min_points: int = option(6, "radius outlier removal: neighbours within the radius", min=1)
     icp_distance: float = option(0.02, "point-to-plane ICP: correspondence distance (0: trust the given poses)")
     cluster_eps: float = option(0.03, "DBSCAN: the animal is the largest cluster at this spacing (0: off)")
     voxel: float = option(0.005, "voxel down-sampling of the result (0: off)")
@@ -229,7 +233,7 @@ class ScanKeypointsConfig:
     """`animrecon scan-keypoints`: 2D keypoints on depth views lifted to 3D scan keypoints."""
 
     min_likelihood: float = option(0.6, "keypoints the detector is less sure of are not lifted")
-    window: int = option(2, "depth is read from the pixels within this radius (px)")
+    window: int = option(2, "depth is read from the pixels within this radius (px)", min=0)
     near: float = option(0.03, "... that lie this close to the nearest of them (world units)")
     frame: int = option(0, "the frame of the keypoint files that the depth images show")
 
@@ -258,7 +262,7 @@ class LandmarksConfig:
 class PoseConfig:
     """`animrecon pose`: pose a template with given or random joint angles."""
 
-    frames: int = option(1, "frames to write when angles are random or interpolated")
+    frames: int = option(1, "frames to write when angles are random or interpolated", min=1)
     random_deg: float = option(0.0, "std. dev. of random joint angles added to the given ones (degrees)")
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/")
 
@@ -274,19 +278,19 @@ class FitConfig:
     w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of E_temp, smoothness of consecutive joint angles")
-    stage1_frames: int = option(4, "Stage I (shape, scale, colours): this many evenly spaced frames")
-    stage1_kp_iters: int = option(200, "Stage I iterations on the keypoints alone (no rendering)")
-    stage1_iters: int = option(60, "Stage I iterations on all terms")
-    stage2_kp_iters: int = option(60, "Stage II iterations per frame on the keypoints alone")
-    stage2_iters: int = option(30, "Stage II iterations per frame on all terms")
-    batch_frames: int = option(1, "Stage II: consecutive frames optimised together (more on a GPU)")
+    stage1_frames: int = option(4, "Stage I (shape, scale, colours): this many evenly spaced frames", min=1)
+    stage1_kp_iters: int = option(200, "Stage I iterations on the keypoints alone (no rendering)", min=0)
+    stage1_iters: int = option(60, "Stage I iterations on all terms", min=0)
+    stage2_kp_iters: int = option(60, "Stage II iterations per frame on the keypoints alone", min=0)
+    stage2_iters: int = option(30, "Stage II iterations per frame on all terms", min=0)
+    batch_frames: int = option(1, "Stage II: consecutive frames optimised together (more on a GPU)", min=1)
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
-    patience: int = option(15, "stop a stage after this many iterations without improvement")
+    patience: int = option(15, "stop a stage after this many iterations without improvement", min=1)
     tol: float = option(1e-4, "relative loss improvement that counts as one")
-    render_px: int = option(160, "longest image side (px) at which silhouettes and colours are compared")
+    render_px: int = option(160, "longest image side (px) at which silhouettes and colours are compared", min=8)
     sigma: float = option(0.1, "soft silhouette sharpness at the render size (px^2); small keeps thin legs sharp")
     filled_weight: float = option(0.3, "E_kp weight of keypoints BPST filled from fewer than 2 views")
-    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
+    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/fit/")
 
 
@@ -302,21 +306,21 @@ class FitPointsConfig:
     w_rotate: float = option(1.0, "weight of E_rotate, rotation about the axes of rotate_axes")
     w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
     w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales (no shape model)")
-    kp_iters: int = option(100, "iterations on the keypoints and priors alone (pose and similarity)")
-    iters: int = option(250, "iterations on every term")
+    kp_iters: int = option(100, "iterations on the keypoints and priors alone (pose and similarity)", min=0)
+    iters: int = option(250, "iterations on every term", min=0)
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
-    patience: int = option(30, "stop after this many iterations without improvement")
+    patience: int = option(30, "stop after this many iterations without improvement", min=1)
     tol: float = option(1e-5, "relative loss improvement that counts as one")
     sigma: float = option(0.01, "E_data: robust kernel scale (world units), about the scan's noise")
     model_to_scan: float = option(0.5, "E_data: weight of the model -> scan direction")
     gate: float = option(2.0, "E_data: model -> scan pairs count within gate x sigma only")
     normal_min: float = option(0.0, "E_data: pairs whose normals' cosine is below this are dropped")
-    refresh: int = option(5, "nearest neighbours are searched again every this many iterations")
+    refresh: int = option(5, "nearest neighbours are searched again every this many iterations", min=1)
     pose_sd: float = option(0.3, "pose prior without a shape model's: theta ~ N(0, pose_sd^2) (rad)")
     shape_sd: float = option(0.05, "shape prior without a shape model: per-bone scales ~ N(1, shape_sd^2)")
     rotate_axes: dict = option({}, "E_rotate: bone name (or '*': every bone) -> local axes [x, y, z] whose "
                                    "rotation costs, e.g. {'*': [x]}")
-    max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)")
+    max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)", min=0)
 
 
 @section("track_gs")
@@ -324,9 +328,9 @@ class FitPointsConfig:
 class TrackGSConfig:
     """`animrecon track-gs`: joint angles from pixels by Gaussian splats rigged to the model (GHOST)."""
 
-    gaussians: int = option(3000, "splats, initialised on the model's surface at the reference pose")
-    ref_frame: int = option(0, "the reference frame: its pose comes from --init, its views fit the splats")
-    ref_iters: int = option(300, "reference fit iterations")
+    gaussians: int = option(3000, "splats, initialised on the model's surface at the reference pose", min=1)
+    ref_frame: int = option(0, "the reference frame: its pose comes from --init, its views fit the splats", min=0)
+    ref_iters: int = option(300, "reference fit iterations", min=0)
     ref_lr: float = option(0.01, "reference fit learning rate (orientations, log scales, colours)")
     ref_move: float = option(0.05, "reference fit: the splat means' step, as this share of ref_lr body lengths "
                                    "(0: they stay on the model's surface)")
@@ -335,31 +339,31 @@ class TrackGSConfig:
     w_distortion: float = option(0.0, "reference: 2DGS depth distortion (per body length)")
     w_parts: float = option(0.1, "reference, with --parts: cross-entropy of the splats' composited part "
                                  "probabilities against the part labels")
-    relocate_every: int = option(50, "reference: relocate dead splats (MCMC) every this many iterations")
+    relocate_every: int = option(50, "reference: relocate dead splats (MCMC) every this many iterations", min=1)
     dead_opacity: float = option(0.005, "reference: splats below this opacity are dead")
     rigging: Literal["template", "distance"] = option("template", "blend weights: the template's skinning "
                                                                   "weights at each splat, or GHOST's softmax of bone distances")
     tau: float = option(0.02, "rigging 'distance': softmax temperature, as a share of the body length")
-    bones_per_splat: int = option(4, "each splat follows its this many most weighted bones")
+    bones_per_splat: int = option(4, "each splat follows its this many most weighted bones", min=1)
     dofs: list[str] = option([], "coordinates to track (root_rx .. root_tz, BONE_x/y/z, or patterns such as "
                                    "'*_coxa_?'); empty: every free one")
     couple: dict = option({}, "MJCF models: joint couplings {joint: [source_joint, c0, c1, ...]} (source null: "
                               "held at qpos0 + c0), beside the model's own equalities")
-    track_iters: int = option(60, "iterations per frame")
+    track_iters: int = option(60, "iterations per frame", min=0)
     lr: float = option(0.012, "Adam step of the joint angles (rad); root rotation half, translation x body / 4")
     w_limits: float = option(0.01, "weight of the joint-limit hinge (GHOST eq. 4, lambda_b)")
     pyramid: int = option(3, "tracking compares images at this many scales (each half the one before; 1: GHOST's "
                              "one scale)")
     w_anchor: float = option(0.01, "weight of an anchor to the previous frame's angles, across a batch smoothness "
                                    "(0: off; beyond GHOST)")
-    batch_frames: int = option(1, "consecutive frames optimised together (beyond GHOST; more on a GPU)")
+    batch_frames: int = option(1, "consecutive frames optimised together (beyond GHOST; more on a GPU)", min=1)
     extrapolate: bool = option(True, "start each frame at constant velocity from the two before (else: the previous)")
-    patience: int = option(15, "stop a frame after this many iterations without improvement")
-    render_px: int = option(128, "longest side (px) of the views as compared")
+    patience: int = option(15, "stop a frame after this many iterations without improvement", min=1)
+    render_px: int = option(128, "longest side (px) of the views as compared", min=8)
     crop: float = option(0.15, "compare the box around each view's mask, grown by this share of its side "
                                "(0: the whole frame)")
     fps: float = option(100.0, "frame rate for the .mot file's time column when --init does not record one")
-    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)")
+    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
 
 
 @section("evaluate")
@@ -369,7 +373,7 @@ class EvaluateConfig:
 
     pck_threshold: float = option(0.35, "3D-PCK distance threshold, in the data's units (BioMTBee: 0.35 mm)")
     violation_deg: list[float] = option([0.0, 10.0, 20.0, 30.0], "joint-limit violation margins (degrees); 0: any violation")
-    reprojection_points: int = option(512, "3D points used to compare camera projections when none are given")
+    reprojection_points: int = option(512, "3D points used to compare camera projections when none are given", min=1)
 
 
 def _type_name(tp) -> str:
@@ -433,6 +437,7 @@ def build_section(name: str, *layers: tuple[str, dict | None]):
     """
     cls = SECTIONS[name]
     hints = typing.get_type_hints(cls)
+    least = {f.name: f.metadata.get("min") for f in dataclasses.fields(cls)}
     values: dict[str, Any] = {}
     for source, mapping in layers:
         for key, value in (mapping or {}).items():
@@ -440,7 +445,10 @@ def build_section(name: str, *layers: tuple[str, dict | None]):
                 continue
             if key not in hints:
                 raise _unknown_key(key, hints, f"{source}: {name}")
-            values[key] = _coerce(value, hints[key], f"{source}: {name}.{key}")
+            where = f"{source}: {name}.{key}"
+            values[key] = _coerce(value, hints[key], where)
+            if least[key] is not None and isinstance(values[key], (int, float)) and not values[key] >= least[key]:
+                raise ConfigError(f"{where}: expected a value >= {least[key]:g}, got {value!r}")
     return cls(**values)
 
 

@@ -22,6 +22,21 @@ def note(message: str) -> None:
     err.print(message, highlight=False)
 
 
+def wrote(message: str) -> None:
+    """Say what a stage wrote (``message`` follows "wrote"): inside a stage, once its outputs
+    are in place, so a stage that fails at its commit never claims to have written anything."""
+    from animrecon.io.artifact import on_commit
+
+    on_commit(lambda: note(f"[green]wrote[/] {message}"))
+
+
+def warn(message: str) -> None:
+    """Something the user must know: the result may be wrong or incomplete (shown with --quiet too)."""
+    from rich.markup import escape
+
+    Console(stderr=True, soft_wrap=True).print(f"[bold yellow]warning:[/] {escape(message)}", highlight=False)
+
+
 def progress(**kwargs):
     """A rich progress bar on stderr (hidden with --quiet)."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn

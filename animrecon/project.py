@@ -11,15 +11,28 @@ Layout of a project folder (``animrecon init DIR``)::
       reports/           PNG plots and metrics.json
 
 Relative paths given to a stage are taken relative to the project folder.
+
+A stage that writes runs under :meth:`Project.writing`: the project's lock (one writer at a
+time, ``.animrecon.lock``) and one transaction (its outputs renamed into place together when
+it succeeds, none when it fails). The stage's key (a hash of its name, config and the bytes of
+its inputs) is recorded last, beside its first output in ``.NAME.stage.json`` with a
+fingerprint of every output, so a run killed half-way is redone rather than called up to date.
+See docs/reliability.md.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
+import os
+import socket
+import sys
+import time
+from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import yaml
 
@@ -28,6 +41,39 @@ from animrecon.errors import AnimreconError, ArtifactError
 
 CONFIG_NAME = "animrecon.yaml"
 SUBFOLDERS = ("raw", "meshes", "reports")
+LOCK_NAME = ".animrecon.lock"
+_HELD: dict[str, list] = {}  # resolved project folder -> [lock file descriptor, depth]
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
+def record_path(output: Path) -> Path:
+    """Where a stage records the key of the outputs whose first is ``output``."""
+    output = Path(output)
+    return output.with_name(f".{output.name}.stage.json")
+
+
+def writes(run):
+    """Decorator of a stage's ``run(project, ...)``: it runs under ``project.writing()``."""
+
+    @functools.wraps(run)
+    def wrapped(project: "Project", *args, **kwargs):
+        with project.writing():
+            try:
+                return run(project, *args, **kwargs)
+            except EOFError as exc:  # a reader met the end of a cut-off file (the CLI would say only "Aborted")
+                raise AnimreconError(f"an input file ends early (empty or truncated?): {exc}") from None
+
+    return wrapped
 
 
 def init_project(folder: Path, force: bool = False, values: dict | None = None) -> Path:
@@ -89,6 +135,85 @@ class Project:
             raise AnimreconError(f"--device: expected auto, cpu or cuda, got {choice!r}")
         return torch.device(choice)
 
+    # -- one writer at a time, outputs all or none -------------------------------------------
+    @contextmanager
+    def writing(self) -> Iterator[None]:
+        """The project's lock and one transaction around a stage (re-entrant: a stage that
+        runs another holds the lock once, and the inner stage commits its own outputs)."""
+        from animrecon.io.artifact import transaction
+
+        with self.lock(), transaction():
+            yield
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """Hold ``.animrecon.lock`` (an flock, so a killed holder's lock is free at once): a
+        second writer waits up to ``project.lock_wait_s`` seconds, then fails naming the
+        holder. Stale temporaries of dead processes are removed once it is held."""
+        name = str(self.root.resolve())
+        if name in _HELD:
+            _HELD[name][1] += 1
+            try:
+                yield
+            finally:
+                _HELD[name][1] -= 1
+            return
+        fd = self._acquire(self.config("project").lock_wait_s)
+        _HELD[name] = [fd, 1]
+        try:
+            from animrecon.io.artifact import remove_stale_temporaries
+
+            remove_stale_temporaries(self.root, pid_alive)
+            yield
+        finally:
+            del _HELD[name]
+            self._release(fd)
+
+    def _acquire(self, wait_s: float) -> int:
+        import fcntl
+
+        path = self.root / LOCK_NAME
+        deadline, said = time.monotonic() + max(wait_s, 0.0), False
+        while True:
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as exc:
+                raise AnimreconError(f"{self.root}: cannot write in this project folder "
+                                     f"({exc.strerror or exc}); animrecon writes its outputs there") from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_holder(fd)
+                os.close(fd)
+                if time.monotonic() >= deadline:
+                    raise AnimreconError(f"{self.root}: another animrecon is writing this project ({holder}); "
+                                         "wait for it to finish, or set project.lock_wait_s to wait longer") from None
+                if not said:
+                    from animrecon.console import note
+
+                    note(f"waiting for {holder} to finish writing {self.root}")
+                    said = True
+                time.sleep(0.2)
+                continue
+            try:  # the holder before may have removed the file we opened: lock the one there now
+                same = os.fstat(fd).st_ino == os.stat(path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            info = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv),
+                    "since": time.strftime("%Y-%m-%d %H:%M:%S")}
+            os.ftruncate(fd, 0)
+            os.write(fd, (json.dumps(info) + "\n").encode())
+            return fd
+
+    def _release(self, fd: int) -> None:
+        try:
+            (self.root / LOCK_NAME).unlink(missing_ok=True)
+        finally:
+            os.close(fd)
+
     # -- make-like skipping -------------------------------------------------------------
     @staticmethod
     def config_text(*sections) -> str:
@@ -114,8 +239,6 @@ class Project:
     def require(paths: Mapping[str, Path], hints: Mapping[str, str] | None = None) -> None:
         """A one-line error for the first of ``paths`` (role -> path) that does not exist,
         with the role's hint (how to make it), if any."""
-        from animrecon.errors import AnimreconError
-
         for role, p in paths.items():
             if not Path(p).exists():
                 hint = (hints or {}).get(role)
@@ -124,30 +247,86 @@ class Project:
     def start_stage(self, stage: str, config_text: str, inputs: Mapping[str, Path],
                     outputs: list[Path], shown: Path | None = None) -> str | None:
         """The stage key to record in the outputs, or None (after saying so) when the outputs
-        already record it: the caller then skips the stage."""
+        already record it: the caller then skips the stage.
+
+        Inside :meth:`writing`, the key is recorded once every output is in place, and the
+        transaction aborts (nothing written) if an input changed while the stage ran."""
+        from animrecon.io.artifact import _TRANSACTION, fingerprint
+
         key = self.stage_key(stage, config_text, inputs)
         if self.up_to_date(outputs, key):
             from animrecon.console import note
 
             note(f"{shown or outputs[0]}: up to date (use --force to redo)")
             return None
+        tx = _TRANSACTION.get()
+        if tx is None:
+            return key
+        seen = {role: fingerprint(Path(p)) for role, p in inputs.items()}
+
+        def inputs_unchanged() -> None:
+            for role, p in inputs.items():
+                if fingerprint(Path(p)) != seen[role]:
+                    raise AnimreconError(f"{p}: changed while {stage} ran ({role}); nothing was written, "
+                                         "run it again")
+            record_path(outputs[0]).unlink(missing_ok=True)  # no claim while outputs are replaced
+
+        def record(done: list[Path]) -> None:
+            from animrecon.io.artifact import atomic_path
+
+            entry = {"stage": stage, "key": key, "outputs": {_rel(o, outputs[0]): _output_print(Path(o)) for o in outputs}}
+            with atomic_path(record_path(outputs[0])) as tmp:
+                tmp.write_text(json.dumps(entry, indent=1) + "\n")
+
+        tx.before.append(inputs_unchanged)
+        tx.after.append(record)
         return key
 
     def up_to_date(self, outputs: list[Path], key: str) -> bool:
-        """True when every output exists and every HDF5 output records ``key`` (and not --force)."""
+        """True when the stage record beside the first output holds ``key`` and every output
+        is still the file it recorded (and not --force)."""
         if self.force:
             return False
-        from animrecon.io.artifact import read_header
-
+        try:
+            entry = json.loads(record_path(outputs[0]).read_text())
+        except (OSError, ValueError):
+            return False
+        if not isinstance(entry, dict) or entry.get("key") != key:
+            return False
+        recorded = entry.get("outputs") or {}
         for out in outputs:
-            out = Path(out)
-            if not out.exists():
+            out, name = Path(out), _rel(out, outputs[0])
+            if not out.exists() or name not in recorded:
                 return False
-            if out.suffix == ".h5":
-                try:
-                    _, _, attrs = read_header(out)
-                except ArtifactError:
-                    return False
-                if attrs.get("stage_key") != key:
-                    return False
+            was = recorded[name]
+            if _output_print(out, was) != was:
+                return False
         return True
+
+
+def _rel(path: Path, first: Path) -> str:
+    return os.path.relpath(Path(path), Path(first).parent)
+
+
+def _output_print(path: Path, known: dict | None = None) -> dict:
+    """An output's size, mtime and SHA-256; the hash is reused from ``known`` while size and
+    mtime agree (a copied project is re-hashed once, not redone)."""
+    from animrecon.io.artifact import sha256_file
+
+    st = path.stat()
+    if known and known.get("size") == st.st_size and known.get("mtime_ns") == st.st_mtime_ns:
+        return dict(known)
+    print_ = {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": sha256_file(path)}
+    if known and known.get("sha256") == print_["sha256"]:
+        return dict(known)  # same bytes, touched or copied
+    return print_
+
+
+def _read_holder(fd: int) -> str:
+    try:
+        info = json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+    except (OSError, ValueError):
+        info = {}
+    if not info:
+        return "another process"
+    return f"pid {info.get('pid')} on {info.get('host')}: `{info.get('command')}` since {info.get('since')}"

@@ -44,6 +44,10 @@ def test_device_choice(tmp_path):
 
 
 def test_stage_key_and_up_to_date(tmp_path):
+    import os
+
+    import numpy as np
+
     p = Project(tmp_path)
     src = tmp_path / "in.txt"
     src.write_text("1")
@@ -52,12 +56,22 @@ def test_stage_key_and_up_to_date(tmp_path):
     assert key != p.stage_key("s", "a: 2", {"in": src})
     out = tmp_path / "out.h5"
     assert not p.up_to_date([out], key)
-    import numpy as np
 
-    write_artifact(out, "animrecon.keypoints3d", {"keypoints": np.zeros((1, 1, 3)),
-                                                  "keypoint_names": np.array(["a"], dtype=object)},
-                   units="m", stage_key=key)
+    def stage():
+        with p.writing():
+            k = p.start_stage("s", "a: 1", {"in": src}, [out])
+            if k is not None:
+                write_artifact(out, "animrecon.keypoints3d", {"keypoints": np.zeros((1, 1, 3)),
+                               "keypoint_names": np.array(["a"], dtype=object)}, units="m", stage_key=k)
+            return k
+
+    assert stage() == key and p.up_to_date([out], key)
+    assert stage() is None  # skipped
+    os.utime(out, ns=(1, 1))  # touched (or copied): the same bytes, still up to date
     assert p.up_to_date([out], key)
+    out.write_bytes(out.read_bytes() + b"\0")  # changed by hand: not the recorded output
+    assert not p.up_to_date([out], key)
+    assert stage() == key
     src.write_text("2")
     assert not p.up_to_date([out], p.stage_key("s", "a: 1", {"in": src}))
     assert not Project(tmp_path, force=True).up_to_date([out], key)

@@ -2,6 +2,13 @@
 
 See :mod:`animrecon.io.schemas` for what each schema holds and docs/artifacts.md for the
 file attributes every artifact carries.
+
+Every file animrecon writes goes through :func:`atomic_path`: it is written to a temporary
+file beside its destination (``.NAME.XXXX.PID.tmp``), flushed to disk, and renamed into place
+only when complete. Inside :func:`transaction` the renames wait until the whole block has
+succeeded, so a stage's outputs appear together or not at all (docs/reliability.md). HDF5
+files are built in memory and written with plain file writes: a full disk or a file-size limit
+is an ordinary ``OSError`` then, never a crash inside the HDF5 library.
 """
 
 from __future__ import annotations
@@ -12,31 +19,53 @@ import json
 import os
 import tempfile
 from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import numpy as np
 
 from animrecon import __version__
-from animrecon.errors import ArtifactError
+from animrecon.errors import AnimreconError, ArtifactError, ShapeError
 from animrecon.io.schemas import SCHEMAS, Schema
 
 STRING = "string"
+TEMP_SUFFIX = ".tmp"
+
+
+def fingerprint(path: Path) -> tuple:
+    """What identifies a file's bytes without reading them: (device, inode, size, mtime);
+    a folder's is that of every file inside it."""
+    path = Path(path)
+    if path.is_dir():
+        return tuple((p.relative_to(path).as_posix(), fingerprint(p)) for p in sorted(path.rglob("*")) if p.is_file())
+    st = path.stat()
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+_HASHES: dict[tuple, str] = {}
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    """SHA-256 of a file's bytes (hex); of a folder, over its files' relative paths and hashes."""
+    """SHA-256 of a file's bytes (hex); of a folder, over its files' relative paths and hashes.
+
+    Remembered per :func:`fingerprint`, so a stage's key and the provenance it records hash
+    the same bytes once; a file replaced in between (a new inode) is hashed anew."""
     path = Path(path)
-    h = hashlib.sha256()
     if path.is_dir():
+        h = hashlib.sha256()
         for p in sorted(q for q in path.rglob("*") if q.is_file()):
             h.update(f"{p.relative_to(path).as_posix()}\0{sha256_file(p)}\n".encode())
         return h.hexdigest()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(chunk), b""):
-            h.update(block)
-    return h.hexdigest()
+    memo = (str(path.resolve()), fingerprint(path))
+    if memo not in _HASHES:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(chunk), b""):
+                h.update(block)
+        _HASHES[memo] = h.hexdigest()
+    return _HASHES[memo]
 
 
 def _umask() -> int:
@@ -45,24 +74,115 @@ def _umask() -> int:
     return mask
 
 
-@contextmanager
-def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it over ``path`` only on success.
+class Transaction:
+    """Files written inside :func:`transaction`, renamed into place together at its end.
 
-    A crash or exception leaves whatever was at ``path`` untouched.
+    ``before`` hooks run once every file is complete and before any rename (a check that can
+    still abort the whole block); ``after`` hooks run once every file is in place (a stage
+    records its key there, last)."""
+
+    def __init__(self) -> None:
+        self.files: list[tuple[Path, Path]] = []  # (temporary, destination)
+        self.before: list[Callable[[], None]] = []
+        self.after: list[Callable[[list[Path]], None]] = []
+
+    def commit(self) -> None:
+        for hook in self.before:
+            hook()
+        for tmp, dest in self.files:
+            os.replace(tmp, dest)
+        done = [dest for _, dest in self.files]
+        self.files = []
+        for hook in self.after:
+            hook(done)
+
+    def discard(self) -> None:
+        for tmp, _ in self.files:
+            tmp.unlink(missing_ok=True)
+        self.files = []
+
+
+_TRANSACTION: ContextVar[Transaction | None] = ContextVar("animrecon_transaction", default=None)
+
+
+@contextmanager
+def transaction() -> Iterator[Transaction]:
+    """Defer the renames of every :func:`atomic_path` inside the block to its end: on success
+    all files move into place (in the order written), on any exception none does and every
+    temporary is removed. Transactions nest; an inner one commits on its own."""
+    tx = Transaction()
+    token = _TRANSACTION.set(tx)
+    try:
+        yield tx
+        _TRANSACTION.reset(token)
+        token = None
+        tx.commit()
+    finally:
+        if token is not None:
+            _TRANSACTION.reset(token)
+        tx.discard()
+
+
+def on_commit(hook: Callable[[], None]) -> None:
+    """Run ``hook`` once the enclosing transaction's files are all in place (at once outside
+    one): removing a progress file only when the result it led to is there."""
+    tx = _TRANSACTION.get()
+    if tx is None:
+        hook()
+    else:
+        tx.after.append(lambda done: hook())
+
+
+def _cannot_write(path: Path, exc: OSError) -> AnimreconError:
+    reason = exc.strerror or str(exc)
+    return AnimreconError(f"{path}: cannot be written ({reason}); the files already there are unchanged")
+
+
+@contextmanager
+def atomic_path(path: Path, defer: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; move it over ``path`` only on success (at the
+    end of the enclosing :func:`transaction`, if any and ``defer``: a stage's own progress
+    file is renamed at once).
+
+    A crash or exception leaves whatever was at ``path`` untouched; a failed write (a full
+    disk, a file-size limit, a read-only folder) is an AnimreconError naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".{os.getpid()}{TEMP_SUFFIX}", dir=path.parent)
+    except OSError as exc:
+        raise AnimreconError(f"{path.parent}: cannot write in this folder ({exc.strerror or exc})") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        try:
+            yield tmp_path
+            with open(tmp_path, "rb+") as f:  # on disk before the rename: a power cut keeps old or new
+                os.fsync(f.fileno())
+            os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
+        except OSError as exc:
+            raise _cannot_write(path, exc) from None
+        tx = _TRANSACTION.get() if defer else None
+        if tx is not None:
+            tx.files.append((tmp_path, path))
+        else:
+            os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def remove_stale_temporaries(folder: Path, alive: Callable[[int], bool]) -> list[Path]:
+    """Remove the temporaries (``.NAME.XXXX.PID.tmp``) of processes no longer ``alive`` in
+    ``folder`` and below; the removed paths."""
+    gone = []
+    for p in Path(folder).rglob(f".*{TEMP_SUFFIX}"):
+        pid = p.name[: -len(TEMP_SUFFIX)].rpartition(".")[2]
+        if p.is_file() and pid.isdigit() and not alive(int(pid)):
+            p.unlink(missing_ok=True)
+            gone.append(p)
+    return gone
 
 
 def _as_numpy(name: str, value) -> np.ndarray:
@@ -103,6 +223,24 @@ def check_dims(schema: Schema, data: Mapping[str, np.ndarray], source: str) -> d
     return sizes
 
 
+@contextmanager
+def h5_in_memory(path: Path) -> Iterator[Any]:
+    """An HDF5 file built in memory, written to ``path`` with plain file writes when the block
+    ends (nothing written if it raises). HDF5 writing to disk itself can crash the process
+    when a write fails part-way (a full disk, a file-size limit); a Python write fails cleanly."""
+    import h5py
+
+    f = h5py.File(f"{path}.{id(path)}.inmemory", "w", driver="core", backing_store=False)
+    try:
+        yield f
+        f.flush()
+        image = f.id.get_file_image()
+    finally:
+        f.close()
+    with open(path, "wb") as out:
+        out.write(image)
+
+
 def write_artifact(
     path: Path,
     schema: str,
@@ -116,13 +254,14 @@ def write_artifact(
     compress: bool = False,
     created: str | None = None,
     chunks: Mapping[str, tuple] | None = None,
+    defer: bool = True,
 ) -> Path:
     """Validate ``data`` against ``schema`` and write it atomically to ``path``.
 
     ``inputs`` maps a role ("template", "gt", ...) to the input file; its SHA-256 is
     recorded. ``attrs`` are extra scalar or JSON-able file attributes. ``created`` overrides
     the creation time (ISO 8601); reproducible outputs pass a fixed one. ``chunks`` gives a
-    dataset's HDF5 chunk shape (e.g. one frame), compressed.
+    dataset's HDF5 chunk shape (e.g. one frame), compressed. ``defer`` as for :func:`atomic_path`.
     """
     import h5py
 
@@ -130,33 +269,32 @@ def write_artifact(
     arrays = {k: _as_numpy(k, v) for k, v in data.items()}
     check_dims(spec, arrays, str(path))
     record = {role: {"path": str(p), "sha256": sha256_file(Path(p))} for role, p in (inputs or {}).items()}
-    with atomic_path(Path(path)) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["schema"] = spec.name
-            f.attrs["schema_version"] = spec.version_str
-            f.attrs["animrecon_version"] = __version__
-            f.attrs["created"] = created or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            f.attrs["config"] = config
-            f.attrs["inputs"] = json.dumps(record)
-            f.attrs["stage_key"] = stage_key
-            f.attrs["units"] = units
-            for key, value in (attrs or {}).items():
-                f.attrs[key] = value if isinstance(value, (str, int, float, bool)) else json.dumps(value)
-            for name, arr in arrays.items():
-                ds_spec = spec.datasets[name]
-                if arr.dtype == object:
-                    ds = f.create_dataset(name, data=arr, dtype=h5py.string_dtype())
-                else:
-                    opts = {}
-                    if chunks and name in chunks:
-                        opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
-                                "chunks": tuple(min(c, n) for c, n in zip(chunks[name], arr.shape))}
-                    elif compress and arr.ndim >= 2 and arr.size > 4096:
-                        opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
-                                "chunks": (1,) * (arr.ndim - 2) + arr.shape[-2:]}
-                    ds = f.create_dataset(name, data=arr, **opts)
-                ds.attrs["dims"] = json.dumps(list(ds_spec.dims))
-                ds.attrs["unit"] = units if ds_spec.unit == "world" else ds_spec.unit
+    with atomic_path(Path(path), defer) as tmp, h5_in_memory(tmp) as f:
+        f.attrs["schema"] = spec.name
+        f.attrs["schema_version"] = spec.version_str
+        f.attrs["animrecon_version"] = __version__
+        f.attrs["created"] = created or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        f.attrs["config"] = config
+        f.attrs["inputs"] = json.dumps(record)
+        f.attrs["stage_key"] = stage_key
+        f.attrs["units"] = units
+        for key, value in (attrs or {}).items():
+            f.attrs[key] = value if isinstance(value, (str, int, float, bool)) else json.dumps(value)
+        for name, arr in arrays.items():
+            ds_spec = spec.datasets[name]
+            if arr.dtype == object:
+                ds = f.create_dataset(name, data=arr, dtype=h5py.string_dtype())
+            else:
+                opts = {}
+                if chunks and name in chunks:
+                    opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
+                            "chunks": tuple(min(c, n) for c, n in zip(chunks[name], arr.shape))}
+                elif compress and arr.ndim >= 2 and arr.size > 4096:
+                    opts = {"compression": "gzip", "compression_opts": 4, "shuffle": True,
+                            "chunks": (1,) * (arr.ndim - 2) + arr.shape[-2:]}
+                ds = f.create_dataset(name, data=arr, **opts)
+            ds.attrs["dims"] = json.dumps(list(ds_spec.dims))
+            ds.attrs["unit"] = units if ds_spec.unit == "world" else ds_spec.unit
     return Path(path)
 
 
@@ -283,4 +421,37 @@ def read_artifact(path: Path, schema: str | tuple[str, ...] | None = None) -> Ar
         _check_version(path, spec, version)
         data = {key: load_dataset(path, key, ds) for key, ds in list_datasets(path, f) if key in spec.datasets}
     check_dims(spec, data, str(path))
+    if name in CONTENT_CHECKS:
+        try:
+            CONTENT_CHECKS[name](data)
+        except ShapeError as exc:
+            raise ArtifactError(f"{path}: {exc}") from None
     return Artifact(path, spec, version, attrs, data)
+
+
+def _check_camera_artifact(data: Mapping[str, np.ndarray]) -> None:
+    from animrecon.core.checks import check_cameras
+
+    names = [str(_text(v)) for v in data["names"]]
+    check_cameras(names, data["image_size"], data["K"], data["dist"], data["R"], data["t"])
+
+
+def _nonempty(dataset: str, axes: str):
+    """A check that ``dataset``'s axes (named as in its dims) are not empty."""
+
+    def check(data: Mapping[str, np.ndarray]) -> None:
+        for name, n in zip(axes.split(), data[dataset].shape):
+            if name != "-" and n == 0:
+                raise ShapeError(f"dataset '{dataset}' has no {name} (size 0 along that axis)")
+
+    return check
+
+
+# schema -> a check of the values (beyond shapes) every reader of that schema relies on
+CONTENT_CHECKS: dict[str, Callable[[Mapping[str, np.ndarray]], None]] = {
+    "animrecon.cameras": _check_camera_artifact,
+    "animrecon.keypoints2d": _nonempty("keypoints", "cameras frames keypoints -"),
+    "animrecon.points3d": _nonempty("keypoints", "frames keypoints -"),
+    "animrecon.keypoints3d": _nonempty("keypoints", "frames keypoints -"),
+    "animrecon.masks": _nonempty("masks", "cameras frames - -"),
+}

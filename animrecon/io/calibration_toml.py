@@ -10,7 +10,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from animrecon.errors import AnimreconError
+from animrecon.core.checks import check_cameras
+from animrecon.errors import AnimreconError, ShapeError
 from animrecon.io.artifact import atomic_path
 
 if sys.version_info >= (3, 11):
@@ -77,8 +78,13 @@ def read_calibration_toml(path: Path) -> tuple[dict, dict]:
         cams["image_size"].append(size)
         cams["K"].append(K)
         cams["dist"].append(dist)
-        cams["R"].append(cv2.Rodrigues(rvec)[0])
+        cams["R"].append(cv2.Rodrigues(rvec)[0] if np.isfinite(rvec).all() else np.full((3, 3), np.nan))
         cams["t"].append(t)
     if not cams["names"]:
         raise AnimreconError(f"{path}: no camera sections (with a 'matrix' key) found")
-    return {k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, data.get("metadata", {})
+    cams = {k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}
+    try:
+        check_cameras(cams["names"], cams["image_size"], cams["K"], cams["dist"], cams["R"], cams["t"])
+    except ShapeError as exc:
+        raise AnimreconError(f"{path}: {exc}") from None
+    return cams, data.get("metadata", {})

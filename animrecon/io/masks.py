@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -74,34 +75,94 @@ def _is_coco(path: Path) -> bool:
 
 @MASK_FORMATS.register("coco-rle", "COCO JSON with RLE or polygon segmentations", _is_coco)
 def load_coco(path: Path, color: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    from pycocotools import mask as rle
-
-    data = json.loads(path.read_text())
-    images = sorted(data["images"], key=lambda im: frame_number(im.get("file_name", "")) or im["id"])
-    if not images:
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as exc:
+        raise AnimreconError(f"{path}: not valid JSON ({exc})") from None
+    images = data.get("images")
+    if not isinstance(images, list) or not images:
         raise AnimreconError(f"{path}: no images")
-    H, W = int(images[0]["height"]), int(images[0]["width"])
+    for i, im in enumerate(images):
+        if not isinstance(im, dict) or not all(isinstance(im.get(k), int) and im[k] > 0 for k in ("height", "width")) \
+                or "id" not in im:
+            raise AnimreconError(f"{path}: images[{i}] needs an 'id' and positive integer 'height' and 'width'")
+    images = sorted(images, key=lambda im: frame_number(str(im.get("file_name", ""))) or im["id"])
+    H, W = images[0]["height"], images[0]["width"]
+    odd = next((im for im in images if (im["height"], im["width"]) != (H, W)), None)
+    if odd is not None:
+        raise AnimreconError(f"{path}: image {odd['id']} is {odd['width']}x{odd['height']}, image "
+                             f"{images[0]['id']} {W}x{H}; one camera's masks share one size")
     index = {im["id"]: i for i, im in enumerate(images)}
     stack = np.zeros((len(images), H, W), np.uint8)
-    for a in data["annotations"]:
-        if a.get("image_id") not in index:
-            raise AnimreconError(f"{path}: annotation {a.get('id')} refers to unknown image {a.get('image_id')}")
-        seg = a.get("segmentation")
-        try:
-            if isinstance(seg, list):  # polygons
-                m = rle.decode(rle.merge(rle.frPyObjects(seg, H, W)))
-            elif isinstance(seg, dict) and isinstance(seg.get("counts"), list):  # uncompressed RLE
-                m = rle.decode(rle.frPyObjects(seg, *seg["size"]))
-            elif isinstance(seg, dict):
-                m = rle.decode({"size": seg["size"], "counts": seg["counts"].encode() if isinstance(seg["counts"], str) else seg["counts"]})
-            else:
-                raise ValueError("no segmentation")
-        except (ValueError, TypeError, KeyError) as exc:
-            raise AnimreconError(f"{path}: annotation {a.get('id')}: bad segmentation ({exc})") from None
+    annotations = data.get("annotations")
+    if not isinstance(annotations, list):
+        raise AnimreconError(f"{path}: 'annotations' is not a list")
+    for n, a in enumerate(annotations):
+        name = f"annotation {a.get('id', n) if isinstance(a, dict) else n}"
+        if not isinstance(a, dict) or a.get("image_id") not in index:
+            raise AnimreconError(f"{path}: {name} refers to unknown image "
+                                 f"{a.get('image_id') if isinstance(a, dict) else None}")
+        m = _decode_segmentation(a.get("segmentation"), H, W, f"{path}: {name}")
         stack[index[a["image_id"]]][m > 0] = int(a.get("category_id", 1) or 1)
-    frames = [frame_number(im.get("file_name", "")) for im in images]
+    frames = [frame_number(str(im.get("file_name", ""))) for im in images]
     frames = [i if f is None else f for i, f in enumerate(frames)]
     return np.asarray(frames), stack
+
+
+def rle_runs(code: bytes) -> np.ndarray | None:
+    """The run lengths (background first, column-major) of a compressed COCO RLE string
+    (maskApi.c's rleFrString: 5-bit groups from chr(48), a continuation bit, a sign bit, each
+    run after the second stored as a difference); None when the string is not well formed."""
+    runs: list[int] = []
+    p = 0
+    while p < len(code):
+        x = k = 0
+        more = True
+        while more:
+            if p >= len(code) or not 48 <= code[p] <= 111:
+                return None
+            c = code[p] - 48
+            x |= (c & 0x1F) << (5 * k)
+            more = bool(c & 0x20)
+            p += 1
+            k += 1
+            if not more and c & 0x10:
+                x |= -1 << (5 * k)
+        if len(runs) > 2:
+            x += runs[-2]
+        runs.append(x)
+    return np.asarray(runs, dtype=np.int64) if runs else None
+
+
+def _decode_segmentation(seg, H: int, W: int, where: str) -> np.ndarray:
+    """One COCO segmentation (polygons, uncompressed or compressed RLE) as an (H, W) mask; a
+    malformed one is an AnimreconError naming ``where``."""
+    from pycocotools import mask as rle
+
+    if isinstance(seg, dict):
+        size, counts = seg.get("size"), seg.get("counts")
+        if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) for v in size)):
+            raise AnimreconError(f"{where}: RLE 'size' must be [height, width], got {size!r}")
+        if tuple(size) != (H, W):
+            raise AnimreconError(f"{where}: RLE size {size[1]}x{size[0]} differs from its image's {W}x{H}")
+        if isinstance(counts, list):
+            if not all(isinstance(c, int) and c >= 0 for c in counts) or sum(counts) != H * W:
+                raise AnimreconError(f"{where}: uncompressed RLE 'counts' must be non-negative run lengths adding "
+                                     f"up to {H * W} pixels")
+            return rle.decode(rle.frPyObjects(seg, H, W))
+        if not isinstance(counts, (str, bytes)):
+            raise AnimreconError(f"{where}: RLE 'counts' must be a string or a list, got {type(counts).__name__}")
+        runs = rle_runs(counts.encode() if isinstance(counts, str) else counts)
+        if runs is None or (runs < 0).any() or runs.sum() != H * W:
+            raise AnimreconError(f"{where}: compressed RLE 'counts' do not describe a {W}x{H} mask")
+        # pycocotools decodes such strings without checking them (into uninitialised memory): decode the checked runs
+        values = np.arange(len(runs)) % 2
+        return np.repeat(values.astype(np.uint8), runs).reshape(W, H).T
+    if isinstance(seg, list) and seg and all(isinstance(p, list) and len(p) >= 6 and len(p) % 2 == 0
+                                             and all(isinstance(v, (int, float)) for v in p) for p in seg):
+        return rle.decode(rle.merge(rle.frPyObjects(seg, H, W)))
+    raise AnimreconError(f"{where}: 'segmentation' must be polygons [[x, y, ...], ...] or an RLE "
+                         "{'size': [h, w], 'counts': ...}")
 
 
 @MASK_FORMATS.register("numpy", "a NumPy .npy / .npz stack (T, H, W[, 3])",
@@ -111,8 +172,8 @@ def load_numpy(path: Path, color: bool = False) -> tuple[np.ndarray, np.ndarray]
         arr = np.load(path)
         if isinstance(arr, np.lib.npyio.NpzFile):
             arr = arr[arr.files[0]]
-    except (OSError, ValueError) as exc:
-        raise AnimreconError(f"{path}: cannot read ({exc})") from None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # EOFError: an empty or cut-off file
+        raise AnimreconError(f"{path}: cannot read ({exc or 'it ends early'})") from None
     return _check_stack(path, arr)
 
 

@@ -79,6 +79,30 @@ def read_point_cloud(path: Path):
     return cloud
 
 
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _ply_shortfall(fmt: str, elements: list[dict], payload: bytes) -> str:
+    """'' when the data after a PLY header can hold what the header declares, else what is
+    missing. List properties (faces) count as their length byte plus three entries at least."""
+    if fmt == "ascii":
+        rows = sum(1 for line in payload.splitlines() if line.strip())
+        need = sum(e["count"] for e in elements)
+        return f"the file holds {rows} of their {need} rows" if rows < need else ""
+    need = 0
+    for e in elements:
+        size = 0
+        for prop in e["properties"]:
+            words = prop.split()
+            if words[0] == "list" and len(words) >= 3:
+                size += _PLY_SIZES.get(words[1], 1) + 3 * _PLY_SIZES.get(words[2], 4)
+            else:
+                size += _PLY_SIZES.get(words[0], 4)
+        need += e["count"] * size
+    return f"the file holds {len(payload):,} of at least {need:,} data bytes" if len(payload) < need else ""
+
+
 def describe_ply(path: Path) -> dict:
     """Elements and properties of a PLY header plus bounds, for ``animrecon inspect``."""
     path = Path(path)
@@ -102,6 +126,11 @@ def describe_ply(path: Path) -> dict:
                 break
         else:
             raise ArtifactError(f"{path}: PLY header has no end_header (truncated?)")
+        payload = f.read()
+    short = _ply_shortfall(fmt, elements, payload)
+    if short:
+        raise ArtifactError(f"{path}: truncated PLY: the header declares "
+                            + ", ".join(f"{e['count']} {e['name']}" for e in elements) + f", and {short}")
     info = {"format": fmt, "elements": elements}
     mesh = read_mesh(path) if any(e["name"] == "face" and e["count"] for e in elements) else None
     if mesh is not None:

@@ -269,6 +269,31 @@ TRACK = register(Schema(
     },
 ))
 
+FIT_RESUME = register(Schema(
+    "animrecon.fit_resume", (1, 0),
+    "`animrecon fit`'s progress, kept beside the output while it runs (`.fit.h5.resume.h5`) so that a killed "
+    "run continues from the first unfinished frame (attribute `resume_key`: the stage key it belongs to; "
+    "`stage1_switch`). Plain arrays only: nothing in it can run code.",
+    {
+        "beta": D("B 3", "Stage I: per-bone scales"),
+        "scale": D("3", "Stage I: global scale"),
+        "colors": D("N 3", "Stage I: per-vertex RGB in 0..1"),
+        "init/theta": D("T B 3", "the initial pose of every frame: joint axis-angles", "rad"),
+        "init/rotation": D("T 3", "initial global rotation", "rad"),
+        "init/translation": D("T 3", "initial global translation", "world"),
+        "stage1_history": D("I", "Stage I total loss per iteration"),
+        "done/theta": D("F B 3", "finished frames 0..F-1: joint axis-angles", "rad"),
+        "done/rotation": D("F 3", "finished frames: global rotation", "rad"),
+        "done/translation": D("F 3", "finished frames: global translation", "world"),
+        "done/terms": D("F E", "finished frames: each energy term (NaN: not computed)"),
+        "done/loss": D("F", "finished frames: weighted total energy"),
+        "done/history": D("F J", "finished frames: loss per iteration, NaN-padded"),
+        "done/history_length": D("F", "finished frames: iterations in done/history"),
+        "done/switch": D("F", "finished frames: iterations before rendering began"),
+        "done/seconds": D("F", "finished frames: wall-clock seconds", "s"),
+    },
+))
+
 
 def markdown() -> str:
     """docs/artifacts.md, generated from the schemas above."""
@@ -280,11 +305,14 @@ def markdown() -> str:
         "Every HDF5 artifact carries these file attributes: `schema` (name), `schema_version`",
         "(`major.minor`), `animrecon_version`, `created` (ISO 8601, UTC), `config` (the resolved",
         "stage configuration, YAML), `inputs` (JSON: role -> path and SHA-256 of each input file),",
-        "`stage_key` (hash of stage, config and inputs: a stage whose outputs carry the current key",
-        "is skipped unless `--force`) and `units` (the length unit of world coordinates). Every",
-        "dataset carries `dims` (JSON list of axis names) and `unit`. Digits in dims are fixed",
-        "sizes; a letter names an axis whose size agrees across the file. `world` as a unit means",
-        "the file's `units`. Writes are atomic (temporary file, then rename).",
+        "`stage_key` (hash of stage, config and inputs) and `units` (the length unit of world",
+        "coordinates). Every dataset carries `dims` (JSON list of axis names) and `unit`. Digits in",
+        "dims are fixed sizes; a letter names an axis whose size agrees across the file. `world` as",
+        "a unit means the file's `units`. Writes are atomic (temporary file, then rename), and a",
+        "stage's outputs appear together: its key is recorded last, in `.NAME.stage.json` beside",
+        "its first output with each output's SHA-256, and a stage whose record holds the current",
+        "key and whose outputs are still those files is skipped unless `--force`",
+        "(see [reliability.md](reliability.md)).",
         "",
         "A reader accepts any minor version of the major it knows and refuses a newer major.",
         "",

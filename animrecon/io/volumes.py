@@ -155,8 +155,8 @@ def load_nifti(path: Path) -> Volume:
 def load_npy(path: Path) -> Volume:
     try:
         data = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as exc:
-        raise AnimreconError(f"{path}: not a readable .npy file ({exc})") from None
+    except (ValueError, OSError, EOFError) as exc:  # EOFError: an empty or cut-off file
+        raise AnimreconError(f"{path}: not a readable .npy file ({exc or 'it ends early'})") from None
     return _sidecar(path, Volume(data, np.ones(3), np.zeros(3), str(path), False))
 
 

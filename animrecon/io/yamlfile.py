@@ -17,6 +17,8 @@ def read_yaml(path: Path, what: str, error: type[AnimreconError] = AnimreconErro
         text = Path(path).read_text()
     except FileNotFoundError:
         raise error(f"{path}: {what} not found") from None
+    except UnicodeDecodeError:
+        raise error(f"{path}: not a text file; expected the YAML of a {what}") from None
     try:
         return yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:

@@ -102,10 +102,15 @@ def fill_holes(mesh):
     import open3d as o3d
     import trimesh
 
-    t = o3d.t.geometry.TriangleMesh(o3d.core.Tensor(np.asarray(mesh.vertices, np.float64)),
-                                    o3d.core.Tensor(np.asarray(mesh.faces, np.int64)))
-    faces = t.fill_holes(hole_size=1e12).triangle.indices.numpy()  # the same vertices, more faces
-    m = trimesh.Trimesh(np.asarray(mesh.vertices, np.float64), faces, process=False)
+    V = np.asarray(mesh.vertices, np.float64)
+    faces = np.asarray(mesh.faces, np.int64)
+    if len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)):  # open3d returns garbage on closed meshes
+        t = o3d.t.geometry.TriangleMesh(o3d.core.Tensor(V), o3d.core.Tensor(faces))
+        faces = t.fill_holes(hole_size=1e12).triangle.indices.numpy()  # the same vertices, more faces
+        if len(faces) == 0 or faces.min() < 0 or faces.max() >= len(V):
+            raise AnimreconError("filling the mesh's holes failed (open3d returned invalid triangles); close the "
+                                 "holes in a mesh editor (e.g. MeshLab's Close Holes) and build again")
+    m = trimesh.Trimesh(V, faces, process=False)
     trimesh.repair.fix_winding(m)
     trimesh.repair.fix_normals(m)
     return m

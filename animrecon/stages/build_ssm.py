@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note
+from animrecon.console import wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact
 from animrecon.io.mesh import read_mesh
 from animrecon.io.template import read_template
 from animrecon.models import ssm as S
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
 PER_POSE_NDIM = {"beta": 2, "scale": 1, "rotation": 1, "translation": 1}
@@ -108,6 +108,7 @@ def ssdr(template, poses: list, cfg) -> tuple[np.ndarray, float, int]:
     return W, rmse, len(posed)
 
 
+@writes
 def run(project: Project, sources: list[Path], template: Path = Path("template.h5"),
         poses: list[Path] | None = None, out: Path = Path("ssm.h5")) -> Path | None:
     cfg = project.config("build_ssm")
@@ -161,7 +162,7 @@ def run(project: Project, sources: list[Path], template: Path = Path("template.h
     with atomic_path(reports / "build_ssm.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
     report_png(reports / "build_ssm.png", quality, model, tmpl, summary)
-    note(f"[green]wrote[/] {out}: {C} components of {len(files)} shapes ({100 * share.sum():.1f}% of the variance)"
+    wrote(f"{out}: {C} components of {len(files)} shapes ({100 * share.sum():.1f}% of the variance)"
          + (f", pose prior of {summary['pose_prior_poses']} poses" if pose_data else "")
          + (f", SSDR weights from {frames} posed meshes (RMSE {rmse:.3g} {tmpl.units})" if W is not None else "")
          + "; reports/build_ssm.png, reports/build_ssm.json")

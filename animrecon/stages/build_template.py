@@ -22,13 +22,13 @@ import numpy as np
 import torch
 import yaml
 
-from animrecon.console import note
+from animrecon.console import note, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
 from animrecon.io.skeleton import read_skeleton, spec_from_template
 from animrecon.io.template import read_template, write_template
 from animrecon.models.template import Template, sparse_from_coo
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".off")
 
@@ -186,6 +186,7 @@ def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
     return [skel, weights]
 
 
+@writes
 def run(project: Project, source: Path, skeleton: Path, out: Path = Path("template.h5"),
         from_mesh: bool = False, fmt: str | None = None, fill_holes: bool | None = None) -> Path | None:
     cfg = project.config("build_template", format=fmt, fill_holes=fill_holes)
@@ -209,17 +210,18 @@ def run(project: Project, source: Path, skeleton: Path, out: Path = Path("templa
 
     what = (f"threshold {info['level']:.4g} ({info['method']}), {info['voxels']} voxels, " if info else "")
     what += f"smallest angles {np.median(min_angles(mesh)):.0f} deg (median), "
-    note(f"[green]wrote[/] {out} and {out.with_suffix('.ply').name}: {what}{len(template.vertices)} vertices, "
+    wrote(f"{out} and {out.with_suffix('.ply').name}: {what}{len(template.vertices)} vertices, "
          f"{len(template.faces)} faces, {template.num_bones} bones, {len(template.keypoint_names)} keypoints; "
          + ", ".join(str(p.relative_to(project.root)) if p.is_relative_to(project.root) else str(p) for p in pngs))
     return out
 
 
+@writes
 def export_skeleton(project: Project, template: Path, out: Path) -> Path:
     t = read_template(project.path(template), dtype=torch.float64)
     out = project.path(out)
     with atomic_path(out) as tmp:
         tmp.write_text(f"# skeleton spec of {template.name}: edit it, then `animrecon build-template`\n"
                        + yaml.safe_dump(spec_from_template(t), sort_keys=False, default_flow_style=None, width=120))
-    note(f"[green]wrote[/] {out}: {t.num_bones} bones, {len(t.keypoint_names)} keypoints")
+    wrote(f"{out}: {t.num_bones} bones, {len(t.keypoint_names)} keypoints")
     return out

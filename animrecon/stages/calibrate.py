@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, out as stdout
+from animrecon.console import note, out as stdout, wrote
 from animrecon.core import sfm
 from animrecon.core.sampling import evenly_spaced
 from animrecon.core.cameras import camera_centers, undistort_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 
 def board_intrinsics(folder: Path, cfg, cameras: list[str]) -> dict:
@@ -150,6 +150,7 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
     _save(fig, path, "calibrate")
 
 
+@writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = Path("cameras.h5"),
         init: Path | None = None, intrinsics: Path | None = None) -> Path | None:
     from rich.table import Table
@@ -274,6 +275,6 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         table.add_row(n, str(e["detections"]), str(e["inliers"]), f"{e['median_px']:.3f}", f"{e['p90_px']:.3f}",
                       "ok" if e["registered"] else f"not registered: {e['why_not']}")
     stdout.print(table)
-    note(f"[green]wrote[/] {out}, {out.with_name('calibration.toml').name}, reports/calibration.json, "
+    wrote(f"{out}, {out.with_name('calibration.toml').name}, reports/calibration.json, "
          f"reports/calibration.png ({len(reg)} of {C} cameras, units: {units})")
     return out

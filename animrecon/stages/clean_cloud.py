@@ -27,12 +27,12 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import note
+from animrecon.console import wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
 from animrecon.io.depth import camera_to_world, depth_to_points, read_depth_png
 from animrecon.io.mesh import write_point_cloud
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 DEFAULT_DEPTH = Path("raw") / "depth"
 VIEW_SUFFIXES = (".ply", ".pcd", ".png")
@@ -147,6 +147,7 @@ def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -
     _save(fig, path, f"clean-cloud, points after each step:\n{text}")
 
 
+@writes
 def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply")) -> Path | None:
     import open3d as o3d
 
@@ -207,6 +208,6 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     with atomic_path(reports / "clean_cloud.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2) + "\n")
     report_png(reports / "clean_cloud.png", before, pts, steps)
-    note(f"[green]wrote[/] {out}: {len(pts):,} points from {len(raw)} views ("
+    wrote(f"{out}: {len(pts):,} points from {len(raw)} views ("
          + ", ".join(f"{n} {c:,}" for n, c in steps) + "); reports/clean_cloud.json, reports/clean_cloud.png")
     return out

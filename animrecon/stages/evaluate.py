@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, out as stdout
+from animrecon.console import note, out as stdout, wrote
 from animrecon.core import metrics as M
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import Artifact, atomic_path, read_artifact
 from animrecon.io.template import read_template
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
@@ -306,6 +306,7 @@ DEFAULT_PAIRS = ((Path("cameras.h5"), Path("truth/cameras.h5")),
                  (Path("measurements.h5"), Path("truth/measurements.h5")))
 
 
+@writes
 def run(project: Project, pred: Path | None = None, gt: Path | None = None, out: Path | None = None,
         template: Path | None = None, pck_threshold: float | None = None) -> dict:
     """Evaluate, write ``out`` (default reports/metrics.json) and print a table. Without
@@ -338,5 +339,5 @@ def run(project: Project, pred: Path | None = None, gt: Path | None = None, out:
     out = project.path(out or Path("reports") / "metrics.json")
     with atomic_path(out) as tmp:
         tmp.write_text(json.dumps(final, indent=2, allow_nan=True) + "\n")
-    note(f"[green]wrote[/] {out}")
+    wrote(f"{out}")
     return final

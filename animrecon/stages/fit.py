@@ -12,7 +12,7 @@ frame under ``meshes/fit/``, overlay PNGs (``reports/fit_overlay_XXXX.png``: mes
 each view) and the loss curves (``reports/fit_losses.png``).
 
 A killed run resumes: Stage I's result and every finished frame are kept in
-``.fit.h5.resume.pt`` beside the output (for the same inputs and config), and the next run
+``.fit.h5.resume.h5`` beside the output (plain HDF5 arrays) (for the same inputs and config), and the next run
 continues from the first unfinished frame. The file is removed once ``fit.h5`` is written.
 """
 
@@ -24,13 +24,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, out as stdout, progress
+from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
+from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
 from animrecon.models.fit import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")
 
@@ -150,19 +150,61 @@ def settings_from(cfg, off: set[str]) -> FitSettings:
                        patience=cfg.patience, tol=cfg.tol, sigma=cfg.sigma)
 
 
-def _save_resume(path: Path, state: dict) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
+def _save_resume(path: Path, state: dict, units: str) -> None:
+    """The fit's progress as plain arrays (``animrecon.fit_resume``), renamed into place at
+    once: a killed run loses at most the frames since the last save."""
+    frames = state["frames"]
+    if frames:
+        done = {k: torch.cat([getattr(r["poses"], k) for r in frames]).cpu() for k in ("theta", "rotation",
+                                                                                          "translation")}
+    else:
+        B = state["shape"].beta.shape[0]
+        done = {"theta": np.zeros((0, B, 3)), "rotation": np.zeros((0, 3)), "translation": np.zeros((0, 3))}
+    J = max([len(r["history"]) for r in frames] + [1])
+    history = np.full((len(frames), J), np.nan)
+    for i, r in enumerate(frames):
+        history[i, :len(r["history"])] = r["history"]
+    shape, init = state["shape"], state["init"]
+    write_artifact(path, "animrecon.fit_resume", {
+        "beta": shape.beta.cpu(), "scale": shape.scale.cpu(), "colors": shape.colors.cpu(),
+        "init/theta": init.theta.cpu(), "init/rotation": init.rotation.cpu(), "init/translation": init.translation.cpu(),
+        "stage1_history": np.asarray(state["stage1_history"] or [np.nan], dtype=np.float64),
+        **{f"done/{k}": v for k, v in done.items()},
+        "done/terms": np.array([[r["terms"].get(k, np.nan) for k in TERMS] for r in frames]).reshape(-1, len(TERMS)),
+        "done/loss": np.array([r["loss"] for r in frames], dtype=np.float64),
+        "done/history": history, "done/history_length": np.array([len(r["history"]) for r in frames], dtype=np.int64),
+        "done/switch": np.array([r["switch"] for r in frames], dtype=np.int64),
+        "done/seconds": np.array([r["seconds"] for r in frames], dtype=np.float64),
+    }, units=units, attrs={"resume_key": state["key"], "stage1_switch": int(state["stage1_switch"])}, defer=False)
 
 
-def _load_resume(path: Path, key: str, device) -> dict | None:
+def _load_resume(path: Path, key: str, device, dtype=torch.float64) -> dict | None:
+    """The progress saved by :func:`_save_resume` for stage ``key``, else None (a damaged or
+    foreign file only costs the work it held)."""
+    from animrecon.errors import ArtifactError
+
     if not path.exists():
         return None
     try:
-        state = torch.load(path, weights_only=False, map_location=device)
-    except Exception:  # a damaged resume file only costs the work it held
+        art = read_artifact(path, "animrecon.fit_resume")
+    except ArtifactError:
         return None
-    return state if state.get("key") == key else None
+    if art.attrs.get("resume_key") != key:
+        return None
+    t = lambda name: torch.as_tensor(art[name], dtype=dtype, device=device)  # noqa: E731
+    poses = Poses(t("done/theta"), t("done/rotation"), t("done/translation"))
+    frames = []
+    for i in range(len(art["done/loss"])):
+        n = int(art["done/history_length"][i])
+        frames.append({"poses": poses.frame(i), "loss": float(art["done/loss"][i]),
+                       "terms": {k: float(v) for k, v in zip(TERMS, art["done/terms"][i]) if np.isfinite(v)},
+                       "history": art["done/history"][i, :n].tolist(), "switch": int(art["done/switch"][i]),
+                       "seconds": float(art["done/seconds"][i])})
+    history = art["stage1_history"]
+    return {"key": key, "frames": frames, "shape": Shape(t("beta"), t("scale"), t("colors")),
+            "init": Poses(t("init/theta"), t("init/rotation"), t("init/translation")),
+            "stage1_history": [] if np.isnan(history).all() else history.tolist(),
+            "stage1_switch": int(art.attrs.get("stage1_switch", 0))}
 
 
 def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int, int]) -> np.ndarray:
@@ -202,6 +244,7 @@ def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict]
     _save(fig, path, "fit: loss curves")
 
 
+@writes
 def run(project: Project, template: Path = Path("template.h5"), keypoints: Path = Path("points3d.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("fit.h5"), off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
@@ -254,8 +297,8 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     fitter = MultiViewFit(tmpl, data, settings_from(cfg, off))
     s1_frames = evenly_spaced(T, max(1, cfg.stage1_frames)).tolist()
 
-    resume_path = out.with_name(f".{out.name}.resume.pt")
-    state = _load_resume(resume_path, key, device) or {"key": key, "frames": []}
+    resume_path = out.with_name(f".{out.name}.resume.h5")
+    state = _load_resume(resume_path, key, device, tmpl.vertices.dtype) or {"key": key, "frames": []}
     if state["frames"]:
         note(f"resuming {out.name} from frame {len(state['frames'])} of {T} ({resume_path.name})")
     with progress() as bar:
@@ -268,7 +311,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
             shape, s1 = fitter.stage1(s1_frames, shape, sub, on_iter=lambda: bar.advance(task))
             bar.update(task, completed=iters)
             state.update(shape=shape, stage1_history=s1.history, stage1_switch=s1.switch, init=init)
-            _save_resume(resume_path, state)
+            _save_resume(resume_path, state, tmpl.units)
         shape, init = state["shape"], state["init"]
         task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
         while len(state["frames"]) < T:
@@ -284,7 +327,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
             for i, (loss, terms) in enumerate(r.per_frame):
                 state["frames"].append({"poses": r.poses.frame(i), "terms": terms, "loss": loss, "history": r.history,
                                         "switch": r.switch, "seconds": seconds})
-            _save_resume(resume_path, state)
+            _save_resume(resume_path, state, tmpl.units)
             bar.advance(task, len(frames))
 
     rs = state["frames"]
@@ -314,11 +357,11 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         "stage1_history": np.array(state["stage1_history"] or [np.nan]), "stage2_history": hist2,
         "stage2_seconds": np.array([r["seconds"] for r in rs]),
     }, compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
-    resume_path.unlink(missing_ok=True)
+    on_commit(lambda: resume_path.unlink(missing_ok=True))  # once fit.h5 is in place
     written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out)
     losses_png(project.path("reports") / "fit_losses.png", state["stage1_history"], state["stage1_switch"], rs,
                terms, weights)
-    note(f"[green]wrote[/] {out}, {masks_out.name}: {T} frames; "
+    wrote(f"{out}, {masks_out.name}: {T} frames; "
          + ("meshes in meshes/fit/, " if cfg.write_meshes else "") + "reports/fit_losses.png")
     for p in written:
         stdout.print(f"overlay: {p}")

@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress
+from animrecon.console import note, progress, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
 from animrecon.io.keypoints3d import read_scan_keypoints
 from animrecon.io.mesh import read_point_cloud, write_mesh
 from animrecon.io.template import read_template
 from animrecon.models.fit_points import TERMS, PointCloudFit, PointsData, PointsSettings
-from animrecon.project import Project
+from animrecon.project import Project, writes
 from animrecon.stages.measure import resolve_landmarks
 
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -91,6 +91,7 @@ def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
         return None, 0.0
 
 
+@writes
 def run(project: Project, points: Path, template: Path = Path("template.h5"), keypoints: Path | None = None,
         ssm: Path | None = None, out: Path = Path("fit.h5")) -> Path | None:
     cfg, lcfg = project.config("fit_points"), project.config("landmarks")
@@ -166,7 +167,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
                    attrs={"data_from": switch, "seconds": seconds, "points": len(P)}, **common)
     png = project.path("reports") / f"{out.stem}_points.png"
     report_png(png, P, cpu(posed.vertices), cpu(neutral.vertices), faces, history, switch, terms)
-    note(f"[green]wrote[/] {out}, {mesh_out.name}, {norm_out.name}: {len(P):,} points, {len(M)} landmarks, "
+    wrote(f"{out}, {mesh_out.name}, {norm_out.name}: {len(P):,} points, {len(M)} landmarks, "
          f"{len(history)} iterations in {seconds:.1f} s; E_data {float(terms['data']):.3g}; {png}")
     return out
 

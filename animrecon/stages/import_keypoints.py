@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import note
+from animrecon.console import note, warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
 from animrecon.io.keypoints2d import KEYPOINT_FORMATS, by_camera, merge_cameras, natural_key
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 DEFAULT_SOURCE = Path("raw") / "dlc"
 SUFFIXES = {".h5", ".hdf5", ".csv", ".json", ".slp"}
@@ -38,6 +38,7 @@ def expand_sources(sources: list[Path], fmt: str) -> list[Path]:
     return out
 
 
+@writes
 def run(project: Project, sources: list[Path] | None = None, out: Path = Path("keypoints2d.h5"), *,
         fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None) -> Path | None:
     cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual)
@@ -52,15 +53,17 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     tracks = {}
     for cam, f in by_cam.items():
         tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None)
-    cams, names, xy, conf, notes = merge_cameras(tracks)
+    cams, names, xy, conf, notes, warnings = merge_cameras(tracks)
     for n in notes:
         note(f"[yellow]note:[/] {n}")
+    for w in warnings:
+        warn(w)
     write_artifact(out, "animrecon.keypoints2d", {
         "keypoints": xy, "confidence": conf, "camera_names": np.array(cams, dtype=object),
         "keypoint_names": np.array(names, dtype=object)}, units="px", config=text, inputs=inputs,
         stage_key=key, compress=True)
     seen = np.isfinite(xy).all(-1).mean()
-    note(f"[green]wrote[/] {out}: {len(cams)} cameras ({', '.join(cams)}), {xy.shape[1]} frames, "
+    wrote(f"{out}: {len(cams)} cameras ({', '.join(cams)}), {xy.shape[1]} frames, "
          f"{len(names)} keypoints, {100 * seen:.0f}% detected")
     return out
 

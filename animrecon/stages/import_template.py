@@ -5,13 +5,14 @@ from __future__ import annotations
 from dataclasses import asdict
 from pathlib import Path
 
-from animrecon.console import note
+from animrecon.console import wrote
 from animrecon.io import pig  # noqa: F401  (registers the pig-txt format)
 from animrecon.io.registry import TEMPLATE_FORMATS
 from animrecon.io.template import write_template
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 
+@writes
 def run(project: Project, source: Path, out: Path, fmt: str | None = None) -> Path | None:
     """Import ``source`` into ``out`` (template.h5 and template.ply). None when up to date."""
     cfg = project.config("import_template", format=fmt)
@@ -25,7 +26,7 @@ def run(project: Project, source: Path, out: Path, fmt: str | None = None) -> Pa
     options = {k: v for k, v in asdict(cfg).items() if k != "format"}
     template = f.load(source, **options)
     write_template(out, template, config=text, inputs=inputs, stage_key=key)
-    note(f"[green]wrote[/] {out} and {out.with_suffix('.ply')}: {template.num_vertices} vertices, "
+    wrote(f"{out} and {out.with_suffix('.ply')}: {template.num_vertices} vertices, "
          f"{template.faces.shape[0]} faces, {template.num_bones} bones, "
          f"{len(template.keypoint_names)} keypoints ({f.name})")
     return out

@@ -46,17 +46,18 @@ def describe_h5(path: Path) -> dict:
 
 def render(path: Path) -> None:
     """Print the description of ``path`` with rich."""
+    from rich.markup import escape
     from rich.table import Table
 
     path = Path(path)
     if path.suffix.lower() == ".ply":
         info = describe_ply(path)
-        stdout.print(f"[bold]{path}[/]: PLY ({info['format']})")
+        stdout.print(f"[bold]{escape(str(path))}[/]: PLY ({escape(info['format'])})")
         for e in info["elements"]:
-            stdout.print(f"  {e['name']}: {e['count']}  [{', '.join(e['properties'])}]")
+            stdout.print(escape(f"  {e['name']}: {e['count']}  [{', '.join(e['properties'])}]"))
         lo, hi = np.asarray(info["bounds"])
-        stdout.print(f"  bounds: {np.round(lo, 4).tolist()} .. {np.round(hi, 4).tolist()} "
-                     f"(extent {np.round(hi - lo, 4).tolist()})")
+        stdout.print(escape(f"  bounds: {np.round(lo, 4).tolist()} .. {np.round(hi, 4).tolist()} "
+                            f"(extent {np.round(hi - lo, 4).tolist()})"))
         if "watertight" in info:
             stdout.print(f"  watertight: {info['watertight']}, area: {info['area']:.5g}")
         return
@@ -65,14 +66,14 @@ def render(path: Path) -> None:
     title = f"{path}: {a.get('schema', 'no schema (not an animrecon artifact)')}"
     if "schema_version" in a:
         title += f" v{a['schema_version']}"
-    stdout.print(f"[bold]{title}[/]")
+    stdout.print(f"[bold]{escape(title)}[/]")
     if info.get("doc"):
-        stdout.print(f"  {info['doc']}")
+        stdout.print(escape(f"  {info['doc']}"))
     for k in SHOWN_ATTRS[2:]:
         if k in a:
-            stdout.print(f"  {k}: {a[k]}")
+            stdout.print(escape(f"  {k}: {a[k]}"))
     for role, rec in info["inputs"].items():
-        stdout.print(f"  input {role}: {rec.get('path')} (sha256 {rec.get('sha256', '')[:12]})")
+        stdout.print(escape(f"  input {role}: {rec.get('path')} (sha256 {rec.get('sha256', '')[:12]})"))
     if info.get("sizes"):
         stdout.print("  sizes: " + ", ".join(f"{k}={v}" for k, v in info["sizes"].items()))
     table = Table(show_edge=False)
@@ -80,10 +81,10 @@ def render(path: Path) -> None:
         table.add_column(col)
     for d in info["datasets"]:
         rng = f"{d['min']:.4g} .. {d['max']:.4g}" if "min" in d else ""
-        table.add_row(d["name"], "x".join(map(str, d["shape"])) or "scalar", " ".join(d["dims"]),
-                      d["dtype"], str(d["unit"]), rng, str(d.get("nan", "")))
+        table.add_row(*(escape(v) for v in (d["name"], "x".join(map(str, d["shape"])) or "scalar", " ".join(d["dims"]),
+                                             d["dtype"], str(d["unit"]), rng, str(d.get("nan", "")))))
     stdout.print(table)
     if info["config"]:
         stdout.print("  config:")
         for line in info["config"].strip().splitlines():
-            stdout.print(f"    {line}", highlight=False)
+            stdout.print(escape(f"    {line}"), highlight=False)

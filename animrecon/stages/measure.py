@@ -20,14 +20,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, out as stdout
+from animrecon.console import out as stdout, wrote
 from animrecon.core.measurements import KINDS, TWO_POINTS, MeasureSpec, measure_all, named_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.measurements import write_measurements_csv
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 SPEC_KEYS = {"name", "kind", "points", "parts", "at"}
 
@@ -116,6 +116,7 @@ def measure_frames(template, art, specs, landmarks: dict, slab: float) -> tuple[
     return np.array(out["normalised"]), np.array(out["raw"])
 
 
+@writes
 def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("template.h5"),
         out: Path = Path("measurements.h5"), subject: str | None = None) -> Path | None:
     cfg, lcfg = project.config("measure"), project.config("landmarks")
@@ -153,5 +154,5 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     for i, n in enumerate(names):
         table.add_row(str(n), f"{norm[0, i]:.4g}", f"{raw[0, i]:.4g}")
     stdout.print(table)
-    note(f"[green]wrote[/] {out}, {raw_out.name}, {csv.name}: {len(specs)} measurements x {len(norm)} frames")
+    wrote(f"{out}, {raw_out.name}, {csv.name}: {len(specs)} measurements x {len(norm)} frames")
     return out

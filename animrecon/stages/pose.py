@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress
+from animrecon.console import progress, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.yamlfile import read_yaml
 from animrecon.io.artifact import write_artifact
@@ -28,7 +28,8 @@ from animrecon.io.mesh import write_mesh
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams, Template
 from animrecon.plots import mesh_frames_png
-from animrecon.project import Project
+from animrecon.project import Project, writes
+from animrecon.resources import check_memory
 
 ANGLE_KEYS = {"keyframes", "rotation", "translation", "scale"}
 
@@ -43,6 +44,8 @@ def _vector(value, where: str) -> np.ndarray:
 def read_angles(path: Path, template: Template) -> dict:
     """Parse an angles file into keyframe theta (F, B, 3) radians and global parameters."""
     data = read_yaml(path, "angles file")
+    if not data:
+        raise AnimreconError(f"{path}: the angles file is empty (expected 'keyframes: [{{bone: [x, y, z]}}, ...]')")
     if not isinstance(data, dict):
         raise AnimreconError(f"{path}: expected a mapping with 'keyframes'")
     unknown = set(data) - ANGLE_KEYS
@@ -82,6 +85,7 @@ def interpolate_keyframes(keys: np.ndarray, frames: int) -> np.ndarray:
     return (1 - w) * keys[lo] + w * keys[hi]
 
 
+@writes
 def run(project: Project, template_path: Path, angles: Path | None, out: Path, *,
         frames: int | None = None, random_deg: float | None = None, seed: int | None = None) -> Path | None:
     """Pose the template; write ``out`` (animrecon.pose) and meshes/<stem>/frame_XXXX.ply."""
@@ -98,6 +102,9 @@ def run(project: Project, template_path: Path, angles: Path | None, out: Path, *
     mesh_dir = project.path("meshes") / out.stem
     device = project.device()
     template = read_template(template_path, dtype=torch.float64, device=device)
+    # vertices, joints and keypoints per frame, with the bone transforms and LBS's temporaries
+    per_frame = 8 * (4 * 3 * template.vertices.shape[0] + 40 * template.num_bones + 3 * len(template.keypoint_names))
+    check_memory(per_frame * float(cfg.frames), f"pose.frames = {cfg.frames}")
     spec = read_angles(inputs["angles"], template) if angles is not None else {"theta": np.zeros((1, template.num_bones, 3))}
     theta = interpolate_keyframes(spec["theta"], cfg.frames)
     T = len(theta)
@@ -130,6 +137,6 @@ def run(project: Project, template_path: Path, angles: Path | None, out: Path, *
     mesh_frames_png(picture, output.vertices.cpu().numpy(), template.faces.cpu().numpy(),
                     template.vertex_colors.cpu().numpy(), output.joints.cpu().numpy(),
                     template.parents.cpu().numpy(), title=f"{out.name}: {T} frames")
-    note(f"[green]wrote[/] {out}: {T} frames of {template.num_bones} bones"
+    wrote(f"{out}: {T} frames of {template.num_bones} bones"
          + (f", meshes in {mesh_dir}/" if cfg.write_meshes else "") + f", picture {picture}")
     return out

@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import note
+from animrecon.console import wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
 from animrecon.io.depth import camera_to_world, depth_units, read_depth_png
 from animrecon.io.keypoints2d import KEYPOINT_FORMATS
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 DEFAULT_KEYPOINTS = Path("raw") / "dlc_depth"
 DEFAULT_DEPTH = Path("raw") / "depth_png"
@@ -46,6 +46,7 @@ def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg) -> np
     return cam @ T[:3, :3].T + T[:3, 3]
 
 
+@writes
 def run(project: Project, sources: list[Path] | None = None, depth: Path | None = None,
         out: Path = Path("scan_keypoints.h5"), fmt: str = "auto") -> Path | None:
     cfg = project.config("scan_keypoints")
@@ -96,6 +97,6 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
                                                    "keypoint_names": np.array(names, dtype=object)},
                    units=depth_units(folder), config=text, inputs=inputs, stage_key=key)
     missing = [n for n, c in zip(names, count) if c == 0]
-    note(f"[green]wrote[/] {out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(files)} views"
+    wrote(f"{out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(files)} views"
          + (f"; not seen: {', '.join(missing)}" if missing else ""))
     return out

@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import note
+from animrecon.console import note, warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.keypoints2d import by_camera, natural_key
 from animrecon.io.masks import MASK_FORMATS
 from animrecon.plots import outline_overlay_png
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 DEFAULT_MASKS, DEFAULT_FRAMES = Path("raw") / "masks", Path("raw") / "frames"
 
@@ -121,6 +121,25 @@ def check_against(project: Project, cams: list[str], frames: np.ndarray, size: t
         if frames.min() < 0 or frames.max() >= T:
             raise AnimreconError(f"{source}: frames {frames.min()}..{frames.max()} lie outside the "
                                  f"{T} frames of {kp_path.name}")
+
+
+def warn_of_gaps(project: Project, masks: dict[str, np.ndarray], source: str) -> None:
+    """Say which cameras of the project (cameras.h5, else keypoints2d.h5) got no masks, and
+    which got only empty ones: fit and track-gs would see no animal there."""
+    known: list[str] = []
+    for name, schema, field in (("cameras.h5", "animrecon.cameras", "names"),
+                                ("keypoints2d.h5", "animrecon.keypoints2d", "camera_names")):
+        if project.path(name).exists():
+            known = read_artifact(project.path(name), schema).names(field)
+            break
+    missing = [c for c in known if c not in masks]
+    if missing:
+        warn(f"{source}: no masks for camera {', '.join(missing)} (the project's cameras: {', '.join(known)}); "
+             "fit and track-gs need a mask for every camera")
+    for cam, m in masks.items():
+        if not m.any():
+            warn(f"{source}: every mask of camera {cam} is empty ({len(m)} frames): check the segmenter's output "
+                 "for this camera")
 
 
 def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Path, cams: list[str],
@@ -263,6 +282,7 @@ def to_masks(stack: np.ndarray, cfg, table: np.ndarray | None) -> np.ndarray:
     return stack
 
 
+@writes
 def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | None = None,
         out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
         template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5"),
@@ -311,6 +331,7 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     cams = list(loaded)
     H, W = M.shape[-2:]
     check_against(project, cams, index, (W, H), source)
+    warn_of_gaps(project, {c: m for c, (_, m) in loaded.items()}, source)
     if frame_src and rgb is None:
         f_index, rgb = load_frames(frame_src, cams, where)
     if rgb is not None and rgb.shape[2:4] != (H, W):
@@ -326,7 +347,7 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
         rgb = rgb[:, np.searchsorted(f_index, index[:1])]
     outline_overlay_png(project.path("reports") / "segment_import.png", rgb[:, 0] if rgb is not None else None,
                         M[:, 0], cams, rendered, title="segment-import: first frame")
-    note(f"[green]wrote[/] {out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "
+    wrote(f"{out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "
          f"{len(index)} frames, {W}x{H}" + (" (SAM, prompted by the 2D keypoints)" if sam else "")
          + "; reports/segment_import.png")
     return out

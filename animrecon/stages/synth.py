@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress
+from animrecon.console import progress, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
 from animrecon.io.calibration_toml import write_calibration_toml
@@ -204,28 +204,29 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     if fresh:
         init_project(out)
     project = Project(out, config, force=force)
-    overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
-    cfg = project.config("synth", **overrides)
-    text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
-    inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
-    if preset.creature == "pig" and cfg.ssm:
-        inputs["ssm"] = project.path(cfg.ssm)
-    manifest_path = out / "synth.json"
-    primary = out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5")
-    key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)
-    if key is None:
-        return None
-    if preset.creature == "bee":
-        manifest = synth_bee(project, cfg, preset, seed, key, text)
-    else:
-        from animrecon.stages.synth_pig import synth_pig
+    with project.writing():  # the lock, and every file in place at once or none
+        overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
+        cfg = project.config("synth", **overrides)
+        text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
+        inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
+        if preset.creature == "pig" and cfg.ssm:
+            inputs["ssm"] = project.path(cfg.ssm)
+        manifest_path = out / "synth.json"
+        primary = out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5")
+        key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)
+        if key is None:
+            return None
+        if preset.creature == "bee":
+            manifest = synth_bee(project, cfg, preset, seed, key, text)
+        else:
+            from animrecon.stages.synth_pig import synth_pig
 
-        manifest = synth_pig(project, cfg, preset, seed, key, text)
-    values = manifest.pop("config", None)
-    if fresh and values:  # a project synth made: record what a user would know (a measured length)
-        init_project(out, force=True, values=values)
-    manifest = {"preset": preset.name, "seed": seed, "animrecon_synth": asdict(preset), **manifest}
-    with atomic_path(manifest_path) as tmp:
-        tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-    note(f"[green]wrote[/] {out}/ ({preset.name}, seed {seed})")
-    return out
+            manifest = synth_pig(project, cfg, preset, seed, key, text)
+        values = manifest.pop("config", None)
+        if fresh and values:  # a project synth made: record what a user would know (a measured length)
+            init_project(out, force=True, values=values)
+        manifest = {"preset": preset.name, "seed": seed, "animrecon_synth": asdict(preset), **manifest}
+        with atomic_path(manifest_path) as tmp:
+            tmp.write_text(json.dumps(manifest, indent=2) + "\n")
+        wrote(f"{out}/ ({preset.name}, seed {seed})")
+        return out

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress
+from animrecon.console import progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
@@ -35,7 +35,7 @@ from animrecon.models.gaussians import RiggedSplats, nearest_in_part, rig_weight
 from animrecon.models.rig import TemplateRig
 from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frames
 from animrecon.models.template import PoseParams
-from animrecon.project import Project
+from animrecon.project import Project, writes
 from animrecon.render.splats import Splats, render_splats
 from animrecon.stages.fit import by_frame
 
@@ -221,6 +221,7 @@ def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int,
     return Subject(rig, q_init, V, F, colors, bone + 1, W, rig.num_bones + 1, "m", pose_data)
 
 
+@writes
 def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
@@ -350,7 +351,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
             s = rigged.posed(rig.frames(q[t]))
         overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
     track_s = seconds[[t for t in range(T) if t != r0]]
-    note(f"[green]wrote[/] {out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "
+    wrote(f"{out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "
          f"{seconds[r0]:.1f} s ({moved} splats relocated), tracking "
          f"{np.median(track_s) if len(track_s) else 0:.2f} s per frame; reports/track_*.png")
     return out

@@ -13,12 +13,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress
+from animrecon.console import progress, wrote
 from animrecon.core import triangulation as tri
-from animrecon.errors import AnimreconError
+from animrecon.core.checks import check_baseline
+from animrecon.errors import AnimreconError, ShapeError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.opensim import write_trc
-from animrecon.project import Project
+from animrecon.project import Project, writes
 
 FILLED, NEVER_SEEN = 1, 2
 
@@ -87,6 +88,7 @@ def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str]
     _save(fig, path, "triangulate-bpst")
 
 
+@writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
         out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
     from animrecon.stages.import_keypoints import ensure_keypoints
@@ -110,6 +112,10 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     if len(kp_cams) < 2:
         raise AnimreconError(f"{kp_path}: {len(kp_cams)} camera; triangulation needs at least 2")
     order = [cam_names.index(c) for c in kp_cams]
+    try:
+        check_baseline(kp_cams, cams["R"][order], cams["t"][order])
+    except ShapeError as exc:
+        raise AnimreconError(f"{cam_path}: {exc}") from None
     device = project.device()
     f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=device)  # noqa: E731
     K, dist, R, t = (f64(cams[k][order]) for k in ("K", "dist", "R", "t"))
@@ -153,7 +159,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     write_trc(out.with_suffix(".trc"), P, names, fps, units)
     report_png(project.path("reports") / "triangulation.png", P, err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp), names, units)
     filled = int((flags == FILLED).sum())
-    note(f"[green]wrote[/] {out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
+    wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
          f"median reprojection error {float(np.nanmedian(reproj.cpu().numpy())):.2f} px, {len(S)} shared segments "
          f"({seg_source}), {filled} points filled from fewer than 2 views")
     return out

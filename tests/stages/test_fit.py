@@ -49,7 +49,7 @@ def test_fit_follows_the_keypoints_and_silhouettes(project, capsys):
     assert overlays and str(overlays[0]) in out.replace("\n", "")
     assert (project / "reports" / "fit_losses.png").exists()
     assert len(list((project / "meshes" / "fit").glob("frame_*.ply"))) == T
-    assert not list(project.glob(".fit.h5.resume.pt"))
+    assert not list(project.glob(".fit.h5.resume.h5"))
     # evaluate scores the fit against the truth: mask IoU and the keypoint / angle metrics
     assert main(["-p", str(project), "evaluate"]) == 0
     printed = capsys.readouterr().out
@@ -86,7 +86,7 @@ def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_pa
     monkeypatch.setattr(MultiViewFit, "stage2", dies_at_frame_3)
     assert main(fit_args(project, "--max-frames", "5")) == 130  # interrupted
     assert calls == [0, 1, 2] and not (project / "fit.h5").exists()
-    assert (project / ".fit.h5.resume.pt").exists()
+    assert (project / ".fit.h5.resume.h5").exists()
 
     calls.clear()
     stage1 = []
@@ -98,7 +98,22 @@ def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_pa
     b = read_artifact(reference / "fit.h5", "animrecon.fit")
     np.testing.assert_allclose(a["theta"], b["theta"], atol=1e-9)
     np.testing.assert_allclose(a["vertices"], b["vertices"], atol=1e-9)
-    assert not (project / ".fit.h5.resume.pt").exists()
+    assert not (project / ".fit.h5.resume.h5").exists()
+
+
+def test_a_crafted_resume_file_is_never_unpickled(project):
+    """A pickle where fit keeps (or kept, as .pt) its resume state: fit reads HDF5 only, so
+    the payload never runs and the fit starts afresh."""
+    import pickle
+
+    from tests.test_no_code_from_data import Payload
+
+    marker = project / "pwned"
+    for name in (".fit.h5.resume.pt", ".fit.h5.resume.h5"):
+        (project / name).write_bytes(pickle.dumps(Payload(marker)))
+    assert main(fit_args(project, "--max-frames", "2", "--no-rgb")) == 0
+    assert not marker.exists()
+    assert read_artifact(project / "fit.h5", "animrecon.fit")["theta"].shape[0] == 2
 
 
 def test_masks_missing_for_a_camera(project, capsys):

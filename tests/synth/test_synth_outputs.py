@@ -140,9 +140,9 @@ def test_ct_surface_matches_the_template(tiny):
 
 
 def test_two_runs_with_one_seed_are_byte_identical(tmp_path):
-    def digest(folder):
+    def digest(folder):  # the files made, not the stage record beside them (it holds their mtimes)
         return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-                for p in sorted(folder.rglob("*")) if p.is_file()}
+                for p in sorted(folder.rglob("*")) if p.is_file() and not p.name.endswith(".stage.json")}
 
     for name in ("a", "b"):
         assert main(["synth", "tiny", "--out", str(tmp_path / name), "--frames", "2", "--seed", "3"]) == 0
