@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import roma
 import torch
 
 from animrecon.core.checks import check_shape
@@ -37,6 +36,8 @@ def umeyama(x: torch.Tensor, y: torch.Tensor, weights: torch.Tensor | None = Non
     w = valid.to(x.dtype) if weights is None else weights * valid
     if (w > 0).sum(-1).min() < 3:
         raise ShapeError("umeyama: needs at least 3 valid (finite, weighted) point pairs")
+    import roma  # lazily: it imports torch._dynamo (see core.rotations)
+
     x0 = torch.where(valid[..., None], x, torch.zeros_like(x))
     y0 = torch.where(valid[..., None], y, torch.zeros_like(y))
     if with_scale:

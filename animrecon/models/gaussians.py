@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import roma
 import torch
 
 from animrecon.core.rotations import matrix_to_quat_wxyz, quat_wxyz_to_matrix
@@ -33,6 +32,8 @@ from animrecon.render.splats import Splats
 def markley_average(quats: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
     """Weighted average (..., 4) of unit quaternions (..., B, 4) wxyz with weights (..., B) >= 0
     (Markley et al. 2007): sign-invariant, exact for equal inputs. Returned with w >= 0."""
+    import roma  # lazily: it imports torch._dynamo (see core.rotations)
+
     M = torch.einsum("...b,...bi,...bj->...ij", weights, quats, quats)
     q = roma.symmatrix_to_projective_point(-M)
     return torch.where(q[..., :1] < 0, -q, q)
