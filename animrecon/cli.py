@@ -160,10 +160,24 @@ def calibrate(
     stage.run(G.open(), keypoints, out, init=init, intrinsics=intrinsics)
 
 
+@app.command("import-calibration")
+def import_calibration(
+    source: Path = typer.Argument(..., help="anipose / Pose2Sim calibration.toml, or OpenCV / ROS YAML/XML per camera (a file or a folder)"),
+    out: Path = typer.Option(Path("cameras.h5"), "--out", "-o", help="cameras to write (calibration.toml beside it)"),
+    format: str = typer.Option("auto", "--format", "-f", help="auto, toml, opencv"),
+    units: Optional[str] = typer.Option(None, "--units", help="the file's length unit (m, cm, mm) when it does not say"),
+    keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints whose camera names to match"),
+):
+    """Import a known calibration as cameras.h5, in its own units; cameras matched to the keypoints' names."""
+    from animrecon.stages import import_calibration as stage
+
+    stage.run(G.open(), source, out, format, units, keypoints)
+
+
 @app.command("triangulate-bpst")
 def triangulate_bpst(
     keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints (imported from raw/dlc when missing)"),
-    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", "-c", help="calibrated cameras"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", "-c", help="calibrated cameras: cameras.h5, or a calibration.toml / OpenCV YAML as it is"),
     out: Path = typer.Option(Path("points3d.h5"), "--out", "-o", help="3D keypoints to write (.trc beside it)"),
     template: Path = typer.Option(Path("template.h5"), "--template", "-t", help="template whose rigid keypoint pairs give the segments"),
 ):
@@ -288,7 +302,7 @@ def fit(
     keypoints: Optional[Path] = typer.Option(None, "--keypoints", "-k", help="3D keypoints (default points3d.h5 from triangulate-bpst; with --points scan_keypoints.h5 or a CSV name,x,y,z)"),
     points: Optional[Path] = typer.Option(None, "--points", help="fit to this point cloud instead (cloud.ply from clean-cloud)"),
     ssm: Optional[Path] = typer.Option(None, "--ssm", help="with --points: a shape model (build-ssm) for shape, pose prior and weights"),
-    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras: cameras.h5, or a calibration.toml / OpenCV YAML as it is"),
     masks: Path = typer.Option(Path("masks.h5"), "--masks", help="silhouettes (segment-import)"),
     frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
     out: Path = typer.Option(Path("fit.h5"), "--out", "-o", help="fit artifact to write"),
@@ -322,7 +336,7 @@ def fit(
 def track_gs(
     template: Path = typer.Argument(Path("template.h5"), help="template artifact"),
     init: Path = typer.Option(Path("fit.h5"), "--init", help="a pose per frame (fit or pose artifact): the reference pose and the untracked coordinates"),
-    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="calibrated cameras: cameras.h5, or a calibration.toml / OpenCV YAML as it is"),
     masks: Path = typer.Option(Path("masks.h5"), "--masks", help="silhouettes (segment-import)"),
     frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
     out: Path = typer.Option(Path("track.h5"), "--out", "-o", help="track artifact to write (.mot beside it)"),

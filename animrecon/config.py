@@ -56,6 +56,8 @@ class ProjectConfig:
 
     device: Literal["auto", "cpu", "cuda"] = option("auto", "torch device: auto picks cuda when present")
     seed: int = option(0, "seed for every random choice, so runs are reproducible")
+    units: str = option("", "length unit of a calibration file read as it is (--cameras FILE.toml) that does not "
+                        "record one: m, cm or mm (Pose2Sim writes metres)")
     lock_wait_s: float = option(3600.0, "how long a stage waits for another one writing the same project "
                                 "(seconds; 0: fail at once)", min=0)
 
@@ -111,6 +113,11 @@ class CalibrateConfig:
     scale_keypoints: list[str] = option([], "two keypoints whose true distance sets the scale")
     scale_length: float = option(0.0, "their distance, in `units`")
     units: str = option("mm", "length unit of scale_length (and so of the calibrated world)")
+    quality_gate: Literal["fail", "warn"] = option("fail", "a camera whose detections reproject far beyond their "
+                                                   "noise: fail (write nothing), or write and warn")
+    gate_frames: int = option(2000, "frames (evenly spaced) whose detections the quality gate triangulates", min=1)
+    gate_noise_factor: float = option(3.0, "a detection is consistent within this many noise levels of its "
+                                      "camera; a camera whose median is beyond it fails the gate", min=1)
 
 
 @section("triangulate")
@@ -123,6 +130,8 @@ class TriangulateConfig:
     ransac_threshold_px: float = option(5.0, "inlier threshold of the RANSAC-DLT initialisation (pixels)")
     min_confidence: float = option(0.0, "ignore detections below this confidence")
     lambda_t: float = option(1.0, "weight of temporal smoothness")
+    max_gap_frames: int = option(1, "the temporal term joins rows at most this many frames apart (evenly spaced); "
+                                 "labelled frames further apart are triangulated on their own", min=1)
     temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk", min=1)
     lambda_s: float = option(1.0, "weight of segment-length consistency")
     segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: rigid pairs of template.h5")

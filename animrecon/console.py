@@ -22,12 +22,18 @@ def note(message: str) -> None:
     err.print(message, highlight=False)
 
 
-def wrote(message: str) -> None:
-    """Say what a stage wrote (``message`` follows "wrote"): inside a stage, once its outputs
-    are in place, so a stage that fails at its commit never claims to have written anything."""
+def wrote(message: str, *details: str) -> None:
+    """Say what a stage wrote (``message`` follows "wrote"; ``details``, lines below it): inside
+    a stage, once its outputs are in place, so a stage that fails at its commit never claims
+    to have written anything."""
     from animrecon.io.artifact import on_commit
 
-    on_commit(lambda: note(f"[green]wrote[/] {message}"))
+    def say() -> None:
+        note(f"[green]wrote[/] {message}")
+        for line in details:
+            note(f"  {line}")
+
+    on_commit(say)
 
 
 def warn(message: str) -> None:

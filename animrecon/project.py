@@ -122,6 +122,13 @@ class Project:
         p = Path(p)
         return p if p.is_absolute() else self.root / p
 
+    def cameras(self, path: Path):
+        """Cameras from ``path``: a cameras.h5, or a calibration file read as it is (its unit
+        from the file, else ``project.units``)."""
+        from animrecon.io.cameras import load_cameras
+
+        return load_cameras(path, self.config("project").units or None)
+
     def device(self):
         """The torch device from ``--device`` or ``project.device``; 'cuda' without CUDA errs."""
         import torch

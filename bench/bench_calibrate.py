@@ -80,6 +80,24 @@ def main() -> None:
           f"{e['mean_reprojection_px']:.3f} px")
     print(f"scale error with the known length ({true_length:.3f} mm): {100 * abs(e['alignment_scale'] - 1):.3f}%")
     print(f"time: median {statistics.median(times):.1f} s of {args.repeats} runs")
+    # the quality gate calibrate ends with: the estimate passes it; one camera turned 2 degrees fails it
+    from animrecon.stages.calibrate import quality_gate
+
+    intr = {"K": cams["K"], "dist": cams["dist"]}
+    for label, turn in (("as estimated", 0.0), ("camera 3 turned 2 deg", 2.0)):
+        Rg, tg = dict(R), dict(t)
+        if turn:
+            import cv2
+
+            Q = cv2.Rodrigues(np.array([0.0, np.deg2rad(turn), 0.0]))[0]
+            Rg[2], tg[2] = Q @ Rg[2], Q @ tg[2]
+        t0 = time.perf_counter()
+        gate = quality_gate(obs["xy"], obs["likelihood"], None, intr, list(range(C)), Rg, tg, cfg)
+        g = gate["cameras"]
+        print(f"quality gate, {label}: {time.perf_counter() - t0:.1f} s for {gate['frames']} frames; noise "
+              + ", ".join(f"{g[c]['noise_px']:.2f}" for c in range(C)) + " px (true 1.00); median "
+              + ", ".join(f"{g[c]['median_px']:.2f}" for c in range(C)) + " px; inconsistent: "
+              + (", ".join(f"camera {c + 1}" for c in range(C) if not g[c]["consistent"]) or "none"))
 
 
 if __name__ == "__main__":

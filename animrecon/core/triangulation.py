@@ -171,6 +171,19 @@ def temporal_difference(X: torch.Tensor, order: int) -> torch.Tensor:
     return X
 
 
+def smooth_windows(frames: np.ndarray, order: int, max_gap: int = 1) -> np.ndarray:
+    """Which rows of :func:`temporal_difference` (T - order,) may be penalised, for rows at
+    frame numbers ``frames`` (T,): those whose ``order + 1`` frames are evenly spaced by at most
+    ``max_gap`` frames. Across a longer gap (labelled frames 27, 72, 168, ..., or a dropout)
+    the poses are unrelated, and smoothing them together would pull each towards the others."""
+    steps = np.diff(np.asarray(frames, dtype=np.int64))
+    n = len(frames) - order
+    if n <= 0:
+        return np.zeros(0, bool)
+    windows = np.lib.stride_tricks.sliding_window_view(steps, order) if order else np.zeros((n, 0), np.int64)
+    return (windows <= max_gap).all(1) & (windows == windows[:, :1]).all(1) & (windows > 0).all(1)
+
+
 @dataclass
 class BPSTResult:
     points: torch.Tensor          # (T, K, 3)
@@ -180,11 +193,12 @@ class BPSTResult:
     loss: float
 
 
-def interpolate_missing(X: torch.Tensor) -> torch.Tensor:
-    """Fill NaN frames of each keypoint trajectory (T, K, 3) linearly (held at the ends)."""
+def interpolate_missing(X: torch.Tensor, frames: np.ndarray | None = None) -> torch.Tensor:
+    """Fill NaN frames of each keypoint trajectory (T, K, 3) linearly in frame number
+    (``frames`` (T,), default 0 .. T-1), held at the ends."""
     out = X.clone()
     T = X.shape[0]
-    t = np.arange(T)
+    t = np.arange(T) if frames is None else np.asarray(frames, dtype=np.float64)
     Xn = X.detach().cpu().numpy()
     for k in range(X.shape[1]):
         ok = np.isfinite(Xn[:, k]).all(-1)
@@ -198,19 +212,24 @@ def interpolate_missing(X: torch.Tensor) -> torch.Tensor:
 def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor, init: torch.Tensor,
          segments: torch.Tensor | None = None, lengths: torch.Tensor | None = None, *,
          kernel: str = "cauchy", threshold: float = 3.0, lambda_t: float = 1.0, lambda_s: float = 1.0,
-         order: int = 2, max_iter: int = 200, tol: float = 1e-9) -> BPSTResult:
+         order: int = 2, max_iter: int = 200, tol: float = 1e-9, frames: np.ndarray | None = None,
+         max_gap: int = 1) -> BPSTResult:
     """Jointly optimise all frames (see the module doc).
 
     Rt (C, 3, 4), focal (C,); xy (T, K, C, 2) normalised observations (NaN = missing);
     conf (T, K, C); init (T, K, 3) (NaN = unknown: interpolated in time); segments (S, 2)
-    and their lengths (S,) (None: estimated as the median over ``init``). Runs L-BFGS.
+    and their lengths (S,) (None: estimated as the median over ``init``); ``frames`` (T,) the
+    rows' frame numbers (None: consecutive): the temporal term joins only rows evenly spaced by
+    at most ``max_gap`` frames (:func:`smooth_windows`). Runs L-BFGS.
     """
     T, K = check_shape("init", init, "T K 3").values()
+    smooth = torch.as_tensor(smooth_windows(np.arange(T) if frames is None else frames, order, max_gap),
+                             device=init.device)
     seen = torch.isfinite(xy).all(-1) & (conf > 0)
     w = torch.where(seen, conf, torch.zeros_like(conf))
     obs = torch.nan_to_num(xy)
     filled = seen.sum(-1) < 2
-    X0 = interpolate_missing(init)
+    X0 = interpolate_missing(init, frames)
     known = torch.isfinite(X0).all(-1)
     X0 = torch.nan_to_num(X0)
     # pixels per world unit: the temporal and segment residuals are expressed in pixels
@@ -233,8 +252,8 @@ def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Te
         uv, z = project_normalized(Rt, X)
         err = ((uv - obs).norm(dim=-1) + 1e-12) * focal
         loss = (w * robust_loss(err, threshold, kernel)).sum()
-        if lambda_t > 0 and T > order:
-            loss = loss + lambda_t * (ppu * temporal_difference(X, order)).square().sum()
+        if lambda_t > 0 and T > order and smooth.any():
+            loss = loss + lambda_t * (ppu * temporal_difference(X, order)[smooth]).square().sum()
         if segments is not None and lambda_s > 0 and len(segments):
             d = segment_lengths(X, segments) - lengths
             loss = loss + lambda_s * (ppu * d).square().sum()

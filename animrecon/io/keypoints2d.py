@@ -44,6 +44,36 @@ class Track2D:
     xy: np.ndarray          # (T, K, 2)
     confidence: np.ndarray  # (T, K)
     nonfinite: int = 0      # detections whose coordinates or confidence were inf or NaN (now missing)
+    frames: np.ndarray | None = None  # (T,) frame numbers as recorded, increasing; None: 0 .. T-1
+
+
+def frame_numbers(labels, source: Path) -> np.ndarray | None:
+    """Frame numbers from a file's row labels: integers as they are; text (DeepLabCut's
+    labelled images, ``labeled-data/video/img027.png``) by the last number in its last part.
+    None when the labels are just 0 .. T-1 or carry no number; an error when two rows share one."""
+    labels = list(labels)
+    if not labels:
+        return None
+    if all(isinstance(v, (int, np.integer)) for v in labels):
+        numbers = np.asarray(labels, dtype=np.int64)
+    else:
+        found = [re.findall(r"\d+", str(v).replace("\\", "/").rsplit("/", 1)[-1]) for v in labels]
+        if not all(found):
+            return None
+        numbers = np.asarray([int(f[-1]) for f in found], dtype=np.int64)
+    if len(set(numbers.tolist())) != len(numbers):
+        raise AnimreconError(f"{source}: two rows have one frame number ({', '.join(map(str, labels[:3]))} ...)")
+    if (numbers == np.arange(len(numbers))).all():
+        return None
+    return numbers
+
+
+def _by_frame(track: Track2D) -> Track2D:
+    """Rows sorted by frame number."""
+    if track.frames is None or (np.diff(track.frames) > 0).all():
+        return track
+    order = np.argsort(track.frames, kind="stable")
+    return Track2D(track.names, track.xy[order], track.confidence[order], track.nonfinite, track.frames[order])
 
 
 def natural_key(text: str):
@@ -91,7 +121,8 @@ def _dlc_frame(df, source: Path, individual: str | None) -> Track2D:
         xy[:, k, 1] = sub["y"].to_numpy(dtype=float)
         if "likelihood" in sub:
             conf[:, k] = sub["likelihood"].to_numpy(dtype=float)
-    return Track2D(parts, *_clean(xy, conf, source))
+    index = df.index.map(lambda v: "/".join(map(str, v)) if isinstance(v, tuple) else v)
+    return _by_frame(Track2D(parts, *_clean(xy, conf, source), frame_numbers(index, source)))
 
 
 def _is_dlc_h5(path: Path) -> bool:
@@ -123,7 +154,7 @@ def load_dlc_h5(path: Path, individual: str | None = None) -> Track2D:
     names = frame.level_names if len(frame.level_names) == n else \
         ["scorer", "individuals", "bodyparts", "coords"][-n:]
     columns = pd.MultiIndex.from_tuples(frame.columns, names=names)
-    return _dlc_frame(pd.DataFrame(frame.values, columns=columns), path, individual)
+    return _dlc_frame(pd.DataFrame(frame.values, columns=columns, index=frame.index), path, individual)
 
 
 def _first_cells(path: Path, n: int = 2) -> list[str]:
@@ -143,8 +174,12 @@ def load_dlc_csv(path: Path, individual: str | None = None) -> Track2D:
     import pandas as pd
 
     header = [0, 1, 2, 3] if _first_cells(path)[1:] == ["individuals"] else [0, 1, 2]
+    with open(path, encoding="utf-8", errors="replace") as f:
+        first = f.readline().rstrip("\r\n").split(",")
+    # the row labels take one column, or three for labelled data (labeled-data, video, image)
+    labels = 1 + next((i for i, c in enumerate(first[1:]) if c.strip()), 0)
     try:
-        df = pd.read_csv(path, header=header, index_col=0)
+        df = pd.read_csv(path, header=header, index_col=list(range(labels)))
     except (ValueError, pd.errors.ParserError) as exc:
         raise AnimreconError(f"{path}: cannot parse as a DeepLabCut .csv file: {exc}") from None
     df.columns = df.columns.set_names(["scorer", "individuals", "bodyparts", "coords"][-len(header):])
@@ -229,7 +264,8 @@ def load_openpose(path: Path, individual: str | None = None, key: str = "pose_ke
             data[t] = a
     missing = data[..., 2] <= 0  # OpenPose writes 0, 0, 0 for undetected parts
     data[missing] = np.nan
-    return Track2D(list(names), *_clean(data[..., :2], np.nan_to_num(data[..., 2]), path))
+    return _by_frame(Track2D(list(names), *_clean(data[..., :2], np.nan_to_num(data[..., 2]), path),
+                             frame_numbers([f.name for f in files], path)))
 
 
 def _is_anipose_csv(path: Path) -> bool:
@@ -283,18 +319,21 @@ def by_camera(paths: list[Path], regex: str, setting: str) -> dict[str, Path]:
     return dict(sorted(out.items(), key=lambda kv: natural_key(kv[0])))
 
 
-def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, list[str],
-                                                       list[str]]:
+def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.ndarray, np.ndarray, np.ndarray,
+                                                       list[str], list[str]]:
     """Stack per-camera tracks: cameras in natural order, keypoint names as the union in order
-    of first appearance, frames padded with NaN. Returns (cameras, names, xy (C, T, K, 2),
-    confidence (C, T, K), notes, warnings). A camera none of whose keypoint names another
+    of first appearance, frames the union of the cameras' frame numbers (NaN where a camera has
+    none). Returns (cameras, names, frames (T,), xy (C, T, K, 2), confidence (C, T, K), notes,
+    warnings). A camera none of whose keypoint names another
     camera has is a warning (it cannot be triangulated with them); cameras that share no name
     at all are an error."""
     cams = sorted(tracks, key=natural_key)
     names: list[str] = []
     for c in cams:
         names += [n for n in tracks[c].names if n not in names]
-    T = max(len(tracks[c].xy) for c in cams)
+    numbers = {c: tracks[c].frames if tracks[c].frames is not None else np.arange(len(tracks[c].xy)) for c in cams}
+    frames = np.unique(np.concatenate([numbers[c] for c in cams]))
+    T = len(frames)
     xy = np.full((len(cams), T, len(names), 2), np.nan)
     conf = np.zeros((len(cams), T, len(names)))
     notes, warnings = [], []
@@ -306,10 +345,10 @@ def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.
                              + "): the files are of different skeletons; re-export them with one set of body parts")
     for i, c in enumerate(cams):
         tr = tracks[c]
-        idx = [names.index(n) for n in tr.names]
-        n = len(tr.xy)
-        xy[i, :n][:, idx] = tr.xy  # basic slices are views: assigns into xy
-        conf[i, :n][:, idx] = tr.confidence
+        idx = np.array([names.index(n) for n in tr.names])
+        rows = np.searchsorted(frames, numbers[c])
+        xy[i, rows[:, None], idx[None, :]] = tr.xy
+        conf[i, rows[:, None], idx[None, :]] = tr.confidence
         if len(cams) > 1 and all(holders[k] < 2 for k in tr.names):
             warnings.append(f"{c}: none of its {len(tr.names)} keypoint names ({', '.join(tr.names[:3])} ...) is in "
                             "another camera's file, so it adds nothing to triangulation")
@@ -322,4 +361,4 @@ def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.
         if tr.nonfinite:
             warnings.append(f"{c}: {tr.nonfinite} detections had non-finite coordinates or confidence (inf, or NaN "
                             "though detected); they are treated as missing")
-    return cams, names, xy, conf, notes, warnings
+    return cams, names, frames, xy, conf, notes, warnings

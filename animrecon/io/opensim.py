@@ -9,9 +9,12 @@ import numpy as np
 from animrecon.io.artifact import atomic_path
 
 
-def write_trc(path: Path, points: np.ndarray, names: list[str], fps: float, units: str) -> None:
-    """OpenSim TRC (tab separated, frames from 1)."""
+def write_trc(path: Path, points: np.ndarray, names: list[str], fps: float, units: str,
+              frames: np.ndarray | None = None) -> None:
+    """OpenSim TRC (tab separated): Frame# is the recorded frame number + 1 (default rows
+    0 .. T-1), Time that frame number over ``fps``."""
     T, K, _ = points.shape
+    frames = np.arange(T) if frames is None else np.asarray(frames)
     lines = [f"PathFileType\t4\t(X/Y/Z)\t{path.name}",
              "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
              f"{fps:g}\t{fps:g}\t{T}\t{K}\t{units}\t{fps:g}\t1\t{T}",
@@ -19,7 +22,7 @@ def write_trc(path: Path, points: np.ndarray, names: list[str], fps: float, unit
              "\t\t" + "\t".join(f"X{k + 1}\tY{k + 1}\tZ{k + 1}" for k in range(K)), ""]
     for t in range(T):
         vals = "\t".join("" if not np.isfinite(v) else f"{v:.6f}" for v in points[t].ravel())
-        lines.append(f"{t + 1}\t{t / fps:.6f}\t{vals}")
+        lines.append(f"{frames[t] + 1}\t{frames[t] / fps:.6f}\t{vals}")
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 

@@ -117,7 +117,8 @@ def literal_pickle(data: bytes, where: str):
 @dataclass
 class Frame:
     """A DataFrame's content: ``columns`` as label tuples, ``level_names``, ``values`` (T, N)
-    float64 in column order, and the row ``index`` (T,)."""
+    float64 in column order, and the row ``index`` (T,): numbers, or text (a MultiIndex's
+    levels joined by '/')."""
 
     columns: list[tuple]
     level_names: list[str]
@@ -170,7 +171,13 @@ def _read_table(path: Path, key: str, g) -> Frame:
         values[:, [position[c] for c in labels]] = block
     info = literal_pickle(bytes(g.attrs.get("info", b"N.")), f"{path}: {key} attribute info")
     names = info.get(1, {}).get("names") if isinstance(info, dict) and isinstance(info.get(1), dict) else None
-    index = np.asarray(rows["index"]) if "index" in fields else np.arange(len(rows))
+    # the row labels: the index field, or (a MultiIndex, as DeepLabCut's labelled data has) the
+    # text fields pandas writes one per level, joined as a path
+    levels = [n for n in fields if not n.startswith("values_block_") and table.dtype[n].kind in "SU"]
+    if levels:
+        index = np.array(["/".join(_text(r[n]) for n in levels) for r in rows], dtype=object)
+    else:
+        index = np.asarray(rows["index"]) if "index" in fields else np.arange(len(rows))
     return Frame(columns, [str(n) for n in names] if isinstance(names, list) else [], values, index)
 
 
@@ -203,7 +210,11 @@ def _read_fixed(path: Path, key: str, g) -> Frame:
         if block.shape != (T, len(labels)) or any(c not in position for c in labels):
             raise AnimreconError(f"{path}: {key}: a block of shape {block.shape} does not match its {len(labels)} labels")
         values[:, [position[c] for c in labels]] = block
-    index = np.asarray(g["axis1"][()]) if "axis1" in g else np.arange(T)
+    if "axis1" in g or "axis1_level0" in g:
+        rows, _ = axis("axis1")
+        index = np.array(["/".join(str(v) for v in r) for r in rows], dtype=object)
+    else:
+        index = np.arange(T)
     return Frame(columns, names, values, index)
 
 

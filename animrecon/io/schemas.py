@@ -119,9 +119,11 @@ FIT = register(Schema(
 ))
 
 KEYPOINTS2D = register(Schema(
-    "animrecon.keypoints2d", (1, 0),
-    "2D keypoints per camera and frame; missing = NaN.",
+    "animrecon.keypoints2d", (1, 1),
+    "2D keypoints per camera and frame; missing = NaN. Attribute `fps` where the source records it.",
     {
+        "frames": D("T", "frame number of each row as recorded (a video's frame index); absent: 0 .. T-1",
+                    required=False),
         "keypoints": D("C T K 2", "pixel coordinates (x right, y down; pixel centres at integers)", "px"),
         "confidence": D("C T K", "detector confidence in 0..1 (ground truth: 1 visible, 0 occluded)"),
         "camera_names": D("C", "camera names, in natural order"),
@@ -140,9 +142,10 @@ KEYPOINTS3D = register(Schema(
 ))
 
 POINTS3D = register(Schema(
-    "animrecon.points3d", (1, 0),
+    "animrecon.points3d", (1, 1),
     "Triangulated 3D keypoints with their quality; missing = NaN.",
     {
+        "frames": D("T", "frame numbers (from keypoints2d.h5); absent: 0 .. T-1", required=False),
         "keypoints": D("T K 3", "3D keypoint positions", "world"),
         "reprojection_error": D("T K", "median reprojection error over the inlier views", "px"),
         "views": D("T K", "number of inlier views"),

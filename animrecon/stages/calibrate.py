@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, out as stdout, wrote
+from animrecon.console import note, out as stdout, warn, wrote
 from animrecon.core import sfm
 from animrecon.core.sampling import evenly_spaced
 from animrecon.core.cameras import camera_centers, undistort_points
@@ -112,13 +112,56 @@ def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarr
     return np.vstack(rows)
 
 
+def quality_gate(xy: np.ndarray, conf: np.ndarray, frames, intr: dict, reg: list[int], R: dict, t: dict,
+                 cfg) -> dict:
+    """Every confident detection (of up to ``gate_frames`` frames) triangulated with the
+    calibrated cameras and reprojected (:mod:`animrecon.core.quality`): per registered camera
+    its noise (px, from its tracks' jitter), the median and 90th percentile of all its
+    detections' errors, the share within ``gate_noise_factor`` noise levels, the triangulation
+    angle, and whether it is consistent (median within that bound, half its detections in it)."""
+    from animrecon.core.quality import camera_consistency, detection_noise
+    from animrecon.core.triangulation import normalized_observations
+
+    C, T = xy.shape[:2]
+    noise = detection_noise(xy, conf, frames, cfg.min_confidence)
+    noise_from = "each camera's track jitter"
+    if np.isnan(noise[reg]).all():
+        noise[:] = np.nan
+        noise_from = "the residuals (no three consecutive frames to measure track jitter on)"
+    else:
+        noise = np.where(np.isnan(noise), np.nanmedian(noise[reg]), noise)
+    keep = evenly_spaced(T, cfg.gate_frames)
+    f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
+    K, dist = f64(intr["K"][reg]), f64(intr["dist"][reg])
+    Rt = torch.cat([f64(np.stack([R[c] for c in reg])), f64(np.stack([t[c] for c in reg]))[..., None]], -1)
+    focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
+    pix = f64(xy[reg][:, keep])
+    cf = f64(conf[reg][:, keep])
+    cf = torch.where((cf >= cfg.min_confidence) & torch.isfinite(pix).all(-1), cf.clamp(min=1e-3), torch.zeros_like(cf))
+    xn = normalized_observations(pix, K, dist).permute(1, 2, 0, 3).reshape(-1, len(reg), 2)
+    cf = cf.permute(1, 2, 0).reshape(-1, len(reg))
+    if np.isnan(noise).all():  # a first pass at a loose threshold, noise from its residuals
+        first = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
+        # a 2D error of sigma per axis has its median length at sigma sqrt(2 ln 2) (Rayleigh)
+        noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / np.sqrt(2 * np.log(2)), nan=1.0)
+    bound = np.maximum(cfg.gate_noise_factor * noise[reg], 1.0)
+    res = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
+    cams = {}
+    for i, c in enumerate(reg):
+        ok = bool(res["median_px"][i] <= bound[i] and res["inlier_share"][i] >= 0.5)
+        cams[c] = {"noise_px": float(noise[c]), "inlier_px": float(bound[i]), "consistent": ok,
+                   **{k: float(v[i]) for k, v in res.items()}}
+    return {"cameras": cams, "frames": len(keep), "noise_from": noise_from}
+
+
 def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], points: np.ndarray,
-               errors: dict, units: str) -> None:
+               errors: dict | None, units: str) -> None:
+    """The cameras and points in 3D and, with ``errors``, each camera's reprojection errors."""
     from animrecon.plots import _pyplot, _save
 
     plt = _pyplot()
-    fig = plt.figure(figsize=(12, 5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    fig = plt.figure(figsize=(12, 5) if errors is not None else (6.5, 5.5))
+    ax = fig.add_subplot(1, 2 if errors is not None else 1, 1, projection="3d")
     centres = camera_centers(torch.as_tensor(R), torch.as_tensor(t)).numpy()
     pts = points[np.isfinite(points).all(1)]
     if len(pts):
@@ -140,6 +183,9 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
     ax.set_ylabel(f"y ({units})")
     ax.set_zlabel(f"z ({units})")
     ax.set_title("camera layout (axes: x red, y green, z = view blue) and points", fontsize=9)
+    if errors is None:
+        _save(fig, path, "calibrate")
+        return
     ax2 = fig.add_subplot(1, 2, 2)
     x = np.arange(len(names))
     ax2.bar(x, [errors[n]["p90_px"] for n in names], color="tab:orange", label="90th percentile")
@@ -246,35 +292,55 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         t = {c: t[c] * s for c in reg}
         X = X * s
         units = cfg.units
+    gate = quality_gate(xy, conf, kp["frames"] if "frames" in kp else None, intr, reg, R, t, cfg)
     cam_err = {}
     for c in range(C):
         m = usable[:, 0] == c
         e = err[m] if c in R else np.array([])
         e = e[np.isfinite(e)]
+        g = gate["cameras"].get(c, {})
         cam_err[names[c]] = {"registered": c in R, "detections": int(counts[c]),
-                             "inliers": int((e < 3 * cfg.ba_threshold_px).sum()) if len(e) else 0,
-                             "median_px": float(np.median(e)) if len(e) else float("nan"),
-                             "p90_px": float(np.percentile(e, 90)) if len(e) else float("nan"),
-                             "why_not": failed.get(c, "")}
+                             "ba_median_px": float(np.median(e)) if len(e) else float("nan"),
+                             "why_not": failed.get(c, ""), **g}
+    used = len(frames) / T
+    bad = [names[c] for c in reg if not gate["cameras"][c]["consistent"]]
+    summary = (f"{len(frames)} of {T} frames calibrated ({used:.0%} of the recording, calibrate.max_frames = "
+               f"{cfg.max_frames}); the quality gate triangulated {gate['frames']} frames' detections, noise "
+               f"from {gate['noise_from']}")
+    if bad:
+        why = "; ".join(f"{n}: median {cam_err[n]['median_px']:.1f} px, {cam_err[n]['inlier_share']:.0%} within "
+                        f"{cam_err[n]['inlier_px']:.1f} px" for n in bad)
+        message = (f"the calibration is not consistent with the detections of {', '.join(bad)} ({why}): these "
+                   "poses disagree with the other cameras' (or all do); start from a known calibration (--init or "
+                   "calibrate.init), give more frames or cameras, or set calibrate.quality_gate: warn to keep it")
+        if cfg.quality_gate == "fail":
+            raise AnimreconError(f"{kp_path}: {message}")
+        warn(message)
     sel = [names[c] for c in reg]
     Rm, tm = np.stack([R[c] for c in reg]), np.stack([t[c] for c in reg])
     cams = {"names": sel, "image_size": intr["image_size"][reg], "K": intr["K"][reg], "dist": intr["dist"][reg],
             "R": Rm, "t": tm}
     write_artifact(out, "animrecon.cameras", {**cams, "names": np.array(sel, dtype=object)}, units=units,
                    config=text, inputs=inputs, stage_key=key, attrs={"method": how})
-    write_calibration_toml(out.with_name("calibration.toml"), cams, {"units": units, "method": how})
+    toml = out.with_name("calibration.toml") if out.name == "cameras.h5" else out.with_suffix(".toml")
+    write_calibration_toml(toml, cams, {"units": units, "method": how})
     reports = project.path("reports")
     with atomic_path(reports / "calibration.json") as tmp:
-        tmp.write_text(json.dumps({"method": how, "intrinsics": intr_source, "units": units, "cameras": cam_err},
-                                  indent=2) + "\n")
+        tmp.write_text(json.dumps({"method": how, "intrinsics": intr_source, "units": units, "summary": summary,
+                                   "frames_used": len(frames), "frames": T, "cameras": cam_err}, indent=2) + "\n")
     layout_png(reports / "calibration.png", Rm, tm, sel, X, cam_err, units)
     table = Table(title=f"calibrate: {how}; intrinsics from {intr_source}")
-    for col in ("camera", "detections", "inliers", "median px", "90% px", "status"):
+    for col in ("camera", "detections", "noise px", "median px", "90% px", "consistent", "angle deg", "status"):
         table.add_column(col)
     for n, e in cam_err.items():
-        table.add_row(n, str(e["detections"]), str(e["inliers"]), f"{e['median_px']:.3f}", f"{e['p90_px']:.3f}",
-                      "ok" if e["registered"] else f"not registered: {e['why_not']}")
+        if not e["registered"]:
+            table.add_row(n, str(e["detections"]), "", "", "", "", "", f"not registered: {e['why_not']}")
+            continue
+        table.add_row(n, str(e["detections"]), f"{e['noise_px']:.2f}", f"{e['median_px']:.2f}", f"{e['p90_px']:.2f}",
+                      f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
+                      "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
     stdout.print(table)
-    wrote(f"{out}, {out.with_name('calibration.toml').name}, reports/calibration.json, "
+    note(summary)
+    wrote(f"{out}, {toml.name}, reports/calibration.json, "
          f"reports/calibration.png ({len(reg)} of {C} cameras, units: {units})")
     return out

@@ -278,7 +278,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     if frame_limit is not None:
         target, weight = target[:frame_limit], weight[:frame_limit]
     T = target.shape[0]
-    cam = read_artifact(paths["cameras"], "animrecon.cameras")
+    cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
     sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
     if len(sizes) > 1:
         raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")

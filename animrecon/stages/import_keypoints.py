@@ -2,7 +2,8 @@
 
 Files are matched to cameras by ``--cam-regex``; cameras come in natural order (cam2 before
 cam10); keypoint names are reconciled across cameras (the union, NaN where a camera lacks
-one); shorter files are padded with NaN frames.
+one); rows are placed by their frame numbers (a DeepLabCut index or labelled image name,
+an OpenPose file name), NaN where a camera has no row for a frame.
 """
 
 from __future__ import annotations
@@ -53,16 +54,20 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     tracks = {}
     for cam, f in by_cam.items():
         tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None)
-    cams, names, xy, conf, notes, warnings = merge_cameras(tracks)
+    cams, names, frames, xy, conf, notes, warnings = merge_cameras(tracks)
     for n in notes:
         note(f"[yellow]note:[/] {n}")
     for w in warnings:
         warn(w)
     write_artifact(out, "animrecon.keypoints2d", {
         "keypoints": xy, "confidence": conf, "camera_names": np.array(cams, dtype=object),
-        "keypoint_names": np.array(names, dtype=object)}, units="px", config=text, inputs=inputs,
+        "keypoint_names": np.array(names, dtype=object), "frames": frames}, units="px", config=text, inputs=inputs,
         stage_key=key, compress=True)
     seen = np.isfinite(xy).all(-1).mean()
+    gaps = int((np.diff(frames) > 1).sum())
+    if gaps:
+        note(f"frames {frames[0]}..{frames[-1]}: {len(frames)} recorded with {gaps} gaps between them; "
+             "temporal terms are not applied across a gap")
     wrote(f"{out}: {len(cams)} cameras ({', '.join(cams)}), {xy.shape[1]} frames, "
          f"{len(names)} keypoints, {100 * seen:.0f}% detected")
     return out

@@ -117,10 +117,11 @@ def check_against(project: Project, cams: list[str], frames: np.ndarray, size: t
                                          f"says image_size {W}x{H}")
     kp_path = project.path("keypoints2d.h5")
     if kp_path.exists():
-        T = read_artifact(kp_path, "animrecon.keypoints2d")["keypoints"].shape[1]
-        if frames.min() < 0 or frames.max() >= T:
-            raise AnimreconError(f"{source}: frames {frames.min()}..{frames.max()} lie outside the "
-                                 f"{T} frames of {kp_path.name}")
+        kp = read_artifact(kp_path, "animrecon.keypoints2d")
+        known = kp["frames"] if "frames" in kp else np.arange(kp["keypoints"].shape[1])
+        if frames.min() < known.min() or frames.max() > known.max():
+            raise AnimreconError(f"{source}: frames {frames.min()}..{frames.max()} lie outside the frames "
+                                 f"{known.min()}..{known.max()} of {kp_path.name}")
 
 
 def warn_of_gaps(project: Project, masks: dict[str, np.ndarray], source: str) -> None:

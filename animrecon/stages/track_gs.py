@@ -260,7 +260,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         raise AnimreconError(f"{where}: track_gs.ref_frame {r0} is not one of the {T} frames")
     tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
     limits = torch.as_tensor(rig.limits(), device=device)
-    cam = read_artifact(paths["cameras"], "animrecon.cameras")
+    cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
     W, H = (int(v) for v in cam["image_size"][0])
     size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
         (max(1, round(cfg.render_px * W / H)), cfg.render_px)

@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import progress, wrote
+from animrecon.console import note, progress, warn, wrote
 from animrecon.core import triangulation as tri
 from animrecon.core.checks import check_baseline
 from animrecon.errors import AnimreconError, ShapeError
 from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.cameras import match_cameras
 from animrecon.io.opensim import write_trc
 from animrecon.project import Project, writes
 
@@ -104,14 +105,13 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     if key is None:
         return None
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
-    cams = read_artifact(cam_path, "animrecon.cameras")
+    cams = project.cameras(cam_path)
     cam_names, kp_cams = cams.names("names"), kp.names("camera_names")
-    missing = [c for c in kp_cams if c not in cam_names]
-    if missing:
-        raise AnimreconError(f"{cam_path}: no camera {', '.join(missing)} (in {kp_path.name}); has {', '.join(cam_names)}")
+    order, said = match_cameras(kp_cams, cam_names, kp_path.name, str(cam_path))
+    if said:
+        note(f"cameras matched: {', '.join(said)}")
     if len(kp_cams) < 2:
         raise AnimreconError(f"{kp_path}: {len(kp_cams)} camera; triangulation needs at least 2")
-    order = [cam_names.index(c) for c in kp_cams]
     try:
         check_baseline(kp_cams, cams["R"][order], cams["t"][order])
     except ShapeError as exc:
@@ -123,6 +123,13 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     conf = torch.where(conf >= cfg.min_confidence, conf, torch.zeros_like(conf))
     names = kp.names("keypoint_names")
     C, T, Kp, _ = xy.shape
+    frames = np.asarray(kp["frames"], dtype=np.int64) if "frames" in kp else np.arange(T)
+    if (np.diff(frames) <= 0).any():
+        raise AnimreconError(f"{kp_path}: dataset 'frames' must increase strictly")
+    joined = tri.smooth_windows(frames, 1, cfg.max_gap_frames)
+    if cfg.lambda_t > 0 and not joined.all():
+        note(f"{int((~joined).sum())} of {T - 1} frame steps are gaps longer than triangulate.max_gap_frames = "
+             f"{cfg.max_gap_frames} (frames {frames[0]}..{frames[-1]}): the temporal term is off across them")
     Rt = torch.cat([R, t[..., None]], -1)
     focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
     xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
@@ -139,7 +146,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
         for i, (a, b) in enumerate(windows):
             res = tri.bpst(Rt, focal, xn[a:b], w[a:b], X0[a:b], S, lengths, kernel=cfg.kernel,
                            threshold=cfg.threshold_px, lambda_t=cfg.lambda_t, lambda_s=cfg.lambda_s,
-                           order=cfg.temporal_order, max_iter=cfg.max_iter)
+                           order=cfg.temporal_order, max_iter=cfg.max_iter, frames=frames[a:b],
+                           max_gap=cfg.max_gap_frames)
             start = a if i == 0 else a + cfg.chunk_overlap // 2  # split overlaps at their middle
             points[start:b] = res.points[start - a:]
             bar.advance(task)
@@ -152,14 +160,35 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     P = points.cpu().numpy()
     write_artifact(out, "animrecon.points3d", {
         "keypoints": P, "reprojection_error": reproj.cpu().numpy(), "views": views.cpu().numpy().astype(np.int32),
-        "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object),
+        "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object), "frames": frames,
         "segments": S.cpu().numpy(), "segment_lengths": (lengths if lengths is not None else torch.zeros(0)).cpu().numpy()},
         units=units, config=text, inputs=inputs, stage_key=key, compress=True, attrs={"segments_from": seg_source})
     fps = float(kp.attrs.get("fps", cfg.fps))
-    write_trc(out.with_suffix(".trc"), P, names, fps, units)
+    write_trc(out.with_suffix(".trc"), P, names, fps, units, frames)
     report_png(project.path("reports") / "triangulation.png", P, err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp), names, units)
-    filled = int((flags == FILLED).sum())
+    summary = quality(points, flags, err, cf, inliers)
     wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
-         f"median reprojection error {float(np.nanmedian(reproj.cpu().numpy())):.2f} px, {len(S)} shared segments "
-         f"({seg_source}), {filled} points filled from fewer than 2 views")
+          f"{len(S)} shared segments ({seg_source})",
+          f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
+          f"the temporal and segment terms, {summary['missing']} left NaN (of {T * Kp})",
+          f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
+          f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
+          f"{summary['inlier_median_px']:.2f} px")
+    if summary["missing"] > 0.2 * T * Kp:
+        warn(f"{out.name}: {summary['missing']} of {T * Kp} points ({summary['missing'] / (T * Kp):.0%}) are NaN: "
+             "keypoints seen in fewer than 2 cameras, or cameras that disagree")
     return out
+
+
+def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: torch.Tensor,
+            inliers: torch.Tensor) -> dict:
+    """What a triangulation did: points triangulated (2+ inlier views), filled by the priors,
+    left NaN; the reprojection error (px) of every detection and of the inliers."""
+    seen = (conf > 0) & torch.isfinite(err)
+    every = err[seen].cpu().numpy()
+    inl = err[seen & inliers].cpu().numpy()
+    pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+    return {"triangulated": int((flags == 0).sum()), "filled": int((flags == FILLED).sum()),
+            "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
+            "all_median_px": pct(every, 50), "all_p90_px": pct(every, 90), "inlier_median_px": pct(inl, 50),
+            "inlier_share": float(len(inl) / max(len(every), 1))}

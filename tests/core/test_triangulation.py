@@ -109,3 +109,30 @@ def test_bpst_beats_per_frame_triangulation_on_noisy_smooth_data():
 def test_interpolate_missing():
     X = torch.tensor([[[0.0, 0, 0]], [[np.nan] * 3], [[2.0, 2, 2]]], dtype=torch.float64)
     np.testing.assert_allclose(tri.interpolate_missing(X)[1, 0].numpy(), [1, 1, 1])
+
+
+def test_smooth_windows_join_only_evenly_spaced_close_frames():
+    frames = np.array([0, 1, 2, 3, 5, 6, 27, 72, 73])
+    np.testing.assert_array_equal(tri.smooth_windows(frames, 1), [1, 1, 1, 0, 1, 0, 0, 1])
+    np.testing.assert_array_equal(tri.smooth_windows(frames, 2), [1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(tri.smooth_windows(frames, 2, max_gap=2), [1, 1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(tri.smooth_windows(np.array([0, 2, 4, 6]), 2, max_gap=2), [1, 1])
+
+
+def test_labelled_frames_with_gaps_triangulate_as_well_as_per_frame_dlt():
+    """Labelled frames far apart (27, 72, 168, ...): told their frame numbers, BPST does not tie
+    unrelated poses together and is at least as good as linear triangulation frame by frame;
+    taken as consecutive (the old behaviour) it smooths them towards each other."""
+    cams, X, uv, K, d, Rt, f = setup(12, T=400, seed=3)
+    g = np.random.default_rng(1)
+    labelled = np.sort(g.choice(np.arange(10, 400), 25, replace=False))
+    X, uv = X[labelled], uv[:, labelled]
+    noisy = uv + torch.as_tensor(g.normal(0, 1.0, uv.shape))
+    xn = normalized(noisy, K, d)
+    conf = torch.ones(xn.shape[:-1], dtype=torch.float64)
+    X0, _ = tri.ransac_dlt(Rt, f, xn, conf)
+    err = lambda P: float((P - X).norm(dim=-1).mean())  # noqa: E731
+    told = tri.bpst(Rt, f, xn, conf, X0, lambda_t=1.0, lambda_s=0, frames=labelled).points
+    blind = tri.bpst(Rt, f, xn, conf, X0, lambda_t=1.0, lambda_s=0).points
+    assert err(told) <= 1.02 * err(X0), (err(told), err(X0))
+    assert err(blind) > 1.5 * err(X0), (err(blind), err(X0))  # the test can fail: smoothing across gaps hurts

@@ -80,7 +80,7 @@ def test_camera_names_and_natural_order():
 def test_merge_reconciles_names_and_frames():
     a = KEYPOINT_FORMATS.load(DATA / "dlc_single_cam1.csv")  # head, tail; 3 frames
     b = KEYPOINT_FORMATS.load(DATA / "sleap_cam5.analysis.h5")  # head, thorax, tail; 4 frames
-    cams, names, xy, conf, notes, warnings = merge_cameras({"cam10": a, "cam2": b})
+    cams, names, frames, xy, conf, notes, warnings = merge_cameras({"cam10": a, "cam2": b})
     assert cams == ["cam2", "cam10"] and names == ["head", "thorax", "tail"]
     assert xy.shape == (2, 4, 3, 2)
     np.testing.assert_allclose(xy[1, 0, 0], [10.5, 20.25])
@@ -122,3 +122,40 @@ def test_bad_files(tmp_path):
     (tmp_path / "junk.txt").write_text("hello")
     with pytest.raises(AnimreconError, match="not a known 2D keypoint format"):
         KEYPOINT_FORMATS.load(tmp_path / "junk.txt")
+
+
+def test_labelled_frames_keep_their_numbers(tmp_path):
+    """DeepLabCut's labelled data (CollectedData: rows named labeled-data/video/imgNNN.png, as a
+    MultiIndex or a path) in .csv and .h5, and OpenPose's numbered files: rows by frame number,
+    and cameras merged on those numbers."""
+    import pandas as pd
+
+    from animrecon.io.keypoints2d import frame_numbers
+
+    cols = pd.MultiIndex.from_product([["me"], ["head", "tail"], ["x", "y"]], names=["scorer", "bodyparts", "coords"])
+    rows = [("labeled-data", "v1", f"img{n:03d}.png") for n in (168, 27, 72)]
+    df = pd.DataFrame(np.arange(12.0).reshape(3, 4), columns=cols, index=pd.MultiIndex.from_tuples(rows))
+    df.to_csv(tmp_path / "cam1.csv")
+    df.to_hdf(tmp_path / "cam2.h5", key="df_with_missing", format="fixed")
+    flat = df.copy()
+    flat.index = ["/".join(r) for r in rows]
+    flat.iloc[:2].to_hdf(tmp_path / "cam3.h5", key="df_with_missing", format="table")
+    tracks = {c: KEYPOINT_FORMATS.load(tmp_path / f) for c, f in (("cam1", "cam1.csv"), ("cam2", "cam2.h5"),
+                                                                ("cam3", "cam3.h5"))}
+    for c in ("cam1", "cam2"):
+        np.testing.assert_array_equal(tracks[c].frames, [27, 72, 168])
+        np.testing.assert_array_equal(tracks[c].xy[0, 0], [4.0, 5.0])  # img027's row, sorted first
+    np.testing.assert_array_equal(tracks["cam3"].frames, [27, 168])  # the rows of img168 and img027
+    cams, names, frames, xy, *_ = merge_cameras(tracks)
+    np.testing.assert_array_equal(frames, [27, 72, 168])
+    assert np.isnan(xy[2, 1]).all() and np.isfinite(xy[2, [0, 2]]).all()
+
+    op = tmp_path / "openpose"
+    op.mkdir()
+    for n in (3, 12):
+        (op / f"trial_{n:012d}_keypoints.json").write_text(
+            '{"people": [{"pose_keypoints_2d": ' + str([1.0, 2.0, 0.9] * 25) + "}]}")
+    np.testing.assert_array_equal(KEYPOINT_FORMATS.load(op).frames, [3, 12])
+    assert frame_numbers(range(5), tmp_path) is None  # plain row numbers: nothing to record
+    with pytest.raises(AnimreconError, match="two rows have one frame number"):
+        frame_numbers(["a/img1.png", "b/img001.png"], tmp_path)

@@ -131,3 +131,36 @@ def test_refine_focal(project, capsys):
     assert np.all(np.abs(K[:, 0, 0] / truth["K"][:, 0, 0] - 1) < 0.04)
     assert main(["-p", str(project), "-q", "evaluate", "cameras.h5", "truth/cameras.h5", "--out", "f.json"]) == 0
     assert json.loads((project / "f.json").read_text())["cameras"]["mean_rotation_deg"] < 1.5
+
+
+def test_the_quality_gate_fails_a_camera_the_detections_disagree_with(project, capsys):
+    """cam3 turned 2 degrees about its own centre and kept there (no bundle adjustment): its
+    detections reproject ~50 px off against a noise of ~1.5 px measured from the tracks' jitter,
+    so calibrate fails naming it (nothing written); with quality_gate: warn it writes and says so."""
+    import cv2
+    import yaml
+
+    from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
+
+    cams, _ = read_calibration_toml(project / "raw" / "calibration.toml")
+    Q = cv2.Rodrigues(np.array([0.0, np.deg2rad(2.0), 0.0]))[0]
+    cams["R"][2], cams["t"][2] = Q @ cams["R"][2], Q @ cams["t"][2]
+    write_calibration_toml(project / "turned.toml", cams)
+    cfg = {"calibrate": {"ba_iterations": 0}}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "import-keypoints"]) == 0
+    one_line_error(capsys, ["-p", project, "calibrate", "--init", "turned.toml"], "not consistent",
+                   "detections of cam3", "quality_gate")
+    assert not (project / "cameras.h5").exists()
+    cfg["calibrate"]["quality_gate"] = "warn"
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "calibrate", "--init", "turned.toml"]) == 0
+    captured = capsys.readouterr()
+    assert "INCONSISTENT" in captured.out and "warning: the calibration is not consistent" in captured.err
+    report = json.loads((project / "reports" / "calibration.json").read_text())
+    assert not report["cameras"]["cam3"]["consistent"] and report["cameras"]["cam1"]["consistent"]
+    assert 1.0 < report["cameras"]["cam3"]["noise_px"] < 2.5  # synth's 1.5 px, from the jitter alone
+    # the truth passes the same gate
+    cfg["calibrate"]["quality_gate"] = "fail"
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "--force", "calibrate", "--init", "raw/calibration.toml"]) == 0

@@ -110,7 +110,9 @@ def test_errors(project, capsys):
         conf = f["confidence"][:, :5]
         del f["confidence"]
         f["confidence"] = conf
-    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "frames 0..9 lie outside the 5 frames")
+        if "frames" in f:
+            del f["frames"]
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import"], "frames 0..9 lie outside the frames 0..4")
     (project / "keypoints2d.h5").unlink()
     cfg = (project / "animrecon.yaml").read_text()
     (project / "animrecon.yaml").write_text(cfg.replace("part_map: []", "part_map: ['1:wing']"))

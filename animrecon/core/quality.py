@@ -1,0 +1,81 @@
+"""How far a calibration can be trusted, from the detections alone.
+
+Two estimates that do not depend on the calibration being right:
+
+- **detection noise** per camera: the jitter of each 2D track, from second differences over
+  consecutive frames (``x_{t+1} - 2 x_t + x_{t-1}`` has variance ``6 sigma^2`` for white
+  noise; real motion only adds to it, so this bounds the noise from above). Robust: the
+  median absolute value, scaled as for a Gaussian.
+- **consistency** per camera: every confident detection triangulated with the calibrated
+  cameras (RANSAC-DLT over camera pairs, then its inliers), and its reprojection error in
+  each camera: the median, 90th percentile and the share within a few noise levels, over *all*
+  detections (not the inliers of the fit), and how wide the triangulation angles are.
+
+A camera whose detections reproject far beyond its noise is not consistent with the others:
+its pose (or every pose) is wrong, whatever the optimiser's cost says.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+MAD_TO_SIGMA = 1.4826
+
+
+def detection_noise(xy: np.ndarray, conf: np.ndarray, frames: np.ndarray | None = None,
+                    min_conf: float = 0.0, min_samples: int = 30) -> np.ndarray:
+    """Per-camera noise (C,) in pixels of 2D tracks xy (C, T, K, 2) with confidences (C, T, K),
+    from second differences over consecutive frame numbers ``frames`` (T,) (default 0..T-1);
+    NaN for a camera with fewer than ``min_samples`` such triples."""
+    C, T = xy.shape[:2]
+    frames = np.arange(T) if frames is None else np.asarray(frames)
+    ok_t = np.flatnonzero((frames[2:] - frames[1:-1] == 1) & (frames[1:-1] - frames[:-2] == 1)) + 1
+    out = np.full(C, np.nan)
+    if not len(ok_t):
+        return out
+    good = np.isfinite(xy).all(-1) & (np.nan_to_num(conf) >= max(min_conf, 1e-9))
+    for c in range(C):
+        d2 = xy[c, ok_t + 1] - 2 * xy[c, ok_t] + xy[c, ok_t - 1]  # (n, K, 2)
+        valid = good[c, ok_t + 1] & good[c, ok_t] & good[c, ok_t - 1]
+        vals = np.abs(d2[valid]).ravel()
+        if len(vals) >= min_samples:
+            out[c] = MAD_TO_SIGMA * np.median(vals) / np.sqrt(6.0)
+    return out
+
+
+def camera_consistency(Rt: torch.Tensor, focal: torch.Tensor, xn: torch.Tensor, conf: torch.Tensor,
+                       threshold_px: float, inlier_px: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-camera reprojection of every detection with the calibrated cameras.
+
+    Rt (C, 3, 4) normalised projections, focal (C,) px; xn (P, C, 2) normalised, undistorted
+    observations of P points (NaN: not seen); conf (P, C) (0: not used); ``threshold_px`` the
+    RANSAC inlier threshold; ``inlier_px`` (C,) the error under which a detection counts as
+    consistent. Returns arrays (C,): checked (detections reprojected), median_px, p90_px, inlier_share, angle_deg
+    (median of each point's widest angle between this camera's ray and another inlier ray).
+    """
+    from animrecon.core.cameras import camera_centers
+    from animrecon.core.triangulation import ransac_dlt, reprojection_errors
+
+    C = Rt.shape[0]
+    X, inliers = ransac_dlt(Rt, focal, xn, conf, threshold=threshold_px)
+    err = reprojection_errors(Rt, focal, torch.nan_to_num(X), xn)  # (P, C), NaN where unseen
+    seen = torch.isfinite(xn).all(-1) & (conf > 0) & torch.isfinite(X).all(-1, keepdim=True)
+    centres = camera_centers(Rt[:, :, :3], Rt[:, :, 3])  # (C, 3)
+    rays = torch.nn.functional.normalize(torch.nan_to_num(X)[:, None] - centres, dim=-1)  # (P, C, 3)
+    cosines = torch.einsum("pci,pdi->pcd", rays, rays)
+    pair = inliers[:, :, None] & inliers[:, None, :] & ~torch.eye(C, dtype=torch.bool, device=X.device)
+    widest = torch.where(pair, torch.arccos(cosines.clamp(-1, 1)), torch.zeros_like(cosines)).amax(-1)  # (P, C)
+    out = {k: np.full(C, np.nan) for k in ("checked", "median_px", "p90_px", "inlier_share", "angle_deg")}
+    for c in range(C):
+        e = err[seen[:, c], c].cpu().numpy()
+        e = np.where(np.isfinite(e), e, 1e9)  # behind the camera: as bad as it gets
+        out["checked"][c] = len(e)
+        if len(e):
+            out["median_px"][c] = np.median(e)
+            out["p90_px"][c] = np.percentile(e, 90)
+            out["inlier_share"][c] = float((e < inlier_px[c]).mean())
+        a = widest[inliers[:, c] & seen[:, c], c]
+        if len(a):
+            out["angle_deg"][c] = float(np.degrees(float(a.median())))
+    return out

@@ -1,0 +1,198 @@
+"""Known calibrations in the formats other tools write, and camera names matched across them.
+
+Formats (:data:`CALIBRATION_FORMATS`), each loaded into the camera dict of
+:mod:`animrecon.io.calibration_toml` (names, image_size, K, dist, R, t; world to camera):
+
+- ``toml``: anipose / aniposelib and Pose2Sim ``calibration.toml`` / ``Calib*.toml`` (one
+  ``[cam]`` section each, Rodrigues rotation; Pose2Sim's Qualisys and board conversions write
+  the same layout). Neither records its length unit: Pose2Sim works in metres, anipose in the
+  unit of the board's square length, so ``--units`` says it unless the file's metadata does;
+- ``opencv``: OpenCV ``FileStorage`` YAML/XML (or plain YAML with ``{rows, cols, data}``
+  matrices, as ROS writes them), one file per camera (camera = file stem): ``camera_matrix`` /
+  ``K`` / ``cameraMatrix``, ``distortion_coefficients``
+  / ``dist_coeffs`` / ``D``, ``image_width`` and ``image_height``, and the extrinsics as ``R`` or
+  ``rvec`` with ``T`` / ``tvec`` (world to camera); a folder of such files is one calibration.
+
+Nothing here unpickles: TOML, YAML (safe), and OpenCV's own parser.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.errors import AnimreconError, ShapeError
+from animrecon.io.registry import FormatRegistry
+
+CALIBRATION_FORMATS = FormatRegistry("calibration")
+OPENCV_SUFFIXES = (".yml", ".yaml", ".xml")
+UNITS = ("m", "cm", "mm")
+
+
+def camera_key(name: str) -> str:
+    """A camera name as compared across files: case, separators and leading zeros ignored
+    (``cam01``, ``cam_01``, ``Cam 1`` and ``cam1`` are one camera)."""
+    text = re.sub(r"[^0-9a-z]", "", str(name).lower())
+    return re.sub(r"\d+", lambda m: str(int(m.group())), text)
+
+
+def match_cameras(wanted: list[str], have: list[str], wanted_from: str, have_from: str) -> tuple[list[int], list[str]]:
+    """Index into ``have`` of each of ``wanted``: exact names first, else the same
+    :func:`camera_key`. Returns the indices and a line per non-exact match; a camera with no
+    match, or with two, is an AnimreconError naming both files."""
+    keys: dict[str, list[int]] = {}
+    for i, h in enumerate(have):
+        keys.setdefault(camera_key(h), []).append(i)
+    out, said = [], []
+    for w in wanted:
+        if w in have:
+            out.append(have.index(w))
+            continue
+        hits = keys.get(camera_key(w), [])
+        if len(hits) != 1:
+            what = "no camera" if not hits else f"{len(hits)} cameras ({', '.join(have[i] for i in hits)})"
+            raise AnimreconError(f"{have_from}: {what} matches camera '{w}' of {wanted_from} (it has "
+                                 f"{', '.join(have)})")
+        out.append(hits[0])
+        said.append(f"{w} = {have[hits[0]]}")
+    return out, said
+
+
+def _check(cams: dict, source: Path) -> dict:
+    from animrecon.core.checks import check_cameras
+
+    try:
+        check_cameras(cams["names"], cams["image_size"], cams["K"], cams["dist"], cams["R"], cams["t"])
+    except ShapeError as exc:
+        raise AnimreconError(f"{source}: {exc}") from None
+    return cams
+
+
+@CALIBRATION_FORMATS.register("toml", "anipose / Pose2Sim calibration.toml", lambda p: p.suffix.lower() == ".toml")
+def load_toml(path: Path) -> tuple[dict, str | None]:
+    """The cameras and the unit the file's metadata names (None when it names none)."""
+    from animrecon.io.calibration_toml import read_calibration_toml
+
+    cams, meta = read_calibration_toml(path)
+    unit = meta.get("units") if isinstance(meta, dict) else None
+    return cams, (str(unit) if unit and unit != "baseline" else None)
+
+
+def _opencv_files(path: Path) -> list[Path]:
+    if path.is_dir():
+        return sorted(p for p in path.iterdir() if p.suffix.lower() in OPENCV_SUFFIXES)
+    return [path] if path.suffix.lower() in OPENCV_SUFFIXES else []
+
+
+def _read_opencv_file(path: Path) -> dict[str, np.ndarray]:
+    """Every numeric entry of one file: OpenCV FileStorage (``%YAML`` or XML) through OpenCV,
+    else plain YAML (``{rows, cols, data}`` matrices)."""
+    head = path.read_bytes()[:64].lstrip()
+    values: dict[str, np.ndarray] = {}
+    if head.startswith(b"%YAML") or path.suffix.lower() == ".xml":
+        import cv2
+
+        try:
+            fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        except cv2.error as exc:
+            raise AnimreconError(f"{path}: OpenCV cannot parse it ({str(exc).strip().splitlines()[-1]})") from None
+        if not fs.isOpened():
+            raise AnimreconError(f"{path}: OpenCV cannot open it as a FileStorage YAML/XML file")
+        root = fs.root()
+        for key in root.keys():
+            node = fs.getNode(key)
+            if node.isMap() or node.isSeq() or node.isReal() or node.isInt():
+                mat = node.mat() if not (node.isReal() or node.isInt()) else np.array(node.real())
+                if mat is not None:
+                    values[key] = np.asarray(mat, dtype=np.float64)
+        fs.release()
+        return values
+    from animrecon.io.yamlfile import read_yaml
+
+    data = read_yaml(path, "camera calibration")
+    if not isinstance(data, dict):
+        raise AnimreconError(f"{path}: expected a mapping of calibration entries")
+    for key, v in data.items():
+        if isinstance(v, dict) and "data" in v:
+            try:
+                values[key] = np.asarray(v["data"], dtype=np.float64).reshape(int(v.get("rows", 1)), int(v.get("cols", -1)))
+            except (ValueError, TypeError) as exc:
+                raise AnimreconError(f"{path}: entry '{key}' is not a rows x cols matrix ({exc})") from None
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            values[key] = np.asarray(float(v))
+        elif isinstance(v, list):
+            try:
+                values[key] = np.asarray(v, dtype=np.float64)
+            except (ValueError, TypeError):
+                pass
+    return values
+
+
+def _pick(values: dict, names: tuple[str, ...], path: Path, what: str, size: int | None = None):
+    for n in names:
+        if n in values:
+            arr = np.asarray(values[n], dtype=np.float64).ravel()
+            if size is not None and arr.size != size:
+                raise AnimreconError(f"{path}: entry '{n}' has {arr.size} values, expected {size} ({what})")
+            return arr
+    raise AnimreconError(f"{path}: no {what} (looked for {', '.join(names)})")
+
+
+@CALIBRATION_FORMATS.register("opencv", "OpenCV / ROS YAML or XML, one file per camera (or a folder of them)",
+                              lambda p: bool(_opencv_files(p)))
+def load_opencv(path: Path) -> tuple[dict, str | None]:
+    import cv2
+
+    files = _opencv_files(path)
+    if not files:
+        raise AnimreconError(f"{path}: no OpenCV YAML/XML calibration files")
+    cams = {"names": [], "image_size": [], "K": [], "dist": [], "R": [], "t": []}
+    for f in files:
+        v = _read_opencv_file(f)
+        K = _pick(v, ("camera_matrix", "cameraMatrix", "K", "intrinsic_matrix", "M"), f, "camera matrix", 9).reshape(3, 3)
+        d = _pick(v, ("distortion_coefficients", "dist_coeffs", "distCoeffs", "D", "dist"), f, "distortion")
+        dist = np.zeros(5)
+        dist[: min(5, d.size)] = d[:5]
+        size = np.array([_pick(v, ("image_width", "width"), f, "image width", 1)[0],
+                         _pick(v, ("image_height", "height"), f, "image height", 1)[0]])
+        if any(n in v for n in ("R", "rotation_matrix", "Rot")):
+            R = _pick(v, ("R", "rotation_matrix", "Rot"), f, "rotation", None)
+            R = cv2.Rodrigues(R)[0] if R.size == 3 else R.reshape(3, 3)
+        else:
+            R = cv2.Rodrigues(_pick(v, ("rvec", "rotation", "r"), f, "rotation (R or rvec)", 3))[0]
+        t = _pick(v, ("T", "tvec", "translation", "t"), f, "translation (T or tvec)", 3)
+        for key, value in zip(("names", "image_size", "K", "dist", "R", "t"), (f.stem, size, K, dist, R, t)):
+            cams[key].append(value)
+    return {k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, None
+
+
+def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) -> tuple[dict, str]:
+    """A known calibration in any format above: (cameras, length unit). ``units`` overrides
+    (or supplies) the unit; a file that names none needs it."""
+    path = Path(path)
+    cams, named = CALIBRATION_FORMATS.load(path, fmt)
+    unit = units or named
+    if not unit:
+        raise AnimreconError(f"{path}: the file does not say its length unit; give it (import-calibration --units, "
+                             "or project.units in animrecon.yaml): Pose2Sim writes metres (m), anipose the unit of "
+                             "its board's square length (often mm)")
+    return _check(cams, path), unit
+
+
+def load_cameras(path: Path, units: str | None = None):
+    """Cameras for a stage: a ``cameras.h5`` artifact, or a calibration file in a format above
+    read as one (an :class:`~animrecon.io.artifact.Artifact` in memory)."""
+    from animrecon.io.artifact import Artifact, check_dims, read_artifact
+    from animrecon.io.schemas import SCHEMAS
+
+    path = Path(path)
+    if path.suffix.lower() in (".h5", ".hdf5"):
+        return read_artifact(path, "animrecon.cameras")
+    cams, unit = read_calibration(path, units=units)
+    data = {"names": np.array(cams["names"], dtype=object), "image_size": np.asarray(cams["image_size"]),
+            **{k: np.asarray(cams[k], dtype=np.float64) for k in ("K", "dist", "R", "t")}}
+    schema = SCHEMAS["animrecon.cameras"]
+    check_dims(schema, data, str(path))
+    return Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}"}, data)

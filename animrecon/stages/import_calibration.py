@@ -1,0 +1,60 @@
+"""``animrecon import-calibration FILE``: a known calibration (anipose / Pose2Sim TOML, OpenCV
+or ROS YAML/XML per camera) as ``cameras.h5``, in the file's own length unit.
+
+Cameras are renamed to the names the 2D keypoints use (``keypoints2d.h5`` when present):
+``cam01``, ``cam_01`` and ``cam1`` are one camera, and what was matched is said. A camera of
+the keypoints that the calibration lacks is an error; cameras the keypoints do not use are
+left out. Also writes ``calibration.toml`` beside the output (anipose / Pose2Sim layout, the
+unit in its metadata) and ``reports/calibration.png`` (the camera layout).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from animrecon.console import note, wrote
+from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.calibration_toml import write_calibration_toml
+from animrecon.io.cameras import UNITS, match_cameras, read_calibration
+from animrecon.project import Project, writes
+
+
+@writes
+def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str = "auto", units: str | None = None,
+        keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
+    from animrecon.errors import AnimreconError
+
+    source, out, kp_path = project.path(source), project.path(out), project.path(keypoints)
+    if units is not None and units not in UNITS:
+        raise AnimreconError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
+    inputs = {"calibration": source} | ({"keypoints": kp_path} if kp_path.exists() else {})
+    text = f"import_calibration:\n  format: {fmt}\n  units: {units}\n"
+    key = project.start_stage("import-calibration", text, inputs, [out])
+    if key is None:
+        return None
+    cams, unit = read_calibration(source, fmt, units)
+    names = list(cams["names"])
+    order = list(range(len(names)))
+    if kp_path.exists():
+        wanted = read_artifact(kp_path, "animrecon.keypoints2d").names("camera_names")
+        order, said = match_cameras(wanted, names, kp_path.name, str(source))
+        if said:
+            note(f"cameras matched to {kp_path.name}: {', '.join(said)}")
+        left = [n for i, n in enumerate(names) if i not in order]
+        if left:
+            note(f"not in {kp_path.name}, left out: {', '.join(left)}")
+        names = wanted
+    sel = {k: np.asarray(cams[k])[order] for k in ("image_size", "K", "dist", "R", "t")}
+    write_artifact(out, "animrecon.cameras", {**sel, "names": np.array(names, dtype=object)}, units=unit,
+                   config=text, inputs=inputs, stage_key=key, attrs={"method": f"imported from {source.name}"})
+    toml = out.with_name("calibration.toml") if out.name == "cameras.h5" else out.with_suffix(".toml")
+    if toml.resolve() != source.resolve():
+        write_calibration_toml(toml, {"names": names, **sel}, {"units": unit, "method": f"imported from {source.name}"})
+    from animrecon.stages.calibrate import layout_png
+
+    layout_png(project.path("reports") / "calibration.png", sel["R"], sel["t"], names, np.zeros((0, 3)), None, unit)
+    wrote(f"{out}: {len(names)} cameras ({', '.join(names)}) from {source.name}, units {unit}; "
+          f"{toml.name}, reports/calibration.png")
+    return out

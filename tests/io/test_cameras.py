@@ -1,0 +1,95 @@
+"""Known calibrations in their real layouts (tests/data/calibration): anipose and Pose2Sim TOML,
+OpenCV YAML and XML per camera; units; camera-name matching; the one-line errors."""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from animrecon.cli import main
+from animrecon.errors import AnimreconError
+from animrecon.io.artifact import read_artifact
+from animrecon.io.cameras import camera_key, load_cameras, match_cameras, read_calibration
+from tests.helpers import one_line_error
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "calibration"
+
+
+def test_the_layouts_read_the_same_cameras():
+    anipose, unit_a = read_calibration(DATA / "anipose_calibration.toml", units="mm")
+    pose2sim, unit_p = read_calibration(DATA / "pose2sim_Calib_scene.toml", units="m")
+    opencv, unit_o = read_calibration(DATA / "opencv", units="mm")
+    assert anipose["names"] == ["A", "B", "C", "D"] and pose2sim["names"][0] == "cam_01"
+    assert opencv["names"] == ["cam1", "cam2"] and (unit_a, unit_p, unit_o) == ("mm", "m", "mm")
+    for key in ("K", "R", "image_size"):
+        np.testing.assert_allclose(pose2sim[key], anipose[key], atol=1e-9)
+        np.testing.assert_allclose(opencv[key], anipose[key][:2], atol=1e-9)
+    np.testing.assert_allclose(pose2sim["t"] * 1000, anipose["t"], atol=1e-9)  # metres against millimetres
+    np.testing.assert_allclose(opencv["dist"], anipose["dist"][:2], atol=1e-12)
+    assert (pose2sim["dist"][:, 4] == 0).all()  # Pose2Sim's four coefficients, k3 = 0
+
+
+def test_camera_names_match_across_spellings():
+    assert camera_key("cam01") == camera_key("cam_01") == camera_key("Cam 1") == camera_key("cam1") == "cam1"
+    order, said = match_cameras(["cam2", "cam1"], ["cam_01", "cam_02", "cam_03"], "keypoints2d.h5", "Calib.toml")
+    assert order == [1, 0] and said == ["cam2 = cam_02", "cam1 = cam_01"]
+    with pytest.raises(AnimreconError, match=r"Calib\.toml: no camera matches camera 'cam4' of keypoints2d\.h5"):
+        match_cameras(["cam4"], ["cam_01"], "keypoints2d.h5", "Calib.toml")
+    with pytest.raises(AnimreconError, match="2 cameras"):
+        match_cameras(["cam1"], ["cam01", "cam_1"], "k", "c")
+
+
+def test_a_file_without_units_needs_them(tmp_path):
+    with pytest.raises(AnimreconError, match="does not say its length unit.*--units.*project.units"):
+        read_calibration(DATA / "pose2sim_Calib_scene.toml")
+    assert load_cameras(DATA / "pose2sim_Calib_scene.toml", "m").units == "m"
+
+
+@pytest.fixture
+def project(tmp_path):
+    root = tmp_path / "proj"
+    assert main(["synth", "tiny", "--out", str(root), "--frames", "4", "--seed", "2"]) == 0
+    assert main(["-p", str(root), "import-keypoints"]) == 0
+    return root
+
+
+def test_import_calibration_in_metres_renames_to_the_keypoints_cameras(project, capsys):
+    """The synth's own calibration converted to Pose2Sim's layout (cam_01 .. in metres): the
+    cameras come back as cam1 .. in metres, and triangulate-bpst reads the .toml as it is."""
+    from animrecon.io.calibration_toml import read_calibration_toml
+
+    cams, _ = read_calibration_toml(project / "raw" / "calibration.toml")
+    text = []
+    for i, n in enumerate(cams["names"]):
+        import cv2
+
+        rv = cv2.Rodrigues(cams["R"][i])[0].ravel()
+        text += [f"[cam_{i + 1:02d}]", f'name = "cam_{i + 1:02d}"', f"size = {cams['image_size'][i].tolist()}",
+                 f"matrix = {cams['K'][i].tolist()}", f"distortions = {cams['dist'][i][:4].tolist()}",
+                 f"rotation = {rv.tolist()}", f"translation = {(cams['t'][i] / 1000).tolist()}", "fisheye = false", ""]
+    (project / "Calib.toml").write_text("\n".join(text + ["[metadata]", "adjusted = false", "error = 0.0"]) + "\n")
+    one_line_error(capsys, ["-p", project, "import-calibration", "Calib.toml"], "Calib.toml", "--units")
+    assert main(["-p", str(project), "import-calibration", "Calib.toml", "--units", "m"]) == 0
+    assert "cam1 = cam_01" in capsys.readouterr().err
+    got = read_artifact(project / "cameras.h5", "animrecon.cameras")
+    truth = read_artifact(project / "truth" / "cameras.h5", "animrecon.cameras")
+    assert got.units == "m" and got.names("names") == truth.names("names")
+    np.testing.assert_allclose(got["t"] * 1000, truth["t"], atol=1e-9)
+    assert "units = \"m\"" in (project / "calibration.toml").read_text()
+    (project / "animrecon.yaml").write_text("project:\n  units: m\n")
+    assert main(["-p", str(project), "triangulate-bpst", "--cameras", "Calib.toml", "-o", "p.h5"]) == 0
+    p = read_artifact(project / "p.h5", "animrecon.points3d")
+    assert p.units == "m"
+    assert "\tm\t" in (project / "p.trc").read_text().splitlines()[2]
+
+
+def test_import_calibration_errors(project, capsys, tmp_path):
+    one_line_error(capsys, ["-p", project, "import-calibration", "nope.toml"], "nope.toml", "not found")
+    bad = tmp_path / "opencv"
+    shutil.copytree(DATA / "opencv", bad)
+    one_line_error(capsys, ["-p", project, "import-calibration", bad, "--units", "mm"], "opencv",
+                   "no camera matches camera 'cam3'")
+    (bad / "cam1.yml").write_text((bad / "cam1.yml").read_text().replace("camera_matrix", "other_matrix"))
+    one_line_error(capsys, ["-p", project, "import-calibration", bad, "--units", "mm"], "cam1.yml", "no camera matrix")
+    one_line_error(capsys, ["-p", project, "import-calibration", DATA / "opencv", "--units", "furlong"], "--units")
