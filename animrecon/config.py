@@ -126,10 +126,13 @@ class TriangulateConfig:
     """`animrecon triangulate-bpst`: robust reprojection + temporal + segment-length terms."""
 
     kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the reprojection term")
-    threshold_px: float = option(3.0, "scale of the robust kernel (pixels)")
-    ransac_threshold_px: float = option(5.0, "inlier threshold of the RANSAC-DLT initialisation (pixels)")
+    threshold_px: Literal["auto"] | float = option("auto", "scale of the robust kernel (pixels); auto: twice the "
+                                                   "detection noise, measured from the first pass's residuals", min=0)
+    ransac_threshold_px: Literal["auto"] | float = option("auto", "inlier threshold of the RANSAC-DLT "
+                                                          "initialisation (pixels); auto: four times the noise", min=0)
     min_confidence: float = option(0.0, "ignore detections below this confidence")
-    lambda_t: float = option(1.0, "weight of temporal smoothness")
+    lambda_t: Literal["auto"] | float = option("auto", "weight of temporal smoothness; auto: cross-validated on "
+                                               "held-out detections (fast motion gets less, slow motion more)", min=0)
     max_gap_frames: int = option(1, "the temporal term joins rows at most this many frames apart (evenly spaced); "
                                  "labelled frames further apart are triangulated on their own", min=1)
     temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk", min=1)

@@ -184,6 +184,69 @@ def smooth_windows(frames: np.ndarray, order: int, max_gap: int = 1) -> np.ndarr
     return (windows <= max_gap).all(1) & (windows == windows[:, :1]).all(1) & (windows > 0).all(1)
 
 
+def noise_from_residuals(err: torch.Tensor, inliers: torch.Tensor) -> float:
+    """Detection noise sigma (px per axis) from the reprojection errors (..., C) of points
+    triangulated from their inlier views: a 2D error of sigma per axis has its median length at
+    sigma sqrt(2 ln 2), shrunk by the fit to sqrt(1 - 3 / (2 n)) for n views."""
+    n = inliers.sum(-1, keepdim=True).expand_as(inliers)
+    ok = inliers & torch.isfinite(err) & (n >= 3)
+    if not ok.any():
+        return float("nan")
+    shrink = torch.sqrt(1 - 1.5 / n[ok].to(err.dtype))
+    return float(torch.median(err[ok] / shrink)) / float(np.sqrt(2 * np.log(2)))
+
+
+def choose_temporal_weight(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor,
+                           init: torch.Tensor, noise_px: float, frames: np.ndarray | None = None,
+                           max_frames: int = 200, holdout: float = 0.15, seed: int = 0,
+                           **bpst_args) -> tuple[float, dict[float, float]]:
+    """lambda_t by cross-validation on the data: a share ``holdout`` of the weighted detections
+    of (up to) ``max_frames`` rows in the middle of the recording is held out, BPST runs on the
+    rest, and the weight whose points best predict the held-out detections wins (robust loss at
+    twice the noise). Decades from 0.001 to 10 (and 0) first, then half-decades around the
+    best, then the vertex of a parabola in log lambda. Fast motion gets a light temporal term
+    and slow motion a heavy one, whatever the frame rate or units. Returns (lambda, {candidate:
+    held-out loss}); (0, {}) when too little can be held out. Other arguments as for :func:`bpst`."""
+    T = init.shape[0]
+    a = max(0, (T - max_frames) // 2)
+    b = min(T, a + max_frames)
+    xs, cs, X0 = xy[a:b], conf[a:b], init[a:b]
+    fr = None if frames is None else np.asarray(frames)[a:b]
+    g = torch.Generator().manual_seed(seed)
+    views = (cs > 0).sum(-1, keepdim=True)
+    hold = (torch.rand(cs.shape, generator=g, dtype=cs.dtype) < holdout).to(cs.device) & (cs > 0) & (views >= 3)
+    if hold.sum() < 20:
+        return 0.0, {}
+    kept = torch.where(hold, torch.zeros_like(cs), cs)
+    scale = max(2.0 * noise_px, 0.5) if np.isfinite(noise_px) else 2.0
+    scores: dict[float, float] = {}
+    start = {"X": X0}
+
+    def score(lam: float) -> float:
+        if lam not in scores:  # each run starts where the last ended: neighbouring weights, similar points
+            P = bpst(Rt, focal, xs, kept, start["X"], lambda_t=lam, frames=fr, **bpst_args).points
+            start["X"] = torch.where(torch.isfinite(P), P, X0)
+            e = torch.nan_to_num(reprojection_errors(Rt, focal, torch.nan_to_num(P), xs)[hold], nan=1e6, posinf=1e6)
+            scores[lam] = float(torch.log1p((e / scale) ** 2).mean())
+        return scores[lam]
+
+    decades = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0]
+    best = min(decades, key=score)
+    if best == 0.0:
+        return 0.0, scores
+    for lam in (best / np.sqrt(10), best * np.sqrt(10)):
+        score(float(lam))
+    logs = sorted(v for v in scores if v > 0)
+    i = logs.index(min(logs, key=scores.get))
+    best = logs[i]
+    if 0 < i < len(logs) - 1:
+        x = np.log(logs[i - 1:i + 2])
+        c2, c1, _ = np.polyfit(x, [scores[v] for v in logs[i - 1:i + 2]], 2)
+        if c2 > 0:
+            best = float(np.exp(np.clip(-c1 / (2 * c2), x[0], x[2])))
+    return best, scores
+
+
 @dataclass
 class BPSTResult:
     points: torch.Tensor          # (T, K, 3)
@@ -211,7 +274,7 @@ def interpolate_missing(X: torch.Tensor, frames: np.ndarray | None = None) -> to
 
 def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor, init: torch.Tensor,
          segments: torch.Tensor | None = None, lengths: torch.Tensor | None = None, *,
-         kernel: str = "cauchy", threshold: float = 3.0, lambda_t: float = 1.0, lambda_s: float = 1.0,
+         kernel: str = "cauchy", threshold: float = 3.0, lambda_t: float | torch.Tensor = 1.0, lambda_s: float = 1.0,
          order: int = 2, max_iter: int = 200, tol: float = 1e-9, frames: np.ndarray | None = None,
          max_gap: int = 1) -> BPSTResult:
     """Jointly optimise all frames (see the module doc).
@@ -220,7 +283,8 @@ def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Te
     conf (T, K, C); init (T, K, 3) (NaN = unknown: interpolated in time); segments (S, 2)
     and their lengths (S,) (None: estimated as the median over ``init``); ``frames`` (T,) the
     rows' frame numbers (None: consecutive): the temporal term joins only rows evenly spaced by
-    at most ``max_gap`` frames (:func:`smooth_windows`). Runs L-BFGS.
+    at most ``max_gap`` frames (:func:`smooth_windows`); ``lambda_t`` one weight or one per
+    keypoint (K,); :func:`choose_temporal_weight` picks it from the data. Runs L-BFGS.
     """
     T, K = check_shape("init", init, "T K 3").values()
     smooth = torch.as_tensor(smooth_windows(np.arange(T) if frames is None else frames, order, max_gap),
@@ -241,6 +305,8 @@ def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Te
             lengths = torch.nanmedian(segment_lengths(torch.where(known[..., None], X0, torch.nan), segments), dim=0).values
         ok_seg = torch.isfinite(lengths)
         segments, lengths = segments[ok_seg], lengths[ok_seg]
+    lam = torch.as_tensor(lambda_t, dtype=X0.dtype, device=X0.device).expand(K)  # a weight per keypoint
+    use_t = bool((lam > 0).any()) and T > order and bool(smooth.any())
     X = X0.clone().requires_grad_(True)
     opt = torch.optim.LBFGS([X], lr=1.0, max_iter=max_iter, tolerance_grad=tol, tolerance_change=tol,
                             history_size=20, line_search_fn="strong_wolfe")
@@ -252,8 +318,9 @@ def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Te
         uv, z = project_normalized(Rt, X)
         err = ((uv - obs).norm(dim=-1) + 1e-12) * focal
         loss = (w * robust_loss(err, threshold, kernel)).sum()
-        if lambda_t > 0 and T > order and smooth.any():
-            loss = loss + lambda_t * (ppu * temporal_difference(X, order)[smooth]).square().sum()
+        if use_t:
+            d2 = (ppu * temporal_difference(X, order)[smooth]).square().sum(-1)  # (W, K)
+            loss = loss + (lam * d2).sum()
         if segments is not None and lambda_s > 0 and len(segments):
             d = segment_lengths(X, segments) - lengths
             loss = loss + lambda_s * (ppu * d).square().sum()

@@ -49,6 +49,37 @@ def resolve_segments(project: Project, spec: list, names: list[str], template_pa
     return [], "none"
 
 
+def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.ndarray):
+    """RANSAC-DLT and the settings BPST runs with: the thresholds and lambda_t as configured,
+    or ("auto") from the data: the detection noise from the residuals of a first RANSAC pass at a
+    loose threshold (0.5% of the image diagonal, at least 5 px), RANSAC again at four times the
+    noise, the robust kernel at twice it, and lambda_t by cross-validation
+    (:func:`core.triangulation.choose_temporal_weight`). Returns (X0, inliers, settings)."""
+    auto = lambda v: isinstance(v, str)  # noqa: E731
+    loose = max(5.0, 0.005 * float(np.linalg.norm(np.asarray(image_size, float), axis=-1).max()))
+    X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=loose if auto(cfg.ransac_threshold_px)
+                                 else cfg.ransac_threshold_px)
+    err = tri.reprojection_errors(Rt, focal, torch.nan_to_num(X0), xn)
+    noise = tri.noise_from_residuals(err, inliers)
+    fallback = np.isnan(noise)
+    noise = 1.0 if fallback else noise
+    ransac = max(4.0 * noise, 1.0) if auto(cfg.ransac_threshold_px) else float(cfg.ransac_threshold_px)
+    if auto(cfg.ransac_threshold_px):
+        X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=ransac)
+    kernel = max(2.0 * noise, 0.5) if auto(cfg.threshold_px) else float(cfg.threshold_px)
+    lam, source = (cfg.lambda_t, "as configured") if not auto(cfg.lambda_t) else (None, "cross-validated")
+    if lam is None:
+        w = cf * inliers.to(cf.dtype)
+        lam, scores = tri.choose_temporal_weight(Rt, focal, xn, w, X0, noise, frames, kernel=cfg.kernel, threshold=kernel,
+                                            lambda_s=0.0, order=cfg.temporal_order, max_iter=cfg.max_iter,
+                                            max_gap=cfg.max_gap_frames)
+        if not scores:
+            source = "too few detections to cross-validate: off"
+    return X0, inliers, {"noise_px": float(noise), "ransac_threshold_px": float(ransac), "threshold_px": float(kernel),
+                         "lambda_t": float(lam), "lambda_from": source,
+                         "noise_from": "a guess: too few views to measure it" if fallback else "the first pass's residuals"}
+
+
 def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
     """Overlapping [start, stop) windows covering 0..T."""
     if T <= size:
@@ -127,14 +158,14 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     if (np.diff(frames) <= 0).any():
         raise AnimreconError(f"{kp_path}: dataset 'frames' must increase strictly")
     joined = tri.smooth_windows(frames, 1, cfg.max_gap_frames)
-    if cfg.lambda_t > 0 and not joined.all():
+    if cfg.lambda_t != 0 and not joined.all():
         note(f"{int((~joined).sum())} of {T - 1} frame steps are gaps longer than triangulate.max_gap_frames = "
              f"{cfg.max_gap_frames} (frames {frames[0]}..{frames[-1]}): the temporal term is off across them")
     Rt = torch.cat([R, t[..., None]], -1)
     focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
     xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
     cf = conf.permute(1, 2, 0)
-    X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=cfg.ransac_threshold_px)
+    X0, inliers, robust = robust_settings(Rt, focal, xn, cf, cfg, frames, image_size=cams["image_size"][order])
     segs, seg_source = resolve_segments(project, cfg.segments, names, template_path)
     S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
     lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
@@ -145,7 +176,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
         task = bar.add_task(f"BPST: {T} frames x {Kp} keypoints x {C} views", total=len(windows))
         for i, (a, b) in enumerate(windows):
             res = tri.bpst(Rt, focal, xn[a:b], w[a:b], X0[a:b], S, lengths, kernel=cfg.kernel,
-                           threshold=cfg.threshold_px, lambda_t=cfg.lambda_t, lambda_s=cfg.lambda_s,
+                           threshold=robust["threshold_px"], lambda_t=robust["lambda_t"], lambda_s=cfg.lambda_s,
                            order=cfg.temporal_order, max_iter=cfg.max_iter, frames=frames[a:b],
                            max_gap=cfg.max_gap_frames)
             start = a if i == 0 else a + cfg.chunk_overlap // 2  # split overlaps at their middle
@@ -158,22 +189,26 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     flags = (views < 2).to(torch.uint8) * FILLED + (~torch.isfinite(points).all(-1)).to(torch.uint8) * NEVER_SEEN
     units = cams.units or "m"
     P = points.cpu().numpy()
+    summary = quality(points, flags, err, cf, inliers)
     write_artifact(out, "animrecon.points3d", {
         "keypoints": P, "reprojection_error": reproj.cpu().numpy(), "views": views.cpu().numpy().astype(np.int32),
         "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object), "frames": frames,
         "segments": S.cpu().numpy(), "segment_lengths": (lengths if lengths is not None else torch.zeros(0)).cpu().numpy()},
-        units=units, config=text, inputs=inputs, stage_key=key, compress=True, attrs={"segments_from": seg_source})
+        units=units, config=text, inputs=inputs, stage_key=key, compress=True,
+        attrs={"segments_from": seg_source, "robust": robust, "summary": summary})
     fps = float(kp.attrs.get("fps", cfg.fps))
     write_trc(out.with_suffix(".trc"), P, names, fps, units, frames)
     report_png(project.path("reports") / "triangulation.png", P, err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp), names, units)
-    summary = quality(points, flags, err, cf, inliers)
     wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
           f"{len(S)} shared segments ({seg_source})",
           f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
           f"the temporal and segment terms, {summary['missing']} left NaN (of {T * Kp})",
           f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
           f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
-          f"{summary['inlier_median_px']:.2f} px")
+          f"{summary['inlier_median_px']:.2f} px",
+          f"detection noise {robust['noise_px']:.2f} px (from {robust['noise_from']}); RANSAC threshold "
+          f"{robust['ransac_threshold_px']:.2f} px, robust kernel {robust['threshold_px']:.2f} px, lambda_t "
+          f"{robust['lambda_t']:.3g} ({robust['lambda_from']})")
     if summary["missing"] > 0.2 * T * Kp:
         warn(f"{out.name}: {summary['missing']} of {T * Kp} points ({summary['missing'] / (T * Kp):.0%}) are NaN: "
              "keypoints seen in fewer than 2 cameras, or cameras that disagree")

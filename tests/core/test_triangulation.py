@@ -136,3 +136,24 @@ def test_labelled_frames_with_gaps_triangulate_as_well_as_per_frame_dlt():
     blind = tri.bpst(Rt, f, xn, conf, X0, lambda_t=1.0, lambda_s=0).points
     assert err(told) <= 1.02 * err(X0), (err(told), err(X0))
     assert err(blind) > 1.5 * err(X0), (err(blind), err(X0))  # the test can fail: smoothing across gaps hurts
+
+
+def test_the_temporal_weight_follows_the_motion():
+    """Cross-validated lambda_t: light for fast motion, heavy for slow, and close to the best
+    fixed weight of a sweep on each."""
+    out = {}
+    for name, slow_down in (("fast", 1), ("slow", 40)):
+        cams, X, uv, K, d, Rt, f = setup(10, T=80, seed=4)
+        X = X.mean(0) + (X - X.mean(0)) / slow_down  # the same paths, 40 times slower and smaller
+        uv = project_all(X, K, d, Rt)
+        g = np.random.default_rng(0)
+        xn = normalized(uv + torch.as_tensor(g.normal(0, 1.0, uv.shape)), K, d)
+        conf = torch.ones(xn.shape[:-1], dtype=torch.float64)
+        X0, _ = tri.ransac_dlt(Rt, f, xn, conf)
+        lam, scores = tri.choose_temporal_weight(Rt, f, xn, conf, X0, 1.0)
+        errs = {v: float((tri.bpst(Rt, f, xn, conf, X0, lambda_t=v).points - X).norm(dim=-1).mean())
+                for v in (0.0, 0.01, 0.1, 1.0, 10.0, 100.0)}
+        chosen = float((tri.bpst(Rt, f, xn, conf, X0, lambda_t=lam).points - X).norm(dim=-1).mean())
+        assert chosen <= 1.15 * min(errs.values()), (name, lam, chosen, errs)
+        out[name] = lam
+    assert out["slow"] > 10 * out["fast"], out
