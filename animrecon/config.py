@@ -104,10 +104,13 @@ class CalibrateConfig:
     min_confidence: float = option(0.5, "detections below this confidence are not used")
     max_frames: int = option(300, "frames (evenly spaced) whose detections calibrate", min=1)
     min_matches: int = option(12, "2D-3D matches a camera needs to be registered", min=6)
-    threshold_px: float = option(1.0, "RANSAC inlier threshold of the relative pose and PnP (pixels)")
+    threshold_px: Literal["auto"] | float = option("auto", "RANSAC inlier threshold of the relative pose and PnP "
+                                                   "(pixels); auto: twice the detection noise (its tracks' jitter), "
+                                                   "at least 1", min=0)
     starts: int = option(6, "initial camera pairs tried; the solution of lowest robust cost wins", min=1)
     kernel: Literal["cauchy", "huber", "soft_l1", "l2"] = option("cauchy", "robust kernel of the bundle adjustment")
-    ba_threshold_px: float = option(2.0, "scale of the bundle adjustment's robust kernel (pixels)")
+    ba_threshold_px: Literal["auto"] | float = option("auto", "scale of the bundle adjustment's robust kernel "
+                                                      "(pixels); auto: twice the detection noise, at least 2", min=0)
     ba_iterations: int = option(30, "Levenberg-Marquardt iterations", min=0)
     refine_focal: bool = option(False, "also refine each camera's focal length in the final bundle adjustment")
     scale_keypoints: list[str] = option([], "two keypoints whose true distance sets the scale")

@@ -29,7 +29,7 @@ def main() -> None:
     from animrecon.config import CalibrateConfig
     from animrecon.core import sfm
     from animrecon.core.metrics import camera_errors
-    from animrecon.stages.calibrate import observations
+    from animrecon.stages.calibrate import observations, sfm_thresholds
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=2000)
@@ -45,12 +45,14 @@ def main() -> None:
     _, a, b = max(both)
     true_length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
 
+    th = sfm_thresholds(obs["xy"], obs["likelihood"], None, cfg)
+
     def calibrate():
         frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
         o = observations(obs["xy"], obs["likelihood"], cams["K"], cams["dist"], frames, cfg.min_confidence)
         R, t, X, err, _, pair, failed, tried = sfm.multistart(
-            o, C, T * K, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches, starts=cfg.starts,
-            kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px, ba_iterations=cfg.ba_iterations)
+            o, C, T * K, focal, threshold_px=th["threshold_px"], min_matches=cfg.min_matches, starts=cfg.starts,
+            kernel=cfg.kernel, ba_threshold_px=th["ba_threshold_px"], ba_iterations=cfg.ba_iterations)
         rows = observations(obs["xy"][:, :, [a, b]], obs["likelihood"][:, :, [a, b]], cams["K"], cams["dist"],
                             np.arange(T), cfg.min_confidence)
         Xab = sfm.triangulate(R, t, rows, 2 * T)
@@ -67,10 +69,11 @@ def main() -> None:
             "t": np.stack([t[c] for c in range(C)])}
     e = camera_errors(pred, {k: cams[k] for k in ("K", "dist", "R", "t")})
     distance = float(np.linalg.norm(-np.einsum("cji,cj->ci", cams["R"], cams["t"]), axis=1).mean())
-    inl = err[np.isfinite(err) & (err < 3 * cfg.ba_threshold_px)]
+    inl = err[np.isfinite(err) & (err < 3 * th["ba_threshold_px"])]
     # the median of |noise| for 1 px Gaussian noise per axis is sqrt(2 ln 2) = 1.177 px
     print(f"calibration from keypoints: {T} frames ({cfg.max_frames} used), 6 views, 1 px noise; "
-          f"{len(tried)} starts, failed cameras: {failed or 'none'}")
+          f"{len(tried)} starts, failed cameras: {failed or 'none'}; thresholds from the measured noise "
+          f"{th['noise_px']:.2f} px: RANSAC {th['threshold_px']:.2f} px, bundle adjustment {th['ba_threshold_px']:.2f} px")
     print(f"rotation error: mean {e['mean_rotation_deg']:.4f} deg, max {max(e['rotation_deg']):.4f} deg")
     print(f"camera-centre error: mean {e['mean_center_error']:.4f} mm = {100 * e['mean_center_error'] / distance:.4f}% "
           f"of the {distance:.0f} mm working distance, max {100 * max(e['center_error']) / distance:.4f}%")

@@ -222,3 +222,24 @@ def camera_errors(pred: dict, gt: dict, points: torch.Tensor | None = None, n_po
         "mean_rotation_deg": float(rot_deg.mean()), "mean_center_error": float(centre_err.mean()),
         "mean_reprojection_px": nanmean(reproj), "alignment_scale": float(sim.scale),
     }
+
+
+def leave_one_camera_out(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor,
+                         triangulate) -> list[np.ndarray]:
+    """Each camera's detections predicted by the others: for camera c, ``triangulate(keep, Rt,
+    focal, xy, conf)`` runs on the other cameras only (``keep`` their indices, Rt (C-1, 3, 4),
+    xy (..., C-1, 2) normalised, conf (..., C-1)) and the points it returns (..., 3) are
+    projected into c. Needs no ground
+    truth, so it scores calibration and triangulation on real data. Returns, per camera, the
+    pixel errors (N_c,) of its confident detections of points the others triangulated."""
+    from animrecon.core.triangulation import reprojection_errors
+
+    C = Rt.shape[0]
+    out = []
+    for c in range(C):
+        keep = [i for i in range(C) if i != c]
+        X = triangulate(keep, Rt[keep], focal[keep], xy[..., keep, :], conf[..., keep])
+        e = reprojection_errors(Rt[c:c + 1], focal[c:c + 1], torch.nan_to_num(X), xy[..., c:c + 1, :])[..., 0]
+        seen = torch.isfinite(xy[..., c, :]).all(-1) & (conf[..., c] > 0) & torch.isfinite(X).all(-1)
+        out.append(e[seen].cpu().numpy())
+    return out

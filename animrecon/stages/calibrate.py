@@ -112,6 +112,19 @@ def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarr
     return np.vstack(rows)
 
 
+def sfm_thresholds(xy: np.ndarray, conf: np.ndarray, frames, cfg) -> dict:
+    """The RANSAC and bundle-adjustment thresholds (px): as configured, or ("auto") twice the
+    median detection noise of the cameras (their tracks' jitter, :mod:`animrecon.core.quality`),
+    at least 1 and 2 px: a 1080p detector's 10 px noise is not the synthetic bee's 1.5 px."""
+    from animrecon.core.quality import detection_noise
+
+    noise = float(np.nanmedian(detection_noise(xy, conf, frames, cfg.min_confidence)))
+    noise = noise if np.isfinite(noise) else 1.0
+    pick = lambda v, least: max(2.0 * noise, least) if isinstance(v, str) else float(v)  # noqa: E731
+    return {"threshold_px": pick(cfg.threshold_px, 1.0), "ba_threshold_px": pick(cfg.ba_threshold_px, 2.0),
+            "noise_px": noise}
+
+
 def quality_gate(xy: np.ndarray, conf: np.ndarray, frames, intr: dict, reg: list[int], R: dict, t: dict,
                  cfg) -> dict:
     """Every confident detection (of up to ``gate_frames`` frames) triangulated with the
@@ -231,6 +244,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     failed: dict[int, str] = {c: f"only {counts[c]} confident detections (need {cfg.min_matches})"
                               for c in range(C) if counts[c] < cfg.min_matches}
     usable = obs[~np.isin(obs[:, 0], list(failed))]
+    thresholds = sfm_thresholds(xy, conf, kp["frames"] if "frames" in kp else None, cfg)
     if cfg.init:
         given, _ = read_calibration_toml(inputs["init"])
         missing = [n for n in names if n not in given["names"]]
@@ -244,7 +258,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
             raise AnimreconError(f"{kp_path}: fewer than 2 cameras have enough confident detections to refine")
         gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
         out_ba = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
-                                   kernel=cfg.kernel, threshold_px=cfg.ba_threshold_px,
+                                   kernel=cfg.kernel, threshold_px=thresholds["ba_threshold_px"],
                                    iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
         R, t, X, err = out_ba[:4]
         new_focal = out_ba[4] if cfg.refine_focal else focal
@@ -252,8 +266,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     else:
         try:
             R, t, X, err, new_focal, gauge, more_failed, tried = sfm.multistart(
-                usable, C, T * Kp, focal, threshold_px=cfg.threshold_px, min_matches=cfg.min_matches,
-                starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=cfg.ba_threshold_px,
+                usable, C, T * Kp, focal, threshold_px=thresholds["threshold_px"], min_matches=cfg.min_matches,
+                starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=thresholds["ba_threshold_px"],
                 ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal,
                 seed=project.config("project").seed)
         except ValueError as exc:
@@ -305,8 +319,9 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     used = len(frames) / T
     bad = [names[c] for c in reg if not gate["cameras"][c]["consistent"]]
     summary = (f"{len(frames)} of {T} frames calibrated ({used:.0%} of the recording, calibrate.max_frames = "
-               f"{cfg.max_frames}); the quality gate triangulated {gate['frames']} frames' detections, noise "
-               f"from {gate['noise_from']}")
+               f"{cfg.max_frames}); RANSAC threshold {thresholds['threshold_px']:.2f} px, bundle adjustment "
+               f"{thresholds['ba_threshold_px']:.2f} px; the quality gate triangulated {gate['frames']} frames' "
+               f"detections, noise from {gate['noise_from']}")
     if bad:
         why = "; ".join(f"{n}: median {cam_err[n]['median_px']:.1f} px, {cam_err[n]['inlier_share']:.0%} within "
                         f"{cam_err[n]['inlier_px']:.1f} px" for n in bad)

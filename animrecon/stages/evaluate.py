@@ -10,6 +10,9 @@ Which metrics are computed follows from the two artifacts' schemas:
   :mod:`animrecon.io.measurements`): MAE and MAPE per measurement over the subjects both name,
   and a bar chart ``reports/<pred>_mape.png``;
 - cameras vs cameras: rotation, centre and reprojection errors after similarity alignment;
+- cameras vs keypoints2d (no ground truth needed): leave-one-camera-out reprojection, each
+  camera's detections predicted from the other cameras by plain DLT and by BPST with the
+  triangulate-bpst settings, so real recordings can be scored;
 - track vs pose (truth) or track vs track (two methods, GHOST Table 1): per-coordinate RMSE
   (degrees for angles) and Pearson correlation of the trajectories, over the coordinates the
   prediction tracked (named alike; a pose's theta gives ``BONE_x/y/z``).
@@ -33,7 +36,8 @@ from animrecon.project import Project, writes
 
 POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
-SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements", "animrecon.track")
+SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements", "animrecon.track",
+                           "animrecon.keypoints2d")
 
 
 def _matched_keypoints(pred: Artifact, gt: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -231,7 +235,7 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
                 "track": track_metrics(pred, project.path(gt_path))}
     gt = read_artifact(project.path(gt_path), SCHEMAS)
     ps, gs = pred.schema.name, gt.schema.name
-    if pred.units and gt.units and pred.units != gt.units and ps != "animrecon.cameras":
+    if pred.units and gt.units and pred.units != gt.units and ps != "animrecon.cameras" and gs != "animrecon.keypoints2d":
         raise AnimreconError(f"{pred.path}: units '{pred.units}' differ from {gt.path}'s '{gt.units}'")
     result: dict = {"pred": str(pred.path), "gt": str(gt.path), "units": gt.units}
     if ps in POINT_SCHEMAS and gs in POINT_SCHEMAS:
@@ -247,9 +251,53 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
         result["track"] = track_metrics(pred, gt)
     elif ps == gs == "animrecon.cameras":
         result["cameras"] = camera_metrics(pred, gt, cfg.reprojection_points)
+    elif ps == "animrecon.cameras" and gs == "animrecon.keypoints2d":
+        result["leave_one_camera_out"] = loo_metrics(project, pred, gt)
     else:
         raise AnimreconError(f"{pred.path}: cannot compare a {ps} artifact with {gt.path} ({gs})")
     return result
+
+
+def loo_metrics(project: Project, cams: Artifact, kp: Artifact) -> dict:
+    """Leave-one-camera-out reprojection (:func:`core.metrics.leave_one_camera_out`) of plain
+    DLT and of BPST (the project's triangulate settings, thresholds and lambda_t from the data
+    when "auto"), per camera: median and 90th percentile (px)."""
+    from animrecon.core import triangulation as tri
+    from animrecon.io.cameras import match_cameras
+    from animrecon.stages.triangulate import robust_settings
+
+    kp_cams = kp.names("camera_names")
+    if len(kp_cams) < 3:
+        raise AnimreconError(f"{kp.path}: {len(kp_cams)} cameras; leaving one out needs at least 3")
+    order, _ = match_cameras(kp_cams, cams.names("names"), kp.path.name, str(cams.path))
+    cfg = project.config("triangulate")
+    f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
+    K, dist, R, t = (f64(cams[k][order]) for k in ("K", "dist", "R", "t"))
+    Rt = torch.cat([R, t[..., None]], -1)
+    focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
+    xn = tri.normalized_observations(f64(kp["keypoints"]), K, dist).permute(1, 2, 0, 3)
+    conf = f64(kp["confidence"]).permute(1, 2, 0)
+    conf = torch.where((conf >= cfg.min_confidence) & torch.isfinite(xn).all(-1), conf, torch.zeros_like(conf))
+    frames = np.asarray(kp["frames"]) if "frames" in kp else np.arange(xn.shape[0])
+    size = cams["image_size"][order]
+
+    def dlt(keep, Rt_, f_, x_, c_):
+        return tri.dlt(Rt_, x_, (c_ > 0).to(x_.dtype))
+
+    def bpst(keep, Rt_, f_, x_, c_):
+        X0, inl, robust = robust_settings(Rt_, f_, x_, c_, cfg, frames, size[keep])
+        return tri.bpst(Rt_, f_, x_, c_ * inl.to(c_.dtype), X0, kernel=cfg.kernel, threshold=robust["threshold_px"],
+                        lambda_t=robust["lambda_t"], order=cfg.temporal_order, max_iter=cfg.max_iter, frames=frames,
+                        max_gap=cfg.max_gap_frames).points
+
+    out = {}
+    for name, method in (("dlt", dlt), ("bpst", bpst)):
+        errs = M.leave_one_camera_out(Rt, focal, xn, conf, method)
+        pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+        out[name] = {"per_camera": {c: {"median_px": pct(e, 50), "p90_px": pct(e, 90), "detections": len(e)}
+                                    for c, e in zip(kp_cams, errs)},
+                     "median_px": pct(np.concatenate(errs), 50), "p90_px": pct(np.concatenate(errs), 90)}
+    return out
 
 
 def _fmt(x: float) -> str:
@@ -288,6 +336,11 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
         rows += [("tracked coordinates compared", str(k["coordinates"]), ""),
                  ("joint-angle RMSE (mean / median)", f"{_fmt(k['rmse_deg_mean'])} / {_fmt(k['rmse_deg_median'])}", "deg"),
                  (f"Pearson r (mean over {k['moving']} moving angles)", _fmt(k["pearson_mean_moving"]), "")]
+    if "leave_one_camera_out" in result:
+        lo = result["leave_one_camera_out"]
+        for name, label in (("dlt", "plain DLT"), ("bpst", "BPST")):
+            rows.append((f"leave-one-camera-out, {label}: median / 90%",
+                         f"{_fmt(lo[name]['median_px'])} / {_fmt(lo[name]['p90_px'])}", "px"))
     if "cameras" in result:
         c = result["cameras"]
         rows += [("camera rotation error (mean)", _fmt(c["mean_rotation_deg"]), "deg"),

@@ -65,3 +65,35 @@ def test_incomparable_schemas(tmp_path):
     write_artifact(tmp_path / "k.h5", "animrecon.keypoints3d", {"keypoints": np.zeros((1, 1, 3)), "keypoint_names": names("a")}, units="m")
     with pytest.raises(AnimreconError, match="cannot compare a animrecon.measurements artifact"):
         evaluate(Project(tmp_path), "x.h5", "k.h5")
+
+
+def test_leave_one_camera_out_needs_no_truth(tmp_path):
+    """cameras vs keypoints2d: each camera predicted from the others. On noisy synthetic
+    detections (outliers, swaps) BPST predicts them better than plain DLT, and a wrong
+    camera shows: its own score and its neighbours' grow."""
+    import shutil
+
+    from animrecon.cli import main
+
+    root = tmp_path / "p"
+    assert main(["synth", "tiny", "--out", str(root), "--cameras", "4", "--frames", "12", "--seed", "5"]) == 0
+    assert main(["-p", str(root), "import-keypoints"]) == 0
+    shutil.copy(root / "truth" / "cameras.h5", root / "cameras.h5")
+    res = evaluate(Project(root), "cameras.h5", "keypoints2d.h5")["leave_one_camera_out"]
+    assert set(res["bpst"]["per_camera"]) == {"cam1", "cam2", "cam3", "cam4"}
+    assert res["bpst"]["median_px"] < res["dlt"]["median_px"]
+    assert all(v["detections"] > 0 for v in res["dlt"]["per_camera"].values())
+    import h5py
+
+    with h5py.File(root / "cameras.h5", "a") as f:  # cam2 moved sideways by 5% of its distance
+        f["t"][1] = f["t"][1] + np.array([0.05, 0, 0]) * np.linalg.norm(f["t"][1])
+    bad = evaluate(Project(root), "cameras.h5", "keypoints2d.h5")["leave_one_camera_out"]
+    assert bad["bpst"]["per_camera"]["cam2"]["median_px"] > 3 * res["bpst"]["per_camera"]["cam2"]["median_px"]
+    with pytest.raises(AnimreconError, match="leaving one out needs at least 3"):
+        kp = root / "kp2.h5"
+        from animrecon.io.artifact import read_artifact
+
+        k = read_artifact(root / "keypoints2d.h5", "animrecon.keypoints2d")
+        write_artifact(kp, "animrecon.keypoints2d", {"keypoints": k["keypoints"][:2], "confidence": k["confidence"][:2],
+                       "camera_names": names("cam1", "cam2"), "keypoint_names": k["keypoint_names"]}, units="px")
+        evaluate(Project(root), "cameras.h5", "kp2.h5")
