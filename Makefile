@@ -59,6 +59,7 @@ bench: setup
 	$(PY) bench/bench_build_template.py
 	$(PY) bench/bench_livestock.py --pig $(PIG)
 	$(PY) bench/bench_track_gs.py
+	$(PY) bench/bench_startup.py
 
 clean:
 	rm -rf demo .pytest_cache

@@ -140,11 +140,12 @@ def import_keypoints(
     format: Optional[str] = typer.Option(None, "--format", "-f", help="auto, dlc-h5, dlc-csv, sleap-h5, openpose-json, anipose-csv"),
     cam_regex: Optional[str] = typer.Option(None, "--cam-regex", help="regex whose group 'cam' (or first group) names the camera"),
     individual: Optional[str] = typer.Option(None, "--individual", help="animal of a multi-animal file"),
+    skeleton: Optional[str] = typer.Option(None, "--skeleton", help="OpenPose JSON layout: body25, body25b, coco18, coco17, halpe26"),
 ):
     """Import 2D keypoints (DeepLabCut, SLEAP, OpenPose, anipose CSV) per camera into keypoints2d.h5."""
     from animrecon.stages import import_keypoints as stage
 
-    stage.run(G.open(), sources, out, fmt=format, cam_regex=cam_regex, individual=individual)
+    stage.run(G.open(), sources, out, fmt=format, cam_regex=cam_regex, individual=individual, skeleton=skeleton)
 
 
 @app.command()

@@ -83,6 +83,8 @@ class ImportKeypointsConfig:
     format: str = option("auto", "input format: auto, dlc-h5, dlc-csv, sleap-h5, openpose-json, anipose-csv")
     cam_regex: str = option(DEFAULT_CAM_REGEX, "regex whose group 'cam' (or first group) names a file's camera")
     individual: str = option("", "which animal of a multi-animal file (empty: the first)")
+    skeleton: str = option("", "layout of files of bare keypoint lists (OpenPose JSON): body25, body25b, coco18, "
+                           "coco17, halpe26; empty: from the keypoint count, where only one layout has it")
 
 
 @section("calibrate")
@@ -140,7 +142,10 @@ class TriangulateConfig:
                                  "labelled frames further apart are triangulated on their own", min=1)
     temporal_order: int = option(2, "derivative penalised over time: 1 velocity, 2 acceleration, 3 jerk", min=1)
     lambda_s: float = option(1.0, "weight of segment-length consistency")
-    segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: rigid pairs of template.h5")
+    segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: the skeleton's, else the "
+                                       "rigid pairs of template.h5")
+    skeleton: str = option("", "a built-in layout whose limbs are the segments (body25, body25b, coco18, coco17, "
+                           "halpe26: upper arms, forearms, thighs, shanks, feet, across the head)")
     max_iter: int = option(50, "L-BFGS iterations per chunk", min=1)
     chunk_frames: int = option(1000, "frames optimised together (long recordings run in chunks)", min=2)
     chunk_overlap: int = option(20, "frames shared by consecutive chunks", min=0)

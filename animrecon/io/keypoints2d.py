@@ -9,7 +9,8 @@ where missing, ``confidence`` (T, K). Formats:
 - ``sleap-h5``: SLEAP analysis ``.h5`` (``tracks`` (tracks, 2, nodes, frames), ``node_names``,
   ``point_scores``);
 - ``openpose-json``: a folder of OpenPose ``*_keypoints.json`` files, one per frame
-  (``people[i].pose_keypoints_2d`` = x, y, c, ...); BODY_25 / COCO names by count;
+  (``people[i].pose_keypoints_2d`` = x, y, c, ...); the layout (BODY_25, BODY_25B, COCO-18,
+  COCO-17, HALPE-26) by ``skeleton``, or by the keypoint count where only one layout has it;
 - ``anipose-csv``: a CSV with columns ``<part>_x, <part>_y, <part>_score`` (or ``_likelihood``).
 """
 
@@ -36,6 +37,51 @@ OPENPOSE_COCO18 = ["Nose", "Neck", "RShoulder", "RElbow", "RWrist", "LShoulder",
 COCO17 = ["nose", "left_eye", "right_eye", "left_ear", "right_ear", "left_shoulder", "right_shoulder",
           "left_elbow", "right_elbow", "left_wrist", "right_wrist", "left_hip", "right_hip", "left_knee",
           "right_knee", "left_ankle", "right_ankle"]
+# OpenPose's experimental BODY_25B (the model Pose2Sim recommends): COCO's order, then the head and feet
+OPENPOSE_BODY25B = ["Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist",
+                    "RWrist", "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle", "UpperNeck", "HeadTop", "LBigToe",
+                    "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel"]
+# AlphaPose's HALPE_26 (Halpe-FullBody's body and feet)
+HALPE26 = ["Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist", "RWrist",
+           "LHip", "RHip", "LKnee", "RKnee", "LAnkle", "RAnkle", "Head", "Neck", "Hip", "LBigToe", "RBigToe",
+           "LSmallToe", "RSmallToe", "LHeel", "RHeel"]
+# the layouts a JSON of bare keypoint lists can be in, by name; a count shared by two needs --skeleton
+LAYOUTS = {"body25": OPENPOSE_BODY25, "body25b": OPENPOSE_BODY25B, "coco18": OPENPOSE_COCO18, "coco17": COCO17,
+           "halpe26": HALPE26}
+
+
+def layout_segments(skeleton: str) -> list[list[str]]:
+    """Keypoint pairs of a built-in layout whose distance a body keeps (BPST's segment term):
+    upper arms, forearms, thighs, shanks, feet (heel to big toe) on both sides, and across the
+    head (eye to eye, ear to ear)."""
+    if skeleton not in LAYOUTS:
+        raise AnimreconError(f"triangulate.skeleton {skeleton!r}: expected one of {', '.join(LAYOUTS)}")
+    names = set(LAYOUTS[skeleton])
+    coco = skeleton == "coco17"
+    side = {"R": "right_", "L": "left_"} if coco else {"R": "R", "L": "L"}
+    part = (lambda s: s.lower()) if coco else (lambda s: s)
+    limbs = [("Shoulder", "Elbow"), ("Elbow", "Wrist"), ("Hip", "Knee"), ("Knee", "Ankle"), ("Heel", "BigToe")]
+    pairs = [[side[x] + part(a), side[x] + part(b)] for x in "RL" for a, b in limbs]
+    pairs += [[side["L"] + part(p), side["R"] + part(p)] for p in ("Eye", "Ear")]
+    return [p for p in pairs if set(p) <= names]
+
+
+def layout_names(K: int, skeleton: str, source: Path) -> list[str]:
+    """The keypoint names of a file holding K bare keypoints per person: the layout
+    ``skeleton`` names (its length checked), or the only layout of that length; never a guess
+    between two layouts of one length (BODY_25 and BODY_25B)."""
+    if skeleton:
+        if skeleton not in LAYOUTS:
+            raise AnimreconError(f"--skeleton {skeleton!r}: expected one of {', '.join(LAYOUTS)}")
+        if len(LAYOUTS[skeleton]) != K:
+            raise AnimreconError(f"{source}: {K} keypoints per person, but layout {skeleton} has "
+                                 f"{len(LAYOUTS[skeleton])}")
+        return list(LAYOUTS[skeleton])
+    fits = [n for n, names in LAYOUTS.items() if len(names) == K]
+    if len(fits) > 1:
+        raise AnimreconError(f"{source}: {K} keypoints per person fit the layouts {' and '.join(fits)}, whose names "
+                             f"differ; say which with --skeleton ({' or '.join(fits)})")
+    return list(LAYOUTS[fits[0]]) if fits else [f"kp{k}" for k in range(K)]
 
 
 @dataclass
@@ -139,7 +185,7 @@ def _is_dlc_h5(path: Path) -> bool:
 
 
 @KEYPOINT_FORMATS.register("dlc-h5", "DeepLabCut .h5 (pandas DataFrame)", _is_dlc_h5)
-def load_dlc_h5(path: Path, individual: str | None = None) -> Track2D:
+def load_dlc_h5(path: Path, individual: str | None = None, skeleton: str = "") -> Track2D:
     """Read with h5py alone (:mod:`animrecon.io.pandas_h5`): ``pandas.read_hdf`` would
     unpickle the file's attributes, and a crafted file would run code."""
     import pandas as pd
@@ -170,7 +216,7 @@ def _is_dlc_csv(path: Path) -> bool:
 
 
 @KEYPOINT_FORMATS.register("dlc-csv", "DeepLabCut .csv (scorer/bodyparts/coords header rows)", _is_dlc_csv)
-def load_dlc_csv(path: Path, individual: str | None = None) -> Track2D:
+def load_dlc_csv(path: Path, individual: str | None = None, skeleton: str = "") -> Track2D:
     import pandas as pd
 
     header = [0, 1, 2, 3] if _first_cells(path)[1:] == ["individuals"] else [0, 1, 2]
@@ -199,7 +245,7 @@ def _is_sleap(path: Path) -> bool:
 
 
 @KEYPOINT_FORMATS.register("sleap-h5", "SLEAP analysis .h5 (tracks, node_names, point_scores)", _is_sleap)
-def load_sleap(path: Path, individual: str | None = None) -> Track2D:
+def load_sleap(path: Path, individual: str | None = None, skeleton: str = "") -> Track2D:
     import h5py
 
     with h5py.File(path, "r") as f:
@@ -239,7 +285,8 @@ def _is_openpose(path: Path) -> bool:
 
 
 @KEYPOINT_FORMATS.register("openpose-json", "OpenPose JSON, one *_keypoints.json per frame", _is_openpose)
-def load_openpose(path: Path, individual: str | None = None, key: str = "pose_keypoints_2d") -> Track2D:
+def load_openpose(path: Path, individual: str | None = None, skeleton: str = "",
+                  key: str = "pose_keypoints_2d") -> Track2D:
     files = _openpose_files(path)
     if not files:
         raise AnimreconError(f"{path}: no OpenPose .json files found")
@@ -257,7 +304,7 @@ def load_openpose(path: Path, individual: str | None = None, key: str = "pose_ke
     K = max((len(a) for a in frames if a is not None), default=0)
     if K == 0:
         raise AnimreconError(f"{path}: no person with '{key}' in any of {len(files)} files")
-    names = {25: OPENPOSE_BODY25, 18: OPENPOSE_COCO18, 17: COCO17}.get(K, [f"kp{k}" for k in range(K)])
+    names = layout_names(K, skeleton, path)
     data = np.full((len(files), K, 3), np.nan)
     for t, a in enumerate(frames):
         if a is not None and len(a) == K:
@@ -277,7 +324,7 @@ def _is_anipose_csv(path: Path) -> bool:
 
 
 @KEYPOINT_FORMATS.register("anipose-csv", "CSV with <part>_x, <part>_y, <part>_score columns", _is_anipose_csv)
-def load_anipose_csv(path: Path, individual: str | None = None) -> Track2D:
+def load_anipose_csv(path: Path, individual: str | None = None, skeleton: str = "") -> Track2D:
     import pandas as pd
 
     df = pd.read_csv(path)

@@ -168,7 +168,7 @@ def quality_gate(xy: np.ndarray, conf: np.ndarray, frames, intr: dict, reg: list
 
 
 def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], points: np.ndarray,
-               errors: dict | None, units: str) -> None:
+               errors: dict | None, units: str, title: str = "calibrate") -> None:
     """The cameras and points in 3D and, with ``errors``, each camera's reprojection errors."""
     from animrecon.plots import _pyplot, _save
 
@@ -197,7 +197,7 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
     ax.set_zlabel(f"z ({units})")
     ax.set_title("camera layout (axes: x red, y green, z = view blue) and points", fontsize=9)
     if errors is None:
-        _save(fig, path, "calibrate")
+        _save(fig, path, title)
         return
     ax2 = fig.add_subplot(1, 2, 2)
     x = np.arange(len(names))

@@ -54,7 +54,8 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
         write_calibration_toml(toml, {"names": names, **sel}, {"units": unit, "method": f"imported from {source.name}"})
     from animrecon.stages.calibrate import layout_png
 
-    layout_png(project.path("reports") / "calibration.png", sel["R"], sel["t"], names, np.zeros((0, 3)), None, unit)
+    layout_png(project.path("reports") / "calibration.png", sel["R"], sel["t"], names, np.zeros((0, 3)), None, unit,
+               title=f"import-calibration: {source.name} ({unit})")
     wrote(f"{out}: {len(names)} cameras ({', '.join(names)}) from {source.name}, units {unit}; "
           f"{toml.name}, reports/calibration.png")
     return out

@@ -41,8 +41,9 @@ def expand_sources(sources: list[Path], fmt: str) -> list[Path]:
 
 @writes
 def run(project: Project, sources: list[Path] | None = None, out: Path = Path("keypoints2d.h5"), *,
-        fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None) -> Path | None:
-    cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual)
+        fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None,
+        skeleton: str | None = None) -> Path | None:
+    cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual, skeleton=skeleton)
     sources = [project.path(s) for s in (sources or [DEFAULT_SOURCE])]
     by_cam = by_camera(expand_sources(sources, cfg.format), cfg.cam_regex, "--cam-regex")
     out = project.path(out)
@@ -53,7 +54,7 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
         return None
     tracks = {}
     for cam, f in by_cam.items():
-        tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None)
+        tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None, skeleton=cfg.skeleton)
     cams, names, frames, xy, conf, notes, warnings = merge_cameras(tracks)
     for n in notes:
         note(f"[yellow]note:[/] {n}")

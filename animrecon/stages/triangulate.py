@@ -25,10 +25,20 @@ from animrecon.project import Project, writes
 FILLED, NEVER_SEEN = 1, 2
 
 
-def resolve_segments(project: Project, spec: list, names: list[str], template_path: Path) -> tuple[list, str]:
-    """Segments as keypoint index pairs: from the config (``[[a, b], ...]`` names), else from
-    the template's rigid keypoint pairs, else none."""
+def resolve_segments(project: Project, spec: list, names: list[str], template_path: Path,
+                     skeleton: str = "") -> tuple[list, str]:
+    """Segments as keypoint index pairs: from the config (``[[a, b], ...]`` names), else a
+    built-in layout's limbs (``triangulate.skeleton``), else the template's rigid keypoint
+    pairs, else none."""
     index = {n: i for i, n in enumerate(names)}
+    if not spec and skeleton:
+        from animrecon.io.keypoints2d import layout_segments
+
+        pairs = [[a, b] for a, b in layout_segments(skeleton) if a in index and b in index]
+        if not pairs:
+            raise AnimreconError(f"{project.config_file}: triangulate.skeleton {skeleton}: none of its limbs are "
+                                 f"keypoints of the file ({', '.join(names[:4])} ...)")
+        return [(index[a], index[b]) for a, b in pairs], f"the {skeleton} layout's limbs"
     if spec:
         pairs = []
         for i, pair in enumerate(spec):
@@ -129,7 +139,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     kp_path = ensure_keypoints(project, keypoints)
     cam_path, out, template_path = project.path(cameras), project.path(out), project.path(template)
     inputs = {"keypoints": kp_path, "cameras": cam_path}
-    if not cfg.segments and template_path.exists():
+    if not cfg.segments and not cfg.skeleton and template_path.exists():
         inputs["template"] = template_path
     text = project.config_text(cfg)
     key = project.start_stage("triangulate-bpst", text, inputs, [out])
@@ -166,7 +176,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
     cf = conf.permute(1, 2, 0)
     X0, inliers, robust = robust_settings(Rt, focal, xn, cf, cfg, frames, image_size=cams["image_size"][order])
-    segs, seg_source = resolve_segments(project, cfg.segments, names, template_path)
+    segs, seg_source = resolve_segments(project, cfg.segments, names, template_path, cfg.skeleton)
     S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
     lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
     w = cf * inliers.to(cf.dtype)  # BPST sees the RANSAC inliers; the robust kernel guards the rest

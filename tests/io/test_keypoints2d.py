@@ -54,7 +54,14 @@ def test_sleap():
 
 
 def test_openpose():
-    tr = KEYPOINT_FORMATS.load(DATA / "openpose_cam2")
+    """25 keypoints are BODY_25 or BODY_25B, whose names differ: never guessed."""
+    with pytest.raises(AnimreconError, match="fit the layouts body25 and body25b.*--skeleton"):
+        KEYPOINT_FORMATS.load(DATA / "openpose_cam2")
+    b = KEYPOINT_FORMATS.load(DATA / "openpose_cam2", skeleton="body25b")
+    assert b.names[:3] == ["Nose", "LEye", "REye"] and b.names[17:19] == ["UpperNeck", "HeadTop"]
+    with pytest.raises(AnimreconError, match="layout coco17 has 17"):
+        KEYPOINT_FORMATS.load(DATA / "openpose_cam2", skeleton="coco17")
+    tr = KEYPOINT_FORMATS.load(DATA / "openpose_cam2", skeleton="body25")
     assert tr.names[:2] == ["Nose", "Neck"] and len(tr.names) == 25
     assert tr.xy.shape == (3, 25, 2)
     np.testing.assert_allclose(tr.xy[2, 0], [102.0, 50.0])  # the more confident person
@@ -155,7 +162,26 @@ def test_labelled_frames_keep_their_numbers(tmp_path):
     for n in (3, 12):
         (op / f"trial_{n:012d}_keypoints.json").write_text(
             '{"people": [{"pose_keypoints_2d": ' + str([1.0, 2.0, 0.9] * 25) + "}]}")
-    np.testing.assert_array_equal(KEYPOINT_FORMATS.load(op).frames, [3, 12])
+    np.testing.assert_array_equal(KEYPOINT_FORMATS.load(op, skeleton="body25").frames, [3, 12])
     assert frame_numbers(range(5), tmp_path) is None  # plain row numbers: nothing to record
     with pytest.raises(AnimreconError, match="two rows have one frame number"):
         frame_numbers(["a/img1.png", "b/img001.png"], tmp_path)
+
+
+def test_halpe26_by_its_count(tmp_path):
+    from animrecon.io.keypoints2d import HALPE26
+
+    (tmp_path / "f_000000000000_keypoints.json").write_text(
+        '{"version": 1.3, "people": [{"person_id": [-1], "pose_keypoints_2d": ' + str([5.0, 6.0, 0.8] * 26) + "}]}")
+    assert KEYPOINT_FORMATS.load(tmp_path).names == HALPE26
+
+
+def test_layout_segments_name_the_limbs():
+    from animrecon.io.keypoints2d import LAYOUTS, layout_segments
+
+    for name, names in LAYOUTS.items():
+        segs = layout_segments(name)
+        assert len(segs) >= 10 and all(a in names and b in names for a, b in segs), name
+    assert ["LHip", "LKnee"] in layout_segments("body25b") and ["left_knee", "left_ankle"] in layout_segments("coco17")
+    with pytest.raises(AnimreconError, match="expected one of body25"):
+        layout_segments("mouse")
