@@ -304,6 +304,8 @@ class FitConfig:
     stage2_kp_iters: int = option(60, "Stage II iterations per frame on the keypoints alone", min=0)
     stage2_iters: int = option(30, "Stage II iterations per frame on all terms", min=0)
     batch_frames: int = option(1, "Stage II: consecutive frames optimised together (more on a GPU)", min=1)
+    max_gap_frames: int = option(1, "Stage II: the temporal term joins frames at most this many frame numbers apart; "
+                                 "after a longer gap a frame starts afresh", min=1)
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
     patience: int = option(15, "stop a stage after this many iterations without improvement", min=1)
     tol: float = option(1e-4, "relative loss improvement that counts as one")

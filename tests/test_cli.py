@@ -89,7 +89,7 @@ def test_pose_evaluate_end_to_end(project, capsys):
 def test_inspect(project, capsys):
     rc, out, _ = run(capsys, "inspect", project / "pose.h5")
     assert rc == 0
-    assert "animrecon.pose v1.1" in out and "T=5" in out and "T N 3" in out
+    assert "animrecon.pose v1.2" in out and "T=5" in out and "T N 3" in out
     rc, out, _ = run(capsys, "inspect", project / "meshes" / "pose" / "frame_0000.ply")
     assert rc == 0 and "vertex: 11239" in out
 

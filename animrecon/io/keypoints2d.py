@@ -349,16 +349,17 @@ def camera_name(path: Path, regex: str = DEFAULT_CAM_REGEX) -> str:
     return m.group("cam") if "cam" in m.groupdict() else m.group(1) if m.groups() else m.group(0)
 
 
-def by_camera(paths: list[Path], regex: str, setting: str) -> dict[str, Path]:
-    """Camera -> path by :func:`camera_name`, cameras in natural order. ``setting`` names where
-    the regex came from, for messages; an invalid regex or two paths for one camera are errors."""
+def by_camera(paths: list[Path], regex: str, setting: str, named: dict[Path, str] | None = None) -> dict[str, Path]:
+    """Camera -> path by :func:`camera_name` (or ``named``: a path's camera where its folder
+    says it), cameras in natural order. ``setting`` names where the regex came from, for
+    messages; an invalid regex or two paths for one camera are errors."""
     try:
         re.compile(regex)
     except re.error as exc:
         raise AnimreconError(f"{setting} {regex!r}: not a valid regular expression ({exc})") from None
     out: dict[str, Path] = {}
     for p in paths:
-        cam = camera_name(p, regex)
+        cam = (named or {}).get(p) or camera_name(p, regex)
         if cam in out:
             raise AnimreconError(f"{p}: camera '{cam}' again (also {out[cam].name}); give {setting} a group "
                                  "that tells them apart")

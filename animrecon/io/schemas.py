@@ -74,7 +74,7 @@ TEMPLATE = register(Schema(
 ))
 
 POSE = register(Schema(
-    "animrecon.pose", (1, 1),
+    "animrecon.pose", (1, 2),
     "A template posed over T frames: parameters and the resulting geometry.",
     {
         "theta": D("T B 3", "per-frame relative bone rotations, axis-angle", "rad"),
@@ -90,11 +90,12 @@ POSE = register(Schema(
         "rest_vertices": D("N 3", "with a shape model: the individual's rest mesh (the template's otherwise)", "world",
                            required=False),
         "rest_joints": D("B 3", "with a shape model: the individual's rest joints", "world", required=False),
+        "frames": D("T", "frame numbers of the rows (from the keypoints fitted); absent: 0 .. T-1", required=False),
     },
 ))
 
 FIT = register(Schema(
-    "animrecon.fit", (1, 1),
+    "animrecon.fit", (1, 2),
     "A template fitted to a recording (`animrecon fit`) or to a point cloud (`fit --points`): the pose "
     "datasets plus losses; each mode adds its own.",
     {
@@ -132,12 +133,13 @@ KEYPOINTS2D = register(Schema(
 ))
 
 KEYPOINTS3D = register(Schema(
-    "animrecon.keypoints3d", (1, 0),
+    "animrecon.keypoints3d", (1, 1),
     "3D keypoints over time; missing = NaN.",
     {
         "keypoints": D("T K 3", "3D keypoint positions, NaN where missing", "world"),
         "keypoint_names": D("K", "keypoint names"),
         "confidence": D("T K", "confidence in 0..1", required=False),
+        "frames": D("T", "frame numbers of the rows; absent: 0 .. T-1", required=False),
     },
 ))
 

@@ -95,13 +95,15 @@ def resize_stack(stack: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return out.reshape(*lead, *out.shape[1:])
 
 
-def by_frame(art_frames: np.ndarray, T: int) -> np.ndarray:
-    """Column of each fit frame 0..T-1 in an artifact's frame numbers, -1 where absent."""
+def by_frame(art_frames: np.ndarray, wanted) -> np.ndarray:
+    """Column of each wanted frame number (an array, or T for 0 .. T-1) in an artifact's frame
+    numbers, -1 where absent."""
+    wanted = np.arange(wanted) if np.isscalar(wanted) else np.asarray(wanted)
     pos = {int(f): i for i, f in enumerate(art_frames)}
-    return np.array([pos.get(t, -1) for t in range(T)])
+    return np.array([pos.get(int(t), -1) for t in wanted], dtype=np.int64)
 
 
-def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: int, size: tuple[int, int],
+def load_views(project: Project, cam, masks_path: Path, frames_path: Path, numbers: np.ndarray, size: tuple[int, int],
                want_rgb: bool, shown: list[int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, tuple, dict]:
     """Masks (C, T, h, w), view weights (C, T), images (C, T, h, w, 3) or None, background, and
     for the overlay frames ``shown``: frame -> (full-size masks (C, H, W), RGB (C, H, W, 3) or None)."""
@@ -116,7 +118,8 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: in
     if art["masks"].shape[-2:] != (H, W):
         raise AnimreconError(f"{masks_path}: masks are {art['masks'].shape[-1]}x{art['masks'].shape[-2]}, "
                              f"{cam.path.name} says image_size {W}x{H}")
-    col = by_frame(art["frames"], T)
+    T = len(numbers)
+    col = by_frame(art["frames"], numbers)
     order = [mnames.index(c) for c in names]
     raw = art["masks"][order][:, np.maximum(col, 0)] > 0
     masks = resize_stack(raw.astype(np.float32), size)
@@ -129,7 +132,7 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, T: in
         missing = [c for c in names if c not in fnames]
         if missing:
             raise AnimreconError(f"{frames_path}: camera_names has no {', '.join(missing)}")
-        fcol = by_frame(fr["frame_index"], T)
+        fcol = by_frame(fr["frame_index"], numbers)
         rgb = fr["frames"][[fnames.index(c) for c in names]][:, np.maximum(fcol, 0)]
         outside = rgb[~raw]
         if len(outside):
@@ -278,6 +281,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     if frame_limit is not None:
         target, weight = target[:frame_limit], weight[:frame_limit]
     T = target.shape[0]
+    numbers = np.asarray(kp_art["frames"], dtype=np.int64)[:T] if "frames" in kp_art else np.arange(T)
     cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
     sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
     if len(sizes) > 1:
@@ -286,7 +290,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     rc, size = render_cameras(cam, cfg.render_px)
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     if use_views:
-        mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), T, size,
+        mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), numbers, size,
                                                          "rgb" not in off, shown)
     else:
         mk = vw = images = None
@@ -316,8 +320,14 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
         while len(state["frames"]) < T:
             t = len(state["frames"])
-            frames = list(range(t, min(T, t + cfg.batch_frames)))
-            prev = state["frames"][-1]["poses"] if state["frames"] else None
+            # a batch of consecutive frames; a gap longer than fit.max_gap_frames starts afresh:
+            # no temporal term to the unrelated pose before it, Umeyama's pose as the start
+            frames = [t]
+            while len(frames) < cfg.batch_frames and frames[-1] + 1 < T and \
+                    numbers[frames[-1] + 1] - numbers[frames[-1]] <= cfg.max_gap_frames:
+                frames.append(frames[-1] + 1)
+            joined = t > 0 and numbers[t] - numbers[t - 1] <= cfg.max_gap_frames
+            prev = state["frames"][-1]["poses"] if state["frames"] and joined else None
             # every frame of the batch starts from the frame before it (the first: Umeyama's pose)
             start = init.frame(t) if prev is None else prev
             start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in (start.theta, start.rotation, start.translation)))
@@ -346,7 +356,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     inputs = dict(paths)
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(cam.names("names"), dtype=object),
-                   "frames": np.arange(T)}, chunks={"masks": (1, 1, full[1], full[0])}, **{**common, "units": "px"})
+                   "frames": numbers}, chunks={"masks": (1, 1, full[1], full[0])}, **{**common, "units": "px"})
     write_artifact(out, "animrecon.fit", {
         "theta": theta, "beta": shape.beta.cpu(), "scale": shape.scale.cpu(), "rotation": poses.rotation.cpu(),
         "translation": poses.translation.cpu(), "vertices": vertices, "joints": posed.joints.cpu(),
@@ -355,7 +365,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         "loss": np.array([r["loss"] for r in rs]), "terms": terms, "term_names": np.array(TERMS, dtype=object),
         "weights": np.array([weights[k] for k in TERMS]), "stage1_frames": np.array(s1_frames),
         "stage1_history": np.array(state["stage1_history"] or [np.nan]), "stage2_history": hist2,
-        "stage2_seconds": np.array([r["seconds"] for r in rs]),
+        "stage2_seconds": np.array([r["seconds"] for r in rs]), "frames": numbers,
     }, compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
     on_commit(lambda: resume_path.unlink(missing_ok=True))  # once fit.h5 is in place
     written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out)

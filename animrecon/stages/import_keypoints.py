@@ -22,21 +22,36 @@ DEFAULT_SOURCE = Path("raw") / "dlc"
 SUFFIXES = {".h5", ".hdf5", ".csv", ".json", ".slp"}
 
 
-def expand_sources(sources: list[Path], fmt: str) -> list[Path]:
-    """Files (and OpenPose folders) to read: folders that are not OpenPose folders expand to
-    the keypoint files inside them."""
-    out = []
+def expand_sources(sources: list[Path], fmt: str) -> tuple[list[Path], dict[Path, str]]:
+    """Files (and OpenPose folders) to read, and the camera of those that came from a camera's
+    own folder. A folder that is not an OpenPose folder expands to the keypoint files inside it;
+    a sub-folder of it holding one keypoint file (a SLEAP or anipose session: ``back/``, ``mid/``,
+    ``top/``) is that camera, named by the folder."""
+    out: list[Path] = []
+    folders: dict[Path, str] = {}
+    openpose = KEYPOINT_FORMATS.formats["openpose-json"].detect
     for s in sources:
         if not s.exists():
             raise AnimreconError(f"{s}: not found")
-        if s.is_dir() and not (fmt in ("auto", "openpose-json") and KEYPOINT_FORMATS.formats["openpose-json"].detect(s)):
-            inner = sorted((p for p in s.iterdir() if p.suffix.lower() in SUFFIXES or p.is_dir()), key=lambda p: natural_key(p.name))
-            if not inner:
-                raise AnimreconError(f"{s}: no keypoint files (.h5, .csv, .json) inside")
-            out += inner
-        else:
+        if not s.is_dir() or (fmt in ("auto", "openpose-json") and openpose(s)):
             out.append(s)
-    return out
+            continue
+        inner = sorted((p for p in s.iterdir() if p.suffix.lower() in SUFFIXES or p.is_dir()),
+                       key=lambda p: natural_key(p.name))
+        for p in inner:
+            if not p.is_dir() or openpose(p):
+                out.append(p)
+                continue
+            files = [q for q in sorted(p.iterdir()) if q.is_file() and q.suffix.lower() in SUFFIXES]
+            if len(files) > 1:
+                raise AnimreconError(f"{p}: {len(files)} keypoint files ({', '.join(q.name for q in files[:3])}); "
+                                     "a camera's folder should hold one, or name the files to import")
+            if files:
+                out.append(files[0])
+                folders[files[0]] = p.name
+        if not out:
+            raise AnimreconError(f"{s}: no keypoint files (.h5, .csv, .json) inside")
+    return out, folders
 
 
 @writes
@@ -45,7 +60,8 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
         skeleton: str | None = None) -> Path | None:
     cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual, skeleton=skeleton)
     sources = [project.path(s) for s in (sources or [DEFAULT_SOURCE])]
-    by_cam = by_camera(expand_sources(sources, cfg.format), cfg.cam_regex, "--cam-regex")
+    files, folders = expand_sources(sources, cfg.format)
+    by_cam = by_camera(files, cfg.cam_regex, "--cam-regex", folders)
     out = project.path(out)
     text = project.config_text(cfg)
     inputs = {cam: f for cam, f in by_cam.items()}

@@ -81,7 +81,7 @@ def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], 
         if missing:
             raise AnimreconError(f"{path}: camera_names has no {', '.join(missing)}")
         index = art["frame_index"] if what == "frames" else art["frames"]
-        col = by_frame(index, int(frames.max()) + 1)[frames]
+        col = by_frame(index, frames)
         if (col < 0).any():
             raise AnimreconError(f"{path}: dataset '{key}' has no frame {int(frames[np.argmax(col < 0)])} "
                                  f"(track-gs needs {what} for every tracked frame)")
@@ -160,6 +160,7 @@ class Subject:
     units: str
     pose_data: Callable[[torch.Tensor], dict]
     fps: float | None = None  # the frame rate --init records, if it does
+    frames: np.ndarray | None = None  # the frame numbers --init records, if it does (else 0 .. T-1)
 
 
 def template_subject(template_path: Path, init_path: Path, frame_limit: int | None, ref: int, device) -> Subject:
@@ -186,7 +187,8 @@ def template_subject(template_path: Path, init_path: Path, frame_limit: int | No
     fps = pose.attrs.get("fps")
     return Subject(rig, q_init, V, tmpl.faces.cpu().numpy(), colors, parts,
                    tmpl.weights.to_dense().cpu().numpy(), len(tmpl.part_names) if tmpl.part_names else 2, tmpl.units,
-                   pose_data, float(fps) if fps else None)
+                   pose_data, float(fps) if fps else None,
+                   np.asarray(pose["frames"][:T], dtype=np.int64) if "frames" in pose else None)
 
 
 def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int, couple: dict, device) -> Subject:
@@ -264,7 +266,8 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     W, H = (int(v) for v in cam["image_size"][0])
     size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
         (max(1, round(cfg.render_px * W / H)), cfg.render_px)
-    images, mks, Ks, labels = load_views(cam, paths["masks"], paths["frames"], size, np.arange(T), cfg.crop,
+    numbers = subject.frames if subject.frames is not None else np.arange(T)
+    images, mks, Ks, labels = load_views(cam, paths["masks"], paths["frames"], size, numbers, cfg.crop,
                                          paths.get("parts"), P)
     white = torch.ones(3, device=device)
     dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
@@ -331,7 +334,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     common = dict(units=subject.units, config=text, inputs=paths, stage_key=key)
     write_artifact(out, "animrecon.track", {
         "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
-        "angular": angular, "frames": np.arange(T), "loss": losses, "iterations": iters, "seconds": seconds,
+        "angular": angular, "frames": numbers, "loss": losses, "iterations": iters, "seconds": seconds,
         "reference_history": np.array(ref_history), **subject.pose_data(q),
         "bone_names": np.array(rig.bone_names, dtype=object),
         "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),

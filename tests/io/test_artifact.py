@@ -6,6 +6,7 @@ import pytest
 
 from animrecon.errors import ArtifactError
 from animrecon.io.artifact import atomic_path, read_artifact, read_header, sha256_file, write_artifact
+from animrecon.io.schemas import SCHEMAS
 
 
 def kp3d(T=4, K=3):
@@ -21,7 +22,7 @@ def test_round_trip(tmp_path):
     art = read_artifact(path, "animrecon.keypoints3d")
     np.testing.assert_array_equal(art["keypoints"], kp3d()["keypoints"])
     assert art.names("keypoint_names") == ["k0", "k1", "k2"]
-    assert art.units == "mm" and art.stage_key == "abc" and art.version == "1.0"
+    assert art.units == "mm" and art.stage_key == "abc" and art.version == SCHEMAS["animrecon.keypoints3d"].version_str
     assert art.inputs["raw"]["sha256"] == sha256_file(src)
     assert art.attrs["config"] == "a: 1\n"
     with h5py.File(path) as f:

@@ -185,3 +185,27 @@ def test_layout_segments_name_the_limbs():
     assert ["LHip", "LKnee"] in layout_segments("body25b") and ["left_knee", "left_ankle"] in layout_segments("coco17")
     with pytest.raises(AnimreconError, match="expected one of body25"):
         layout_segments("mouse")
+
+
+def test_a_session_tree_of_camera_folders(tmp_path):
+    """A SLEAP / anipose session: one folder per camera (back/, mid/, top/), each with its
+    analysis file and a calibration_images/ folder: the camera is the folder's name."""
+    import shutil
+
+    from animrecon.cli import main
+    from animrecon.io.artifact import read_artifact
+
+    session = tmp_path / "session"
+    for cam in ("top", "back", "mid"):
+        (session / cam / "calibration_images").mkdir(parents=True)
+        (session / cam / "calibration_images" / "board_000.png").write_bytes(b"")
+        shutil.copy(DATA / "sleap_cam5.analysis.h5", session / cam / "recording.analysis.h5")
+    (tmp_path / "p").mkdir()
+    assert main(["-p", str(tmp_path / "p"), "import-keypoints", str(session)]) == 0
+    art = read_artifact(tmp_path / "p" / "keypoints2d.h5", "animrecon.keypoints2d")
+    assert art.names("camera_names") == ["back", "mid", "top"]
+    shutil.copy(DATA / "sleap_cam5.analysis.h5", session / "top" / "second.analysis.h5")
+    from animrecon.stages.import_keypoints import expand_sources
+
+    with pytest.raises(AnimreconError, match="top: 2 keypoint files"):
+        expand_sources([session], "auto")

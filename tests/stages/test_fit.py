@@ -116,6 +116,34 @@ def test_a_crafted_resume_file_is_never_unpickled(project):
     assert read_artifact(project / "fit.h5", "animrecon.fit")["theta"].shape[0] == 2
 
 
+def test_a_gap_in_the_frame_numbers_starts_a_frame_afresh(project, monkeypatch):
+    """Keypoints of frames 0, 1, 2, 7, 8 (a dropout): frame 7 gets no temporal term to frame 2
+    and starts from its own Umeyama pose; masks are matched by frame number."""
+    from animrecon.models.fit import MultiViewFit
+
+    kp = read_artifact(project / "truth" / "keypoints3d.h5", "animrecon.keypoints3d")
+    rows = [0, 1, 2, 7, 8]
+    write_artifact(project / "gappy.h5", "animrecon.keypoints3d", {
+        "keypoints": kp["keypoints"][rows], "keypoint_names": np.array(kp.names("keypoint_names"), dtype=object),
+        "frames": np.array(rows)},
+        units=kp.units)
+    real, seen = MultiViewFit.stage2, []
+
+    def spy(self, frames, shape, init, previous, *a, **k):
+        seen.append((frames, previous is not None))
+        return real(self, frames, shape, init, previous, *a, **k)
+
+    monkeypatch.setattr(MultiViewFit, "stage2", spy)
+    assert main(["-p", str(project), "fit", "--keypoints", "gappy.h5", "--no-rgb"]) == 0
+    assert seen == [([0], False), ([1], True), ([2], True), ([3], False), ([4], True)]
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    np.testing.assert_array_equal(f["frames"], rows)
+    np.testing.assert_array_equal(read_artifact(project / "fit_masks.h5", "animrecon.masks")["frames"], rows)
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    err = np.linalg.norm(f["keypoints"] - truth["keypoints"][rows], axis=-1).mean()
+    assert err < 0.05 * np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
+
+
 def test_masks_missing_for_a_camera(project, capsys):
     m = read_artifact(project / "masks.h5", "animrecon.masks")
     write_artifact(project / "masks.h5", "animrecon.masks", {"masks": m["masks"][:2], "frames": m["frames"],
