@@ -42,7 +42,7 @@ from animrecon.errors import AnimreconError, ArtifactError
 CONFIG_NAME = "animrecon.yaml"
 SUBFOLDERS = ("raw", "meshes", "reports")
 LOCK_NAME = ".animrecon.lock"
-_HELD: dict[str, list] = {}  # resolved project folder -> [lock file descriptor, depth]
+_HELD: set[str] = set()  # resolved project folders whose lock this process holds
 
 
 def pid_alive(pid: int) -> bool:
@@ -158,22 +158,18 @@ class Project:
         second writer waits up to ``project.lock_wait_s`` seconds, then fails naming the
         holder. Stale temporaries of dead processes are removed once it is held."""
         name = str(self.root.resolve())
-        if name in _HELD:
-            _HELD[name][1] += 1
-            try:
-                yield
-            finally:
-                _HELD[name][1] -= 1
+        if name in _HELD:  # a stage that runs another: the outer one holds it
+            yield
             return
         fd = self._acquire(self.config("project").lock_wait_s)
-        _HELD[name] = [fd, 1]
+        _HELD.add(name)
         try:
             from animrecon.io.artifact import remove_stale_temporaries
 
             remove_stale_temporaries(self.root, pid_alive)
             yield
         finally:
-            del _HELD[name]
+            _HELD.discard(name)
             self._release(fd)
 
     def _acquire(self, wait_s: float) -> int:
@@ -258,7 +254,7 @@ class Project:
 
         Inside :meth:`writing`, the key is recorded once every output is in place, and the
         transaction aborts (nothing written) if an input changed while the stage ran."""
-        from animrecon.io.artifact import _TRANSACTION, fingerprint
+        from animrecon.io.artifact import current_transaction, fingerprint
 
         key = self.stage_key(stage, config_text, inputs)
         if self.up_to_date(outputs, key):
@@ -266,7 +262,7 @@ class Project:
 
             note(f"{shown or outputs[0]}: up to date (use --force to redo)")
             return None
-        tx = _TRANSACTION.get()
+        tx = current_transaction()
         if tx is None:
             return key
         seen = {role: fingerprint(Path(p)) for role, p in inputs.items()}
@@ -278,7 +274,7 @@ class Project:
                                          "run it again")
             record_path(outputs[0]).unlink(missing_ok=True)  # no claim while outputs are replaced
 
-        def record(done: list[Path]) -> None:
+        def record() -> None:
             from animrecon.io.artifact import atomic_path
 
             entry = {"stage": stage, "key": key, "outputs": {_rel(o, outputs[0]): _output_print(Path(o)) for o in outputs}}

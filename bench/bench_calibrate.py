@@ -29,6 +29,7 @@ def main() -> None:
     from animrecon.config import CalibrateConfig
     from animrecon.core import sfm
     from animrecon.core.metrics import camera_errors
+    from animrecon.core.quality import detection_noise
     from animrecon.stages.calibrate import observations, sfm_thresholds
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -45,7 +46,8 @@ def main() -> None:
     _, a, b = max(both)
     true_length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
 
-    th = sfm_thresholds(obs["xy"], obs["likelihood"], None, cfg)
+    noise = detection_noise(obs["xy"], obs["likelihood"], None, cfg.min_confidence)
+    th = sfm_thresholds(noise, cfg)
 
     def calibrate():
         frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
@@ -95,7 +97,7 @@ def main() -> None:
             Q = cv2.Rodrigues(np.array([0.0, np.deg2rad(turn), 0.0]))[0]
             Rg[2], tg[2] = Q @ Rg[2], Q @ tg[2]
         t0 = time.perf_counter()
-        gate = quality_gate(obs["xy"], obs["likelihood"], None, intr, list(range(C)), Rg, tg, cfg)
+        gate = quality_gate(obs["xy"], obs["likelihood"], noise, intr, list(range(C)), Rg, tg, cfg)
         g = gate["cameras"]
         print(f"quality gate, {label}: {time.perf_counter() - t0:.1f} s for {gate['frames']} frames; noise "
               + ", ".join(f"{g[c]['noise_px']:.2f}" for c in range(C)) + " px (true 1.00); median "

@@ -21,6 +21,14 @@ import numpy as np
 import torch
 
 MAD_TO_SIGMA = 1.4826
+RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))  # the median length of a 2D error of sigma 1 per axis
+
+
+def median_p90(errors: np.ndarray) -> tuple[float, float]:
+    """The median and 90th percentile of pixel errors (N,); NaN for none."""
+    if not len(errors):
+        return float("nan"), float("nan")
+    return float(np.median(errors)), float(np.percentile(errors, 90))
 
 
 def detection_noise(xy: np.ndarray, conf: np.ndarray, frames: np.ndarray | None = None,
@@ -71,9 +79,8 @@ def camera_consistency(Rt: torch.Tensor, focal: torch.Tensor, xn: torch.Tensor, 
         e = err[seen[:, c], c].cpu().numpy()
         e = np.where(np.isfinite(e), e, 1e9)  # behind the camera: as bad as it gets
         out["checked"][c] = len(e)
+        out["median_px"][c], out["p90_px"][c] = median_p90(e)
         if len(e):
-            out["median_px"][c] = np.median(e)
-            out["p90_px"][c] = np.percentile(e, 90)
             out["inlier_share"][c] = float((e < inlier_px[c]).mean())
         a = widest[inliers[:, c] & seen[:, c], c]
         if len(a):

@@ -192,8 +192,10 @@ def noise_from_residuals(err: torch.Tensor, inliers: torch.Tensor) -> float:
     ok = inliers & torch.isfinite(err) & (n >= 3)
     if not ok.any():
         return float("nan")
+    from animrecon.core.quality import RAYLEIGH_MEDIAN
+
     shrink = torch.sqrt(1 - 1.5 / n[ok].to(err.dtype))
-    return float(torch.median(err[ok] / shrink)) / float(np.sqrt(2 * np.log(2)))
+    return float(torch.median(err[ok] / shrink)) / RAYLEIGH_MEDIAN
 
 
 def choose_temporal_weight(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor,

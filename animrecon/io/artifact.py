@@ -84,17 +84,16 @@ class Transaction:
     def __init__(self) -> None:
         self.files: list[tuple[Path, Path]] = []  # (temporary, destination)
         self.before: list[Callable[[], None]] = []
-        self.after: list[Callable[[list[Path]], None]] = []
+        self.after: list[Callable[[], None]] = []
 
     def commit(self) -> None:
         for hook in self.before:
             hook()
         for tmp, dest in self.files:
             os.replace(tmp, dest)
-        done = [dest for _, dest in self.files]
         self.files = []
         for hook in self.after:
-            hook(done)
+            hook()
 
     def discard(self) -> None:
         for tmp, _ in self.files:
@@ -123,6 +122,11 @@ def transaction() -> Iterator[Transaction]:
         tx.discard()
 
 
+def current_transaction() -> Transaction | None:
+    """The innermost :func:`transaction` being run, if any."""
+    return _TRANSACTION.get()
+
+
 def on_commit(hook: Callable[[], None]) -> None:
     """Run ``hook`` once the enclosing transaction's files are all in place (at once outside
     one): removing a progress file only when the result it led to is there."""
@@ -130,7 +134,7 @@ def on_commit(hook: Callable[[], None]) -> None:
     if tx is None:
         hook()
     else:
-        tx.after.append(lambda done: hook())
+        tx.after.append(hook)
 
 
 def _cannot_write(path: Path, exc: OSError) -> AnimreconError:

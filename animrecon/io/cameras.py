@@ -165,7 +165,7 @@ def load_opencv(path: Path) -> tuple[dict, str | None]:
         t = _pick(v, ("T", "tvec", "translation", "t"), f, "translation (T or tvec)", 3)
         for key, value in zip(("names", "image_size", "K", "dist", "R", "t"), (f.stem, size, K, dist, R, t)):
             cams[key].append(value)
-    return {k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, None
+    return _check({k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, path), None
 
 
 def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) -> tuple[dict, str]:
@@ -178,7 +178,7 @@ def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) ->
         raise AnimreconError(f"{path}: the file does not say its length unit; give it (import-calibration --units, "
                              "or project.units in animrecon.yaml): Pose2Sim writes metres (m), anipose the unit of "
                              "its board's square length (often mm)")
-    return _check(cams, path), unit
+    return cams, unit  # each loader checked its cameras (read_calibration_toml does for TOML)
 
 
 def load_cameras(path: Path, units: str | None = None):

@@ -23,6 +23,7 @@ from animrecon.console import note, out as stdout, warn, wrote
 from animrecon.core import sfm
 from animrecon.core.sampling import evenly_spaced
 from animrecon.core.cameras import camera_centers, undistort_points
+from animrecon.core.quality import detection_noise
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
@@ -112,31 +113,30 @@ def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarr
     return np.vstack(rows)
 
 
-def sfm_thresholds(xy: np.ndarray, conf: np.ndarray, frames, cfg) -> dict:
+def sfm_thresholds(noise_px: np.ndarray, cfg) -> dict:
     """The RANSAC and bundle-adjustment thresholds (px): as configured, or ("auto") twice the
-    median detection noise of the cameras (their tracks' jitter, :mod:`animrecon.core.quality`),
-    at least 1 and 2 px: a 1080p detector's 10 px noise is not the synthetic bee's 1.5 px."""
-    from animrecon.core.quality import detection_noise
-
-    noise = float(np.nanmedian(detection_noise(xy, conf, frames, cfg.min_confidence)))
-    noise = noise if np.isfinite(noise) else 1.0
+    median detection noise of the cameras ``noise_px`` (C,) (their tracks' jitter,
+    :func:`core.quality.detection_noise`; NaN where unknown), at least 1 and 2 px: a 1080p
+    detector's 10 px noise is not the synthetic bee's 1.5 px."""
+    noise = float(np.nanmedian(noise_px)) if np.isfinite(noise_px).any() else 1.0
     pick = lambda v, least: max(2.0 * noise, least) if isinstance(v, str) else float(v)  # noqa: E731
     return {"threshold_px": pick(cfg.threshold_px, 1.0), "ba_threshold_px": pick(cfg.ba_threshold_px, 2.0),
             "noise_px": noise}
 
 
-def quality_gate(xy: np.ndarray, conf: np.ndarray, frames, intr: dict, reg: list[int], R: dict, t: dict,
-                 cfg) -> dict:
+def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: dict, reg: list[int], R: dict,
+                 t: dict, cfg) -> dict:
     """Every confident detection (of up to ``gate_frames`` frames) triangulated with the
     calibrated cameras and reprojected (:mod:`animrecon.core.quality`): per registered camera
     its noise (px, from its tracks' jitter), the median and 90th percentile of all its
     detections' errors, the share within ``gate_noise_factor`` noise levels, the triangulation
-    angle, and whether it is consistent (median within that bound, half its detections in it)."""
-    from animrecon.core.quality import camera_consistency, detection_noise
+    angle, and whether it is consistent (median within that bound, half its detections in it).
+    ``noise_px`` (C,): each camera's noise from :func:`core.quality.detection_noise`."""
+    from animrecon.core.quality import RAYLEIGH_MEDIAN, camera_consistency
     from animrecon.core.triangulation import normalized_observations
 
     C, T = xy.shape[:2]
-    noise = detection_noise(xy, conf, frames, cfg.min_confidence)
+    noise = np.array(noise_px, dtype=np.float64)
     noise_from = "each camera's track jitter"
     if np.isnan(noise[reg]).all():
         noise[:] = np.nan
@@ -155,8 +155,7 @@ def quality_gate(xy: np.ndarray, conf: np.ndarray, frames, intr: dict, reg: list
     cf = cf.permute(1, 2, 0).reshape(-1, len(reg))
     if np.isnan(noise).all():  # a first pass at a loose threshold, noise from its residuals
         first = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
-        # a 2D error of sigma per axis has its median length at sigma sqrt(2 ln 2) (Rayleigh)
-        noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / np.sqrt(2 * np.log(2)), nan=1.0)
+        noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / RAYLEIGH_MEDIAN, nan=1.0)
     bound = np.maximum(cfg.gate_noise_factor * noise[reg], 1.0)
     res = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
     cams = {}
@@ -244,7 +243,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     failed: dict[int, str] = {c: f"only {counts[c]} confident detections (need {cfg.min_matches})"
                               for c in range(C) if counts[c] < cfg.min_matches}
     usable = obs[~np.isin(obs[:, 0], list(failed))]
-    thresholds = sfm_thresholds(xy, conf, kp["frames"] if "frames" in kp else None, cfg)
+    noise = detection_noise(xy, conf, kp["frames"] if "frames" in kp else None, cfg.min_confidence)
+    thresholds = sfm_thresholds(noise, cfg)
     if cfg.init:
         given, _ = read_calibration_toml(inputs["init"])
         missing = [n for n in names if n not in given["names"]]
@@ -306,7 +306,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         t = {c: t[c] * s for c in reg}
         X = X * s
         units = cfg.units
-    gate = quality_gate(xy, conf, kp["frames"] if "frames" in kp else None, intr, reg, R, t, cfg)
+    gate = quality_gate(xy, conf, noise, intr, reg, R, t, cfg)
     cam_err = {}
     for c in range(C):
         m = usable[:, 0] == c

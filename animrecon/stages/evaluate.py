@@ -263,6 +263,7 @@ def loo_metrics(project: Project, cams: Artifact, kp: Artifact) -> dict:
     DLT and of BPST (the project's triangulate settings, thresholds and lambda_t from the data
     when "auto"), per camera: median and 90th percentile (px)."""
     from animrecon.core import triangulation as tri
+    from animrecon.core.quality import median_p90
     from animrecon.io.cameras import match_cameras
     from animrecon.stages.triangulate import robust_settings
 
@@ -293,10 +294,10 @@ def loo_metrics(project: Project, cams: Artifact, kp: Artifact) -> dict:
     out = {}
     for name, method in (("dlt", dlt), ("bpst", bpst)):
         errs = M.leave_one_camera_out(Rt, focal, xn, conf, method)
-        pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
-        out[name] = {"per_camera": {c: {"median_px": pct(e, 50), "p90_px": pct(e, 90), "detections": len(e)}
-                                    for c, e in zip(kp_cams, errs)},
-                     "median_px": pct(np.concatenate(errs), 50), "p90_px": pct(np.concatenate(errs), 90)}
+        per_camera = {c: dict(zip(("median_px", "p90_px"), median_p90(e)), detections=len(e))
+                      for c, e in zip(kp_cams, errs)}
+        median, p90 = median_p90(np.concatenate(errs))
+        out[name] = {"per_camera": per_camera, "median_px": median, "p90_px": p90}
     return out
 
 

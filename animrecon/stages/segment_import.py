@@ -103,12 +103,15 @@ def stack_cameras(loaded: dict[str, tuple[np.ndarray, np.ndarray]], what: str) -
     return frames, out
 
 
-def check_against(project: Project, cams: list[str], frames: np.ndarray, size: tuple[int, int], source: str) -> None:
-    """Image size against cameras.h5 and frame range against keypoints2d.h5, when present."""
+def check_against(project: Project, cams: list[str], frames: np.ndarray, size: tuple[int, int],
+                  source: str) -> list[str]:
+    """Image size against cameras.h5 and frame range against keypoints2d.h5, when present;
+    the project's cameras (those of cameras.h5, else of keypoints2d.h5, else none)."""
+    known_cams: list[str] = []
     cam_path = project.path("cameras.h5")
     if cam_path.exists():
         art = read_artifact(cam_path, "animrecon.cameras")
-        names = art.names("names")
+        names = known_cams = art.names("names")
         for cam in cams:
             if cam in names:
                 W, H = (int(v) for v in art["image_size"][names.index(cam)])
@@ -122,17 +125,13 @@ def check_against(project: Project, cams: list[str], frames: np.ndarray, size: t
         if frames.min() < known.min() or frames.max() > known.max():
             raise AnimreconError(f"{source}: frames {frames.min()}..{frames.max()} lie outside the frames "
                                  f"{known.min()}..{known.max()} of {kp_path.name}")
+        known_cams = known_cams or kp.names("camera_names")
+    return known_cams
 
 
-def warn_of_gaps(project: Project, masks: dict[str, np.ndarray], source: str) -> None:
-    """Say which cameras of the project (cameras.h5, else keypoints2d.h5) got no masks, and
-    which got only empty ones: fit and track-gs would see no animal there."""
-    known: list[str] = []
-    for name, schema, field in (("cameras.h5", "animrecon.cameras", "names"),
-                                ("keypoints2d.h5", "animrecon.keypoints2d", "camera_names")):
-        if project.path(name).exists():
-            known = read_artifact(project.path(name), schema).names(field)
-            break
+def warn_of_gaps(known: list[str], masks: dict[str, np.ndarray], source: str) -> None:
+    """Say which of the project's cameras ``known`` got no masks, and which got only empty
+    ones: fit and track-gs would see no animal there."""
     missing = [c for c in known if c not in masks]
     if missing:
         warn(f"{source}: no masks for camera {', '.join(missing)} (the project's cameras: {', '.join(known)}); "
@@ -331,8 +330,8 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     index, M = stack_cameras(loaded, "masks")
     cams = list(loaded)
     H, W = M.shape[-2:]
-    check_against(project, cams, index, (W, H), source)
-    warn_of_gaps(project, {c: m for c, (_, m) in loaded.items()}, source)
+    known = check_against(project, cams, index, (W, H), source)
+    warn_of_gaps(known, {c: m for c, (_, m) in loaded.items()}, source)
     if frame_src and rgb is None:
         f_index, rgb = load_frames(frame_src, cams, where)
     if rgb is not None and rgb.shape[2:4] != (H, W):

@@ -77,14 +77,14 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
     if auto(cfg.ransac_threshold_px):
         X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=ransac)
     kernel = max(2.0 * noise, 0.5) if auto(cfg.threshold_px) else float(cfg.threshold_px)
-    lam, source = (cfg.lambda_t, "as configured") if not auto(cfg.lambda_t) else (None, "cross-validated")
-    if lam is None:
-        w = cf * inliers.to(cf.dtype)
-        lam, scores = tri.choose_temporal_weight(Rt, focal, xn, w, X0, noise, frames, kernel=cfg.kernel, threshold=kernel,
-                                            lambda_s=0.0, order=cfg.temporal_order, max_iter=cfg.max_iter,
-                                            max_gap=cfg.max_gap_frames)
-        if not scores:
-            source = "too few detections to cross-validate: off"
+    if auto(cfg.lambda_t):
+        lam, scores = tri.choose_temporal_weight(Rt, focal, xn, cf * inliers.to(cf.dtype), X0, noise, frames,
+                                                 kernel=cfg.kernel, threshold=kernel, lambda_s=0.0,
+                                                 order=cfg.temporal_order, max_iter=cfg.max_iter,
+                                                 max_gap=cfg.max_gap_frames)
+        source = "cross-validated" if scores else "too few detections to cross-validate: off"
+    else:
+        lam, source = cfg.lambda_t, "as configured"
     return X0, inliers, {"noise_px": float(noise), "ransac_threshold_px": float(ransac), "threshold_px": float(kernel),
                          "lambda_t": float(lam), "lambda_from": source,
                          "noise_from": "a guess: too few views to measure it" if fallback else "the first pass's residuals"}
@@ -230,10 +230,12 @@ def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: 
     """What a triangulation did: points triangulated (2+ inlier views), filled by the priors,
     left NaN; the reprojection error (px) of every detection and of the inliers."""
     seen = (conf > 0) & torch.isfinite(err)
+    from animrecon.core.quality import median_p90
+
     every = err[seen].cpu().numpy()
     inl = err[seen & inliers].cpu().numpy()
-    pct = lambda a, q: float(np.percentile(a, q)) if len(a) else float("nan")  # noqa: E731
+    median, p90 = median_p90(every)
     return {"triangulated": int((flags == 0).sum()), "filled": int((flags == FILLED).sum()),
             "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
-            "all_median_px": pct(every, 50), "all_p90_px": pct(every, 90), "inlier_median_px": pct(inl, 50),
+            "all_median_px": median, "all_p90_px": p90, "inlier_median_px": median_p90(inl)[0],
             "inlier_share": float(len(inl) / max(len(every), 1))}
