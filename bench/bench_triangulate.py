@@ -197,7 +197,7 @@ def fast_motion(args) -> None:
     print("fixed lambda_t sweep, MPJPE mm: " + ", ".join(f"{k:g}: {v:.4f}" for k, v in sweep.items()))
     print(f"RANSAC-DLT {err(X0):.4f} mm; BPST default {err(P):.4f} mm; best fixed ({best:g}) {sweep[best]:.4f} mm: "
           f"default / best = {err(P) / sweep[best]:.3f} (target < 1.10); the old default lambda_t 1: {sweep[1.0]:.4f} mm")
-    print(f"time of the default (noise, RANSAC twice, cross-validation, BPST) on {args.frames} x 6 x 41: median "
+    print(f"time of the default (RANSAC until its threshold fits the noise, cross-validation, BPST) on {args.frames} x 6 x 41: median "
           f"{statistics.median(times):.1f} s of {args.repeats} runs (target < 5 s)")
 
 

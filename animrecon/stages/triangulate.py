@@ -63,19 +63,22 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
     """RANSAC-DLT and the settings BPST runs with: the thresholds and lambda_t as configured,
     or ("auto") from the data: the detection noise from the residuals of a first RANSAC pass at a
     loose threshold (0.5% of the image diagonal, at least 5 px), RANSAC again at four times the
-    noise, the robust kernel at twice it, and lambda_t by cross-validation
+    noise until threshold and noise agree, the robust kernel at twice the noise, and lambda_t by cross-validation
     (:func:`core.triangulation.choose_temporal_weight`). Returns (X0, inliers, settings)."""
     auto = lambda v: isinstance(v, str)  # noqa: E731
-    loose = max(5.0, 0.005 * float(np.linalg.norm(np.asarray(image_size, float), axis=-1).max()))
-    X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=loose if auto(cfg.ransac_threshold_px)
-                                 else cfg.ransac_threshold_px)
-    err = tri.reprojection_errors(Rt, focal, torch.nan_to_num(X0), xn)
-    noise = tri.noise_from_residuals(err, inliers)
+    ransac = max(5.0, 0.005 * float(np.linalg.norm(np.asarray(image_size, float), axis=-1).max())) \
+        if auto(cfg.ransac_threshold_px) else float(cfg.ransac_threshold_px)
+    # the noise of the inliers at a threshold, the threshold at four times the noise, until they
+    # agree: a first threshold below the true noise truncates the residuals and underestimates it
+    for _ in range(4):
+        X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=ransac)
+        err = tri.reprojection_errors(Rt, focal, torch.nan_to_num(X0), xn)
+        noise = tri.noise_from_residuals(err, inliers)
+        if np.isnan(noise) or not auto(cfg.ransac_threshold_px) or abs(4.0 * noise - ransac) < 0.1 * ransac:
+            break
+        ransac = max(4.0 * noise, 1.0)
     fallback = np.isnan(noise)
     noise = 1.0 if fallback else noise
-    ransac = max(4.0 * noise, 1.0) if auto(cfg.ransac_threshold_px) else float(cfg.ransac_threshold_px)
-    if auto(cfg.ransac_threshold_px):
-        X0, inliers = tri.ransac_dlt(Rt, focal, xn, cf, threshold=ransac)
     kernel = max(2.0 * noise, 0.5) if auto(cfg.threshold_px) else float(cfg.threshold_px)
     if auto(cfg.lambda_t):
         lam, scores = tri.choose_temporal_weight(Rt, focal, xn, cf * inliers.to(cf.dtype), X0, noise, frames,
@@ -87,7 +90,7 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
         lam, source = cfg.lambda_t, "as configured"
     return X0, inliers, {"noise_px": float(noise), "ransac_threshold_px": float(ransac), "threshold_px": float(kernel),
                          "lambda_t": float(lam), "lambda_from": source,
-                         "noise_from": "a guess: too few views to measure it" if fallback else "the first pass's residuals"}
+                         "noise_from": "a guess: too few views to measure it" if fallback else "the RANSAC inliers' residuals"}
 
 
 def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
