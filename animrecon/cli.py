@@ -100,7 +100,7 @@ def _size(value: Optional[str]):
 
 @app.command()
 def synth(
-    preset: Optional[str] = typer.Argument(None, help="preset: tiny, small, bee-dbs, pig (see --list)"),
+    preset: Optional[str] = typer.Argument(None, help="preset: tiny, small, bee-dbs, human, pig (see --list)"),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="project folder to write (default: the preset's name)"),
     seed: int = typer.Option(0, "--seed", help="random seed; one seed gives byte-identical files"),
     frames: Optional[int] = typer.Option(None, "--frames", "-T", help="frames (overrides the preset)"),

@@ -123,6 +123,9 @@ class CalibrateConfig:
     gate_frames: int = option(2000, "frames (evenly spaced) whose detections the quality gate triangulates", min=1)
     gate_noise_factor: float = option(3.0, "a detection is consistent within this many noise levels of its "
                                       "camera; a camera whose median is beyond it fails the gate", min=1)
+    max_segment_spread: float = option(0.3, "the gate fails when rigid segments (triangulate.skeleton, .segments or "
+                                       "the template's) triangulated with the calibration vary in length by more "
+                                       "than this share (robust CV, median over segments)", min=0)
 
 
 @section("triangulate")

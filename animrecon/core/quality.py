@@ -13,6 +13,11 @@ Two estimates that do not depend on the calibration being right:
 
 A camera whose detections reproject far beyond its noise is not consistent with the others:
 its pose (or every pose) is wrong, whatever the optimiser's cost says.
+
+- **segment spread**: a body's limbs keep their length, so the lengths of rigid keypoint
+  pairs triangulated with a right calibration vary only by the noise; with wrong poses (or
+  a bystander taken for the subject in some cameras) they vary by their own size, even where
+  every camera's reprojection looks plausible.
 """
 
 from __future__ import annotations
@@ -60,7 +65,8 @@ def camera_consistency(Rt: torch.Tensor, focal: torch.Tensor, xn: torch.Tensor, 
     observations of P points (NaN: not seen); conf (P, C) (0: not used); ``threshold_px`` the
     RANSAC inlier threshold; ``inlier_px`` (C,) the error under which a detection counts as
     consistent. Returns arrays (C,): checked (detections reprojected), median_px, p90_px, inlier_share, angle_deg
-    (median of each point's widest angle between this camera's ray and another inlier ray).
+    (median of each point's widest angle between this camera's ray and another inlier ray);
+    and the triangulated points (P, 3), NaN where fewer than two cameras agree.
     """
     from animrecon.core.cameras import camera_centers
     from animrecon.core.triangulation import ransac_dlt, reprojection_errors
@@ -85,4 +91,18 @@ def camera_consistency(Rt: torch.Tensor, focal: torch.Tensor, xn: torch.Tensor, 
         a = widest[inliers[:, c] & seen[:, c], c]
         if len(a):
             out["angle_deg"][c] = float(np.degrees(float(a.median())))
+    return out, X.cpu().numpy()
+
+
+def segment_spread(X: np.ndarray, segments: list[tuple[int, int]], min_frames: int = 10) -> np.ndarray:
+    """(S,) how much each rigid segment's length varies over frames of points X (T, K, 3):
+    the robust coefficient of variation (1.4826 MAD / median); NaN for a segment triangulated
+    in fewer than ``min_frames`` frames."""
+    out = np.full(len(segments), np.nan)
+    for i, (a, b) in enumerate(segments):
+        d = np.linalg.norm(X[:, a] - X[:, b], axis=-1)
+        d = d[np.isfinite(d)]
+        if len(d) >= min_frames and np.median(d) > 0:
+            m = np.median(d)
+            out[i] = MAD_TO_SIGMA * np.median(np.abs(d - m)) / m
     return out

@@ -91,6 +91,8 @@ class Track2D:
     confidence: np.ndarray  # (T, K)
     nonfinite: int = 0      # detections whose coordinates or confidence were inf or NaN (now missing)
     frames: np.ndarray | None = None  # (T,) frame numbers as recorded, increasing; None: 0 .. T-1
+    notes: tuple[str, ...] = ()       # what the reader decided that a user should know
+    others: tuple["Track2D", ...] = ()  # other people the file holds (see associate_people)
 
 
 def frame_numbers(labels, source: Path) -> np.ndarray | None:
@@ -119,7 +121,8 @@ def _by_frame(track: Track2D) -> Track2D:
     if track.frames is None or (np.diff(track.frames) > 0).all():
         return track
     order = np.argsort(track.frames, kind="stable")
-    return Track2D(track.names, track.xy[order], track.confidence[order], track.nonfinite, track.frames[order])
+    return Track2D(track.names, track.xy[order], track.confidence[order], track.nonfinite, track.frames[order],
+                   track.notes)
 
 
 def natural_key(text: str):
@@ -300,19 +303,163 @@ def load_openpose(path: Path, individual: str | None = None, skeleton: str = "",
         if individual is not None and people:
             ids = [str((p.get("person_id") or [-1])[0]) for p in people]
             arrays = [a for a, pid in zip(arrays, ids) if pid == individual]
-        frames.append(max(arrays, key=lambda a: a[:, 2].mean()) if arrays else None)
-    K = max((len(a) for a in frames if a is not None), default=0)
+        frames.append(arrays)
+    tracks = person_tracks(frames)
+    K = max((len(a) for tr in tracks for a in tr.values()), default=0)
     if K == 0:
         raise AnimreconError(f"{path}: no person with '{key}' in any of {len(files)} files")
     names = layout_names(K, skeleton, path)
-    data = np.full((len(files), K, 3), np.nan)
-    for t, a in enumerate(frames):
-        if a is not None and len(a) == K:
-            data[t] = a
-    missing = data[..., 2] <= 0  # OpenPose writes 0, 0, 0 for undetected parts
-    data[missing] = np.nan
-    return _by_frame(Track2D(list(names), *_clean(data[..., :2], np.nan_to_num(data[..., 2]), path),
-                             frame_numbers([f.name for f in files], path)))
+    numbers = frame_numbers([f.name for f in files], path)
+
+    def as_track(rows: dict[int, np.ndarray], notes=()) -> Track2D:
+        data = np.full((len(files), K, 3), np.nan)
+        for t, a in rows.items():
+            if len(a) == K:
+                data[t] = a
+        data[data[..., 2] <= 0] = np.nan  # OpenPose writes 0, 0, 0 for undetected parts
+        return _by_frame(Track2D(list(names), *_clean(data[..., :2], np.nan_to_num(data[..., 2]), path), numbers,
+                                 notes))
+
+    main = as_track(tracks[0])
+    if len(tracks) == 1:
+        return main
+    crowded = sum(len(p) > 1 for p in frames)
+    others = [tr for tr in tracks[1:] if len(tr) >= max(30, 0.1 * len(files))][:MAX_PEOPLE - 1]
+    main.notes = (f"{path.name}: more than one person in {crowded} of {len(files)} frames ({len(tracks)} people "
+                  f"followed from frame to frame; {1 + len(others)} seen in at least a tenth of them)",)
+    main.others = tuple(as_track(tr) for tr in others)
+    return main
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Median distance (px) between two people's keypoints (K, 3) detected in both; inf if none."""
+    both = (a[:, 2] > 0) & (b[:, 2] > 0) if len(a) == len(b) else np.zeros(0, dtype=bool)
+    return float(np.median(np.linalg.norm(a[both, :2] - b[both, :2], axis=1))) if both.sum() >= 3 else np.inf
+
+
+def _size(a: np.ndarray) -> float:
+    xy = a[a[:, 2] > 0, :2]
+    return float(np.ptp(xy, axis=0).max()) if len(xy) >= 2 else 0.0
+
+
+MAX_PEOPLE = 3  # people per camera an import tells apart
+
+
+def person_tracks(frames: list[list[np.ndarray]], near: float = 0.5) -> list[dict[int, np.ndarray]]:
+    """Each frame's detected people ((K, 3) arrays of x, y, c) followed from frame to frame:
+    a person joins the track whose last detection is nearest (median keypoint distance under
+    ``near`` of its size), else starts one. Tracks that never overlap the best one in time join
+    it (the subject found again after it was missed). Returns tracks (frame -> person), seen
+    longest and most confidently first (the sum of their mean confidences)."""
+    tracks: list[dict] = []
+    for t, people in enumerate(frames):
+        pairs = sorted((_distance(p, tr["last"]) / max(_size(tr["last"]), 1.0), i, j)
+                       for i, p in enumerate(people) for j, tr in enumerate(tracks))
+        used_p, used_t = set(), set()
+        for d, i, j in pairs:
+            if d > near:
+                break
+            if i not in used_p and j not in used_t:
+                tracks[j]["rows"][t] = tracks[j]["last"] = people[i]
+                used_p.add(i)
+                used_t.add(j)
+        tracks += [{"last": p, "rows": {t: p}} for i, p in enumerate(people) if i not in used_p]
+    score = lambda rows: sum(a[:, 2].mean() for a in rows.values())  # noqa: E731
+    out = sorted((tr["rows"] for tr in tracks), key=score, reverse=True)
+    joined: list[dict[int, np.ndarray]] = []
+    for rows in out:  # pieces that never overlap a longer track in time are more of it
+        host = next((j for j in joined if not j.keys() & rows.keys()), None)
+        if host is None:
+            joined.append(dict(rows))
+        else:
+            host.update(rows)
+    return sorted(joined, key=score, reverse=True)
+
+
+def _extent(xy: np.ndarray) -> np.ndarray:
+    """(T,) the larger side of each frame's keypoint box (T, K, 2), NaN where none."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
+        return np.nanmax(np.nanmax(xy, axis=1) - np.nanmin(xy, axis=1), axis=-1)
+
+
+def _epipolar_share(a: Track2D, b: Track2D, frames_a: np.ndarray, frames_b: np.ndarray, rng) -> float:
+    """How well one person in camera a and one in camera b are the same: the share of their
+    shared detections (frames in common, both confident) that one fundamental matrix explains
+    (RANSAC at 2% of the person's size). The same person moving through the room fits far
+    better than two people; NaN with fewer than 50 shared detections."""
+    import cv2
+
+    common, ia, ib = np.intersect1d(frames_a, frames_b, return_indices=True)
+    if not len(common):
+        return float("nan")
+    if a.names != b.names:
+        return float("nan")
+    A, B = a.xy[ia].reshape(-1, 2), b.xy[ib].reshape(-1, 2)
+    ok = np.isfinite(A).all(1) & np.isfinite(B).all(1) & (a.confidence[ia].ravel() > 0.3) & \
+        (b.confidence[ib].ravel() > 0.3)
+    if ok.sum() < 50:
+        return float("nan")
+    A, B = A[ok], B[ok]
+    if len(A) > 3000:
+        pick = rng.choice(len(A), 3000, replace=False)
+        A, B = A[pick], B[pick]
+    size = np.nanmedian(np.concatenate([_extent(a.xy[ia]), _extent(b.xy[ib])]))
+    F, mask = cv2.findFundamentalMat(A.astype(np.float64), B.astype(np.float64), cv2.FM_RANSAC,
+                                     max(0.02 * size, 1.0), 0.999, 2000)
+    return float(mask.mean()) if F is not None and mask is not None else 0.0
+
+
+def associate_people(tracks: dict[str, Track2D]) -> tuple[dict[str, Track2D], list[str]]:
+    """One person in every camera, the same one: where a camera saw more than one person
+    (``Track2D.others``), the one whose detections share one epipolar geometry with the other
+    cameras' people (:func:`_epipolar_share`, summed over cameras) is kept, so that a bystander
+    seen more confidently in one camera is not taken for the subject there. Coordinate ascent
+    from each camera's most confident person. Returns the picks and a note per decided camera."""
+    cams = [c for c in tracks if tracks[c].others]
+    if not cams or len(tracks) < 2:
+        return tracks, []
+    rng = np.random.default_rng(0)
+    cand = {c: [tracks[c], *tracks[c].others] for c in tracks}
+    rows = {c: [t.frames if t.frames is not None else np.arange(len(t.xy)) for t in cand[c]] for c in tracks}
+    cache: dict = {}
+
+    def share(c, i, d, j):
+        k = (c, i, d, j) if c < d else (d, j, c, i)
+        if k not in cache:
+            cache[k] = _epipolar_share(cand[c][i], cand[d][j], rows[c][i], rows[d][j], rng)
+        return cache[k]
+
+    pick = {c: 0 for c in tracks}
+
+    def total(c, i):
+        vals = [share(c, i, d, pick[d]) for d in tracks if d != c]
+        vals = [v for v in vals if np.isfinite(v)]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    for _ in range(3):
+        changed = False
+        for c in cams:
+            scores = [total(c, i) for i in range(len(cand[c]))]
+            if np.isfinite(scores).any():
+                best = int(np.nanargmax(scores))
+                changed |= best != pick[c]
+                pick[c] = best
+        if not changed:
+            break
+    notes = []
+    for c in cams:
+        scores = [total(c, i) for i in range(len(cand[c]))]
+        shown = ", ".join(f"{s:.0%}" for s in scores)
+        chosen = "its most confident person" if pick[c] == 0 else f"person {pick[c] + 1} by confidence"
+        notes.append(f"{c}: kept {chosen}, the one the other cameras' detections agree with (share of shared "
+                     f"detections one epipolar geometry explains, per person: {shown})")
+    out = {c: cand[c][pick[c]] for c in tracks}
+    for c in cams:
+        out[c].notes = tracks[c].notes
+    return out, notes
 
 
 def _is_anipose_csv(path: Path) -> bool:
@@ -404,6 +551,7 @@ def merge_cameras(tracks: dict[str, Track2D]) -> tuple[list[str], list[str], np.
             missing = [n for n in names if n not in tr.names]
             if missing:
                 notes.append(f"{c}: no {', '.join(missing)} (NaN)")
+        notes += [f"{c}: {n}" for n in tr.notes]
         if len(tr.xy) < T:
             notes.append(f"{c}: {len(tr.xy)} frames of {T} (padded with NaN)")
         if tr.nonfinite:

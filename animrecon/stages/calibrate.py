@@ -81,12 +81,13 @@ def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str
         return board_intrinsics(folder, cfg, cameras), f"{cfg.board_kind} board images in {folder}"
     path = project.path(cfg.intrinsics) if cfg.intrinsics else None
     if path is not None and path.exists():
-        cams, _ = read_calibration_toml(path)
-        missing = [c for c in cameras if c not in cams["names"]]
-        if missing:
-            raise AnimreconError(f"{path}: no camera {', '.join(missing)} (it has {', '.join(cams['names'])})")
-        idx = [cams["names"].index(c) for c in cameras]
-        return {k: cams[k][idx] for k in ("K", "dist", "image_size")}, str(path)
+        from animrecon.io.cameras import match_cameras, read_calibration
+
+        cams, _ = read_calibration(path, "auto", "m")  # the unit does not matter to intrinsics
+        idx, said = match_cameras(cameras, list(cams["names"]), "the keypoints", str(path))
+        if said:
+            note(f"cameras matched to {path.name}: {', '.join(said)}")
+        return {k: np.asarray(cams[k])[idx] for k in ("K", "dist", "image_size")}, str(path)
     if cfg.focal_px > 0 and len(cfg.image_size) == 2:
         W, H = cfg.image_size
         K = np.array([[cfg.focal_px, 0, (W - 1) / 2], [0, cfg.focal_px, (H - 1) / 2], [0, 0, 1]])
@@ -125,14 +126,16 @@ def sfm_thresholds(noise_px: np.ndarray, cfg) -> dict:
 
 
 def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: dict, reg: list[int], R: dict,
-                 t: dict, cfg) -> dict:
+                 t: dict, cfg, segments: list[tuple[int, int]] = ()) -> dict:
     """Every confident detection (of up to ``gate_frames`` frames) triangulated with the
     calibrated cameras and reprojected (:mod:`animrecon.core.quality`): per registered camera
     its noise (px, from its tracks' jitter), the median and 90th percentile of all its
     detections' errors, the share within ``gate_noise_factor`` noise levels, the triangulation
     angle, and whether it is consistent (median within that bound, half its detections in it).
-    ``noise_px`` (C,): each camera's noise from :func:`core.quality.detection_noise`."""
-    from animrecon.core.quality import RAYLEIGH_MEDIAN, camera_consistency
+    ``noise_px`` (C,): each camera's noise from :func:`core.quality.detection_noise`. With
+    rigid keypoint pairs ``segments``, also the median of their lengths' spread over frames
+    (:func:`core.quality.segment_spread`; NaN without)."""
+    from animrecon.core.quality import RAYLEIGH_MEDIAN, camera_consistency, segment_spread
     from animrecon.core.triangulation import normalized_observations
 
     C, T = xy.shape[:2]
@@ -154,16 +157,18 @@ def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: d
     xn = normalized_observations(pix, K, dist).permute(1, 2, 0, 3).reshape(-1, len(reg), 2)
     cf = cf.permute(1, 2, 0).reshape(-1, len(reg))
     if np.isnan(noise).all():  # a first pass at a loose threshold, noise from its residuals
-        first = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
+        first, _ = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
         noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / RAYLEIGH_MEDIAN, nan=1.0)
     bound = np.maximum(cfg.gate_noise_factor * noise[reg], 1.0)
-    res = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
+    res, X = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
     cams = {}
     for i, c in enumerate(reg):
         ok = bool(res["median_px"][i] <= bound[i] and res["inlier_share"][i] >= 0.5)
         cams[c] = {"noise_px": float(noise[c]), "inlier_px": float(bound[i]), "consistent": ok,
                    **{k: float(v[i]) for k, v in res.items()}}
-    return {"cameras": cams, "frames": len(keep), "noise_from": noise_from}
+    spread = segment_spread(X.reshape(len(keep), xy.shape[2], 3), segments) if segments else np.zeros(0)
+    return {"cameras": cams, "frames": len(keep), "noise_from": noise_from,
+            "segment_spread": float(np.nanmedian(spread)) if np.isfinite(spread).any() else float("nan")}
 
 
 def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], points: np.ndarray,
@@ -246,11 +251,12 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     noise = detection_noise(xy, conf, kp["frames"] if "frames" in kp else None, cfg.min_confidence)
     thresholds = sfm_thresholds(noise, cfg)
     if cfg.init:
+        from animrecon.io.cameras import match_cameras
+
         given, _ = read_calibration_toml(inputs["init"])
-        missing = [n for n in names if n not in given["names"]]
-        if missing:
-            raise AnimreconError(f"{inputs['init']}: no camera {', '.join(missing)} to refine")
-        idx = [given["names"].index(n) for n in names]
+        idx, said = match_cameras(names, list(given["names"]), kp_path.name, str(inputs["init"]))
+        if said:
+            note(f"cameras matched to {inputs['init'].name}: {', '.join(said)}")
         Rs = {c: given["R"][i] for c, i in enumerate(idx) if c not in failed}
         ts = {c: given["t"][i] for c, i in enumerate(idx) if c not in failed}
         reg = sorted(Rs)
@@ -306,7 +312,12 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         t = {c: t[c] * s for c in reg}
         X = X * s
         units = cfg.units
-    gate = quality_gate(xy, conf, noise, intr, reg, R, t, cfg)
+    from animrecon.stages.triangulate import resolve_segments
+
+    tcfg = project.config("triangulate")
+    segments, seg_source = resolve_segments(project, tcfg.segments, kp_names, project.path("template.h5"),
+                                            tcfg.skeleton)
+    gate = quality_gate(xy, conf, noise, intr, reg, R, t, cfg, segments)
     cam_err = {}
     for c in range(C):
         m = usable[:, 0] == c
@@ -331,6 +342,21 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         if cfg.quality_gate == "fail":
             raise AnimreconError(f"{kp_path}: {message}")
         warn(message)
+    spread = gate["segment_spread"]
+    if segments:
+        summary += (f"; limb lengths vary by {spread:.0%} over the frames (median of {len(segments)} segments, "
+                    f"{seg_source})")
+    else:
+        summary += "; no segments to check limb lengths on (set triangulate.skeleton or triangulate.segments)"
+    if spread > cfg.max_segment_spread:
+        message = (f"triangulated with this calibration, the lengths of {len(segments)} rigid segments ({seg_source}) "
+                   f"vary by {spread:.0%} over the frames (calibrate.max_segment_spread {cfg.max_segment_spread:.0%}), "
+                   "where a body's stay fixed: the poses are wrong, or the cameras do not all see the same animal "
+                   "(a bystander taken for it in some); check the keypoints per camera, or start from a known "
+                   "calibration (--init)")
+        if cfg.quality_gate == "fail":
+            raise AnimreconError(f"{kp_path}: {message}")
+        warn(message)
     sel = [names[c] for c in reg]
     Rm, tm = np.stack([R[c] for c in reg]), np.stack([t[c] for c in reg])
     cams = {"names": sel, "image_size": intr["image_size"][reg], "K": intr["K"][reg], "dist": intr["dist"][reg],
@@ -342,6 +368,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     reports = project.path("reports")
     with atomic_path(reports / "calibration.json") as tmp:
         tmp.write_text(json.dumps({"method": how, "intrinsics": intr_source, "units": units, "summary": summary,
+                                   "segment_spread": spread, "segments_from": seg_source if segments else "",
                                    "frames_used": len(frames), "frames": T, "cameras": cam_err}, indent=2) + "\n")
     layout_png(reports / "calibration.png", Rm, tm, sel, X, cam_err, units)
     table = Table(title=f"calibrate: {how}; intrinsics from {intr_source}")

@@ -15,7 +15,7 @@ import numpy as np
 from animrecon.console import note, warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
-from animrecon.io.keypoints2d import KEYPOINT_FORMATS, by_camera, merge_cameras, natural_key
+from animrecon.io.keypoints2d import KEYPOINT_FORMATS, associate_people, by_camera, merge_cameras, natural_key
 from animrecon.project import Project, writes
 
 DEFAULT_SOURCE = Path("raw") / "dlc"
@@ -71,7 +71,9 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     tracks = {}
     for cam, f in by_cam.items():
         tracks[cam] = KEYPOINT_FORMATS.load(f, cfg.format, individual=cfg.individual or None, skeleton=cfg.skeleton)
+    tracks, chosen = associate_people(tracks)
     cams, names, frames, xy, conf, notes, warnings = merge_cameras(tracks)
+    notes += chosen
     for n in notes:
         note(f"[yellow]note:[/] {n}")
     for w in warnings:

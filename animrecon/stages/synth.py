@@ -195,7 +195,7 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         raise AnimreconError(f"unknown preset '{preset_name}'{hint}; see `animrecon synth --list`")
     preset = PRESETS[preset_name].with_overrides(cameras=cameras, frames=frames, size=size,
                                                         population=population, fps=fps)
-    if preset.creature == "bee" and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
+    if preset.creature in ("bee", "human") and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
         raise AnimreconError("--cameras and --frames must be at least 1 and --size at least 8x8")
     if not preset.fps > 0:
         raise AnimreconError(f"--fps must be positive, got {preset.fps}")
@@ -212,12 +212,16 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         if preset.creature == "pig" and cfg.ssm:
             inputs["ssm"] = project.path(cfg.ssm)
         manifest_path = out / "synth.json"
-        primary = out / "truth" / ("pose.h5" if preset.creature == "bee" else "measurements.h5")
+        primary = out / "truth" / {"bee": "pose.h5", "human": "keypoints3d.h5"}.get(preset.creature, "measurements.h5")
         key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)
         if key is None:
             return None
         if preset.creature == "bee":
             manifest = synth_bee(project, cfg, preset, seed, key, text)
+        elif preset.creature == "human":
+            from animrecon.stages.synth_human import synth_human
+
+            manifest = synth_human(project, cfg, preset, seed, key, text)
         else:
             from animrecon.stages.synth_pig import synth_pig
 

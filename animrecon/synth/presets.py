@@ -9,7 +9,7 @@ from dataclasses import dataclass, replace
 class Preset:
     name: str
     description: str
-    creature: str            # "bee" or "pig"
+    creature: str            # "bee", "human" or "pig"
     cameras: int = 3
     frames: int = 10
     size: tuple[int, int] = (128, 96)
@@ -31,6 +31,10 @@ PRESETS = {p.name: p for p in (
            "bee", cameras=4, frames=30, size=(320, 240), fps=100.0, ct_voxel=0.1),
     Preset("bee-dbs", "BioMTBee-like: a bee, 6 cameras, 200 frames at 1000x800 and 200 FPS, CT at 0.05 mm",
            "bee", cameras=6, frames=200, size=(1000, 800), fps=200.0, ct_voxel=0.05),
+    Preset("human", "real-recording conditions: a walking person with fast kicks and punches and a bystander, "
+           "4 portrait cameras at 1088x1920 3-5 m away, OpenPose BODY_25B detections with heavy-tailed 5-20 px noise, "
+           "limb swaps, wrong-person detections and long occlusions; keypoints only, metres",
+           "human", cameras=4, frames=600, size=(1088, 1920), fps=60.0, ct_voxel=0.0),
     Preset("pig", "quadruped (the PIG model): 3 Kinect-like depth views with floor, clutter and noise, "
            "body measurements, and a shape/pose population of registered meshes",
            "pig", cameras=0, frames=1, size=(512, 424), ct_voxel=0.0, population=12, depth=True),

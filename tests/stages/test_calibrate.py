@@ -75,7 +75,7 @@ def test_errors(project, capsys):
     one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibration.toml: not found", "calibrate.intrinsics")
     text = (project / "raw" / "moved.toml").read_text().replace("[cam3]", "[camX]").replace('name = "cam3"', 'name = "camX"')
     (project / "raw" / "calibration.toml").write_text(text)
-    one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibration.toml: no camera cam3")
+    one_line_error(capsys, ["-p", str(project), "-q", "calibrate"], "calibration.toml: no camera matches camera 'cam3'")
     (project / "raw" / "moved.toml").rename(project / "raw" / "calibration.toml")
     one_line_error(capsys, ["-p", str(project), "-q", "calibrate", "--init", "nope.toml"], "nope.toml: file not found")
     cfg = (project / "animrecon.yaml").read_text()
