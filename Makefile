@@ -54,6 +54,7 @@ bench: setup
 	$(PY) bench/bench_lbs.py
 	$(PY) bench/bench_triangulate.py
 	$(PY) bench/bench_calibrate.py
+	$(PY) bench/bench_human.py
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_fit.py
 	$(PY) bench/bench_build_template.py
