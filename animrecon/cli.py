@@ -53,7 +53,7 @@ def _version(value: bool):
 
 @app.callback()
 def main_options(
-    project: Path = typer.Option(Path("."), "--project", "-p", help="project folder (relative paths are taken from here)"),
+    project: Path = typer.Option(Path("."), "--project", "-p", help="project folder: where a command's default files are read and written (paths you give are taken from the current directory)"),
     config: Optional[Path] = typer.Option(None, "--config", help="config file instead of PROJECT/animrecon.yaml"),
     device: Optional[str] = typer.Option(None, "--device", help="torch device: auto, cpu or cuda"),
     force: bool = typer.Option(False, "--force", help="redo stages whose outputs are up to date; overwrite"),
@@ -380,6 +380,49 @@ def evaluate(
     from animrecon.stages import evaluate as stage
 
     stage.run(G.open(), pred, gt, out=out, template=template, pck_threshold=pck_threshold)
+
+
+def _user_path(value: Path) -> Path:
+    """A path typed on the command line: taken from the current directory, as every other
+    tool takes it; one that is not there but is in the project folder (``-p DIR``) is read
+    from there; one in both places is the current directory's, with a warning. An output path
+    is the current directory's."""
+    if value.is_absolute():
+        return value
+    here, there = Path.cwd() / value, G.project / value
+    if here.exists() and there.exists() and not here.samefile(there):
+        from animrecon.console import warn
+
+        warn(f"{value} is both here and in the project folder {G.project}; reading the one here (give "
+             f"{there} to read the project's)")
+    return (there if not here.exists() and there.exists() else here).resolve()
+
+
+def _paths_from_cwd(func):
+    """Wrap a command so that the paths given on its command line (not its defaults, which
+    name files in the project) are resolved by :func:`_user_path`."""
+    import functools
+    import inspect
+
+    sig = inspect.signature(func)
+    defaults = {n: getattr(p.default, "default", p.default) for n, p in sig.parameters.items()}
+
+    @functools.wraps(func)
+    def wrapper(**kwargs):
+        for name, value in kwargs.items():
+            if value is None or value == defaults.get(name):
+                continue
+            if isinstance(value, Path):
+                kwargs[name] = _user_path(value)
+            elif isinstance(value, list) and value and all(isinstance(v, Path) for v in value):
+                kwargs[name] = [_user_path(v) for v in value]
+        return func(**kwargs)
+
+    return wrapper
+
+
+for _command in app.registered_commands:
+    _command.callback = _paths_from_cwd(_command.callback)
 
 
 def main(argv: list[str] | None = None) -> int:

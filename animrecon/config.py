@@ -148,7 +148,10 @@ class TriangulateConfig:
     segments: list[list[str]] = option([], "keypoint pairs with a fixed length; empty: the skeleton's, else the "
                                        "rigid pairs of template.h5")
     skeleton: str = option("", "a built-in layout whose limbs are the segments (body25, body25b, coco18, coco17, "
-                           "halpe26: upper arms, forearms, thighs, shanks, feet, across the head)")
+                           "halpe26: upper arms, forearms, thighs, shanks, feet, across the head), or a DeepLabCut "
+                           "config.yaml / SLEAP analysis .h5 whose skeleton edges (those in `rigid`) are")
+    rigid: list[list[str]] | list[Literal["all"]] = option([], "with a DeepLabCut / SLEAP skeleton: its edges that keep their length, [[a, b], ...], "
+                         "or [all]")
     max_iter: int = option(50, "L-BFGS iterations per chunk", min=1)
     chunk_frames: int = option(1000, "frames optimised together (long recordings run in chunks)", min=2)
     chunk_overlap: int = option(20, "frames shared by consecutive chunks", min=0)
@@ -383,6 +386,8 @@ class TrackGSConfig:
                                    "(0: off; beyond GHOST)")
     batch_frames: int = option(1, "consecutive frames optimised together (beyond GHOST; more on a GPU)", min=1)
     extrapolate: bool = option(True, "start each frame at constant velocity from the two before (else: the previous)")
+    max_gap_frames: int = option(1, "a frame follows the one before when their frame numbers are at most this far "
+                                 "apart; after a longer gap it starts from --init's pose, tied to nothing before", min=1)
     patience: int = option(15, "stop a frame after this many iterations without improvement", min=1)
     render_px: int = option(128, "longest side (px) of the views as compared", min=8)
     crop: float = option(0.15, "compare the box around each view's mask, grown by this share of its side "

@@ -98,9 +98,10 @@ def test_a_broken_input_gets_one_line_and_changes_nothing(base, tmp_path, capsys
 # -- the cases of issue 15's table, one test each ----------------------------------------------
 
 @pytest.fixture
-def project(base, tmp_path):
+def project(base, tmp_path, monkeypatch):
     dst = tmp_path / "proj"
     shutil.copytree(base, dst)
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 

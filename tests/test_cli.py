@@ -32,13 +32,14 @@ def snapshot(folder: Path) -> dict:
 
 
 @pytest.fixture
-def project(tmp_path, pig_h5, capsys):
+def project(tmp_path, pig_h5, capsys, monkeypatch):
     folder = tmp_path / "proj"
     assert run(capsys, "init", folder)[0] == 0
     shutil.copy(pig_h5, folder / "template.h5")
     (folder / "angles.yaml").write_text(ANGLES)
     rc, _, err = run(capsys, "-p", folder, "pose", "template.h5", "--angles", "angles.yaml", "--frames", 5)
     assert rc == 0, err
+    monkeypatch.chdir(folder)  # paths given on the command line are the current directory's
     return folder
 
 
@@ -84,6 +85,26 @@ def test_pose_evaluate_end_to_end(project, capsys):
     rc, _, _ = run(capsys, "-p", project, "evaluate", "pose.h5", "pose.h5", "--out", "self.json")
     same = json.loads((project / "self.json").read_text())
     assert same["keypoints"]["mpjpe"] == 0 and same["keypoints"]["pck"]["value"] == 1
+
+
+def test_paths_given_are_the_current_directorys(project, tmp_path, capsys, monkeypatch):
+    """A path on the command line is taken from where the command runs; one only in the
+    project folder is read from there; --project's defaults stay in the project."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    rc, _, err = run(capsys, "-p", project, "evaluate", "pose.h5", "pose.h5", "--out", "self.json")
+    assert rc == 0, err
+    assert (elsewhere / "self.json").exists() and not (project / "self.json").exists()
+    shutil.copy(project / "template.h5", elsewhere / "pose.h5")  # the current directory's wins
+    rc, _, err = run(capsys, "-p", project, "inspect", "pose.h5")
+    assert rc == 0 and "animrecon.template" in _ + err
+    rc, out, err = run(capsys, "-p", project, "inspect", "angles.yaml")  # only in the project
+    assert rc == 2 and "angles.yaml" in err  # found there (and not an artifact), not "file not found"
+    assert "file not found" not in err
+    (elsewhere / "angles.yaml").write_text("other: 1\n")  # in both places: the current directory's, said
+    rc, out, err = run(capsys, "-p", project, "inspect", "angles.yaml")
+    assert "angles.yaml is both here and in the project folder" in err
 
 
 def test_inspect(project, capsys):

@@ -66,6 +66,36 @@ def layout_segments(skeleton: str) -> list[list[str]]:
     return [p for p in pairs if set(p) <= names]
 
 
+def skeleton_edges(path: Path) -> list[tuple[str, str]]:
+    """The edges (pairs of keypoint names) of a detector project's skeleton: a DeepLabCut
+    ``config.yaml`` (``skeleton: [[a, b], ...]``) or a SLEAP analysis ``.h5`` (``edge_names``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise AnimreconError(f"{path}: not found (a skeleton is a built-in layout, {', '.join(LAYOUTS)}, or a "
+                             "DeepLabCut config.yaml or SLEAP analysis .h5)")
+    if path.suffix.lower() in (".yaml", ".yml"):
+        from animrecon.io.yamlfile import read_yaml
+
+        data = read_yaml(path, "DeepLabCut config")
+        edges = data.get("skeleton") if isinstance(data, dict) else None
+        if not isinstance(edges, list) or not all(isinstance(e, list) and len(e) == 2 for e in edges):
+            raise AnimreconError(f"{path}: field 'skeleton': expected DeepLabCut's list of [bodypart, bodypart] "
+                                 f"pairs, got {str(edges)[:60]}")
+        return [(str(a), str(b)) for a, b in edges]
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            if "edge_names" not in f:
+                raise AnimreconError(f"{path}: no dataset 'edge_names' (a SLEAP analysis .h5 holds its skeleton's "
+                                     "edges there)")
+            raw = f["edge_names"][()]
+    except OSError as exc:
+        raise AnimreconError(f"{path}: not a YAML or HDF5 file ({exc})") from None
+    dec = lambda v: v.decode() if isinstance(v, bytes) else str(v)  # noqa: E731
+    return [(dec(a), dec(b)) for a, b in np.asarray(raw).reshape(-1, 2)]
+
+
 def layout_names(K: int, skeleton: str, source: Path) -> list[str]:
     """The keypoint names of a file holding K bare keypoints per person: the layout
     ``skeleton`` names (its length checked), or the only layout of that length; never a guess

@@ -316,7 +316,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
 
     tcfg = project.config("triangulate")
     segments, seg_source = resolve_segments(project, tcfg.segments, kp_names, project.path("template.h5"),
-                                            tcfg.skeleton)
+                                            tcfg.skeleton, tcfg.rigid)
     gate = quality_gate(xy, conf, noise, intr, reg, R, t, cfg, segments)
     cam_err = {}
     for c in range(C):

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import progress, wrote
+from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
@@ -311,20 +311,38 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         task = bar.add_task("tracking", total=T - 1)
         B = max(1, cfg.batch_frames)
         forward, backward = list(range(r0 + 1, T)), list(range(r0 - 1, -1, -1))  # away from the reference
-        windows = [w[i:i + B] for w in (forward, backward) for i in range(0, len(w), B)]
+        near = lambda a, b: abs(int(numbers[a]) - int(numbers[b])) <= cfg.max_gap_frames  # noqa: E731
+        windows = []  # batches of frames, never across a gap in the recorded frame numbers
+        for order in (forward, backward):
+            for t in order:
+                step = 1 if t > r0 else -1
+                if windows and len(windows[-1]) < B and windows[-1][-1] == t - step and near(t, t - step):
+                    windows[-1].append(t)
+                else:
+                    windows.append([t])
+        restarts = 0
         for window in windows:
             step = 1 if window[0] > r0 else -1
             prev, before = window[0] - step, window[0] - 2 * step
-            velocity = q[prev] - q[before] if cfg.extrapolate and (before - r0) * step >= 0 else torch.zeros_like(q[prev])
-            start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
+            if near(window[0], prev):  # from the frame before, at constant velocity
+                joined = cfg.extrapolate and (before - r0) * step >= 0 and near(prev, before)
+                velocity = q[prev] - q[before] if joined else torch.zeros_like(q[prev])
+                start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
+                anchor = q[prev]
+            else:  # after a gap: from --init's pose, tied to nothing before
+                start, anchor = q_init[window].clone(), None
+                restarts += 1
             t0 = time.perf_counter()
             q_w, hist = track_frames(rigged, rig, start, q_init[window].clone(), tracked, limits,
-                                     [views[t] for t in window], body, settings, anchor=q[prev])
+                                     [views[t] for t in window], body, settings, anchor=anchor)
             q[window] = q_w
             for t in window:
                 seconds[t], losses[t], iters[t] = (time.perf_counter() - t0) / len(window), \
                     hist[-1] if hist else np.nan, len(hist)
             bar.advance(task, len(window))
+        if restarts:
+            note(f"{restarts} gaps in the frame numbers (over track_gs.max_gap_frames = {cfg.max_gap_frames}): "
+                 "tracking started afresh from --init's pose after each")
     angular = rig.angular()
     qn = q.cpu().numpy()
     q_deg = np.where(angular, np.degrees(qn), qn)

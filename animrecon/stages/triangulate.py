@@ -25,12 +25,45 @@ from animrecon.project import Project, writes
 FILLED, NEVER_SEEN = 1, 2
 
 
+def skeleton_file_segments(project: Project, path: Path, rigid: list, index: dict[str, int]) -> tuple[list, str]:
+    """The edges of a DeepLabCut / SLEAP skeleton that the user declared rigid
+    (``triangulate.rigid``: pairs, or ``[all]``), as keypoint index pairs."""
+    from animrecon.io.keypoints2d import skeleton_edges
+
+    edges = skeleton_edges(path)
+    shown = ", ".join(f"{a}-{b}" for a, b in edges[:4]) + (" ..." if len(edges) > 4 else "")
+    if not rigid:
+        raise AnimreconError(f"{project.config_file}: triangulate.rigid: {path.name}'s {len(edges)} edges ({shown}) "
+                             "are not all rigid (a tail, an ear, a spine bends); list those that keep their length, "
+                             "[[a, b], ...], or [all]")
+    if rigid == ["all"]:
+        chosen = edges
+    else:
+        known = {frozenset(e) for e in edges}
+        chosen = []
+        for i, pair in enumerate(rigid):
+            if not isinstance(pair, list) or len(pair) != 2 or frozenset(pair) not in known:
+                raise AnimreconError(f"{project.config_file}: triangulate.rigid[{i}]: {pair!r} is not an edge of "
+                                     f"{path.name} ({shown})")
+            chosen.append(tuple(pair))
+    missing = sorted({n for e in chosen for n in e if n not in index})
+    if missing:
+        raise AnimreconError(f"{path}: skeleton keypoints {', '.join(missing[:4])} are not in the 2D keypoints "
+                             f"({', '.join(list(index)[:4])} ...)")
+    return [(index[a], index[b]) for a, b in chosen], f"{len(chosen)} rigid edges of {path.name}"
+
+
 def resolve_segments(project: Project, spec: list, names: list[str], template_path: Path,
-                     skeleton: str = "") -> tuple[list, str]:
+                     skeleton: str = "", rigid: list = ()) -> tuple[list, str]:
     """Segments as keypoint index pairs: from the config (``[[a, b], ...]`` names), else a
-    built-in layout's limbs (``triangulate.skeleton``), else the template's rigid keypoint
-    pairs, else none."""
+    built-in layout's limbs (``triangulate.skeleton``) or the edges of a DeepLabCut
+    ``config.yaml`` / SLEAP analysis ``.h5`` skeleton declared rigid (``triangulate.rigid``),
+    else the template's rigid keypoint pairs, else none."""
     index = {n: i for i, n in enumerate(names)}
+    from animrecon.io.keypoints2d import LAYOUTS
+
+    if not spec and skeleton and skeleton not in LAYOUTS:
+        return skeleton_file_segments(project, project.path(skeleton), rigid, index)
     if not spec and skeleton:
         from animrecon.io.keypoints2d import layout_segments
 
@@ -179,7 +212,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
     cf = conf.permute(1, 2, 0)
     X0, inliers, robust = robust_settings(Rt, focal, xn, cf, cfg, frames, image_size=cams["image_size"][order])
-    segs, seg_source = resolve_segments(project, cfg.segments, names, template_path, cfg.skeleton)
+    segs, seg_source = resolve_segments(project, cfg.segments, names, template_path, cfg.skeleton, cfg.rigid)
     S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
     lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
     w = cf * inliers.to(cf.dtype)  # BPST sees the RANSAC inliers; the robust kernel guards the rest

@@ -47,10 +47,11 @@ def test_a_file_without_units_needs_them(tmp_path):
 
 
 @pytest.fixture
-def project(tmp_path):
+def project(tmp_path, monkeypatch):
     root = tmp_path / "proj"
     assert main(["synth", "tiny", "--out", str(root), "--frames", "4", "--seed", "2"]) == 0
     assert main(["-p", str(root), "import-keypoints"]) == 0
+    monkeypatch.chdir(root)  # paths given on the command line are the current directory's
     return root
 
 

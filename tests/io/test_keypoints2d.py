@@ -209,3 +209,16 @@ def test_a_session_tree_of_camera_folders(tmp_path):
 
     with pytest.raises(AnimreconError, match="top: 2 keypoint files"):
         expand_sources([session], "auto")
+
+
+def test_skeleton_edges_from_a_dlc_config_and_a_sleap_analysis_file(tmp_path):
+    from animrecon.io.keypoints2d import skeleton_edges
+
+    assert skeleton_edges(DATA / "dlc_config.yaml") == [("head", "thorax"), ("thorax", "abdomen"), ("thorax", "L1_tip")]
+    assert skeleton_edges(DATA / "sleap_cam5.analysis.h5") == [("head", "thorax")]
+    bad = tmp_path / "config.yaml"
+    bad.write_text("bodyparts: [a, b]\nskeleton: [a, b]\n")
+    with pytest.raises(AnimreconError, match="config.yaml: field 'skeleton': expected DeepLabCut's list"):
+        skeleton_edges(bad)
+    with pytest.raises(AnimreconError, match="nowhere.yaml: not found.*built-in layout"):
+        skeleton_edges(tmp_path / "nowhere.yaml")

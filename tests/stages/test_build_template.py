@@ -21,7 +21,7 @@ SPEC = {
 
 
 @pytest.fixture
-def scan(tmp_path):
+def scan(tmp_path, monkeypatch):
     """A capsule from x = -1.5 to 9.5 (radius 1.5 mm) at 0.25 mm voxels, with noise."""
     voxel = 0.25
     origin = np.array([-3.0, -3.0, -3.0])
@@ -32,6 +32,7 @@ def scan(tmp_path):
     np.save(tmp_path / "scan.npy", vol.astype(np.float32))
     (tmp_path / "scan.json").write_text(f'{{"voxel_size": {voxel}, "origin_xyz": {origin.tolist()}}}')
     (tmp_path / "skeleton.yaml").write_text(yaml.safe_dump(SPEC))
+    monkeypatch.chdir(tmp_path)  # paths given on the command line are the current directory's
     return tmp_path
 
 

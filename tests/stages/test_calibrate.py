@@ -23,9 +23,10 @@ def calib_data(tmp_path_factory):
 
 
 @pytest.fixture
-def project(calib_data, tmp_path):
+def project(calib_data, tmp_path, monkeypatch):
     dst = tmp_path / "proj"
     shutil.copytree(calib_data, dst)
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 
@@ -164,3 +165,30 @@ def test_the_quality_gate_fails_a_camera_the_detections_disagree_with(project, c
     cfg["calibrate"]["quality_gate"] = "fail"
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     assert main(["-p", str(project), "--force", "calibrate", "--init", "raw/calibration.toml"]) == 0
+
+
+def test_segments_from_a_deeplabcut_skeleton_declared_rigid(project, capsys):
+    """triangulate.skeleton names a DLC config.yaml: its edges are segments once the user says
+    which keep their length (triangulate.rigid); before that, a one-line request to."""
+    import yaml
+
+    from animrecon.io.template import read_template
+    from animrecon.models.template import rigid_keypoint_segments
+
+    t = read_template(project / "template.h5")
+    names = t.keypoint_names
+    edges = [[names[a], names[b]] for a, b in rigid_keypoint_segments(t)][:5]
+    (project / "config.yaml").write_text(yaml.safe_dump({"Task": "bee", "bodyparts": list(names), "skeleton": edges}))
+    shutil.copy(project / "truth" / "cameras.h5", project / "cameras.h5")
+    cfg = {"triangulate": {"skeleton": "config.yaml"}}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "-q", "triangulate-bpst"], "triangulate.rigid", "config.yaml's 5 edges",
+                   "[all]")
+    cfg["triangulate"]["rigid"] = [edges[0], ["head", "nowhere"]]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "-q", "triangulate-bpst"], "triangulate.rigid[1]", "not an edge of config.yaml")
+    cfg["triangulate"]["rigid"] = ["all"]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "-q", "triangulate-bpst"]) == 0
+    with h5py.File(project / "points3d.h5") as f:
+        assert len(f["segments"]) == 5 and "5 rigid edges of config.yaml" in f.attrs["segments_from"]

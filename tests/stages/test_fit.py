@@ -23,9 +23,10 @@ def base(tiny, tmp_path_factory):  # noqa: F811
 
 
 @pytest.fixture
-def project(base, tmp_path):
+def project(base, tmp_path, monkeypatch):
     dst = tmp_path / "proj"
     shutil.copytree(base, dst)
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 

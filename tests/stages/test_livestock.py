@@ -33,9 +33,10 @@ def cow(pig_synth, tmp_path_factory):  # noqa: F811
 
 
 @pytest.fixture
-def project(cow, tmp_path):
+def project(cow, tmp_path, monkeypatch):
     dst = tmp_path / "pig"
     shutil.copytree(cow, dst, ignore=shutil.ignore_patterns("population"))
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 
@@ -122,9 +123,10 @@ def test_fit_points_errors(project, tiny, capsys):  # noqa: F811
     assert not (project / "x.h5").exists()
 
 
-def test_build_ssm_and_fit_with_it(cow, tmp_path, pig_dir, capsys):
+def test_build_ssm_and_fit_with_it(cow, tmp_path, pig_dir, capsys, monkeypatch):
     project = tmp_path / "pig"
     shutil.copytree(cow, project)
+    monkeypatch.chdir(project)  # paths given on the command line are the current directory's
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
     cfg["build_ssm"] = {"quality_samples": 20}
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
@@ -158,6 +160,7 @@ def test_build_ssm_and_fit_with_it(cow, tmp_path, pig_dir, capsys):
     assert main(["synth", "pig", "--out", str(other), "--model", str(pig_dir), "--seed", "4", "--population", "3"]) == 0
     drawn = read_artifact(other / "truth" / "pose.h5", "animrecon.pose")
     assert np.abs(drawn["rest_vertices"] - ssm["mean"]).max() > 1e-3 and (drawn["beta"] == 1).all()
+    monkeypatch.chdir(other)
     assert main(["-p", str(other), "measure", "truth/pose.h5"]) == 0
     assert main(["-p", str(other), "evaluate", "measurements.h5", "truth/measurements.csv"]) == 0
     assert json.loads((other / "reports" / "metrics.json").read_text())["measurements"]["mape_mean"] < 1e-3

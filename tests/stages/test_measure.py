@@ -15,9 +15,10 @@ from tests.synth.test_synth_pig import pig_synth  # noqa: F401  (the session fix
 
 
 @pytest.fixture
-def project(pig_synth, tmp_path):  # noqa: F811
+def project(pig_synth, tmp_path, monkeypatch):  # noqa: F811
     dst = tmp_path / "pig"
     shutil.copytree(pig_synth, dst, ignore=shutil.ignore_patterns("population", "depth"))
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 

@@ -16,10 +16,11 @@ from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixt
 
 
 @pytest.fixture
-def project(tiny, tmp_path):  # noqa: F811
+def project(tiny, tmp_path, monkeypatch):  # noqa: F811
     dst = tmp_path / "proj"
     shutil.copytree(tiny, dst, ignore=lambda d, names: [n for n in names if d == str(tiny) and n.endswith(".h5")
                                                         and n not in ("template.h5",)])
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 

@@ -29,9 +29,10 @@ def base(tiny, tmp_path_factory):  # noqa: F811
 
 
 @pytest.fixture
-def project(base, tmp_path):
+def project(base, tmp_path, monkeypatch):
     dst = tmp_path / "proj"
     shutil.copytree(base, dst)
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 
@@ -127,3 +128,21 @@ def test_dofs_by_name_or_pattern():
     assert tracked_index([], names, "cfg").tolist() == list(range(7))
     with pytest.raises(AnimreconError, match="'*_femur_y' is not a coordinate"):
         tracked_index(["*_femur_y"], names, "cfg")
+
+
+def test_a_gap_in_the_frame_numbers_starts_afresh(project, capsys):
+    """--init records frames 0, 1, 2, 8, 9: frame 8 is not started from frame 2's result nor
+    tied to it, but from --init's pose, and still tracked back towards the truth."""
+    init = read_artifact(project / "init.h5", "animrecon.pose")
+    T = len(init["theta"])
+    rows = np.array([0, 1, 2, 8, 9])
+    data = {k: (v[rows] if getattr(v, "ndim", 0) and len(v) == T else v) for k, v in init.data.items()}
+    data |= {k: np.array(init.names(k), dtype=object) for k in ("bone_names", "keypoint_names")}
+    write_artifact(project / "gappy.h5", "animrecon.pose", {**data, "frames": rows}, units=init.units)
+    assert main(["-p", str(project), "track-gs", "--init", "gappy.h5", "-o", "gappy_track.h5"]) == 0
+    assert "1 gaps in the frame numbers" in capsys.readouterr().err
+    tr = read_artifact(project / "gappy_track.h5", "animrecon.track")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    assert tr["frames"].tolist() == rows.tolist()
+    err = np.linalg.norm(tr["translation"][1:] - truth["translation"][rows[1:]], axis=1)
+    assert err.max() < 0.6 * np.linalg.norm(SHIFT), err

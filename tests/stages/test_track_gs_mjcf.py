@@ -96,7 +96,7 @@ def test_track_gs_follows_an_mjcf_arm(arm_project):
     assert (root / "reports" / "track_overlay_0000.png").exists()
     # evaluate against the truth as an OpenSim .mot (as against an inverse-kinematics result)
     write_mot(root / "truth.mot", np.degrees(truth_q()), ["shoulder", "elbow", "pronation"], 100.0)
-    assert main(["-p", str(root), "evaluate", "track.h5", "truth.mot", "-o", "m.json"]) == 0
+    assert main(["-p", str(root), "evaluate", "track.h5", "truth.mot", "-o", str(root / "m.json")]) == 0
     import json
 
     res = json.loads((root / "m.json").read_text())["track"]

@@ -22,9 +22,10 @@ def human(tmp_path_factory):
 
 
 @pytest.fixture
-def project(human, tmp_path):
+def project(human, tmp_path, monkeypatch):
     dst = tmp_path / "proj"
     shutil.copytree(human, dst)
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
     return dst
 
 

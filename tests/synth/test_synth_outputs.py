@@ -183,7 +183,7 @@ def test_triangulate_bpst_on_tiny(tiny, capsys):
     assert p3["keypoints"].shape == (10, 41, 3) and len(p3["segments"]) >= 20
     assert (tiny / "points3d.trc").read_text().startswith("PathFileType\t4\t(X/Y/Z)")
     assert (tiny / "reports" / "triangulation.png").exists()
-    assert main(["-p", str(tiny), "evaluate", "points3d.h5", "truth/keypoints3d.h5", "--out", "reports/tri.json"]) == 0
+    assert main(["-p", str(tiny), "evaluate", "points3d.h5", "truth/keypoints3d.h5", "--out", str(tiny / "reports" / "tri.json")]) == 0
     m = json.loads((tiny / "reports" / "tri.json").read_text())["keypoints"]
     # 128x96 px: a pixel is about 0.4 mm at the bee; 1.5 px noise, 2% outliers and swaps
     assert m["mpjpe"] < 2.5  # measured 1.78
