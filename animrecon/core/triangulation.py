@@ -205,8 +205,9 @@ def choose_temporal_weight(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tens
     """lambda_t by cross-validation on the data: a share ``holdout`` of the weighted detections
     of (up to) ``max_frames`` rows in the middle of the recording is held out, BPST runs on the
     rest, and the weight whose points best predict the held-out detections wins (robust loss at
-    twice the noise). Decades from 0.001 to 10 (and 0) first, then half-decades around the
-    best, then the vertex of a parabola in log lambda. Fast motion gets a light temporal term
+    twice the noise). Decades from 0 and 0.001 up to 10 first (stopping once the loss has
+    risen twice past its minimum), then half-decades around the best, then the vertex of a
+    parabola in log lambda. Fast motion gets a light temporal term
     and slow motion a heavy one, whatever the frame rate or units. Returns (lambda, {candidate:
     held-out loss}); (0, {}) when too little can be held out. Other arguments as for :func:`bpst`."""
     T = init.shape[0]
@@ -232,8 +233,12 @@ def choose_temporal_weight(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tens
             scores[lam] = float(torch.log1p((e / scale) ** 2).mean())
         return scores[lam]
 
-    decades = [0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0]
-    best = min(decades, key=score)
+    for i, lam in enumerate([0.0, 1e-3, 1e-2, 1e-1, 1.0, 10.0]):
+        score(lam)
+        tried = list(scores.values())
+        if i >= 2 and tried[-1] > tried[-2] > min(tried):  # past the minimum: heavier weights only fit worse
+            break
+    best = min(scores, key=scores.get)
     if best == 0.0:
         return 0.0, scores
     for lam in (best / np.sqrt(10), best * np.sqrt(10)):
