@@ -406,6 +406,25 @@ class EvaluateConfig:
     reprojection_points: int = option(512, "3D points used to compare camera projections when none are given", min=1)
 
 
+# values ``animrecon init`` wrote into every project before they became "auto" (0.9): a project
+# made then still sets them, so it is told the default changed
+FORMER_DEFAULTS = {("calibrate", "threshold_px"): 1.0, ("calibrate", "ba_threshold_px"): 2.0,
+                   ("triangulate", "threshold_px"): 3.0, ("triangulate", "ransac_threshold_px"): 5.0,
+                   ("triangulate", "lambda_t"): 1.0}
+
+
+def former_defaults(section: str, mapping: dict | None) -> list[str]:
+    """The keys of a config file's ``section`` that hold a value that used to be the default
+    and no longer is (``FORMER_DEFAULTS``), as ``key: value`` with the new default."""
+    out = []
+    for key, value in (mapping or {}).items():
+        old = FORMER_DEFAULTS.get((section, key))
+        if old is not None and value == old:
+            new = next(f.default for f in dataclasses.fields(SECTIONS[section]) if f.name == key)
+            out.append(f"{section}.{key}: {value} (the default is now {new})")
+    return out
+
+
 def _type_name(tp) -> str:
     origin = typing.get_origin(tp)
     if origin is Literal:

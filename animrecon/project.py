@@ -36,13 +36,14 @@ from typing import Any, Iterator, Mapping
 
 import yaml
 
-from animrecon.config import SECTIONS, build_section, default_config_yaml, read_config_file
+from animrecon.config import SECTIONS, build_section, default_config_yaml, former_defaults, read_config_file
 from animrecon.errors import AnimreconError, ArtifactError
 
 CONFIG_NAME = "animrecon.yaml"
 SUBFOLDERS = ("raw", "meshes", "reports")
 LOCK_NAME = ".animrecon.lock"
 _HELD: set[str] = set()  # resolved project folders whose lock this process holds
+_TOLD: set = set()  # (config file, section) whose former defaults were noted
 
 
 def pid_alive(pid: int) -> bool:
@@ -114,6 +115,13 @@ class Project:
         """Resolved config section: defaults < config file < ``overrides`` (None = not given)."""
         if section not in SECTIONS:
             raise KeyError(section)
+        stale = former_defaults(section, self.file_config.get(section))
+        if stale and (self.config_file, section) not in _TOLD:
+            from animrecon.console import note
+
+            _TOLD.add((self.config_file, section))
+            note(f"{self.config_file.name} sets {', '.join(stale)}: a value animrecon init wrote before it "
+                 "was measured from the data; delete the line to use the new default")
         return build_section(section, (str(self.config_file), self.file_config.get(section)),
                              ("command line", overrides))
 

@@ -67,3 +67,19 @@ def test_every_field_has_help():
         for f in dataclasses.fields(cls):
             assert f.metadata.get("help"), f"{cls.__name__}.{f.name} has no help"
     assert yaml.safe_load(default_config_yaml())["project"]["device"] == "auto"
+
+
+def test_a_former_default_in_an_old_project_is_pointed_out(tmp_path, capsys):
+    """animrecon init used to write lambda_t: 1.0 into every project; such a project is told
+    the default is now auto (once), and keeps what it says."""
+    import yaml
+
+    from animrecon.project import Project, init_project
+
+    init_project(tmp_path / "old")
+    (tmp_path / "old" / "animrecon.yaml").write_text(yaml.safe_dump({"triangulate": {"lambda_t": 1.0, "kernel": "huber"}}))
+    project = Project(tmp_path / "old")
+    assert project.config("triangulate").lambda_t == 1.0
+    project.config("triangulate")
+    err = capsys.readouterr().err
+    assert err.count("sets triangulate.lambda_t: 1.0 (the default is now auto)") == 1 and "kernel" not in err
