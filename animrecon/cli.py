@@ -387,8 +387,8 @@ def _user_path(value: Path) -> Path:
     tool takes it; one that is not there but is in the project folder (``-p DIR``) is read
     from there; one in both places is the current directory's, with a warning. An output path
     is the current directory's."""
-    if value.is_absolute():
-        return value
+    if value.is_absolute() or G.project.resolve() == Path.cwd().resolve():
+        return value  # the same place either way
     here, there = Path.cwd() / value, G.project / value
     if here.exists() and there.exists() and not here.samefile(there):
         from animrecon.console import warn

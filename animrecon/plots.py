@@ -128,6 +128,30 @@ def contact_sheet_png(path: Path, rgb: np.ndarray, mask: np.ndarray, keypoints: 
     return _save(fig, path, title)
 
 
+def skeleton_sheet_png(path: Path, people: list[tuple[str, str, np.ndarray]], edges: list[tuple[int, int]],
+                       camera_names: list[str], size: tuple[int, int], title: str = "") -> Path:
+    """Every view as a blank image of ``size`` (W, H) with each person's keypoints and limbs:
+    ``people`` = (label, colour, keypoints (C, K, 2), NaN where not detected)."""
+    W, H = size
+    fig, axes = view_grid(len(camera_names), H, W)
+    for c, ax in enumerate(axes):
+        ax.axis("on")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for label, colour, kp in people:
+            xy = kp[c]
+            for a, b in edges:
+                ax.plot(xy[[a, b], 0], xy[[a, b], 1], c=colour, lw=1.2)
+            ok = np.isfinite(xy).all(-1)
+            ax.scatter(xy[ok, 0], xy[ok, 1], s=7, c=colour, label=f"{label} ({int(ok.sum())}/{len(ok)})")
+        ax.set_xlim(-0.5, W - 0.5)
+        ax.set_ylim(H - 0.5, -0.5)
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7, loc="lower right")
+        ax.set_title(camera_names[c], fontsize=9)
+    return _save(fig, path, title)
+
+
 def outline_overlay_png(path: Path, rgb: np.ndarray | None, masks: np.ndarray, cams: list[str],
                         rendered: np.ndarray | None = None, title: str = "") -> Path:
     """One view per camera: the frame (or the mask when there is no frame) with the mask's

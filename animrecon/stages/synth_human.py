@@ -8,7 +8,7 @@ Layout written::
     DIR/truth/cameras.h5              the cameras (metres)
     DIR/truth/keypoints3d.h5          the subject's BODY_25B keypoints (metres)
     DIR/truth/keypoints2d.h5          their true pixels, confidence 1 where inside the image
-    DIR/reports/contact_sheet.png     frame 0 of each camera: truth, detections, the bystander
+    DIR/reports/contact_sheet.png     frame 0 of each camera: the subject's and the bystander's detections
 """
 
 from __future__ import annotations
@@ -84,15 +84,18 @@ def synth_human(project: Project, cfg, preset: Preset, seed: int, key: str, text
                 with atomic_path(folder / f"{cam}_{t:012d}_keypoints.json") as tmp:
                     tmp.write_text(_people_json(people))
             bar.advance(task)
-    from animrecon.plots import contact_sheet_png
+    from animrecon.io.keypoints2d import layout_segments
+    from animrecon.plots import skeleton_sheet_png
 
+    limbs = [(NAMES.index(a), NAMES.index(b)) for a, b in layout_segments("body25b")]
+    limbs += [(NAMES.index(a), NAMES.index(b)) for a, b in (("LShoulder", "RShoulder"), ("LHip", "RHip"),
+                                                             ("LShoulder", "LHip"), ("RShoulder", "RHip"),
+                                                             ("UpperNeck", "HeadTop"), ("Nose", "UpperNeck"))]
+    skeleton_sheet_png(root / "reports" / "contact_sheet.png",
+                       [("subject", "tab:green", det["xy"][:, 0]), ("bystander", "0.55", det["xy_other"][:, 0])],
+                       limbs, cams["names"], preset.size,
+                       title=f"animrecon synth {preset.name} --seed {seed}: frame 0 as the detector saw it")
     W, H = preset.size
-    blank = np.full((C, H // 4, W // 4, 3), 235, dtype=np.uint8)  # no images: a quarter-size grey canvas
-    shown = np.where(np.isfinite(det["xy"][:, 0]), det["xy"][:, 0], uv[:, 0]) / 4
-    contact_sheet_png(root / "reports" / "contact_sheet.png", blank, np.zeros(blank.shape[:3], dtype=bool), shown,
-                      det["confidence"][:, 0] > 0, cams["names"],
-                      title=f"animrecon synth {preset.name} --seed {seed}: frame 0 detections at 1/4 scale "
-                      "(dots: detected, crosses: missed, at the truth)")
     shank = float(np.median(np.linalg.norm(X[:, NAMES.index("RKnee")] - X[:, NAMES.index("RAnkle")], axis=1)))
     seen = det["confidence"] > 0
     return {"config": {"import_keypoints": {"skeleton": "body25b"}, "triangulate": {"skeleton": "body25b"},
