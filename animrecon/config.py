@@ -272,6 +272,14 @@ class MeasureConfig:
     specs: list[dict] = option([], "measurements: {name, kind, points, parts, at} each (see core/measurements); "
                                     "points name bones or landmarks; empty: the template's built-in set (the PIG's nine)")
     slab: float = option(0.01, "half-thickness of the cross-sections (world units)")
+    max_residual_share: float = option(0.05, "flag a fit whose 95th-percentile cloud-to-mesh distance exceeds this "
+                                       "share of the body size (its box diagonal)", min=0)
+    max_floor_gap_share: float = option(0.02, "flag a fit whose lowest point is further than this share of the body "
+                                        "size above (or below) the floor clean-cloud found", min=0)
+    max_pose_change: float = option(0.25, "flag a measurement whose pose-normalised value differs from the raw pose's "
+                                    "by more than this share (a section collapsed by the re-posing)", min=0)
+    on_flag: Literal["warn", "fail"] = option("warn", "a flagged measurement: write it with its flags and warn, or "
+                                              "write nothing")
 
 
 @section("landmarks")
@@ -281,6 +289,8 @@ class LandmarksConfig:
 
     vertices: dict = option({}, "name: [vertex indices] of the template mesh (their mean); "
                                 "empty: the template's built-in set (the PIG's)")
+    map: dict = option({}, "keypoint name of your detector project: the template landmark it is (null: none), "
+                           "e.g. {withers_h: withers, girth_1: null}; with a map, every name must be covered")
 
 
 @section("pose")

@@ -180,12 +180,13 @@ def _dlc_frame(df, source: Path, individual: str | None) -> Track2D:
     levels = list(cols.names)
     if levels[-1] != "coords" and cols.nlevels not in (3, 4):
         raise AnimreconError(f"{source}: columns are not DeepLabCut's scorer/(individuals)/bodyparts/coords")
-    if cols.nlevels == 4:
-        inds = list(dict.fromkeys(cols.get_level_values(1)))
+    if cols.nlevels == 4 or "individuals" in levels:
+        at = levels.index("individuals") if "individuals" in levels else 1
+        inds = list(dict.fromkeys(cols.get_level_values(at)))
         pick = individual or inds[0]
         if pick not in inds:
             raise AnimreconError(f"{source}: individual '{pick}' not found; the file has {', '.join(inds)}")
-        df = df.xs(pick, level=1, axis=1)
+        df = df.xs(pick, level=at, axis=1)
     parts = list(dict.fromkeys(df.columns.get_level_values(-2)))
     coords = set(df.columns.get_level_values(-1))
     if not {"x", "y"} <= coords:
@@ -244,15 +245,35 @@ def _first_cells(path: Path, n: int = 2) -> list[str]:
         return []
 
 
+DLC_LEVELS = ("scorer", "individuals", "bodyparts", "coords")
+
+
+def _dlc_header(path: Path) -> list[str]:
+    """The header rows of a DeepLabCut CSV by their first cells: scorer, (individuals),
+    bodyparts, coords as DeepLabCut writes them, or without the scorer (and individuals) rows,
+    as tables edited by hand often are; [] when it is not such a file."""
+    cells = _first_cells(path, 4)
+    rows = []
+    for c in cells:
+        if c not in DLC_LEVELS or (rows and DLC_LEVELS.index(c) <= DLC_LEVELS.index(rows[-1])):
+            break
+        rows.append(c)
+    return rows if rows[-2:] == ["bodyparts", "coords"] else []
+
+
 def _is_dlc_csv(path: Path) -> bool:
-    return path.suffix.lower() == ".csv" and path.is_file() and _first_cells(path)[:1] == ["scorer"]
+    return path.suffix.lower() == ".csv" and path.is_file() and bool(_dlc_header(path))
 
 
-@KEYPOINT_FORMATS.register("dlc-csv", "DeepLabCut .csv (scorer/bodyparts/coords header rows)", _is_dlc_csv)
+@KEYPOINT_FORMATS.register("dlc-csv", "DeepLabCut .csv (scorer/bodyparts/coords header rows, the scorer row optional)",
+                           _is_dlc_csv)
 def load_dlc_csv(path: Path, individual: str | None = None, skeleton: str = "") -> Track2D:
     import pandas as pd
 
-    header = [0, 1, 2, 3] if _first_cells(path)[1:] == ["individuals"] else [0, 1, 2]
+    levels = _dlc_header(path)
+    if not levels:
+        raise AnimreconError(f"{path}: not a DeepLabCut .csv (its first cells should be scorer, bodyparts, coords)")
+    header = list(range(len(levels)))
     with open(path, encoding="utf-8", errors="replace") as f:
         first = f.readline().rstrip("\r\n").split(",")
     # the row labels take one column, or three for labelled data (labeled-data, video, image)
@@ -261,7 +282,7 @@ def load_dlc_csv(path: Path, individual: str | None = None, skeleton: str = "") 
         df = pd.read_csv(path, header=header, index_col=list(range(labels)))
     except (ValueError, pd.errors.ParserError) as exc:
         raise AnimreconError(f"{path}: cannot parse as a DeepLabCut .csv file: {exc}") from None
-    df.columns = df.columns.set_names(["scorer", "individuals", "bodyparts", "coords"][-len(header):])
+    df.columns = df.columns.set_names(levels)
     return _dlc_frame(df, path, individual)
 
 

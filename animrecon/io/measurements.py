@@ -32,7 +32,7 @@ def write_measurements_csv(path: Path, subjects: list[str], names: list[str], va
     return Path(path)
 
 
-def read_measurements(path: Path, text: tuple[str, ...] = ("pose",)) -> tuple[list[str], list[str], np.ndarray]:
+def read_measurements(path: Path, text: tuple[str, ...] = ("pose", "flags")) -> tuple[list[str], list[str], np.ndarray]:
     """(subjects, names, values (A, M)) from a measurements artifact or CSV. In a CSV with a
     ``pose`` column only the ``normalised`` rows are read."""
     path = Path(path)

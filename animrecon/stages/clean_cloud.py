@@ -203,7 +203,9 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     pts = np.asarray(cloud.points)
     write_point_cloud(out, pts, normals=np.asarray(cloud.normals))
     reports = project.path("reports")
-    report = {"cloud": str(out), "floor_plane": floor.tolist(), "keep_above": cfg.keep_above, "up": list(cfg.up), "steps": dict(steps),
+    shown = out.resolve().relative_to(project.root.resolve()) if out.resolve().is_relative_to(project.root.resolve()) \
+        else out  # relative to the project: the report stays true when the folder moves
+    report = {"cloud": str(shown), "floor_plane": floor.tolist(), "keep_above": cfg.keep_above, "up": list(cfg.up), "steps": dict(steps),
               "icp_refinement": {k: v.tolist() for k, v in fixes.items()}, "stage_key": key}
     with atomic_path(reports / "clean_cloud.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2) + "\n")

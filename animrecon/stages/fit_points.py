@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.console import note, progress, wrote
+from animrecon.console import note, progress, warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
 from animrecon.io.keypoints3d import read_scan_keypoints
@@ -57,10 +57,36 @@ def rotate_axes(spec: dict, template, where: str) -> torch.Tensor:
     return mask
 
 
-def scan_targets(path: Path, landmarks: dict, template, dtype):
+def map_names(names: list[str], mapping: dict, landmarks: dict, source: Path, where: str) -> list[str | None]:
+    """The landmark each keypoint name stands for under ``landmarks.map`` (``{name: landmark}``,
+    ``null``: none; a name that is a landmark itself needs no entry). With a map, a name it does
+    not cover is an error listing them all; a landmark the template lacks is a warning."""
+    if not mapping:
+        return list(names)
+    unmapped = [n for n in names if n not in mapping and n not in landmarks]
+    if unmapped:
+        raise AnimreconError(f"{where}: landmarks.map: {source.name} names {', '.join(unmapped)}, which the map does "
+                             f"not cover and the template has no landmark of; map each to one of "
+                             f"{', '.join(list(landmarks)[:8])} ..., or to null to leave it out")
+    out = []
+    for n in names:
+        target = mapping.get(n, n)
+        if target is not None and not isinstance(target, str):
+            raise AnimreconError(f"{where}: landmarks.map.{n}: expected a landmark name or null, got {target!r}")
+        if target is not None and target not in landmarks:
+            warn(f"landmarks.map.{n}: '{target}' is not a landmark of the template; {n} is left out")
+            target = None
+        out.append(target)
+    return out
+
+
+def scan_targets(path: Path, landmarks: dict, template, dtype, mapping: dict | None = None, where: str = ""):
     """Targets (L, 3), weights (L,), the averaging matrix (L, N) and the names of the landmarks
-    the scan keypoints name; the keypoints that name no landmark are reported and left out."""
+    the scan keypoints name (through ``landmarks.map``: :func:`map_names`); the keypoints that
+    name no landmark are reported and left out."""
     names, xyz, conf = read_scan_keypoints(path)
+    mapped = map_names(names, mapping or {}, landmarks, path, where)
+    names = [m if m is not None else f"{n} (mapped to null)" for n, m in zip(names, mapped)]
     use = [i for i, n in enumerate(names) if n in landmarks]
     ignored = [n for n in names if n not in landmarks]
     found = [i for i in use if np.isfinite(xyz[i]).all() and conf[i] > 0]
@@ -84,7 +110,7 @@ def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
         return None, 0.0
     try:
         r = json.loads(report.read_text())
-        if Path(r["cloud"]).resolve() != cloud.resolve():
+        if project.path(r["cloud"]).resolve() != cloud.resolve():
             return None, 0.0
         return np.asarray(r["floor_plane"], float), float(r.get("keep_above", 0.0))
     except (json.JSONDecodeError, KeyError, TypeError, ValueError):
@@ -116,7 +142,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
     if not landmarks:
         raise AnimreconError(f"{where}: landmarks.vertices is empty and the template has no built-in landmarks; "
                              "declare the vertices the scan keypoints name")
-    target, weight, M, used = scan_targets(paths["keypoints"], landmarks, tmpl, dtype)
+    target, weight, M, used = scan_targets(paths["keypoints"], landmarks, tmpl, dtype, lcfg.map, where)
     cloud = read_point_cloud(paths["points"])
     P = np.asarray(cloud.points)
     if len(P) < 100 or not np.isfinite(P).all():
@@ -161,15 +187,31 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         data_out |= {"rest_vertices": cpu(V), "rest_joints": cpu(J), "shape_coeffs": cpu(p.shape)}
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     faces = tmpl.faces.cpu().numpy()
+    quality = fit_quality(P, cpu(posed.vertices), faces, floor)
     write_mesh(mesh_out, cpu(posed.vertices), faces)
     write_mesh(norm_out, cpu(neutral.vertices), faces)
     write_artifact(out, "animrecon.fit", data_out, compress=True,
-                   attrs={"data_from": switch, "seconds": seconds, "points": len(P)}, **common)
+                   attrs={"data_from": switch, "seconds": seconds, "points": len(P), **quality}, **common)
     png = project.path("reports") / f"{out.stem}_points.png"
     report_png(png, P, cpu(posed.vertices), cpu(neutral.vertices), faces, history, switch, terms)
     wrote(f"{out}, {mesh_out.name}, {norm_out.name}: {len(P):,} points, {len(M)} landmarks, "
          f"{len(history)} iterations in {seconds:.1f} s; E_data {float(terms['data']):.3g}; {png}")
     return out
+
+
+def fit_quality(cloud: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floor: np.ndarray | None) -> dict:
+    """How well the fitted mesh explains the cloud, for ``measure`` to judge: the median and
+    95th percentile of the cloud-to-surface distances, the body size (the diagonal of the
+    mesh's box), and how far the mesh's lowest point is above the floor plane (NaN without
+    one; negative: below it)."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(cloud.astype(np.float32))).numpy().astype(np.float64)
+    gap = float((vertices @ floor[:3] + floor[3]).min()) if floor is not None else float("nan")
+    return {"residual_median": float(np.median(d)), "residual_p95": float(np.percentile(d, 95)),
+            "body_size": float(np.linalg.norm(vertices.max(0) - vertices.min(0))), "floor_gap": gap}
 
 
 def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.ndarray, faces: np.ndarray,

@@ -9,21 +9,27 @@ the config, or the template's built-in set (the PIG's nine).
 
 The subject is ``--subject`` or the project folder's name (one animal per folder, as batch
 runs keep them; ``NAME/frame_XXXX`` for a sequence). Writes ``measurements.h5``
-(normalised), ``measurements_raw.h5`` and ``measurements.csv`` (both, one row per frame and
-kind).
+(normalised), ``measurements_raw.h5``, ``measurements.csv`` (both, one row per frame and
+kind, with a ``flags`` column) and ``reports/measurements.json``.
+
+Measurements that may be wrong are flagged (and warned of, or with ``measure.on_flag: fail``
+refused): a fit whose cloud-to-mesh residuals are large for the body's size, whose lowest
+point floats above (or sinks below) the floor clean-cloud found, and a measurement that
+re-posing to theta = 0 changed beyond ``measure.max_pose_change`` (a collapsed section).
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from animrecon.console import out as stdout, wrote
+from animrecon.console import out as stdout, warn, wrote
 from animrecon.core.measurements import KINDS, TWO_POINTS, MeasureSpec, measure_all, named_points
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.measurements import write_measurements_csv
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams
@@ -116,6 +122,30 @@ def measure_frames(template, art, specs, landmarks: dict, slab: float) -> tuple[
     return np.array(out["normalised"]), np.array(out["raw"])
 
 
+def quality_flags(art, names: list[str], norm: np.ndarray, raw: np.ndarray, cfg, units: str) -> tuple[list[str], list[list[str]]]:
+    """Why the measurements may be wrong: flags of the whole fit (from the quality ``fit
+    --points`` records: cloud-to-mesh residuals against the body size, the lowest point
+    against the floor), and per measurement (T, M) where re-posing to theta = 0 changed it
+    beyond ``measure.max_pose_change``. Returns (fit flags, per-measurement flags of frame 0
+    ... as lists per measurement)."""
+    a = art.attrs
+    fit = []
+    size = float(a.get("body_size", np.nan))
+    p95, gap = float(a.get("residual_p95", np.nan)), float(a.get("floor_gap", np.nan))
+    if np.isfinite(p95) and p95 > cfg.max_residual_share * size:
+        fit.append(f"residuals: 5% of the cloud is more than {p95:.3g} {units} from the mesh ({p95 / size:.0%} of the "
+                   f"body's {size:.3g} {units}; measure.max_residual_share {cfg.max_residual_share:.0%})")
+    if np.isfinite(gap) and abs(gap) > cfg.max_floor_gap_share * size:
+        where = "above" if gap > 0 else "below"
+        fit.append(f"floor: the mesh's lowest point is {abs(gap):.3g} {units} {where} the floor (legs too short or too "
+                   f"long for this animal: heights are off by about as much)")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        change = np.abs(norm - raw) / np.abs(raw)
+    per = [[f"pose: {names[m]} is {norm[t, m]:.3g} pose-normalised against {raw[t, m]:.3g} in the fitted pose"
+            for t in range(len(norm)) if change[t, m] > cfg.max_pose_change] for m in range(len(names))]
+    return fit, per
+
+
 @writes
 def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("template.h5"),
         out: Path = Path("measurements.h5"), subject: str | None = None) -> Path | None:
@@ -143,16 +173,33 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(out, "animrecon.measurements", {"values": norm, "names": names, "subjects": subjects}, **common)
     write_artifact(raw_out, "animrecon.measurements", {"values": raw, "names": names, "subjects": subjects}, **common)
+    fit_flags, per = quality_flags(art, list(names), norm, raw, cfg, tmpl.units)
+    flagged = [str(n) for n, f in zip(names, per) if f or fit_flags]
+    if fit_flags or any(per):
+        message = (f"{source.name}: the measurements may be wrong: " + "; ".join(fit_flags + [f for p in per for f in p[:1]]))
+        if cfg.on_flag == "fail":
+            raise AnimreconError(message + " (measure.on_flag: fail)")
+        warn(message)
+    fit_kinds = "+".join(k.split(":")[0] for k in fit_flags)
+    flag_text = lambda m: "+".join(([fit_kinds] if fit_kinds else []) + (["pose"] if per[m] else []))  # noqa: E731
+    row_flags = "; ".join([f"all: {fit_kinds}"] * bool(fit_kinds) + [f"{n}: pose" for n, f in zip(names, per) if f])
     rows = [(subjects[t], kind, v) for t in range(len(norm)) for kind, v in (("normalised", norm[t]), ("raw", raw[t]))]
     write_measurements_csv(csv, [r[0] for r in rows], list(names), np.array([r[2] for r in rows]),
-                           text={"pose": [r[1] for r in rows]})
+                           text={"pose": [r[1] for r in rows],
+                                 "flags": [row_flags] * len(rows)})
+    with atomic_path(project.path("reports") / f"{out.stem}.json") as tmp:
+        tmp.write_text(json.dumps({"source": str(source), "units": tmpl.units, "fit_flags": fit_flags,
+                                   "measurement_flags": {str(n): f for n, f in zip(names, per)},
+                                   "flagged": flagged, "quality": {k: art.attrs[k] for k in
+                                   ("residual_median", "residual_p95", "body_size", "floor_gap") if k in art.attrs}},
+                                  indent=2, default=float) + "\n")
     from rich.table import Table
 
     table = Table(title=f"{source.name}: measurements ({tmpl.units}), frame 0")
-    for col in ("measurement", "normalised", "raw"):
-        table.add_column(col, justify="left" if col == "measurement" else "right")
+    for col in ("measurement", "normalised", "raw", "flags"):
+        table.add_column(col, justify="right" if col in ("normalised", "raw") else "left")
     for i, n in enumerate(names):
-        table.add_row(str(n), f"{norm[0, i]:.4g}", f"{raw[0, i]:.4g}")
+        table.add_row(str(n), f"{norm[0, i]:.4g}", f"{raw[0, i]:.4g}", flag_text(i))
     stdout.print(table)
     wrote(f"{out}, {raw_out.name}, {csv.name}: {len(specs)} measurements x {len(norm)} frames")
     return out

@@ -222,3 +222,11 @@ def test_skeleton_edges_from_a_dlc_config_and_a_sleap_analysis_file(tmp_path):
         skeleton_edges(bad)
     with pytest.raises(AnimreconError, match="nowhere.yaml: not found.*built-in layout"):
         skeleton_edges(tmp_path / "nowhere.yaml")
+
+
+def test_dlc_csv_without_its_scorer_row():
+    """A DeepLabCut table with the scorer row removed (as edited by hand): bodyparts, coords."""
+    tr = KEYPOINT_FORMATS.load(DATA / "cattle_left_without_scorer.csv")
+    assert tr.names == ["withers_h", "hip_h", "post_ischium"] and tr.xy.shape == (1, 3, 2)
+    np.testing.assert_allclose(tr.xy[0, 1], [1405.2, 352.8])
+    np.testing.assert_allclose(tr.confidence[0], [0.97, 0.93, 0.41])

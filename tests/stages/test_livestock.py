@@ -83,7 +83,11 @@ def test_fit_measure_evaluate(project, capsys):
     neutral = read_mesh(project / "fit_normalised.ply")
     assert neutral.vertices.shape == fit["vertices"][0].shape
     assert (project / "fit.ply").exists() and (project / "reports" / "fit_points.png").exists()
+    # what measure judges the fit by: the residuals and the floor, both small here, so no flags
+    size = fit.attrs["body_size"]
+    assert fit.attrs["residual_p95"] < 0.05 * size and abs(fit.attrs["floor_gap"]) < 0.02 * size
     assert main(["-p", str(project), "measure", "fit.h5"]) == 0
+    assert json.loads((project / "reports" / "measurements.json").read_text())["flagged"] == []
     assert main(["-p", str(project), "evaluate", "measurements.h5", "truth/measurements.csv"]) == 0
     m = json.loads((project / "reports" / "metrics.json").read_text())["measurements"]
     assert m["subjects"] == ["pig"] and len(m["per_measurement"]) == 9
@@ -181,3 +185,29 @@ def test_build_ssm_errors(cow, tmp_path, capsys):
     one_line_error(capsys, ["-p", project, "build-ssm", "raw/population/poses", "--poses", "cloud.ply"],
                    "cloud.ply")
     assert not (project / "ssm.h5").exists()
+
+
+def test_a_landmark_map_renames_a_detector_projects_keypoints(project, capsys):
+    """A cattle DLC project's names (withers_h, ...) reach the PIG's landmarks through
+    landmarks.map; a name the map misses is an error listing it, a landmark the template
+    lacks a warning, null leaves a keypoint out."""
+    from animrecon.io.keypoints3d import read_scan_keypoints
+
+    names, xyz, conf = read_scan_keypoints(project / "scan_keypoints.h5")
+    rows = ["name,x,y,z,confidence"] + [f"{n}_h,{p[0]},{p[1]},{p[2]},{c}" for n, p, c in zip(names, xyz, conf)
+                                        if np.isfinite(p).all()]
+    rows += ["girth_1,0,0,0,1", "ant_humerus,0,0,0,1"]
+    (project / "dlc.csv").write_text("\n".join(rows) + "\n")
+    mapping = {f"{n}_h": n for n in names}
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["landmarks"] = {"map": dict(mapping, girth_1=None)}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "fit", "--points", "cloud.ply", "-k", "dlc.csv", "-o", "x.h5"],
+                   "landmarks.map", "names ant_humerus", "or to null")
+    cfg["landmarks"]["map"]["ant_humerus"] = "humerus_front"
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-k", "dlc.csv", "-o", "mapped.h5"]) == 0
+    err = capsys.readouterr().err
+    assert "landmarks.map.ant_humerus: 'humerus_front' is not a landmark of the template" in err
+    fit = read_artifact(project / "mapped.h5", "animrecon.fit")
+    assert sorted(fit.names("landmark_names")) == sorted(n for n, p in zip(names, xyz) if np.isfinite(p).all())

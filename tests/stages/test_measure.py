@@ -31,7 +31,7 @@ def test_normalised_measurements_match_the_truth(project, capsys):
     np.testing.assert_allclose(m["values"][0], truth["values"][0], rtol=1e-9)  # the truth is the neutral pose
     assert np.abs(raw["values"][0] / truth["values"][0] - 1).max() > 0.02  # the walking pose changes them
     lines = (project / "measurements.csv").read_text().splitlines()
-    assert lines[0].startswith("subject,pose,withers_height") and len(lines) == 3
+    assert lines[0].startswith("subject,pose,flags,withers_height") and len(lines) == 3
     assert "heart_girth" in capsys.readouterr().out
 
 
@@ -73,3 +73,53 @@ def test_a_template_without_built_in_measurements(tiny, capsys):  # noqa: F811
                    "measure.specs is empty", "declare them")
 
 
+
+
+def _doctored(project, name, theta_scale=1.0, **attrs):
+    """truth/pose.h5 with the joint angles scaled and the fit-quality attributes fit --points
+    records set to ``attrs``."""
+    from animrecon.io.artifact import write_artifact
+
+    art = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    data = dict(art.data) | {k: np.array(art.names(k), dtype=object) for k in ("bone_names", "keypoint_names")}
+    data["theta"] = data["theta"] * theta_scale
+    write_artifact(project / name, "animrecon.pose", data, units=art.units, attrs=attrs)
+
+
+def test_a_fit_floating_above_the_floor_or_far_from_its_cloud_is_flagged(project, capsys):
+    """As on the real cow: the PIG's short legs left the mesh 0.23 m above the floor, with a
+    95th-percentile residual of 0.375 m; measure writes the values with their flags and warns,
+    or (measure.on_flag: fail) writes nothing."""
+    import json
+
+    _doctored(project, "floating.h5", residual_p95=0.375, residual_median=0.024, body_size=2.0, floor_gap=0.23)
+    assert main(["-p", str(project), "measure", "floating.h5", "-o", "f.h5"]) == 0
+    err = capsys.readouterr().err
+    assert "may be wrong" in err and "0.23 m above the floor" in err and "residuals" in err
+    lines = (project / "f.csv").read_text().splitlines()
+    assert lines[0].startswith("subject,pose,flags,") and "all: residuals+floor" in lines[1]
+    report = json.loads((project / "reports" / "f.json").read_text())
+    assert len(report["fit_flags"]) == 2 and len(report["flagged"]) == 9
+    _doctored(project, "good.h5", residual_p95=0.03, residual_median=0.01, body_size=2.0, floor_gap=0.01)
+    assert main(["-p", str(project), "measure", "good.h5", "-o", "g.h5"]) == 0
+    assert "may be wrong" not in capsys.readouterr().err
+    assert json.loads((project / "reports" / "g.json").read_text())["flagged"] == []
+    write_config(project, "measure", on_flag="fail")
+    one_line_error(capsys, ["-p", project, "measure", "floating.h5", "-o", "x.h5"], "floating.h5", "floor",
+                   "measure.on_flag: fail")
+    assert not (project / "x.h5").exists()
+
+
+def test_a_measurement_re_posing_changes_beyond_the_limit_is_flagged(project, capsys):
+    """Joint angles four times the walking pose's: re-posing to theta = 0 moves some
+    measurements by more than 25%, and those (only those) are flagged 'pose'."""
+    import json
+
+    _doctored(project, "bent.h5", theta_scale=4.0)
+    assert main(["-p", str(project), "measure", "bent.h5", "-o", "b.h5"]) == 0
+    assert "pose-normalised against" in capsys.readouterr().err
+    report = json.loads((project / "reports" / "b.json").read_text())
+    norm = read_artifact(project / "b.h5", "animrecon.measurements")["values"][0]
+    raw = read_artifact(project / "b_raw.h5", "animrecon.measurements")["values"][0]
+    changed = [n for n, a, b in zip(report["measurement_flags"], norm, raw) if abs(a - b) / abs(b) > 0.25]
+    assert changed and report["flagged"] == changed and report["fit_flags"] == []
