@@ -59,6 +59,7 @@ bench: setup
 	$(PY) bench/bench_fit.py
 	$(PY) bench/bench_build_template.py
 	$(PY) bench/bench_livestock.py --pig $(PIG)
+	$(PY) bench/bench_cattle.py --pig $(PIG)
 	$(PY) bench/bench_track_gs.py
 	$(PY) bench/bench_startup.py
 

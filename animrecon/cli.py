@@ -244,10 +244,22 @@ def build_ssm(
     stage.run(G.open(), sources, template, poses, out)
 
 
+@app.command("adapt-template")
+def adapt_template(
+    fits: list[Path] = typer.Argument(..., help="fits of the template to scans of the new species (fit --points, per-bone scales)"),
+    template: Path = typer.Option(Path("template.h5"), "--template", help="the template they were fitted with"),
+    out: Path = typer.Option(Path("template_adapted.h5"), "--out", "-o", help="the re-proportioned template to write"),
+):
+    """A template re-proportioned to another species: the mean rest shape of fits to its scans."""
+    from animrecon.stages import adapt_template as stage
+
+    stage.run(G.open(), fits, template, out)
+
+
 @app.command("scan-keypoints")
 def scan_keypoints(
     sources: Optional[list[Path]] = typer.Argument(None, help="2D keypoint files (or folders), one per depth view (default raw/dlc_depth)"),
-    depth: Optional[Path] = typer.Option(None, "--depth", help="folder of PNG depth views, camera_to_world.json, intrinsics.json (default raw/depth_png)"),
+    depth: Optional[Path] = typer.Option(None, "--depth", help="folder of PNG depth views, their poses (camera_to_world.json or .toml, VIEW.txt, VIEW_to_OTHER.txt) and intrinsics.json (default raw/depth_png)"),
     out: Path = typer.Option(Path("scan_keypoints.h5"), "--out", "-o", help="3D keypoints artifact to write"),
     format: str = typer.Option("auto", "--format", "-f", help="2D keypoint format (see import-keypoints)"),
 ):

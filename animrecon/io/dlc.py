@@ -31,3 +31,18 @@ def write_dlc_h5(path: Path, xy: np.ndarray, likelihood: np.ndarray, bodyparts: 
         # index=False: no PyTables search index, whose creation time would make files differ
         df.to_hdf(tmp, key=DLC_KEY, mode="w", format="table", index=False)
     return Path(path)
+
+
+def write_dlc_csv(path: Path, xy: np.ndarray, likelihood: np.ndarray, bodyparts: list[str],
+                  scorer: str | None) -> Path:
+    """Write a DeepLabCut ``.csv`` atomically: the scorer, bodyparts and coords header rows, or
+    (``scorer`` None) without the scorer row, as tables edited by hand often come."""
+    T, K, _ = xy.shape
+    rows = ([",".join(["scorer"] + [scorer] * 3 * K)] if scorer else []) + [
+        ",".join(["bodyparts"] + [b for b in bodyparts for _ in range(3)]),
+        ",".join(["coords"] + ["x", "y", "likelihood"] * K)]
+    for t in range(T):
+        rows.append(",".join([str(t)] + [f"{v:.6g}" for k in range(K) for v in (*xy[t, k], likelihood[t, k])]))
+    with atomic_path(Path(path)) as tmp:
+        tmp.write_text("\n".join(rows) + "\n")
+    return Path(path)

@@ -4,7 +4,10 @@ Reads one 2D keypoint file per depth view (DeepLabCut, SLEAP ...: any format of
 ``import-keypoints``; a file belongs to the view whose name begins its file name) and the
 depth folder of PNG views (:mod:`animrecon.io.depth`). Each keypoint seen with at least
 ``min_likelihood`` takes the robust depth at its pixel (:func:`animrecon.io.depth.depth_at`),
-is back-projected through the intrinsics and moved to the world by its view's pose; the views
+is back-projected through the intrinsics and moved to the world by its view's pose. Keypoints
+detected on a view's colour images (a Kinect's 1920x1080 colour camera beside its 512x424
+depth camera) are lifted through the depth registered to that camera
+(:func:`animrecon.io.depth.lift_color_pixels`) when ``intrinsics.json`` gives it; the views
 that see a keypoint are combined by their median. Writes ``scan_keypoints.h5``
 (``animrecon.keypoints3d``, one frame; NaN where no view saw the keypoint) for
 ``animrecon fit --points``.
@@ -19,7 +22,7 @@ import numpy as np
 from animrecon.console import wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
-from animrecon.io.depth import camera_to_world, depth_units, read_depth_png
+from animrecon.io.depth import camera_to_world, color_camera, depth_units, read_depth_png
 from animrecon.io.keypoints2d import KEYPOINT_FORMATS
 from animrecon.project import Project, writes
 
@@ -38,11 +41,28 @@ def keypoint_files(sources: list[Path]) -> list[Path]:
     return files
 
 
-def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg) -> np.ndarray:
-    """World points (M, 3) of pixels uv (M, 2) on the depth image z; NaN without depth."""
-    from animrecon.io.depth import backproject, depth_at
+def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg, color: dict | None = None,
+         source: Path | None = None) -> np.ndarray:
+    """World points (M, 3) of pixels uv (M, 2): of the depth image z, or, with the view's
+    ``color`` camera, of its colour image (through the depth registered to it); NaN without
+    depth. Pixels outside the image they belong to are an error naming their range."""
+    from animrecon.io.depth import backproject, depth_at, lift_color_pixels
 
-    cam = backproject(uv[:, 0], uv[:, 1], depth_at(z, uv, cfg.window, cfg.near), K)
+    W, H = color["size"] if color else (z.shape[1], z.shape[0])
+    outside = (uv[:, 0] < -0.5) | (uv[:, 0] > W - 0.5) | (uv[:, 1] < -0.5) | (uv[:, 1] > H - 0.5)
+    if len(uv) and outside.mean() > 0.2:
+        lo, hi = uv.min(0), uv.max(0)
+        what = "colour image" if color else "depth image"
+        hint = "" if color else ("; keypoints detected on the colour images need the view's colour camera in "
+                                 "intrinsics.json (\"color\": {view: {K, size, depth_to_color}})")
+        raise AnimreconError(f"{source}: {outside.sum()} of {len(uv)} keypoints lie outside the {W}x{H} {what} "
+                             f"(x {lo[0]:.0f}..{hi[0]:.0f}, y {lo[1]:.0f}..{hi[1]:.0f}){hint}")
+    if color:
+        # a depth pixel covers about (colour focal / depth focal) colour pixels
+        radius = cfg.window * max(color["K"][0, 0] / K[0, 0], 1.0)
+        cam = lift_color_pixels(uv, z, K, color, radius, cfg.near)
+    else:
+        cam = backproject(uv[:, 0], uv[:, 1], depth_at(z, uv, cfg.window, cfg.near), K)
     return cam @ T[:3, :3].T + T[:3, 3]
 
 
@@ -78,7 +98,7 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
         xy, conf = track.xy[cfg.frame], track.confidence[cfg.frame]
         seen = (conf >= cfg.min_likelihood) & np.isfinite(xy).all(1)
         world = np.full((len(xy), 3), np.nan)
-        world[seen] = lift(xy[seen], z, K, T, cfg)
+        world[seen] = lift(xy[seen], z, K, T, cfg, color_camera(folder, view), f)
         for n in track.names:
             if n not in names:
                 names.append(n)

@@ -53,28 +53,82 @@ def random_pose(template: Template, rng: np.random.Generator, sd: float = 0.15) 
     return squash_into_limits(theta, template.joint_limits.numpy(), margin=0.5)
 
 
-def scene_meshes(floor_z: float, rng: np.random.Generator):
-    """Floor, passage walls and clutter boxes as open3d meshes (metres)."""
+def scene_meshes(floor_z: float, rng: np.random.Generator, k: float = 1.0):
+    """Floor, passage walls and clutter boxes as open3d meshes (metres), ``k`` times the
+    pig pen's size."""
     import open3d as o3d
 
     parts = []
-    floor = o3d.geometry.TriangleMesh.create_box(3.0, 2.0, 0.02)
-    floor.translate([-1.5, -1.0, floor_z - 0.02])
+    floor = o3d.geometry.TriangleMesh.create_box(3.0 * k, 2.0 * k, 0.02)
+    floor.translate([-1.5 * k, -1.0 * k, floor_z - 0.02])
     parts.append(floor)
     for y in (-0.6, 0.58):  # passage walls, with gaps where the side cameras look through
         for x0, x1 in ((-1.5, -0.45), (0.45, 1.5)):
-            wall = o3d.geometry.TriangleMesh.create_box(x1 - x0, 0.02, 1.0)
-            wall.translate([x0, y, floor_z])
+            wall = o3d.geometry.TriangleMesh.create_box((x1 - x0) * k, 0.02, 1.0 * k)
+            wall.translate([x0 * k, y * k, floor_z])
             parts.append(wall)
     for _ in range(4):  # clutter
-        size = rng.uniform(0.08, 0.25, 3)
+        size = rng.uniform(0.08, 0.25, 3) * k
         box = o3d.geometry.TriangleMesh.create_box(*size)
-        box.translate([rng.uniform(-1.2, 1.0), rng.choice([-0.95, 0.7]) + rng.uniform(0, 0.1), floor_z])
+        box.translate([rng.uniform(-1.2, 1.0) * k, (rng.choice([-0.95, 0.7]) + rng.uniform(0, 0.1)) * k, floor_z])
         parts.append(box)
     return parts
 
 
-def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: float, rng: np.random.Generator):
+# what makes the PIG a cow: per-bone scales by bone name (legs long, body long and deep, neck
+# longer), and the overall size
+CATTLE = {"size": 2.6, "bones": (("leg", 1.7), ("knee", 1.7), ("foot", 1.7), ("heel", 1.7), ("toe", 1.7),
+                                  ("ball", 1.7), ("spine", 1.4), ("hip", 1.2), ("neck", 1.3))}
+# a cattle DeepLabCut project's keypoint names and the PIG landmarks they are (None: none)
+CATTLE_NAMES = {"nose": "nose", "poll": "poll", "withers_h": "withers", "back_mid": "mid_back", "hip_h": "tail_head",
+                "shoulder_r": "R_shoulder", "shoulder_l": "L_shoulder", "hook_r": "R_hook", "hook_l": "L_hook",
+                "pin_r": "R_pin", "pin_l": "L_pin", "hipjoint_r": "R_hip_joint", "hipjoint_l": "L_hip_joint",
+                "hoof_rf": "R_front_hoof", "hoof_lf": "L_front_hoof", "hoof_rh": "R_hind_hoof",
+                "hoof_lh": "L_hind_hoof", "girth_1": None}
+# Kinect v2's colour camera: 1920x1080, about 5.2 cm beside the depth camera
+KINECT_COLOR = {"size": (1920, 1080), "K": [[1060.0, 0.0, 959.5], [0.0, 1060.0, 539.5], [0.0, 0.0, 1.0]],
+                "depth_to_color": [[1.0, 0.0, 0.0, -0.052], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1.0]]}
+
+
+def cattle_shape(template: Template, beta: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """An individual's bone scales and size (:func:`individual_shape`) made a cow's."""
+    beta = beta.copy()
+    for i, name in enumerate(template.bone_names):
+        factor = next((f for part, f in CATTLE["bones"] if part in name.lower()), 1.0)
+        beta[i] *= factor
+    return beta, scale * CATTLE["size"]
+
+
+def color_views(points: np.ndarray, seen: np.ndarray, cams: dict, sigma_px: float,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """2D landmarks (C, 1, L, 2) on each depth camera's colour camera (:data:`KINECT_COLOR`)
+    and likelihoods (C, 1, L): seen where the depth camera sees them (:func:`landmark_views`)."""
+    K, T = np.asarray(KINECT_COLOR["K"]), np.asarray(KINECT_COLOR["depth_to_color"])
+    W, H = KINECT_COLOR["size"]
+    C, L = len(cams["names"]), len(points)
+    xy, lik = np.zeros((C, 1, L, 2)), np.zeros((C, 1, L))
+    for c, (R, t) in enumerate(zip(cams["R"], cams["t"])):
+        pc = (points @ R.T + t) @ T[:3, :3].T + T[:3, 3]
+        uv = np.stack([K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2], K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]], 1)
+        ok = seen[c] & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+        xy[c, 0] = np.where(ok[:, None], uv + sigma_px * rng.standard_normal((L, 2)), rng.uniform([0, 0], [W, H], (L, 2)))
+        lik[c, 0] = np.where(ok, rng.uniform(0.85, 1.0, L), rng.uniform(0.0, 0.1, L))
+    return xy, lik
+
+
+def write_text_poses(folder: Path, to_world: dict, reference: str = "top") -> None:
+    """The views' poses as a Kinect rig's tools leave them: ``VIEW_to_top.txt`` (camera to the
+    top camera's frame) for the side views, and ``top.txt`` (the top camera to the world)."""
+    ref = np.asarray(to_world[reference])
+    for name, T in to_world.items():
+        M = ref if name == reference else np.linalg.inv(ref) @ np.asarray(T)
+        target = folder / (f"{name}.txt" if name == reference else f"{name}_to_{reference}.txt")
+        with atomic_path(target) as tmp:
+            tmp.write_text("\n".join(" ".join(f"{v:.9f}" for v in row) for row in M) + "\n")
+
+
+def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: float, rng: np.random.Generator,
+                k: float = 1.0):
     """Per camera: a noisy depth image (H, W) in metres along the optical axis (0: no
     return), with blob-shaped holes and outliers, and the noiseless one."""
     import open3d as o3d
@@ -82,7 +136,7 @@ def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: fl
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
-    for m in scene_meshes(floor_z, rng):
+    for m in scene_meshes(floor_z, rng, k):
         scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
     noisy, clean = [], []
     for (origin, dirs), R in zip(camera_rays(cams), cams["R"]):
@@ -101,7 +155,7 @@ def depth_views(vertices: np.ndarray, faces: np.ndarray, cams: dict, floor_z: fl
 
 
 def landmark_views(points: np.ndarray, cams: dict, clean: list[np.ndarray], sigma_px: float,
-                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                   rng: np.random.Generator, tolerance: float = 0.015) -> tuple[np.ndarray, np.ndarray]:
     """2D landmarks (C, 1, L, 2) as a detector reports them, and likelihoods (C, 1, L): a
     landmark is seen where the noiseless depth at its pixel is its own depth (not occluded)."""
     C, L = len(cams["names"]), len(points)
@@ -114,15 +168,16 @@ def landmark_views(points: np.ndarray, cams: dict, clean: list[np.ndarray], sigm
         inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H) & (cam[:, 2] > 0)
         zc = np.zeros(L)
         zc[inside] = clean[c][px[inside, 1], px[inside, 0]]
-        seen = inside & (np.abs(zc - cam[:, 2]) < 0.015)
+        seen = inside & (np.abs(zc - cam[:, 2]) < tolerance)
         xy[c, 0] = np.where(seen[:, None], uv + sigma_px * rng.standard_normal((L, 2)),
                             rng.uniform([0, 0], [W, H], (L, 2)))
         lik[c, 0] = np.where(seen, rng.uniform(0.85, 1.0, L), rng.uniform(0.0, 0.1, L))
     return xy, lik
 
 
-def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_world: dict) -> None:
-    """16-bit PNG depth images (millimetres, 0 = no return) with their poses and intrinsics."""
+def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_world: dict, kinect: bool = False) -> None:
+    """16-bit PNG depth images (millimetres, 0 = no return) with their poses and intrinsics;
+    ``kinect``: with each view's colour camera, and the poses as text matrices."""
     import cv2
 
     for name, z in zip(cams["names"], images):
@@ -132,8 +187,14 @@ def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_worl
             tmp.write_bytes(buf.tobytes())
     intrinsics = {"units": "m", "depth_scale": 0.001,
                   "K": {n: K.tolist() for n, K in zip(cams["names"], cams["K"])}}
-    for name, data in (("camera_to_world.json", {"units": "m", "camera_to_world": to_world}),
-                       ("intrinsics.json", intrinsics)):
+    if kinect:
+        intrinsics["color"] = {n: {"K": KINECT_COLOR["K"], "size": list(KINECT_COLOR["size"]),
+                                   "depth_to_color": KINECT_COLOR["depth_to_color"]} for n in cams["names"]}
+        write_text_poses(folder, to_world)
+    files = [("intrinsics.json", intrinsics)]
+    if not kinect:
+        files.append(("camera_to_world.json", {"units": "m", "camera_to_world": to_world}))
+    for name, data in files:
         with atomic_path(folder / name) as tmp:
             tmp.write_text(json.dumps(data, indent=2) + "\n")
 
@@ -164,7 +225,10 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
 
     # the animal in the depth scene: its own shape (bone scales, or a draw from a shape
     # model), a walking pose, on the floor
-    beta, scale = individual_shape(template, rng_shape, bone_sd=0.05, size_sd=0.08)
+    cattle = preset.species == "cattle"
+    k = 2.0 if cattle else 1.0  # the pen, the rig and the passage: a cow's are twice a pig's
+    shape_of = (lambda b, sz: cattle_shape(template, b, sz)) if cattle else (lambda b, sz: (b, sz))  # noqa: E731
+    beta, scale = shape_of(*individual_shape(template, rng_shape, bone_sd=0.05, size_sd=0.08))
     rig, shaped = template, {}
     if cfg.ssm:
         from animrecon.io.ssm import read_ssm
@@ -185,26 +249,51 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         "translation": np.array([[0.0, 0.0, lift]]), "vertices": V[None], "joints": J[None], "keypoints": KP[None],
         "bone_names": np.array(template.bone_names, dtype=object),
         "keypoint_names": np.array(template.keypoint_names, dtype=object), **shaped}, compress=True, **common)
-    cams = depth_rig(target=np.array([0.1, 0.0, 0.2]))
+    cams = depth_rig(target=np.array([0.1, 0.0, 0.2]) * k, distance=1.3 * k, height=2.2 * (1.6 if cattle else 1.0))
     write_artifact(root / "truth" / "depth_cameras.h5", "animrecon.cameras",
                    {**cams, "names": np.array(cams["names"], dtype=object)}, **common)
-    images, clean = depth_views(V, template.faces.numpy(), cams, 0.0, rng_depth)
+    images, clean = depth_views(V, template.faces.numpy(), cams, 0.0, rng_depth, k)
     clouds = [depth_to_points(z, K) for z, K in zip(images, cams["K"])]
     depth_dir = root / "raw" / "depth"
     to_world = {}
     for name, pts, R, t in zip(cams["names"], clouds, cams["R"], cams["t"]):
-        write_point_cloud(depth_dir / f"{name}.ply", pts)
+        if cattle:  # as the rig's recorder writes them
+            import open3d as o3d
+
+            with atomic_path(depth_dir / f"{name}.pcd") as tmp:
+                o3d.io.write_point_cloud(str(tmp.with_suffix(".pcd")), o3d.geometry.PointCloud(
+                    o3d.utility.Vector3dVector(pts)), write_ascii=False)
+                tmp.with_suffix(".pcd").replace(tmp)
+        else:
+            write_point_cloud(depth_dir / f"{name}.ply", pts)
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R.T, -R.T @ t
         to_world[name] = T.tolist()
-    with atomic_path(depth_dir / "camera_to_world.json") as tmp:
-        tmp.write_text(json.dumps({"units": "m", "camera_to_world": to_world}, indent=2) + "\n")
-    write_depth_pngs(root / "raw" / "depth_png", images, cams, to_world)
-    names = list(landmarks)
-    xy, lik = landmark_views(np.stack([V[landmarks[n]].mean(0) for n in names]), cams, clean,
-                             cfg.keypoint_sigma_px, rng_depth)
-    for c, name in enumerate(cams["names"]):
-        write_dlc_h5(root / "raw" / "dlc_depth" / f"{name}{DLC_SCORER}.h5", xy[c], lik[c], names, DLC_SCORER)
+    if cattle:
+        write_text_poses(depth_dir, to_world)
+    else:
+        with atomic_path(depth_dir / "camera_to_world.json") as tmp:
+            tmp.write_text(json.dumps({"units": "m", "camera_to_world": to_world}, indent=2) + "\n")
+    write_depth_pngs(root / "raw" / "depth_png", images, cams, to_world, kinect=cattle)
+    if cattle:  # a cattle DeepLabCut project's names, on the colour images
+        girth = np.flatnonzero(template.part_labels.numpy() == template.part_names.index("MAIN_BODY"))
+        wx = V[landmarks["withers"]].mean(0)[0]
+        under = girth[np.abs(V[girth, 0] - wx) < 0.05 * k]
+        where = {n: (V[landmarks[m]].mean(0) if m else V[under[np.argmin(V[under, 2])]]) for n, m in CATTLE_NAMES.items()}
+        names = list(where)
+        points = np.stack([where[n] for n in names])
+        _, lik = landmark_views(points, cams, clean, cfg.keypoint_sigma_px, rng_depth, tolerance=0.015 * k)
+        xy, lik = color_views(points, lik[:, 0] > 0.5, cams, 2.0 * cfg.keypoint_sigma_px, rng_depth)
+        from animrecon.io.dlc import write_dlc_csv
+
+        for c, name in enumerate(cams["names"]):
+            write_dlc_csv(root / "raw" / "dlc_color" / f"{name}.csv", xy[c], lik[c], names, scorer=None)
+    else:
+        names = list(landmarks)
+        xy, lik = landmark_views(np.stack([V[landmarks[n]].mean(0) for n in names]), cams, clean,
+                                 cfg.keypoint_sigma_px, rng_depth)
+        for c, name in enumerate(cams["names"]):
+            write_dlc_h5(root / "raw" / "dlc_depth" / f"{name}{DLC_SCORER}.h5", xy[c], lik[c], names, DLC_SCORER)
 
     # population: N shapes in the rest pose, one individual in N poses
     N = max(preset.population, 2)
@@ -214,7 +303,8 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         rows = []
         b0, s0 = individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08)
         for i in range(N):
-            b, s = individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08) if kind == "shape" else (b0, s0)
+            b, s = shape_of(*individual_shape(template, rng_pop, bone_sd=0.05, size_sd=0.08)) if kind == "shape" \
+                else shape_of(b0, s0)
             th = np.zeros((template.num_bones, 3)) if kind == "shape" else random_pose(template, rng_pop, sd=0.25)
             v = pose(th, b, s)[0]
             write_mesh(root / "raw" / "population" / f"{kind}s" / f"{kind}_{i:03d}.ply", v, faces)
@@ -232,7 +322,10 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     write_measurements_csv(root / "truth" / "measurements.csv", subjects[:1], [s.name for s in specs], values[:1])
     note(f"depth views: {', '.join(f'{n} {len(c)} points' for n, c in zip(cams['names'], clouds))}")
     # what a user sets once for their passage: the box between its walls, clutter outside it
-    passage = [-1.4, 1.4, -0.56, 0.56, -0.1, 1.2]
-    return {"config": {"clean_cloud": {"crop": passage}},
+    passage = [round(v * k, 3) for v in (-1.4, 1.4, -0.56, 0.56, -0.1, 1.2)]
+    config = {"clean_cloud": {"crop": passage}}
+    if cattle:  # and what a cattle project declares once: its keypoint names as the PIG's landmarks
+        config["landmarks"] = {"map": CATTLE_NAMES}
+    return {"config": config,
             "units": "m", "depth_cameras": cams["names"], "points": [len(c) for c in clouds],
             "population": N, "measurements": dict(zip([s.name for s in specs], values[0].tolist()))}

@@ -17,6 +17,7 @@ class Preset:
     ct_voxel: float = 0.2    # mm; 0 = no CT volume
     population: int = 0      # individuals (and poses) of the shape population; 0 = none
     depth: bool = False      # depth point clouds
+    species: str = ""        # pig presets: "cattle" re-proportions the PIG and films it as a Kinect rig gives it
 
     def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None) -> "Preset":
         changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
@@ -38,4 +39,8 @@ PRESETS = {p.name: p for p in (
     Preset("pig", "quadruped (the PIG model): 3 Kinect-like depth views with floor, clutter and noise, "
            "body measurements, and a shape/pose population of registered meshes",
            "pig", cameras=0, frames=1, size=(512, 424), ct_voxel=0.0, population=12, depth=True),
+    Preset("cattle", "a cow (the PIG re-proportioned: long legs, long deep body, 2.6 times the size) as a Kinect v2 rig "
+           "records it: 512x424 depth PNGs, DeepLabCut keypoints on the 1920x1080 colour images under a cattle "
+           "project's names, side-to-top poses as text matrices; body measurements",
+           "pig", cameras=0, frames=1, size=(512, 424), ct_voxel=0.0, population=12, depth=True, species="cattle"),
 )}

@@ -70,7 +70,37 @@ def test_bad_transforms(project, capsys):
     path.write_text(json.dumps(data))
     one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world has no view 'top'")
     path.unlink()
-    one_line_error(capsys, ["-p", project, "clean-cloud"], "camera_to_world.json: not found")
+    one_line_error(capsys, ["-p", project, "clean-cloud"], "no pose for view", "camera_to_world.json or .toml",
+                   ".txt")
+
+
+def test_poses_as_text_matrices_toml_and_relative_to_another_view(project, capsys):
+    """A Kinect rig's poses as they come: plain-text 4x4 matrices, side views given relative to
+    the top camera (left_to_top.txt), or a TOML table; the same cloud as from the JSON."""
+    from animrecon.io.depth import camera_to_world
+
+    folder = project / "raw" / "depth"
+    poses = {v: np.asarray(m) for v, m in json.loads((folder / "camera_to_world.json").read_text())["camera_to_world"].items()}
+    (folder / "camera_to_world.json").unlink()
+    top = poses["top"]
+    (folder / "top.txt").write_text("# top camera to world (m)\n" + "\n".join(" ".join(f"{v:.12g}" for v in r) for r in top))
+    for side in ("left", "right"):
+        rel = np.linalg.inv(top) @ poses[side]  # side camera to top camera
+        (folder / f"{side}_to_top.txt").write_text("\n".join(",".join(f"{v:.12g}" for v in r) for r in rel[:3]))
+    for view, T in poses.items():
+        np.testing.assert_allclose(camera_to_world(folder, view), T, atol=1e-9)
+    assert main(["-p", str(project), "clean-cloud", "-o", "txt.ply"]) == 0
+    (folder / "top.txt").unlink()  # the top camera is the world now: the others still relative to it
+    np.testing.assert_allclose(camera_to_world(folder, "top"), np.eye(4))
+    np.testing.assert_allclose(camera_to_world(folder, "left"), np.linalg.inv(top) @ poses["left"], atol=1e-9)
+    (folder / "left_to_top.txt").write_text("1 0 0 0\n0 2 0 0\n0 0 1 0\n0 0 0 1\n")
+    one_line_error(capsys, ["-p", project, "clean-cloud", "-o", "x.ply"], "left_to_top.txt", "not a rotation")
+    for f in folder.glob("*.txt"):
+        f.unlink()
+    (folder / "camera_to_world.toml").write_text('units = "m"\n' + "".join(
+        f"[{v}]\nmatrix = {np.asarray(T).tolist()}\n" for v, T in poses.items()))
+    for view, T in poses.items():
+        np.testing.assert_allclose(camera_to_world(folder, view), T)
 
 
 def test_depth_pngs_give_the_same_cloud(project, capsys):

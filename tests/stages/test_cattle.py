@@ -1,0 +1,90 @@
+"""A cow as a Kinect v2 rig records it (synth cattle): depth PNGs with text-matrix poses, keypoints
+on the colour images under a cattle project's names, lifted through the registered depth; the
+chain from the raw files; a template adapted to cattle from fits; and the pixel-range error."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+from tests.helpers import one_line_error
+
+
+@pytest.fixture(scope="module")
+def cattle(tmp_path_factory, pig_dir):
+    out = tmp_path_factory.mktemp("cattle") / "cow"
+    assert main(["synth", "cattle", "--out", str(out), "--model", str(pig_dir), "--seed", "3"]) == 0
+    assert main(["-p", str(out), "clean-cloud", str(out / "raw" / "depth_png")]) == 0
+    assert main(["-p", str(out), "scan-keypoints", str(out / "raw" / "dlc_color"), "--depth",
+                 str(out / "raw" / "depth_png")]) == 0
+    return out
+
+
+@pytest.fixture
+def project(cattle, tmp_path, monkeypatch):
+    dst = tmp_path / "cow"
+    shutil.copytree(cattle, dst, ignore=shutil.ignore_patterns("population"))
+    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
+    return dst
+
+
+def test_the_rig_comes_as_kinect_tools_leave_it(cattle):
+    raw = cattle / "raw"
+    assert not (raw / "depth_png" / "camera_to_world.json").exists()  # no hand-written JSON poses
+    assert sorted(p.name for p in (raw / "depth_png").glob("*.txt")) == ["left_to_top.txt", "right_to_top.txt", "top.txt"]
+    intr = json.loads((raw / "depth_png" / "intrinsics.json").read_text())
+    assert intr["color"]["left"]["size"] == [1920, 1080]
+    header = (raw / "dlc_color" / "left.csv").read_text().splitlines()[:2]
+    assert header[0].startswith("bodyparts,nose,nose,nose") and header[1].startswith("coords,x,y,likelihood")
+    cfg = yaml.safe_load((cattle / "animrecon.yaml").read_text())
+    assert cfg["landmarks"]["map"]["withers_h"] == "withers" and cfg["landmarks"]["map"]["girth_1"] is None
+
+
+def test_colour_keypoints_lift_onto_the_cows_landmarks(cattle):
+    """Keypoints in 1920x1080 colour pixels, depth at 512x424: lifted through the depth
+    registered to the colour camera, they land on the true landmarks."""
+    from animrecon.io.pig import PIG_LANDMARKS
+    from animrecon.stages.synth_pig import CATTLE_NAMES
+
+    kp = read_artifact(cattle / "scan_keypoints.h5", "animrecon.keypoints3d")
+    V = read_artifact(cattle / "truth" / "pose.h5", "animrecon.pose")["vertices"][0]
+    names = kp.names("keypoint_names")
+    errors = [np.linalg.norm(kp["keypoints"][0, names.index(n)] - V[PIG_LANDMARKS[m]].mean(0))
+              for n, m in CATTLE_NAMES.items() if m and np.isfinite(kp["keypoints"][0, names.index(n)]).all()]
+    assert len(errors) >= 12 and np.median(errors) < 0.05, errors  # metres on a 2.5 m animal
+
+
+def test_colour_pixels_against_the_depth_image_say_so(project, capsys):
+    intr_path = project / "raw" / "depth_png" / "intrinsics.json"
+    intr = json.loads(intr_path.read_text())
+    intr.pop("color")
+    intr_path.write_text(json.dumps(intr))
+    one_line_error(capsys, ["-p", project, "scan-keypoints", "raw/dlc_color", "--depth", "raw/depth_png", "-o", "x.h5"],
+                   "outside the 512x424 depth image", "colour camera in intrinsics.json")
+
+
+def test_an_adapted_template_fits_a_new_cow_better_than_the_pig(project, capsys):
+    """Adapted from a free-shape fit of this cow, the template has a cow's legs: the heights of
+    the PIG's fit with its tight shape prior are far off (and floating or flagged), the
+    adapted template's are close."""
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["fit_points"] = {"shape_sd": 0.5, "iters": 150}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-o", "free.h5"]) == 0
+    assert main(["-p", str(project), "adapt-template", "free.h5", "-o", "cattle.h5"]) == 0
+    report = json.loads((project / "reports" / "cattle.json").read_text())
+    assert report["size_adapted"] > 3 * report["size_source"]  # a cow is 2.6 times the PIG, legs longer
+    cfg["fit_points"] = {"iters": 150}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    truth = read_artifact(project / "truth" / "measurements.h5", "animrecon.measurements")["values"][0]
+    heights = {}
+    for name, template in (("pig", "template.h5"), ("cattle", "cattle.h5")):
+        assert main(["-p", str(project), "fit", template, "--points", "cloud.ply", "-o", f"fit_{name}.h5"]) == 0
+        assert main(["-p", str(project), "measure", f"fit_{name}.h5", "--template", template, "-o", f"m_{name}.h5"]) == 0
+        heights[name] = read_artifact(project / f"m_{name}.h5", "animrecon.measurements")["values"][0, 0] / truth[0] - 1
+    assert abs(heights["cattle"]) < 0.02 and abs(heights["cattle"]) < 0.5 * abs(heights["pig"]), heights
+    one_line_error(capsys, ["-p", project, "adapt-template", "m_pig.h5", "-o", "x.h5"], "m_pig.h5", "animrecon.fit")
