@@ -112,23 +112,39 @@ def crop(cloud, box: list[float], source: str):
     return cloud.crop(o3d.geometry.AxisAlignedBoundingBox(lo, hi))
 
 
-def find_floor(cloud, cfg, source: str) -> np.ndarray:
-    """The floor plane (a, b, c, d) with (a, b, c) the unit normal pointing up."""
+def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np.ndarray:
+    """The floor plane (a, b, c, d) with (a, b, c) the unit normal pointing up; with the
+    camera centres (C, 3), an error when they are below it (``up`` points into the floor)."""
     up = np.asarray(cfg.up, float)
     up /= np.linalg.norm(up)
-    rest = cloud
+    rest, largest = cloud, None
     for _ in range(4):  # the largest near-horizontal plane among the first few
         if len(rest.points) < 3:
             break
         plane, idx = rest.segment_plane(cfg.floor_distance, 3, 1000)
-        n = np.asarray(plane[:3])
+        n = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
+        largest = n if largest is None else largest
         if len(idx) >= cfg.floor_min_share * len(cloud.points) and abs(n @ up) >= np.cos(np.deg2rad(cfg.floor_max_tilt_deg)):
-            plane = np.asarray(plane) / np.linalg.norm(n)
-            return plane if plane[:3] @ up > 0 else -plane
+            plane = np.asarray(plane) / np.linalg.norm(plane[:3])
+            plane = plane if plane[:3] @ up > 0 else -plane
+            if cameras is not None and np.median(cameras @ plane[:3] + plane[3]) < 0:
+                raise AnimreconError(f"{source}: the cameras are below the floor plane for clean_cloud.up {list(cfg.up)}: "
+                                     f"the world's up is the opposite, {[(-v or 0.0) for v in cfg.up]} (a Kinect camera frame "
+                                     "is y-down; as the world, the top camera's frame has up along -z)")
+            return plane
         rest = rest.select_by_index(idx, invert=True)
+    hint = ""
+    if largest is not None:  # the world's up is often another axis (a Kinect's frame is y-down)
+        axis = int(np.argmax(np.abs(largest)))
+        guess = [0, 0, 0]
+        guess[axis] = 1 if largest[axis] > 0 else -1
+        tilt = np.degrees(np.arccos(min(1.0, abs(float(largest @ up)))))
+        hint = (f"; the largest plane's normal is ({', '.join(f'{v:.2f}' for v in largest)}), {tilt:.0f} deg from "
+                f"clean_cloud.up {list(cfg.up)}: if it is the floor, the world's up is about {guess} or its "
+                "opposite (a Kinect camera frame is y-down)")
     raise AnimreconError(f"{source}: no floor plane found (no plane within {cfg.floor_max_tilt_deg:g} deg of up "
                          f"{cfg.up} holding {100 * cfg.floor_min_share:g}% of the points); check clean_cloud.up, "
-                         "floor_distance and the crop box")
+                         f"floor_distance and the crop box{hint}")
 
 
 def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -> None:
@@ -180,7 +196,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     cloud = merge(views.values())
     if len(cloud.points) < 10:
         raise AnimreconError(f"{folder}: only {len(cloud.points)} points are left inside clean_cloud.crop")
-    floor = find_floor(cloud, cfg, str(folder))
+    floor = find_floor(cloud, cfg, str(folder), np.array([T[:3, 3] for T in poses.values()]))
     views = {k: c.select_by_index(np.flatnonzero(np.asarray(c.points) @ floor[:3] + floor[3] > cfg.keep_above))
              for k, c in views.items()}
     steps.append(("floor", sum(len(c.points) for c in views.values())))
