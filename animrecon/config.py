@@ -359,6 +359,8 @@ class FitPointsConfig:
     rotate_axes: dict = option({}, "E_rotate: bone name (or '*': every bone) -> local axes [x, y, z] whose "
                                    "rotation costs, e.g. {'*': [x]}")
     max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)", min=0)
+    hooves_from_floor: bool = option(True, "without hoof keypoints, take the hooves from the feet on the floor "
+                                           "clean-cloud found (the lowest points' four largest clusters)")
 
 
 @section("track_gs")

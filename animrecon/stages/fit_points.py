@@ -103,6 +103,55 @@ def scan_targets(path: Path, landmarks: dict, template, dtype, mapping: dict | N
     return torch.as_tensor(xyz[use], dtype=dtype), torch.as_tensor(w, dtype=dtype), M, [names[i] for i in use]
 
 
+HOOVES = ("R_front_hoof", "L_front_hoof", "R_hind_hoof", "L_hind_hoof")
+
+
+def add_floor_hooves(points, floor, cut, landmarks, template, target, weight, M, used):
+    """Hoof targets from the floor contact where the scan keypoints lack them (a real cattle
+    project seldom labels hooves, and without them short template legs float above the floor).
+    The similarity that takes the template's landmarks onto the found keypoints places its
+    hooves roughly; the scan points within 4% of the body's size of the lowest ones (the feet on
+    the floor) are given to the nearest of those guesses (in the floor plane, within 15% of the
+    size), a few times over (k-means from the template), and each hoof is its points' centroid.
+    Returns the targets, weights, averaging matrix and names with the hooves found added
+    (weight 0.5)."""
+    from animrecon.core.procrustes import umeyama
+
+    missing = [n for n in HOOVES if n in landmarks and n not in used]
+    ok = (weight > 0).cpu().numpy()
+    if not missing or ok.sum() < 3:
+        return target, weight, M, used
+    V = template.vertices.detach().double().cpu().numpy()
+    sim = umeyama(torch.as_tensor((M.double().cpu().numpy() @ V)[ok]), torch.as_tensor(target.double().cpu().numpy()[ok]))
+    place = lambda x: (sim.scale * (sim.R @ torch.as_tensor(x).T).T + sim.t).numpy()  # noqa: E731
+    size = float(np.linalg.norm(V.max(0) - V.min(0)) * float(sim.scale))
+    guess = place(np.stack([V[landmarks[n]].mean(0) for n in missing]))
+    n = floor[:3]
+    h = points @ n + floor[3]
+    low = points[h < h.min() + 0.04 * size]
+    flat = lambda x: x - np.outer(x @ n, n)  # noqa: E731  (positions in the floor plane)
+    centres, found = flat(guess), {}
+    for _ in range(5):
+        d = np.linalg.norm(flat(low)[:, None] - centres[None], axis=-1)
+        near = d.argmin(1)
+        keep = d.min(1) < 0.15 * size
+        for k in range(len(missing)):
+            mine = low[keep & (near == k)]
+            if len(mine) >= 5:
+                centres[k] = flat(mine.mean(0)[None])[0]
+                found[missing[k]] = mine.mean(0)
+    add = [m for m in missing if m in found]
+    if not add:
+        note(f"[yellow]note:[/] no hoof keypoints, and no feet found on the floor near where the template puts them")
+        return target, weight, M, used
+    rows = torch.zeros(len(add), M.shape[1], dtype=M.dtype)
+    for r, name in enumerate(add):
+        rows[r, landmarks[name]] = 1.0 / len(landmarks[name])
+    note(f"hooves from the floor contact (no hoof keypoints): {', '.join(add)}")
+    return (torch.cat([target, torch.as_tensor(np.stack([found[m] for m in add]), dtype=target.dtype)]),
+            torch.cat([weight, torch.full((len(add),), 0.5, dtype=weight.dtype)]), torch.cat([M, rows]), used + add)
+
+
 def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
     """The floor plane and the cut height from clean-cloud's report, when it made ``cloud``."""
     report = project.path("reports") / "clean_cloud.json"
@@ -157,6 +206,8 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
 
         shape_model = read_ssm(paths["ssm"], tmpl)
     floor, cut = floor_of(project, paths["points"])
+    if floor is not None and cfg.hooves_from_floor:
+        target, weight, M, used = add_floor_hooves(P, floor, cut, landmarks, tmpl, target, weight, M, used)
     dev = lambda x: None if x is None else torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
     data = PointsData(dev(P), dev(normals), target.to(device), weight.to(device), M.to(device), dev(floor), cut)
     fitter = PointCloudFit(tmpl, data, settings_from(cfg), shape_model, rotate_axes(cfg.rotate_axes, tmpl, where))

@@ -104,3 +104,25 @@ def test_a_world_whose_up_is_another_axis_is_told_which(project, capsys):
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     one_line_error(capsys, ["-p", project, "--force", "clean-cloud", "raw/depth_png", "-o", "x.ply"],
                    "no floor plane found", "the largest plane's normal is")
+
+
+def test_hooves_from_the_floor_contact_when_the_keypoints_lack_them(project, capsys):
+    """A cattle project without hoof labels: the feet on the floor stand in for them, and the
+    fitted heights come closer to the truth than without (the legs no longer float as high)."""
+    from animrecon.io.keypoints3d import read_scan_keypoints
+
+    names, xyz, conf = read_scan_keypoints(project / "scan_keypoints.h5")
+    rows = ["name,x,y,z,confidence"] + [f"{n},{p[0]},{p[1]},{p[2]},{c}" for n, p, c in zip(names, xyz, conf)
+                                        if "hoof" not in n and np.isfinite(p).all()]
+    (project / "nohooves.csv").write_text("\n".join(rows) + "\n")
+    truth = read_artifact(project / "truth" / "measurements.h5", "animrecon.measurements")["values"][0]
+    error = {}
+    for use in (False, True):
+        cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+        cfg["fit_points"] = {"iters": 150, "hooves_from_floor": use}
+        (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+        assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-k", "nohooves.csv", "-o", f"f{use}.h5"]) == 0
+        assert ("hooves from the floor contact" in capsys.readouterr().err) == use
+        assert main(["-p", str(project), "-q", "measure", f"f{use}.h5", "-o", f"m{use}.h5"]) == 0
+        error[use] = abs(read_artifact(project / f"m{use}.h5", "animrecon.measurements")["values"][0, 0] / truth[0] - 1)
+    assert error[True] < 0.85 * error[False], error
