@@ -1,13 +1,13 @@
 """``animrecon clean-cloud``: depth views -> one clean point cloud of the animal (open3d).
 
-Input: one PLY/PCD cloud (camera frame) or PNG depth image per view and
-``camera_to_world.json`` (``{"camera_to_world": {view: 4x4}}``; PNGs also ``intrinsics.json``,
-see :mod:`animrecon.io.depth`), as ``animrecon synth pig`` writes them, in ``raw/depth/``
-by default. Steps, each counted in the report:
+Input: one PLY/PCD cloud (camera frame) or PNG depth image per view and each view's pose
+(``camera_to_world.json`` or ``.toml``, or text matrices; PNGs also ``intrinsics.json``, see
+:mod:`animrecon.io.depth`), as ``animrecon synth pig`` writes them, in ``raw/depth/`` by
+default. Steps, each counted in the report:
 
-1. each view to the world by its camera-to-world transform; statistical outlier removal;
-   normals, oriented towards that camera;
-2. the crop box (the passage), then an optional empty-scene background;
+1. each view to the world by its camera-to-world transform; the crop box (the passage);
+2. statistical outlier removal; normals, oriented towards the view's camera; an optional
+   empty-scene background;
 3. the floor: the largest RANSAC plane of all views within ``floor_max_tilt_deg`` of ``up``;
    its points and everything below ``keep_above`` are removed;
 4. registration: each view refined by point-to-plane ICP against the others, on what is left
@@ -65,6 +65,8 @@ def read_views(folder: Path) -> tuple[dict, dict]:
 
 def denoise(cloud, camera_centre: np.ndarray, cfg):
     """A world-frame view without its statistical outliers, normals towards its camera."""
+    if len(cloud.points) < max(cfg.statistical_neighbors, 3):
+        return cloud  # (nothing left in the crop box: said once the views are merged)
     c, _ = cloud.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)
     c.estimate_normals()
     c.orient_normals_towards_camera_location(camera_centre)
@@ -153,9 +155,9 @@ def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
     for row, (pts, what) in enumerate(((before, "before (all views, world)"), (after, "after"))):
-        sub = pts[:: max(1, len(pts) // 60000)]
+        sub = pts[:: max(1, len(pts) // 20000)]
         for ax, (i, j, view) in zip(axes[row], ((0, 2, "side: x, z"), (0, 1, "top: x, y"))):
-            ax.scatter(sub[:, i], sub[:, j], s=0.2, c=sub[:, 2], cmap="viridis")
+            ax.scatter(sub[:, i], sub[:, j], s=0.4, c=sub[:, 2], cmap="viridis", rasterized=True)
             ax.set_aspect("equal")
             ax.set_title(f"{what}, {view}: {len(pts):,} points", fontsize=9)
     half = (len(steps) + 1) // 2
@@ -182,10 +184,12 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     steps = [("read", sum(len(c.points) for c in raw.values()))]
     world = {k: c.transform(poses[k]) for k, c in raw.items()}
     before = np.concatenate([np.array(c.points) for c in world.values()])
-    views = {k: denoise(c, poses[k][:3, 3], cfg) for k, c in world.items()}
-    steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
-    views = {k: crop(c, cfg.crop, str(project.config_file)) for k, c in views.items()}
+    # the crop first: the statistics and normals of half a million points outside the passage
+    # would take most of the stage's time
+    views = {k: crop(c, cfg.crop, str(project.config_file)) for k, c in world.items()}
     steps.append(("crop box", sum(len(c.points) for c in views.values())))
+    views = {k: denoise(c, poses[k][:3, 3], cfg) for k, c in views.items()}
+    steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
     if cfg.background:
         bg = o3d.io.read_point_cloud(str(project.path(cfg.background)))
         if len(bg.points) == 0:

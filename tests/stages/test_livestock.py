@@ -192,6 +192,7 @@ def test_a_landmark_map_renames_a_detector_projects_keypoints(project, capsys):
     landmarks.map; a name the map misses is an error listing it, a landmark the template
     lacks a warning, null leaves a keypoint out."""
     from animrecon.io.keypoints3d import read_scan_keypoints
+    from animrecon.stages.fit_points import HOOVES  # a hoof not seen comes from the floor contact
 
     names, xyz, conf = read_scan_keypoints(project / "scan_keypoints.h5")
     rows = ["name,x,y,z,confidence"] + [f"{n}_h,{p[0]},{p[1]},{p[2]},{c}" for n, p, c in zip(names, xyz, conf)
@@ -210,4 +211,5 @@ def test_a_landmark_map_renames_a_detector_projects_keypoints(project, capsys):
     err = capsys.readouterr().err
     assert "landmarks.map.ant_humerus: 'humerus_front' is not a landmark of the template" in err
     fit = read_artifact(project / "mapped.h5", "animrecon.fit")
-    assert sorted(fit.names("landmark_names")) == sorted(n for n, p in zip(names, xyz) if np.isfinite(p).all())
+    found = {n for n, p in zip(names, xyz) if np.isfinite(p).all()}
+    assert found <= set(fit.names("landmark_names")) and set(fit.names("landmark_names")) - found <= set(HOOVES)
