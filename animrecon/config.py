@@ -271,13 +271,15 @@ class MeasureConfig:
 
     specs: list[dict] = option([], "measurements: {name, kind, points, parts, at} each (see core/measurements); "
                                     "points name bones or landmarks; empty: the template's built-in set (the PIG's nine)")
-    slab: float = option(0.01, "half-thickness of the cross-sections (world units)")
+    slab: float = option(0.01, "half-thickness of limb sections (limb_girth; world units); body sections are exact "
+                                 "plane cuts of the surface")
     max_residual_share: float = option(0.05, "flag a fit whose 95th-percentile cloud-to-mesh distance exceeds this "
                                        "share of the body size (its box diagonal)", min=0)
     max_floor_gap_share: float = option(0.02, "flag a fit whose lowest point is further than this share of the body "
                                         "size above (or below) the floor clean-cloud found", min=0)
-    max_pose_change: float = option(0.25, "flag a measurement whose pose-normalised value differs from the raw pose's "
-                                    "by more than this share (a section collapsed by the re-posing)", min=0)
+    max_pose_change: float = option(0.6, "flag a measurement whose pose-normalised and raw-pose values differ by more "
+                                    "than this share of the larger (a section collapsed by the re-posing; a walking "
+                                    "pose alone moves a chest section by up to half)", min=0)
     on_flag: Literal["warn", "fail"] = option("warn", "a flagged measurement: write it with its flags and warn, or "
                                               "write nothing")
 

@@ -8,9 +8,13 @@ of the cross-sections it uses. Kinds, as in the cattle measurement standard:
 - ``length``: distance along the body axis (x) between two points (hip length: hook to pin);
 - ``breadth``: distance across the body (y) between two points (ilium width: hook to hook);
 - ``distance``: straight-line distance between two points (oblique length: shoulder to pin);
-- ``height``: highest point of the allowed parts within ``slab`` of a point's x, above the floor;
+- ``height``: highest point of the cross-section (allowed parts) at a point's x, above the floor;
 - ``depth`` / ``width``: z / y extent of the cross-section (allowed parts) at a point's x, or
   at the fraction ``at`` of the way between two points;
+
+A cross-section is the exact cut of the surface by the plane x = x0 when the faces are given
+(the same on a coarse mesh and a fine one, a pig and a cow 2.6 times its size), else the
+vertices within ``slab`` of it.
 - ``girth``: perimeter of the convex hull of that cross-section (a tape around the body);
 - ``limb_girth``: girth of a limb section at ``at`` between two points, across the limb axis.
 """
@@ -35,11 +39,24 @@ class MeasureSpec:
     at: float = 0.0  # for sections between two points: the fraction from the first
 
 
-def _section(vertices, labels, parts, x0, slab):
-    keep = np.abs(vertices[:, 0] - x0) < slab
-    if parts:
-        keep &= np.isin(labels, parts)
-    return vertices[keep]
+def _section(vertices, labels, parts, x0, slab, faces=None):
+    """The cross-section at x = x0 of the allowed parts: with ``faces``, the exact cut of the
+    surface by that plane (the points where its edges cross it, of faces whose vertices are
+    all allowed), independent of how dense the mesh is; without, the vertices within ``slab``
+    of it."""
+    allowed = np.isin(labels, parts) if parts else np.ones(len(vertices), dtype=bool)
+    if faces is None:
+        return vertices[(np.abs(vertices[:, 0] - x0) < slab) & allowed]
+    F = faces[allowed[faces].all(1)]
+    d = vertices[:, 0] - x0
+    out = []
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        a, b = F[:, i], F[:, j]
+        cross = (d[a] < 0) != (d[b] < 0)
+        a, b = a[cross], b[cross]
+        w = (d[a] / (d[a] - d[b]))[:, None]
+        out.append(vertices[a] + w * (vertices[b] - vertices[a]))
+    return np.concatenate(out) if out else np.zeros((0, 3))
 
 
 def _perimeter(points2d: np.ndarray) -> float:
@@ -51,7 +68,7 @@ def _perimeter(points2d: np.ndarray) -> float:
 
 
 def measure(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.ndarray], spec: MeasureSpec,
-            floor: float, slab: float) -> float:
+            floor: float, slab: float, faces: np.ndarray | None = None) -> float:
     """One measurement (see the module doc); NaN when its section is empty."""
     p = [np.asarray(points[n], float) for n in spec.points]
     if spec.kind == "length":
@@ -71,7 +88,7 @@ def measure(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.ndarr
         w = np.cross(axis, u)
         return _perimeter(np.stack([rel[keep] @ u, rel[keep] @ w], 1))
     x0 = p[0][0] if len(p) == 1 else p[0][0] + spec.at * (p[1][0] - p[0][0])
-    sec = _section(vertices, labels, spec.parts, x0, slab)
+    sec = _section(vertices, labels, spec.parts, x0, slab, faces)
     if not len(sec):
         return float("nan")
     if spec.kind == "height":
@@ -94,8 +111,9 @@ def named_points(joint_names: list[str], joints: np.ndarray, landmarks: dict[str
 
 
 def measure_all(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.ndarray],
-                specs: list[MeasureSpec], floor: float | None = None, slab: float = 0.01) -> np.ndarray:
+                specs: list[MeasureSpec], floor: float | None = None, slab: float = 0.01,
+                faces: np.ndarray | None = None) -> np.ndarray:
     """Every measurement of ``specs`` (M,) for one neutral-pose mesh (N, 3); ``points`` from
-    :func:`named_points`."""
+    :func:`named_points`; with the mesh's ``faces`` (F, 3), sections are exact plane cuts."""
     floor = float(vertices[:, 2].min()) if floor is None else floor
-    return np.array([measure(vertices, labels, points, s, floor, slab) for s in specs])
+    return np.array([measure(vertices, labels, points, s, floor, slab, faces) for s in specs])

@@ -111,14 +111,14 @@ def measure_frames(template, art, specs, landmarks: dict, slab: float) -> tuple[
     theta = art["theta"]
     beta = f64(art["beta"]) if "beta" in art else None
     scale = f64(art["scale"]) if "scale" in art else None
-    labels = template.part_labels.numpy()
+    labels, faces = template.part_labels.numpy(), template.faces.numpy()
     out = {"normalised": [], "raw": []}
     for t in range(len(theta)):
         for kind, th in (("normalised", np.zeros_like(theta[t])), ("raw", theta[t])):
             o = template(PoseParams(theta=f64(th), beta=beta, scale=scale))
             v = o.vertices.numpy()
             points = named_points(template.bone_names, o.joints.numpy(), landmarks, v)
-            out[kind].append(measure_all(v, labels, points, specs, slab=slab))
+            out[kind].append(measure_all(v, labels, points, specs, slab=slab, faces=faces))
     return np.array(out["normalised"]), np.array(out["raw"])
 
 
@@ -139,8 +139,8 @@ def quality_flags(art, names: list[str], norm: np.ndarray, raw: np.ndarray, cfg,
         where = "above" if gap > 0 else "below"
         fit.append(f"floor: the mesh's lowest point is {abs(gap):.3g} {units} {where} the floor (legs too short or too "
                    f"long for this animal: heights are off by about as much)")
-    with np.errstate(divide="ignore", invalid="ignore"):
-        change = np.abs(norm - raw) / np.abs(raw)
+    with np.errstate(divide="ignore", invalid="ignore"):  # relative to the larger: a collapse reads near 100%
+        change = np.abs(norm - raw) / np.maximum(np.abs(norm), np.abs(raw))
     per = [[f"pose: {names[m]} is {norm[t, m]:.3g} pose-normalised against {raw[t, m]:.3g} in the fitted pose"
             for t in range(len(norm)) if change[t, m] > cfg.max_pose_change] for m in range(len(names))]
     return fit, per

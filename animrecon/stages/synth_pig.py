@@ -221,7 +221,8 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
 
     def measurements(beta, scale, rig=template):
         v, j, _ = pose(np.zeros((template.num_bones, 3)), beta, scale, rig)
-        return measure_all(v, template.part_labels.numpy(), named_points(template.bone_names, j, landmarks, v), specs)
+        return measure_all(v, template.part_labels.numpy(), named_points(template.bone_names, j, landmarks, v), specs,
+                           faces=template.faces.numpy())
 
     # the animal in the depth scene: its own shape (bone scales, or a draw from a shape
     # model), a walking pose, on the floor

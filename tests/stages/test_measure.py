@@ -111,15 +111,15 @@ def test_a_fit_floating_above_the_floor_or_far_from_its_cloud_is_flagged(project
 
 
 def test_a_measurement_re_posing_changes_beyond_the_limit_is_flagged(project, capsys):
-    """Joint angles four times the walking pose's: re-posing to theta = 0 moves some
-    measurements by more than 25%, and those (only those) are flagged 'pose'."""
+    """Joint angles six times the walking pose's: re-posing to theta = 0 moves some
+    measurements by more than 60% of the larger value, and those (only those) are flagged 'pose'."""
     import json
 
-    _doctored(project, "bent.h5", theta_scale=4.0)
+    _doctored(project, "bent.h5", theta_scale=6.0)
     assert main(["-p", str(project), "measure", "bent.h5", "-o", "b.h5"]) == 0
     assert "pose-normalised against" in capsys.readouterr().err
     report = json.loads((project / "reports" / "b.json").read_text())
     norm = read_artifact(project / "b.h5", "animrecon.measurements")["values"][0]
     raw = read_artifact(project / "b_raw.h5", "animrecon.measurements")["values"][0]
-    changed = [n for n, a, b in zip(report["measurement_flags"], norm, raw) if abs(a - b) / abs(b) > 0.25]
+    changed = [n for n, a, b in zip(report["measurement_flags"], norm, raw) if abs(a - b) / max(abs(a), abs(b)) > 0.6]
     assert changed and report["flagged"] == changed and report["fit_flags"] == []
