@@ -152,6 +152,27 @@ def add_floor_hooves(points, floor, cut, landmarks, template, target, weight, M,
             torch.cat([weight, torch.full((len(add),), 0.5, dtype=weight.dtype)]), torch.cat([M, rows]), used + add)
 
 
+def mirror_ratio(rest: np.ndarray, observed: np.ndarray, weights: np.ndarray) -> float:
+    """How much better a mirror image of the template's landmarks (L, 3) fits the observed
+    keypoints than the template itself: the weighted RMS after the best similarity that
+    reflects, over that of the best rotation (Umeyama's SVD with and without its sign
+    correction). Well below 1: the keypoints are mirrored, left and right swapped in their
+    names. NaN with fewer than 4 keypoints."""
+    ok = (weights > 0) & np.isfinite(observed).all(1)
+    if ok.sum() < 4:
+        return float("nan")
+    w = weights[ok] / weights[ok].sum()
+    x, y = rest[ok] - w @ rest[ok], observed[ok] - w @ observed[ok]
+    U, S, Vt = np.linalg.svd((y * w[:, None]).T @ x)
+    rms = []
+    for sign in (1.0, -1.0):  # proper rotation, then reflection
+        D = np.diag([1.0, 1.0, sign * np.sign(np.linalg.det(U @ Vt))])
+        R = U @ D @ Vt
+        scale = np.trace(np.diag(S) @ D) / (w @ (x ** 2).sum(1))
+        rms.append(np.sqrt(w @ ((y - scale * x @ R.T) ** 2).sum(1)))
+    return float(rms[1] / max(rms[0], 1e-12))
+
+
 def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
     """The floor plane and the cut height from clean-cloud's report, when it made ``cloud``."""
     report = project.path("reports") / "clean_cloud.json"
@@ -205,6 +226,11 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         from animrecon.io.ssm import read_ssm
 
         shape_model = read_ssm(paths["ssm"], tmpl)
+    mirror = mirror_ratio((M.double() @ tmpl.vertices.detach().double().cpu()).numpy(), target.double().numpy(),
+                          weight.double().numpy())
+    if mirror < 0.5:
+        warn(f"{paths['keypoints'].name}: a mirror image of the template fits the keypoints {1 / mirror:.1f} times "
+             "better than the template: left and right are probably swapped in their names (landmarks.map)")
     floor, cut = floor_of(project, paths["points"])
     if floor is not None and cfg.hooves_from_floor:
         target, weight, M, used = add_floor_hooves(P, floor, cut, landmarks, tmpl, target, weight, M, used)
@@ -238,7 +264,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         data_out |= {"rest_vertices": cpu(V), "rest_joints": cpu(J), "shape_coeffs": cpu(p.shape)}
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     faces = tmpl.faces.cpu().numpy()
-    quality = fit_quality(P, cpu(posed.vertices), faces, floor)
+    quality = fit_quality(P, cpu(posed.vertices), faces, floor) | {"mirror_ratio": mirror}
     write_mesh(mesh_out, cpu(posed.vertices), faces)
     write_mesh(norm_out, cpu(neutral.vertices), faces)
     write_artifact(out, "animrecon.fit", data_out, compress=True,

@@ -139,6 +139,10 @@ def quality_flags(art, names: list[str], norm: np.ndarray, raw: np.ndarray, cfg,
         where = "above" if gap > 0 else "below"
         fit.append(f"floor: the mesh's lowest point is {abs(gap):.3g} {units} {where} the floor (legs too short or too "
                    f"long for this animal: heights are off by about as much)")
+    mirror = float(a.get("mirror_ratio", np.nan))
+    if mirror < 0.5:
+        fit.append(f"mirrored: a mirror image of the template fits the scan keypoints {1 / mirror:.1f} times better "
+                   "(left and right swapped in their names?)")
     with np.errstate(divide="ignore", invalid="ignore"):  # relative to the larger: a collapse reads near 100%
         change = np.abs(norm - raw) / np.maximum(np.abs(norm), np.abs(raw))
     per = [[f"pose: {names[m]} is {norm[t, m]:.3g} pose-normalised against {raw[t, m]:.3g} in the fitted pose"

@@ -127,3 +127,41 @@ def test_hooves_from_the_floor_contact_when_the_keypoints_lack_them(project, cap
         assert main(["-p", str(project), "-q", "measure", f"f{use}.h5", "-o", f"m{use}.h5"]) == 0
         error[use] = abs(read_artifact(project / f"m{use}.h5", "animrecon.measurements")["values"][0, 0] / truth[0] - 1)
     assert error[True] < 0.85 * error[False], error
+
+
+def test_left_and_right_swapped_in_the_names_are_caught(project, capsys):
+    """A project whose left/right names are the other way round mirrors the animal: a mirror
+    image of the template fits its keypoints far better than the template; fit warns, measure
+    flags it."""
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    swap = {k: (v.replace("R_", "@").replace("L_", "R_").replace("@", "L_") if v else v)
+            for k, v in cfg["landmarks"]["map"].items()}
+    cfg["landmarks"]["map"] = swap
+    cfg["fit_points"] = {"iters": 50}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-o", "mirrored.h5"]) == 0
+    assert "left and right are probably swapped" in capsys.readouterr().err
+    assert main(["-p", str(project), "measure", "mirrored.h5", "-o", "m.h5"]) == 0
+    report = json.loads((project / "reports" / "m.json").read_text())
+    assert any(f.startswith("mirrored") for f in report["fit_flags"])
+
+
+def test_mirror_ratio_against_the_truth(cattle):
+    """On the true cow's landmarks: the right names fit the template better than its mirror
+    image, the swapped names worse; landmarks all on the midline cannot tell (about 1)."""
+    from animrecon.io.pig import PIG_LANDMARKS
+    from animrecon.stages.fit_points import mirror_ratio
+
+    V = read_artifact(cattle / "truth" / "pose.h5", "animrecon.pose")["vertices"][0]
+    from animrecon.io.template import read_template
+
+    T = read_template(cattle / "template.h5").vertices.numpy()
+    names = list(PIG_LANDMARKS)
+    at = lambda verts, n: verts[PIG_LANDMARKS[n]].mean(0)  # noqa: E731
+    rest = np.stack([at(T, n) for n in names])
+    seen = np.stack([at(V, n) for n in names])
+    swapped = np.stack([at(V, n.replace("R_", "@").replace("L_", "R_").replace("@", "L_")) for n in names])
+    w = np.ones(len(names))
+    assert mirror_ratio(rest, seen, w) > 1.5 and mirror_ratio(rest, swapped, w) < 0.5
+    mid = [i for i, n in enumerate(names) if not n.startswith(("R_", "L_"))]
+    assert 0.5 < mirror_ratio(rest[mid], seen[mid], w[mid]) < 2.0
