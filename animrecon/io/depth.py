@@ -31,18 +31,23 @@ def read_json(path: Path, what: str) -> dict:
     return data
 
 
+def finite_matrix(value, shape: tuple[int, int], source: Path, where: str) -> np.ndarray:
+    """``value`` as a finite matrix of ``shape``; an error naming ``source`` and ``where``."""
+    try:
+        M = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        M = np.zeros(0)
+    if M.shape != shape or not np.isfinite(M).all():
+        raise AnimreconError(f"{source}: {where}: expected a finite {shape[0]}x{shape[1]} matrix")
+    return M
+
+
 def matrix(data: dict, key: str, view: str, shape: tuple[int, int], source: Path) -> np.ndarray:
     """``data[key][view]`` as a finite matrix of ``shape``."""
     table = data.get(key)
     if not isinstance(table, dict) or view not in table:
         raise AnimreconError(f"{source}: {key} has no view '{view}'")
-    try:
-        M = np.asarray(table[view], dtype=float)
-    except (TypeError, ValueError):
-        M = np.zeros(0)
-    if M.shape != shape or not np.isfinite(M).all():
-        raise AnimreconError(f"{source}: {key}.{view}: expected a finite {shape[0]}x{shape[1]} matrix")
-    return M
+    return finite_matrix(table[view], shape, source, f"{key}.{view}")
 
 
 def depth_units(folder: Path) -> str:
@@ -146,22 +151,12 @@ def color_camera(folder: Path, view: str) -> dict | None:
     entry = color[view]
     if not isinstance(entry, dict):
         raise AnimreconError(f"{path}: color.{view}: expected {{K, size, depth_to_color}}")
-    K = _entry(entry, "K", (3, 3), path, f"color.{view}.K")
-    T = rigid(_entry(entry, "depth_to_color", (4, 4), path, f"color.{view}.depth_to_color"), path)
+    K = finite_matrix(entry.get("K"), (3, 3), path, f"color.{view}.K")
+    T = rigid(finite_matrix(entry.get("depth_to_color"), (4, 4), path, f"color.{view}.depth_to_color"), path)
     size = entry.get("size")
     if not (isinstance(size, list) and len(size) == 2 and all(isinstance(v, int) and v > 0 for v in size)):
         raise AnimreconError(f"{path}: color.{view}.size: expected [width, height] in pixels, got {size!r}")
     return {"K": K, "depth_to_color": T, "size": tuple(size)}
-
-
-def _entry(entry: dict, key: str, shape: tuple[int, int], source: Path, where: str) -> np.ndarray:
-    try:
-        M = np.asarray(entry.get(key), dtype=float)
-    except (TypeError, ValueError):
-        M = np.zeros(0)
-    if M.shape != shape or not np.isfinite(M).all():
-        raise AnimreconError(f"{source}: {where}: expected a finite {shape[0]}x{shape[1]} matrix")
-    return M
 
 
 def read_depth_png(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -191,6 +186,12 @@ def depth_to_points(z: np.ndarray, K: np.ndarray) -> np.ndarray:
     return backproject(u, v, z[v, u], K)
 
 
+def nearest_surface(depths: np.ndarray, near: float) -> np.ndarray:
+    """Which of a few depths (M,) lie within ``near`` of their nearest tenth: the surface in
+    front (a keypoint on the animal's edge must not take the floor's depth behind it)."""
+    return depths < np.quantile(depths, 0.1) + near
+
+
 def depth_at(z: np.ndarray, uv: np.ndarray, radius: int = 2, near: float = 0.03) -> np.ndarray:
     """Robust depth (M,) at pixels uv (M, 2) of a depth image: the median of the valid pixels
     within ``radius`` that lie within ``near`` of the window's nearest tenth (a keypoint on the
@@ -203,8 +204,7 @@ def depth_at(z: np.ndarray, uv: np.ndarray, radius: int = 2, near: float = 0.03)
         win = z[max(0, v - radius):v + radius + 1, max(0, u - radius):u + radius + 1]
         d = win[win > 0]
         if len(d):
-            front = np.quantile(d, 0.1)
-            out[i] = float(np.median(d[d < front + near]))
+            out[i] = float(np.median(d[nearest_surface(d, near)]))
     return out
 
 
@@ -228,7 +228,6 @@ def lift_color_pixels(uv: np.ndarray, z: np.ndarray, K: np.ndarray, color: dict,
     for i, hits in enumerate(tree.query_ball_point(uv, radius_px)):
         if not hits:
             continue
-        d = pc[hits, 2]
-        keep = np.asarray(hits)[d < np.quantile(d, 0.1) + near]
+        keep = np.asarray(hits)[nearest_surface(pc[hits, 2], near)]
         out[i] = np.median(pts[keep], axis=0)
     return out

@@ -126,23 +126,24 @@ def quality_flags(art, names: list[str], norm: np.ndarray, raw: np.ndarray, cfg,
     """Why the measurements may be wrong: flags of the whole fit (from the quality ``fit
     --points`` records: cloud-to-mesh residuals against the body size, the lowest point
     against the floor), and per measurement (T, M) where re-posing to theta = 0 changed it
-    beyond ``measure.max_pose_change``. Returns (fit flags, per-measurement flags of frame 0
-    ... as lists per measurement)."""
+    beyond ``measure.max_pose_change``. Returns (fit flags, kind -> message; per measurement,
+    the messages of its flagged frames)."""
     a = art.attrs
-    fit = []
+    fit: dict[str, str] = {}  # kind -> message
     size = float(a.get("body_size", np.nan))
     p95, gap = float(a.get("residual_p95", np.nan)), float(a.get("floor_gap", np.nan))
     if np.isfinite(p95) and p95 > cfg.max_residual_share * size:
-        fit.append(f"residuals: 5% of the cloud is more than {p95:.3g} {units} from the mesh ({p95 / size:.0%} of the "
-                   f"body's {size:.3g} {units}; measure.max_residual_share {cfg.max_residual_share:.0%})")
+        fit["residuals"] = (f"residuals: 5% of the cloud is more than {p95:.3g} {units} from the mesh "
+                            f"({p95 / size:.0%} of the body's {size:.3g} {units}; measure.max_residual_share "
+                            f"{cfg.max_residual_share:.0%})")
     if np.isfinite(gap) and abs(gap) > cfg.max_floor_gap_share * size:
         where = "above" if gap > 0 else "below"
-        fit.append(f"floor: the mesh's lowest point is {abs(gap):.3g} {units} {where} the floor (legs too short or too "
-                   f"long for this animal: heights are off by about as much)")
+        fit["floor"] = (f"floor: the mesh's lowest point is {abs(gap):.3g} {units} {where} the floor (legs too "
+                        "short or too long for this animal: heights are off by about as much)")
     mirror = float(a.get("mirror_ratio", np.nan))
     if mirror < 0.5:
-        fit.append(f"mirrored: a mirror image of the template fits the scan keypoints {1 / mirror:.1f} times better "
-                   "(left and right swapped in their names?)")
+        fit["mirrored"] = (f"mirrored: a mirror image of the template fits the scan keypoints {1 / mirror:.1f} times "
+                           "better (left and right swapped in their names?)")
     with np.errstate(divide="ignore", invalid="ignore"):  # relative to the larger: a collapse reads near 100%
         change = np.abs(norm - raw) / np.maximum(np.abs(norm), np.abs(raw))
     per = [[f"pose: {names[m]} is {norm[t, m]:.3g} pose-normalised against {raw[t, m]:.3g} in the fitted pose"
@@ -180,11 +181,12 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     fit_flags, per = quality_flags(art, list(names), norm, raw, cfg, tmpl.units)
     flagged = [str(n) for n, f in zip(names, per) if f or fit_flags]
     if fit_flags or any(per):
-        message = (f"{source.name}: the measurements may be wrong: " + "; ".join(fit_flags + [f for p in per for f in p[:1]]))
+        message = (f"{source.name}: the measurements may be wrong: "
+                   + "; ".join(list(fit_flags.values()) + [f for p in per for f in p[:1]]))
         if cfg.on_flag == "fail":
             raise AnimreconError(message + " (measure.on_flag: fail)")
         warn(message)
-    fit_kinds = "+".join(k.split(":")[0] for k in fit_flags)
+    fit_kinds = "+".join(fit_flags)
     flag_text = lambda m: "+".join(([fit_kinds] if fit_kinds else []) + (["pose"] if per[m] else []))  # noqa: E731
     row_flags = "; ".join([f"all: {fit_kinds}"] * bool(fit_kinds) + [f"{n}: pose" for n, f in zip(names, per) if f])
     rows = [(subjects[t], kind, v) for t in range(len(norm)) for kind, v in (("normalised", norm[t]), ("raw", raw[t]))]
@@ -192,7 +194,7 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
                            text={"pose": [r[1] for r in rows],
                                  "flags": [row_flags] * len(rows)})
     with atomic_path(project.path("reports") / f"{out.stem}.json") as tmp:
-        tmp.write_text(json.dumps({"source": str(source), "units": tmpl.units, "fit_flags": fit_flags,
+        tmp.write_text(json.dumps({"source": str(source), "units": tmpl.units, "fit_flags": list(fit_flags.values()),
                                    "measurement_flags": {str(n): f for n, f in zip(names, per)},
                                    "flagged": flagged, "quality": {k: art.attrs[k] for k in
                                    ("residual_median", "residual_p95", "body_size", "floor_gap") if k in art.attrs}},

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from animrecon.io.keypoints2d import OPENPOSE_BODY25B as NAMES
+from animrecon.synth.observe import mirror_index
 
 SEGMENTS = {"thigh": 0.44, "shank": 0.42, "upper_arm": 0.30, "forearm": 0.26}  # metres, for a 1.75 m person
 # noise factor by keypoint: faces are sharp, hands and feet blur
@@ -182,12 +183,6 @@ def _episodes(T: int, rng: np.random.Generator, rate_per_frame: float, length: t
     return out
 
 
-def _twins() -> np.ndarray:
-    index = {n: i for i, n in enumerate(NAMES)}
-    return np.array([index.get(("R" if n[0] == "L" else "L") + n[1:], i) if n[0] in "LR" and n[1].isupper() else i
-                     for i, n in enumerate(NAMES)])
-
-
 def detect(uv: np.ndarray, inside: np.ndarray, other_uv: np.ndarray, other_inside: np.ndarray, fps: float,
            rng: np.random.Generator, noise_px=(5.0, 12.0)) -> dict:
     """What a detector reports of the subject (``uv``, ``inside``: (C, T, K, 2), (C, T, K)) with
@@ -206,7 +201,7 @@ def detect(uv: np.ndarray, inside: np.ndarray, other_uv: np.ndarray, other_insid
         drift[:, t] = rho * drift[:, t - 1] + step[:, t]
     err = sigma[:, None, :, None] * (0.8 * white + 0.6 * drift)
     xy = uv + err
-    twins = _twins()
+    twins = mirror_index(NAMES)
     index = {n: i for i, n in enumerate(NAMES)}
     swapped = np.zeros((C, T, K), dtype=bool)
     occluded = np.zeros((C, T, K), dtype=bool)
