@@ -13,6 +13,16 @@ def one_line_error(capsys, args, *needles):
         assert n in lines[0]
 
 
+def project_copy(src, dst, monkeypatch, ignore=None):
+    """A copy of the project ``src`` at ``dst``, made the current directory (paths given on
+    the command line are the current directory's, as a user in the folder gives them)."""
+    import shutil
+
+    shutil.copytree(src, dst, ignore=ignore)
+    monkeypatch.chdir(dst)
+    return dst
+
+
 def imported_copy(src, dst, section: str, values: dict):
     """A copy of a synth project with its true cameras as cameras.h5, masks and frames imported
     (segment-import), and config ``section`` set to ``values``."""

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from animrecon.cli import main
+from tests.helpers import project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 # (command line after `-p PROJECT`, the input to break, a file of another schema to put there,
@@ -99,10 +100,7 @@ def test_a_broken_input_gets_one_line_and_changes_nothing(base, tmp_path, capsys
 
 @pytest.fixture
 def project(base, tmp_path, monkeypatch):
-    dst = tmp_path / "proj"
-    shutil.copytree(base, dst)
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(base, tmp_path / "proj", monkeypatch)
 
 
 def _cameras(project, **change):

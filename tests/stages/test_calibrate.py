@@ -9,7 +9,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 
 
 @pytest.fixture(scope="session")
@@ -24,10 +24,7 @@ def calib_data(tmp_path_factory):
 
 @pytest.fixture
 def project(calib_data, tmp_path, monkeypatch):
-    dst = tmp_path / "proj"
-    shutil.copytree(calib_data, dst)
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(calib_data, tmp_path / "proj", monkeypatch)
 
 
 def test_calibrate_triangulate_evaluate_pipeline(project, capsys):

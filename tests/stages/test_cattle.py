@@ -11,7 +11,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 
 
 @pytest.fixture(scope="module")
@@ -26,10 +26,7 @@ def cattle(tmp_path_factory, pig_dir):
 
 @pytest.fixture
 def project(cattle, tmp_path, monkeypatch):
-    dst = tmp_path / "cow"
-    shutil.copytree(cattle, dst, ignore=shutil.ignore_patterns("population"))
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(cattle, tmp_path / "cow", monkeypatch, ignore=shutil.ignore_patterns("population"))
 
 
 def test_the_rig_comes_as_kinect_tools_leave_it(cattle):

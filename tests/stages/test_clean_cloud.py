@@ -11,16 +11,13 @@ import yaml
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
 from animrecon.io.mesh import read_point_cloud
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 from tests.synth.test_synth_pig import pig_synth  # noqa: F401  (the session fixture)
 
 
 @pytest.fixture
 def project(pig_synth, tmp_path, monkeypatch):  # noqa: F811
-    dst = tmp_path / "pig"
-    shutil.copytree(pig_synth, dst, ignore=shutil.ignore_patterns("population"))
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(pig_synth, tmp_path / "pig", monkeypatch, ignore=shutil.ignore_patterns("population"))
 
 
 def set_config(project, **values):

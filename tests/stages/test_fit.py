@@ -9,7 +9,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact, write_artifact
-from tests.helpers import imported_copy, one_line_error
+from tests.helpers import imported_copy, one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 QUICK = {"stage1_frames": 2, "stage1_kp_iters": 40, "stage1_iters": 4, "stage2_kp_iters": 15, "stage2_iters": 3,
@@ -24,10 +24,7 @@ def base(tiny, tmp_path_factory):  # noqa: F811
 
 @pytest.fixture
 def project(base, tmp_path, monkeypatch):
-    dst = tmp_path / "proj"
-    shutil.copytree(base, dst)
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(base, tmp_path / "proj", monkeypatch)
 
 
 def fit_args(project, *extra):

@@ -14,7 +14,7 @@ from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
 from animrecon.io.mesh import read_mesh
 from animrecon.io.pig import PIG_LANDMARKS
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 from tests.synth.test_synth_pig import pig_synth  # noqa: F401  (the session fixture)
 
@@ -34,10 +34,7 @@ def cow(pig_synth, tmp_path_factory):  # noqa: F811
 
 @pytest.fixture
 def project(cow, tmp_path, monkeypatch):
-    dst = tmp_path / "pig"
-    shutil.copytree(cow, dst, ignore=shutil.ignore_patterns("population"))
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(cow, tmp_path / "pig", monkeypatch, ignore=shutil.ignore_patterns("population"))
 
 
 def landmark_truth(project) -> dict:

@@ -10,18 +10,16 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 from animrecon.io.masks import MASK_FORMATS, frame_number
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 
 @pytest.fixture
 def project(tiny, tmp_path, monkeypatch):  # noqa: F811
-    dst = tmp_path / "proj"
-    shutil.copytree(tiny, dst, ignore=lambda d, names: [n for n in names if d == str(tiny) and n.endswith(".h5")
-                                                        and n not in ("template.h5",)])
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    artifacts = lambda d, names: [n for n in names if d == str(tiny) and n.endswith(".h5")  # noqa: E731
+                                  and n not in ("template.h5",)]
+    return project_copy(tiny, tmp_path / "proj", monkeypatch, ignore=artifacts)
 
 
 def stack_of(project, cam="cam1"):

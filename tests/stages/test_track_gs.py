@@ -2,7 +2,6 @@
 root coordinates come back towards the truth; the outputs (track.h5, .mot, PNGs); evaluate of a
 track; and the error paths (an unknown coordinate, frames without masks, another template's pose)."""
 
-import shutil
 
 import numpy as np
 import pytest
@@ -10,7 +9,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact, write_artifact
-from tests.helpers import imported_copy, one_line_error
+from tests.helpers import imported_copy, one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 QUICK = {"gaussians": 800, "ref_iters": 60, "track_iters": 25, "render_px": 96, "lr": 0.01, "overlay_frames": 1,
@@ -30,10 +29,7 @@ def base(tiny, tmp_path_factory):  # noqa: F811
 
 @pytest.fixture
 def project(base, tmp_path, monkeypatch):
-    dst = tmp_path / "proj"
-    shutil.copytree(base, dst)
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(base, tmp_path / "proj", monkeypatch)
 
 
 def test_track_gs_pulls_the_root_back(project):

@@ -3,7 +3,6 @@ long occlusions), and calibration from its keypoints alone: within 1 degree, or 
 failure when the cameras do not all see the same person."""
 
 import json
-import shutil
 
 import h5py
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.keypoints2d import OPENPOSE_BODY25B, associate_people, load_openpose, merge_cameras, person_tracks
-from tests.helpers import one_line_error
+from tests.helpers import one_line_error, project_copy
 
 
 @pytest.fixture(scope="session")
@@ -23,10 +22,7 @@ def human(tmp_path_factory):
 
 @pytest.fixture
 def project(human, tmp_path, monkeypatch):
-    dst = tmp_path / "proj"
-    shutil.copytree(human, dst)
-    monkeypatch.chdir(dst)  # paths given on the command line are the current directory's
-    return dst
+    return project_copy(human, tmp_path / "proj", monkeypatch)
 
 
 def test_the_preset_is_as_rough_as_a_detector(human):
