@@ -238,6 +238,8 @@ class CleanCloudConfig:
 
     crop: list[float] = option([], "world crop box [x0, x1, y0, y1, z0, z1] (the passage); empty: none")
     up: list[float] = option([0.0, 0.0, 1.0], "world up, for the floor plane and heights")
+    left: list[float] = option([], "the animal's left in the world (the passage side its left flank faces; "
+                               "across `up`), checked against the fit; empty: not known")
     floor_distance: float = option(0.01, "RANSAC: points this close to the floor plane are floor (world units)")
     floor_min_share: float = option(0.05, "the floor must hold at least this share of the points")
     floor_max_tilt_deg: float = option(20.0, "the floor plane's normal is within this of `up`")

@@ -123,6 +123,7 @@ class Track2D:
     frames: np.ndarray | None = None  # (T,) frame numbers as recorded, increasing; None: 0 .. T-1
     notes: tuple[str, ...] = ()       # what the reader decided that a user should know
     others: tuple["Track2D", ...] = ()  # other people the file holds (see associate_people)
+    labels: tuple[str, ...] = ()      # the rows' labels as recorded (image paths of labelled or single images)
 
 
 def frame_numbers(labels, source: Path) -> np.ndarray | None:
@@ -152,7 +153,7 @@ def _by_frame(track: Track2D) -> Track2D:
         return track
     order = np.argsort(track.frames, kind="stable")
     return Track2D(track.names, track.xy[order], track.confidence[order], track.nonfinite, track.frames[order],
-                   track.notes)
+                   track.notes, labels=tuple(track.labels[i] for i in order) if track.labels else ())
 
 
 def natural_key(text: str):
@@ -201,8 +202,17 @@ def _dlc_frame(df, source: Path, individual: str | None) -> Track2D:
         xy[:, k, 1] = sub["y"].to_numpy(dtype=float)
         if "likelihood" in sub:
             conf[:, k] = sub["likelihood"].to_numpy(dtype=float)
-    index = df.index.map(lambda v: "/".join(map(str, v)) if isinstance(v, tuple) else v)
-    return _by_frame(Track2D(parts, *_clean(xy, conf, source), frame_numbers(index, source)))
+    index = list(df.index.map(lambda v: "/".join(map(str, v)) if isinstance(v, tuple) else v))
+    labels = tuple(map(str, index))
+    try:
+        frames, notes = frame_numbers(index, source), ()
+    except AnimreconError:
+        if len(set(labels)) < len(labels):
+            raise
+        # single images (one per view, e.g. left_0001.png, right_0001.png): not one video's frames
+        frames, notes = None, (f"{source.name}: its rows are {len(labels)} images sharing frame numbers "
+                               f"({', '.join(labels[:3])} ...): read in their order, not as one video's frames",)
+    return _by_frame(Track2D(parts, *_clean(xy, conf, source), frames, notes, labels=labels))
 
 
 def _is_dlc_h5(path: Path) -> bool:

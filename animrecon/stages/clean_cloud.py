@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import wrote
+from animrecon.console import warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
 from animrecon.io.depth import camera_to_world, depth_to_points, read_depth_png
@@ -114,6 +114,24 @@ def crop(cloud, box: list[float], source: str):
     return cloud.crop(o3d.geometry.AxisAlignedBoundingBox(lo, hi))
 
 
+def left_axis(cfg, floor: np.ndarray, where: str) -> list[float] | None:
+    """``clean_cloud.left`` as a unit vector in the floor plane, or None when not given; an
+    error when it is not across the floor's normal (within 20 degrees of perpendicular)."""
+    if not cfg.left:
+        return None
+    left = np.asarray(cfg.left, float)
+    if left.shape != (3,) or not np.isfinite(left).all() or np.linalg.norm(left) == 0:
+        raise AnimreconError(f"{where}: clean_cloud.left: expected a non-zero [x, y, z], got {cfg.left}")
+    left /= np.linalg.norm(left)
+    off = float(np.degrees(np.arcsin(min(1.0, abs(left @ floor[:3])))))
+    if off > 20:
+        raise AnimreconError(f"{where}: clean_cloud.left {list(cfg.left)} is {off:.0f} deg out of the floor plane "
+                             f"(floor normal ({', '.join(f'{v:.2f}' for v in floor[:3])})): the animal's left lies "
+                             "across up; check clean_cloud.up and left")
+    left -= (left @ floor[:3]) * floor[:3]
+    return (left / np.linalg.norm(left)).tolist()
+
+
 def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np.ndarray:
     """The floor plane (a, b, c, d) with (a, b, c) the unit normal pointing up; with the
     camera centres (C, 3), an error when they are below it (``up`` points into the floor)."""
@@ -133,6 +151,10 @@ def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np
                 raise AnimreconError(f"{source}: the cameras are below the floor plane for clean_cloud.up {list(cfg.up)}: "
                                      f"the world's up is the opposite, {[(-v or 0.0) for v in cfg.up]} (a Kinect camera frame "
                                      "is y-down; as the world, the top camera's frame has up along -z)")
+            tilt = float(np.degrees(np.arccos(min(1.0, plane[:3] @ up))))
+            if tilt > 5:
+                warn(f"{source}: the floor plane is {tilt:.0f} deg from clean_cloud.up {list(cfg.up)} (a sloping "
+                     "floor, or up is off): heights are measured from the floor plane found")
             return plane
         rest = rest.select_by_index(idx, invert=True)
     hint = ""
@@ -201,6 +223,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     if len(cloud.points) < 10:
         raise AnimreconError(f"{folder}: only {len(cloud.points)} points are left inside clean_cloud.crop")
     floor = find_floor(cloud, cfg, str(folder), np.array([T[:3, 3] for T in poses.values()]))
+    left = left_axis(cfg, floor, str(project.config_file))
     views = {k: c.select_by_index(np.flatnonzero(np.asarray(c.points) @ floor[:3] + floor[3] > cfg.keep_above))
              for k, c in views.items()}
     steps.append(("floor", sum(len(c.points) for c in views.values())))
@@ -225,7 +248,8 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     reports = project.path("reports")
     shown = out.resolve().relative_to(project.root.resolve()) if out.resolve().is_relative_to(project.root.resolve()) \
         else out  # relative to the project: the report stays true when the folder moves
-    report = {"cloud": str(shown), "floor_plane": floor.tolist(), "keep_above": cfg.keep_above, "up": list(cfg.up), "steps": dict(steps),
+    report = {"cloud": str(shown), "floor_plane": floor.tolist(), "keep_above": cfg.keep_above, "up": list(cfg.up),
+              "left": left, "steps": dict(steps),
               "icp_refinement": {k: v.tolist() for k, v in fixes.items()}, "stage_key": key}
     with atomic_path(reports / "clean_cloud.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2) + "\n")

@@ -173,18 +173,31 @@ def mirror_ratio(rest: np.ndarray, observed: np.ndarray, weights: np.ndarray) ->
     return float(rms[1] / max(rms[0], 1e-12))
 
 
-def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float]:
-    """The floor plane and the cut height from clean-cloud's report, when it made ``cloud``."""
+def floor_of(project: Project, cloud: Path) -> tuple[np.ndarray | None, float, np.ndarray | None]:
+    """The floor plane, the cut height and the animal's left (``clean_cloud.left``, None when
+    not given) from clean-cloud's report, when it made ``cloud``."""
     report = project.path("reports") / "clean_cloud.json"
     if not report.exists():
-        return None, 0.0
+        return None, 0.0, None
     try:
         r = json.loads(report.read_text())
         if project.path(r["cloud"]).resolve() != cloud.resolve():
-            return None, 0.0
-        return np.asarray(r["floor_plane"], float), float(r.get("keep_above", 0.0))
+            return None, 0.0, None
+        left = np.asarray(r["left"], float) if r.get("left") else None
+        return np.asarray(r["floor_plane"], float), float(r.get("keep_above", 0.0)), left
     except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-        return None, 0.0
+        return None, 0.0, None
+
+
+def left_angle(rotvec: np.ndarray, left: np.ndarray | None) -> float:
+    """Degrees between the fitted animal's left (the template's +y, turned by the fit's global
+    rotation, a rotation vector) and the world's left the user declared; NaN when none was."""
+    if left is None:
+        return float("nan")
+    from animrecon.core.rotations import rotvec_to_matrix
+
+    fitted = rotvec_to_matrix(torch.as_tensor(rotvec, dtype=torch.float64)).numpy()[:, 1]
+    return float(np.degrees(np.arccos(np.clip(fitted @ left / np.linalg.norm(fitted), -1, 1))))
 
 
 @writes
@@ -231,7 +244,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
     if mirror < 0.5:
         warn(f"{paths['keypoints'].name}: a mirror image of the template fits the keypoints {1 / mirror:.1f} times "
              "better than the template: left and right are probably swapped in their names (landmarks.map)")
-    floor, cut = floor_of(project, paths["points"])
+    floor, cut, left = floor_of(project, paths["points"])
     if floor is not None and cfg.hooves_from_floor:
         target, weight, M, used = add_floor_hooves(P, floor, cut, landmarks, tmpl, target, weight, M, used)
     dev = lambda x: None if x is None else torch.as_tensor(x, dtype=dtype, device=device)  # noqa: E731
@@ -265,6 +278,10 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     faces = tmpl.faces.cpu().numpy()
     quality = fit_quality(P, cpu(posed.vertices), faces, floor) | {"mirror_ratio": mirror}
+    quality["left_angle_deg"] = left_angle(cpu(p.rotation), left)
+    if quality["left_angle_deg"] > 60:
+        warn(f"the fitted animal's left is {quality['left_angle_deg']:.0f} deg from clean_cloud.left {left.round(2).tolist()}: "
+             "it faces the other way than declared, or the keypoints' left and right names are swapped")
     write_mesh(mesh_out, cpu(posed.vertices), faces)
     write_mesh(norm_out, cpu(neutral.vertices), faces)
     write_artifact(out, "animrecon.fit", data_out, compress=True,

@@ -41,6 +41,34 @@ def keypoint_files(sources: list[Path]) -> list[Path]:
     return files
 
 
+def view_of(name: str, views: list[str]) -> str | None:
+    """The depth view whose name begins ``name`` (the longest such), or None."""
+    return max((v for v in views if name.startswith(v)), key=len, default=None)
+
+
+def view_rows(files: list[Path], views: list[str], fmt: str, frame: int, folder: Path):
+    """(file, view, xy (K, 2), confidence (K,), track) for each view a keypoint file holds:
+    a file per view (its name begins with the view's: ``left.csv``, ``leftDLC_resnet50.h5``)
+    at row ``frame``; or one file of single images, one row per view (DeepLabCut's
+    ``analyze_images`` on the colour images: rows ``colour/left.png``, ``colour/right.png``)."""
+    for f in files:
+        view = view_of(f.name, views)
+        track = KEYPOINT_FORMATS.load(f, fmt)
+        by_image = {next((v for part in reversed(label.replace("\\", "/").split("/")) if (v := view_of(part, views))),
+                         None): i for i, label in enumerate(track.labels)}
+        by_image.pop(None, None)
+        if view is None and by_image:
+            for v, i in by_image.items():
+                yield f, v, track.xy[i], track.confidence[i], track
+            continue
+        if view is None:
+            raise AnimreconError(f"{f}: no depth view of {folder} ({', '.join(views)}) begins its name or the "
+                                 f"names of its rows' images ({', '.join(track.labels[:3]) or 'none'})")
+        if not 0 <= frame < len(track.xy):
+            raise AnimreconError(f"{f}: has {len(track.xy)} frames; scan_keypoints.frame is {frame}")
+        yield f, view, track.xy[frame], track.confidence[frame], track
+
+
 def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg, color: dict | None = None,
          source: Path | None = None) -> np.ndarray:
     """World points (M, 3) of pixels uv (M, 2): of the depth image z, or, with the view's
@@ -86,16 +114,9 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
         return None
     names: list[str] = []
     estimates: list[tuple[str, np.ndarray, np.ndarray]] = []  # (view, names index, world points)
-    for f in files:
-        view = max((v for v in views if f.name.startswith(v)), key=len, default=None)
-        if view is None:
-            raise AnimreconError(f"{f}: no depth view of {folder} ({', '.join(views)}) begins its name")
-        track = KEYPOINT_FORMATS.load(f, fmt)
-        if not 0 <= cfg.frame < len(track.xy):
-            raise AnimreconError(f"{f}: has {len(track.xy)} frames; scan_keypoints.frame is {cfg.frame}")
+    for f, view, xy, conf, track in view_rows(files, views, fmt, cfg.frame, folder):
         z, K = read_depth_png(folder / f"{view}.png")
         T = camera_to_world(folder, view)
-        xy, conf = track.xy[cfg.frame], track.confidence[cfg.frame]
         seen = (conf >= cfg.min_likelihood) & np.isfinite(xy).all(1)
         world = np.full((len(xy), 3), np.nan)
         world[seen] = lift(xy[seen], z, K, T, cfg, color_camera(folder, view), f)
@@ -117,6 +138,6 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
                                                    "keypoint_names": np.array(names, dtype=object)},
                    units=depth_units(folder), config=text, inputs=inputs, stage_key=key)
     missing = [n for n, c in zip(names, count) if c == 0]
-    wrote(f"{out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(files)} views"
+    wrote(f"{out}: {int((count > 0).sum())} of {len(names)} keypoints lifted from {len(estimates)} views"
          + (f"; not seen: {', '.join(missing)}" if missing else ""))
     return out

@@ -324,7 +324,7 @@ def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     note(f"depth views: {', '.join(f'{n} {len(c)} points' for n, c in zip(cams['names'], clouds))}")
     # what a user sets once for their passage: the box between its walls, clutter outside it
     passage = [round(v * k, 3) for v in (-1.4, 1.4, -0.56, 0.56, -0.1, 1.2)]
-    config = {"clean_cloud": {"crop": passage}}
+    config = {"clean_cloud": {"crop": passage, "left": [0.0, 1.0, 0.0]}}  # the animal faces +x: its left is +y
     if cattle:  # and what a cattle project declares once: its keypoint names as the PIG's landmarks
         config["landmarks"] = {"map": CATTLE_NAMES}
     return {"config": config,

@@ -55,6 +55,28 @@ def test_colour_keypoints_lift_onto_the_cows_landmarks(cattle):
     assert len(errors) >= 12 and np.median(errors) < 0.05, errors  # metres on a 2.5 m animal
 
 
+def test_one_file_of_single_images_as_analyze_images_writes_it(project, capsys):
+    """DeepLabCut's analyze_images on the rig's colour images: one CSV (scorer row and all), a
+    row per image named by its view and a shared frame number; the same keypoints as a file per
+    view. A file whose name and rows name no view says which names it read."""
+    header, rows = None, []
+    for view in ("left", "right", "top"):
+        lines = (project / "raw" / "dlc_color" / f"{view}.csv").read_text().splitlines()
+        header = ["scorer" + ",DLC_resnet50_cowsJan1shuffle1_50000" * (lines[0].count(","))] + lines[:2]
+        rows.append(f"colour/{view}_0007.png," + lines[2].split(",", 1)[1])
+    (project / "images").mkdir()
+    (project / "images" / "colourDLC_resnet50.csv").write_text("\n".join(header + rows) + "\n")
+    assert main(["-p", str(project), "scan-keypoints", "images", "--depth", "raw/depth_png", "-o", "one.h5"]) == 0
+    one = read_artifact(project / "one.h5", "animrecon.keypoints3d")
+    per_view = read_artifact(project / "scan_keypoints.h5", "animrecon.keypoints3d")
+    assert one.names("keypoint_names") == per_view.names("keypoint_names")
+    np.testing.assert_allclose(one["keypoints"], per_view["keypoints"], atol=1e-9)
+    (project / "images" / "colourDLC_resnet50.csv").write_text(
+        "\n".join(header + [r.replace("left", "cam9").replace("right", "cam8").replace("top", "cam7") for r in rows]))
+    one_line_error(capsys, ["-p", project, "scan-keypoints", "images", "--depth", "raw/depth_png", "-o", "two.h5"],
+                   "colourDLC_resnet50.csv", "(left, right, top)", "colour/cam9_0007.png")
+
+
 def test_colour_pixels_against_the_depth_image_say_so(project, capsys):
     intr_path = project / "raw" / "depth_png" / "intrinsics.json"
     intr = json.loads(intr_path.read_text())
@@ -141,6 +163,26 @@ def test_left_and_right_swapped_in_the_names_are_caught(project, capsys):
     assert main(["-p", str(project), "measure", "mirrored.h5", "-o", "m.h5"]) == 0
     report = json.loads((project / "reports" / "m.json").read_text())
     assert any(f.startswith("mirrored") for f in report["fit_flags"])
+
+
+def test_the_animals_left_is_checked_against_clean_cloud_left(project, capsys):
+    """clean_cloud.left (the synthetic cow faces +x: its left is +y) goes into the report; a fit
+    whose animal faces the other way than declared says so, and a left along up is an error."""
+    report_path = project / "reports" / "clean_cloud.json"
+    report = json.loads(report_path.read_text())
+    assert report["left"] == pytest.approx([0, 1, 0], abs=0.02)
+    report["left"] = [0.0, -1.0, 0.0]  # as though the user had declared the other side
+    report_path.write_text(json.dumps(report))
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["fit_points"] = {"iters": 30}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-o", "f.h5"]) == 0
+    assert "faces the other way than declared" in capsys.readouterr().err
+    assert read_artifact(project / "f.h5", "animrecon.fit").attrs["left_angle_deg"] > 150
+    cfg["clean_cloud"]["left"] = [0.0, 0.3, 1.0]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "--force", "clean-cloud", "raw/depth_png", "-o", "x.ply"],
+                   "clean_cloud.left [0.0, 0.3, 1.0]", "out of the floor plane")
 
 
 def test_mirror_ratio_against_the_truth(cattle):
