@@ -206,7 +206,8 @@ class BuildTemplateConfig:
     target_vertices: int = option(4070, "decimate the surface to about this many vertices (BioMTBee: 4,070)", min=4)
     remesh_iterations: int = option(10, "isotropic remeshing iterations after the decimation (0: none)", min=0)
     simplify_meshes: bool = option(False, "--from-mesh: decimate (and remesh) a given mesh too")
-    fill_holes: bool = option(False, "--from-mesh: close small holes of a given mesh (trimesh) before the checks")
+    fill_holes: bool = option(False, "--from-mesh: close every hole of a given mesh before the checks (holes of under "
+                              "1% of its edges are closed regardless, with a note)")
     max_influences: int = option(4, "at most this many bone weights per vertex", min=1)
     heat: float = option(1.0, "heat diffusion's bone attraction c (Baran & Popovic)")
     keypoint_max_distance: float = option(0.05, "a keypoint outside the surface by more than this share of the body length is an error")

@@ -47,9 +47,12 @@ def write_calibration_toml(path: Path, cams: dict, metadata: dict | None = None)
     return Path(path)
 
 
+CAMERA_KEYS = {"name", "size", "matrix", "distortions", "rotation", "translation", "fisheye"}
+
+
 def read_calibration_toml(path: Path) -> tuple[dict, dict]:
-    """(cams dict as for :func:`write_calibration_toml`, metadata); sections without ``matrix``
-    are skipped; a malformed camera names the file, section and key."""
+    """(cams dict as for :func:`write_calibration_toml`, metadata); sections that are not
+    cameras are skipped; a malformed or incomplete camera names the file, section and key."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -59,9 +62,15 @@ def read_calibration_toml(path: Path) -> tuple[dict, dict]:
         raise AnimreconError(f"{path}: not valid TOML ({exc})") from None
     cams = {"names": [], "image_size": [], "K": [], "dist": [], "R": [], "t": []}
     for section, v in data.items():
-        if section == "metadata" or not isinstance(v, dict) or "matrix" not in v:
+        if section == "metadata" or not isinstance(v, dict):
             continue
         where = f"{path}: [{section}]"
+        if "matrix" not in v:
+            present = sorted(set(v) & CAMERA_KEYS)
+            if len(present) >= 2:  # a camera section missing its intrinsics, not another kind of section
+                raise AnimreconError(f"{where}: missing key 'matrix' (the 3x3 intrinsics; the section has "
+                                     f"{', '.join(present)})")
+            continue
         try:
             K = np.asarray(v["matrix"], dtype=float).reshape(3, 3)
             dist = np.zeros(5)

@@ -195,4 +195,5 @@ def load_cameras(path: Path, units: str | None = None):
             **{k: np.asarray(cams[k], dtype=np.float64) for k in ("K", "dist", "R", "t")}}
     schema = SCHEMAS["animrecon.cameras"]
     check_dims(schema, data, str(path))
-    return Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}"}, data)
+    return Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}", "world": "given"},
+                    data)

@@ -80,13 +80,37 @@ def heat_weights(vertices: np.ndarray, faces: np.ndarray, heads: np.ndarray, tai
     return W / W.sum(1, keepdims=True)
 
 
-def keypoint_map(vertices: np.ndarray, faces: np.ndarray, landmarks: np.ndarray
+def keypoint_map(vertices: np.ndarray, faces: np.ndarray, landmarks: np.ndarray, inside: np.ndarray | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Sparse M (K, N) binding each landmark (K, 3) to the nearest surface point by its
-    triangle's barycentric weights: (rows, cols, values) and the distances (K,)."""
+    """Sparse M (K, N) binding each landmark (K, 3) to the surface: (rows, cols, values) and
+    each landmark's distance to the surface (K,). A landmark on or outside the surface is its
+    nearest surface point (its triangle's barycentric weights); one ``inside`` (K,) bool, such
+    as a joint centre, lies on the segment from its nearest surface point a to the surface
+    point b the ray from a through it meets on the far side: (1 - s) a + s b, which is the
+    landmark itself in the rest pose and moves with both sides of the body."""
     from animrecon.models.surface import closest_points
 
-    _, dist, tri, bary = closest_points(vertices, faces, landmarks)
-    rows = np.repeat(np.arange(len(landmarks)), 3)
-    cols = np.asarray(faces)[tri].reshape(-1)
-    return rows, cols, bary.reshape(-1), dist
+    near, dist, tri, bary = closest_points(vertices, faces, landmarks)
+    F = np.asarray(faces)
+    rows, cols, vals = [np.repeat(np.arange(len(landmarks)), 3)], [F[tri].reshape(-1)], [bary.reshape(-1)]
+    deep = np.flatnonzero(np.asarray(inside, bool) & (dist > 1e-9)) if inside is not None else np.zeros(0, int)
+    if len(deep):
+        import open3d as o3d
+
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+        p = np.asarray(landmarks, float)[deep]
+        direction = (p - near[deep]) / dist[deep, None]
+        hit = scene.cast_rays(o3d.core.Tensor(np.hstack([p, direction]).astype(np.float32)))
+        t_hit, prim = hit["t_hit"].numpy().astype(float), hit["primitive_ids"].numpy()
+        uv = hit["primitive_uvs"].numpy().astype(float)
+        ok = np.isfinite(t_hit)
+        s = np.where(ok, dist[deep] / (dist[deep] + np.where(ok, t_hit, 1.0)), 0.0)  # |p - a| / |b - a|
+        far_bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], 1)
+        vals[0] = vals[0].reshape(-1, 3)
+        vals[0][deep] *= (1 - s)[:, None]
+        vals[0] = vals[0].reshape(-1)
+        rows.append(np.repeat(deep[ok], 3))
+        cols.append(F[prim[ok].astype(np.int64)].reshape(-1))
+        vals.append((s[ok, None] * far_bary[ok]).reshape(-1))
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), dist

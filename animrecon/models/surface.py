@@ -26,6 +26,9 @@ class Segmentation:
     smoothed: np.ndarray  # the denoised volume the threshold applied to
 
 
+MIN_SEPARATION = 4.0  # Otsu's two classes, in pooled standard deviations: noise alone gives about 2.7
+
+
 def segment(data: np.ndarray, level: float = 0.0, max_level: float = 0.0, denoise_sigma: float = 0.5,
             close_voxels: int = 1) -> Segmentation:
     """The animal's voxels: threshold, closing, largest component, holes filled."""
@@ -36,7 +39,18 @@ def segment(data: np.ndarray, level: float = 0.0, max_level: float = 0.0, denois
     method = "given"
     if level <= 0:
         sample = smooth[::2, ::2, ::2] if smooth.size > 8_000_000 else smooth
-        level, method = float(threshold_otsu(sample[sample < max_level] if max_level > 0 else sample)), "otsu"
+        sample = sample[sample < max_level] if max_level > 0 else sample
+        if sample.size == 0 or float(np.ptp(sample)) <= 1e-6 * max(1.0, float(np.abs(sample).max())):
+            value = f"{float(sample.flat[0]):g}" if sample.size else "none"
+            raise AnimreconError(f"no contrast: every voxel is about {value} (a blank or saturated scan?)")
+        level, method = float(threshold_otsu(sample)), "otsu"
+        below, above = sample[sample <= level], sample[sample > level]
+        separation = (above.mean() - below.mean()) / np.sqrt((above.var() + below.var()) / 2 + 1e-30)
+        if separation < MIN_SEPARATION:
+            raise AnimreconError(f"no contrast: the voxels above and below Otsu's threshold {level:g} differ by only "
+                                 f"{separation:.1f} standard deviations (a body against its background: over "
+                                 f"{MIN_SEPARATION:g}); a blank scan or the wrong file? set build_template.iso_level "
+                                 "to segment it anyway")
     fg = smooth > level
     if max_level > 0:  # metal and its blurred rim: everything within 2 voxels of a value above max_level
         fg &= ~ndimage.binary_dilation(smooth >= max_level, iterations=2)
@@ -68,8 +82,8 @@ def marching_cubes(mask: np.ndarray, spacing: np.ndarray, origin: np.ndarray, sm
 
 
 def clean(vertices: np.ndarray, faces: np.ndarray, min_island: float = 0.01):
-    """A trimesh of the largest component (islands under ``min_island`` of the faces dropped),
-    degenerate and duplicate faces removed, normals outward."""
+    """A trimesh of the components holding at least ``min_island`` of the faces each (specks
+    dropped), degenerate and duplicate faces removed, normals outward."""
     import trimesh
 
     m = trimesh.Trimesh(vertices, faces, process=True)
@@ -77,9 +91,9 @@ def clean(vertices: np.ndarray, faces: np.ndarray, min_island: float = 0.01):
     m.update_faces(m.unique_faces())
     m.remove_unreferenced_vertices()
     parts = m.split(only_watertight=False)
-    if len(parts) > 1:
-        parts = sorted(parts, key=lambda p: len(p.faces), reverse=True)
-        m = parts[0]
+    if len(parts) > 1:  # a model made of several closed parts (a bee's antennae, legs) keeps them all
+        kept = [p for p in parts if len(p.faces) >= min_island * len(m.faces)]
+        m = trimesh.util.concatenate(kept) if len(kept) > 1 else max(parts, key=lambda p: len(p.faces))
     trimesh.repair.fix_normals(m)
     return m
 
@@ -104,7 +118,7 @@ def fill_holes(mesh):
 
     V = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
-    if len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)):  # open3d returns garbage on closed meshes
+    if open_edges(mesh):  # open3d returns garbage on closed meshes
         t = o3d.t.geometry.TriangleMesh(o3d.core.Tensor(V), o3d.core.Tensor(faces))
         faces = t.fill_holes(hole_size=1e12).triangle.indices.numpy()  # the same vertices, more faces
         if len(faces) == 0 or faces.min() < 0 or faces.max() >= len(V):
@@ -116,13 +130,18 @@ def fill_holes(mesh):
     return m
 
 
-def check_closed(mesh, source: str) -> None:
-    """Watertight (every edge shared by two faces), consistently wound and outward."""
+def open_edges(mesh) -> int:
+    """How many edges border one face only (0: watertight)."""
     import trimesh
 
-    edges = trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)
-    if len(edges) or not mesh.is_watertight:
-        raise AnimreconError(f"{source}: the surface is not watertight ({len(edges)} open edges); raise "
+    return len(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1))
+
+
+def check_closed(mesh, source: str) -> None:
+    """Watertight (every edge shared by two faces), consistently wound and outward."""
+    edges = open_edges(mesh)
+    if edges or not mesh.is_watertight:
+        raise AnimreconError(f"{source}: the surface is not watertight ({edges} open edges); raise "
                              "build_template.close_voxels (volumes), set build_template.fill_holes (meshes), "
                              "or repair the mesh")
     if not mesh.is_winding_consistent:

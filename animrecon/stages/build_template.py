@@ -76,15 +76,22 @@ def surface_from(project: Project, source: Path, cfg, from_mesh: bool, stem: str
         if not len(getattr(raw, "faces", [])):
             raise AnimreconError(f"{source}: holds no triangles")
         mesh = S.clean(raw.vertices, raw.faces)
-        if cfg.fill_holes:
+        open_edges = S.open_edges(mesh)
+        if cfg.fill_holes or 0 < open_edges <= 0.01 * len(mesh.edges_unique):
             mesh = S.fill_holes(mesh)
+            if open_edges and not cfg.fill_holes:
+                note(f"{source.name}: closed its small holes ({open_edges} open edges, no vertex added) before the "
+                     "checks; set build_template.fill_holes: true to close larger ones")
         if cfg.simplify_meshes:
             mesh = S.remesh(S.simplify(mesh, cfg.target_vertices), cfg.remesh_iterations, cfg.target_vertices)
         return mesh, {}
     from animrecon.io.volumes import read_volume
 
     vol = crop_volume(read_volume(source, cfg.format, cfg.voxel_size), cfg.crop, cfg.downsample, str(source))
-    seg = S.segment(vol.data, cfg.iso_level, cfg.max_level, cfg.denoise_sigma, cfg.close_voxels)
+    try:
+        seg = S.segment(vol.data, cfg.iso_level, cfg.max_level, cfg.denoise_sigma, cfg.close_voxels)
+    except AnimreconError as exc:
+        raise AnimreconError(f"{source}: {exc}") from None
     hist = project.path("reports") / f"{stem}_histogram.png"
     histogram_png(hist, seg.smoothed, seg.level, seg.method, cfg.max_level)
     V, F = S.marching_cubes(seg.mask, vol.spacing, vol.origin, cfg.smooth_voxels)
@@ -118,8 +125,8 @@ def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
     W = heat_weights(V, F, spec.heads, spec.tails, cfg.max_influences, cfg.heat, deform=spec.deform)
     B = len(spec.names)
     if spec.keypoints.size:
-        rows, cols, vals, dist = keypoint_map(V, F, spec.keypoints)
         within = inside(V, F, spec.keypoints)
+        rows, cols, vals, dist = keypoint_map(V, F, spec.keypoints, within)
         far = (dist > cfg.keypoint_max_distance * body) & ~within
         if far.any():
             k = int(np.argmax(far))
@@ -128,7 +135,7 @@ def build(mesh, spec, cfg, skeleton_path: Path) -> Template:
         deep = within & (dist > cfg.keypoint_max_distance * body)
         if deep.any():
             note(f"[yellow]note:[/] {int(deep.sum())} keypoints lie deep inside the body (joint centres?); each is "
-                 f"bound to its nearest surface point, up to {dist[deep].max():.4g} away")
+                 f"bound to the surface on both sides of it (up to {dist[deep].max():.4g} away), so it moves with both")
     else:
         rows = cols = vals = np.zeros(0)
     A = np.tile(np.eye(4), (B, 1, 1))

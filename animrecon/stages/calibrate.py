@@ -362,7 +362,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     cams = {"names": sel, "image_size": intr["image_size"][reg], "K": intr["K"][reg], "dist": intr["dist"][reg],
             "R": Rm, "t": tm}
     write_artifact(out, "animrecon.cameras", {**cams, "names": np.array(sel, dtype=object)}, units=units,
-                   config=text, inputs=inputs, stage_key=key, attrs={"method": how})
+                   config=text, inputs=inputs, stage_key=key,
+                   attrs={"method": how, "world": "given" if cfg.init else "keypoints"})
     toml = out.with_name("calibration.toml") if out.name == "cameras.h5" else out.with_suffix(".toml")
     write_calibration_toml(toml, cams, {"units": units, "method": how})
     reports = project.path("reports")

@@ -3,7 +3,11 @@
 Which metrics are computed follows from the two artifacts' schemas:
 
 - pose or keypoints3d vs pose or keypoints3d: MPJPE, PA-MPJPE, 3D-PCK (keypoints matched by
-  name); pose vs pose also joint-angle violation rates (needs the template's limits),
+  name). Each figure says its alignment: none (the raw world frame), one similarity for the
+  whole sequence, or one per frame (PA). The headline follows how the prediction was made:
+  when its cameras were calibrated from keypoints alone, its world frame is arbitrary (where,
+  which way and, without ``calibrate.scale_keypoints``, how big), so the sequence-aligned
+  figures lead and the raw ones are labelled as such; pose vs pose also joint-angle violation rates (needs the template's limits),
   Pearson correlation of joint-angle trajectories and bilateral segment-length discrepancy;
 - masks vs masks: multi-view mask IoU;
 - measurements vs measurements (artifacts, or a CSV of manual measurements; see
@@ -30,7 +34,7 @@ import torch
 from animrecon.console import note, out as stdout, wrote
 from animrecon.core import metrics as M
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import Artifact, atomic_path, read_artifact
+from animrecon.io.artifact import Artifact, atomic_path, read_artifact, read_header
 from animrecon.io.template import read_template
 from animrecon.project import Project, writes
 
@@ -67,11 +71,43 @@ def _find_template(project: Project, pred: Artifact, template: Path | None):
     return None
 
 
+def world_frame(art: Artifact) -> str:
+    """How the prediction's world frame was fixed: ``keypoints`` when its cameras (its own, or
+    those its ``cameras`` input records, followed back a few steps) were calibrated from
+    keypoints alone (an arbitrary frame), ``given`` when they came from a calibration file,
+    ``unknown`` when the record does not say."""
+    attrs, inputs, here = art.attrs, art.inputs, art.path.parent
+    for _ in range(4):
+        if attrs.get("world"):
+            return str(attrs["world"])
+        if str(attrs.get("method", "")).startswith("from keypoints"):  # cameras.h5 written before `world`
+            return "keypoints"
+        recorded = inputs.get("cameras", {}).get("path")
+        path = next((c for c in ([Path(recorded), here / Path(recorded).name] if recorded else []) if c.is_file()), None)
+        if path is None:
+            break
+        if path.suffix.lower() == ".toml":  # a calibration file read as it is
+            return "given"
+        try:
+            _, _, attrs = read_header(path)
+        except (AnimreconError, OSError):
+            break
+        inputs, here = json.loads(attrs.get("inputs") or "{}"), path.parent
+    return "unknown"
+
+
 def point_metrics(pred: Artifact, gt: Artifact, threshold: float) -> dict:
     names, kp, kg = _matched_keypoints(pred, gt)
     per_kp = M.keypoint_errors(kp, kg)
     aligned = M.sequence_align(kp, kg)
+    world = world_frame(pred)
+    lead = "sequence" if world == "keypoints" else "none"
+    headline = ({"alignment": "one similarity for the sequence", "mpjpe": M.mpjpe(aligned, kg),
+                 "pck": M.pck(aligned, kg, threshold)} if lead == "sequence" else
+                {"alignment": "none (raw world frame)", "mpjpe": M.mpjpe(kp, kg), "pck": M.pck(kp, kg, threshold)})
     return {
+        "world": world,
+        "headline": headline,
         "keypoints_matched": len(names),
         "mpjpe": M.mpjpe(kp, kg), "pa_mpjpe": M.pa_mpjpe(kp, kg),
         "pck": {"threshold": threshold, "value": M.pck(kp, kg, threshold)},
@@ -311,12 +347,14 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
     rows = []
     if "keypoints" in result:
         k = result["keypoints"]
-        rows += [("MPJPE", _fmt(k["mpjpe"]), u), ("PA-MPJPE (per frame)", _fmt(k["pa_mpjpe"]), u),
-                 ("MPJPE (one similarity for the sequence)", _fmt(k["sequence_aligned"]["mpjpe"]), u),
-                 (f"3D-PCK @ {k['pck']['threshold']:g} {u}", _fmt(100 * k["pck"]["value"]), "%"),
-                 (f"3D-PCK @ {k['pck']['threshold']:g} {u} (sequence aligned)",
-                  _fmt(100 * k["sequence_aligned"]["pck"]), "%"),
-                 ("keypoints matched", str(k["keypoints_matched"]), "")]
+        pck = f"3D-PCK @ {k['pck']['threshold']:g} {u}"
+        raw = "raw world frame" + (": arbitrary, cameras from keypoints" if k.get("world") == "keypoints" else "")
+        seq = [("MPJPE (one similarity for the sequence)", _fmt(k["sequence_aligned"]["mpjpe"]), u),
+               (f"{pck} (one similarity for the sequence)", _fmt(100 * k["sequence_aligned"]["pck"]), "%")]
+        unaligned = [(f"MPJPE ({raw})", _fmt(k["mpjpe"]), u), (f"{pck} ({raw})", _fmt(100 * k["pck"]["value"]), "%")]
+        first, then = (seq, unaligned) if k.get("world") == "keypoints" else (unaligned, seq)
+        rows += first + then + [("PA-MPJPE (a similarity per frame)", _fmt(k["pa_mpjpe"]), u),
+                                ("keypoints matched", str(k["keypoints_matched"]), "")]
     if "joint_angles" in result:
         a = result["joint_angles"]
         rows.append(("joint-angle Pearson r (mean)", _fmt(a["pearson_mean"]), ""))

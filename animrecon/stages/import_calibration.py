@@ -48,7 +48,8 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
         names = wanted
     sel = {k: np.asarray(cams[k])[order] for k in ("image_size", "K", "dist", "R", "t")}
     write_artifact(out, "animrecon.cameras", {**sel, "names": np.array(names, dtype=object)}, units=unit,
-                   config=text, inputs=inputs, stage_key=key, attrs={"method": f"imported from {source.name}"})
+                   config=text, inputs=inputs, stage_key=key, attrs={"method": f"imported from {source.name}",
+                                                               "world": "given"})
     toml = out.with_name("calibration.toml") if out.name == "cameras.h5" else out.with_suffix(".toml")
     if toml.resolve() != source.resolve():
         write_calibration_toml(toml, {"names": names, **sel}, {"units": unit, "method": f"imported from {source.name}"})

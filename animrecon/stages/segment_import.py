@@ -331,9 +331,14 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     cams = list(loaded)
     H, W = M.shape[-2:]
     known = check_against(project, cams, index, (W, H), source)
-    warn_of_gaps(known, {c: m for c, (_, m) in loaded.items()}, source)
+    warn_of_gaps([c for c in known if c in loaded or c not in frame_src], {c: m for c, (_, m) in loaded.items()},
+                 source)  # (a camera with frames but no masks: said below)
+    frame_cams = cams + [c for c in frame_src if c not in loaded]  # frames without masks are kept too
+    if len(frame_cams) > len(cams):
+        warn(f"{source}: no masks for camera {', '.join(frame_cams[len(cams):])}, which has frames in {where}: its "
+             f"frames are kept in {frames_out.name}, but fit's mask term needs masks for every camera it fits")
     if frame_src and rgb is None:
-        f_index, rgb = load_frames(frame_src, cams, where)
+        f_index, rgb = load_frames(frame_src, frame_cams, where)
     if rgb is not None and rgb.shape[2:4] != (H, W):
         raise AnimreconError(f"{where}: frames are {rgb.shape[3]}x{rgb.shape[2]}, masks {W}x{H}")
     # the overlay's render before any write: a bad --pose or --cameras must fail first
@@ -341,10 +346,10 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     write_artifact(out, "animrecon.masks", {"masks": M, "camera_names": np.array(cams, dtype=object), "frames": index},
                    units="px", config=text, inputs=inputs, stage_key=key, chunks={"masks": (1, 1, H, W)})
     if rgb is not None:
-        write_artifact(frames_out, "animrecon.frames", {"frames": rgb, "camera_names": np.array(cams, dtype=object),
+        write_artifact(frames_out, "animrecon.frames", {"frames": rgb, "camera_names": np.array(frame_cams, dtype=object),
                        "frame_index": f_index}, units="px", config=text, inputs=inputs, stage_key=key,
                        chunks={"frames": (1, 1, H, W, 3)})
-        rgb = rgb[:, np.searchsorted(f_index, index[:1])]
+        rgb = rgb[: len(cams), np.searchsorted(f_index, index[:1])]
     outline_overlay_png(project.path("reports") / "segment_import.png", rgb[:, 0] if rgb is not None else None,
                         M[:, 0], cams, rendered, title="segment-import: first frame")
     wrote(f"{out}" + (f", {frames_out}" if frame_src else "") + f": {len(cams)} cameras, "

@@ -155,10 +155,10 @@ def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str]
     axes[0].legend(fontsize=8)
     speed = np.linalg.norm(np.diff(points, axis=0), axis=-1)
     pick = np.argsort(-np.nan_to_num(np.nanmean(speed, axis=0)))[:4]
-    for k in pick:
+    for i, k in enumerate(pick):  # one colour per keypoint, one line style per axis
         for d, style in zip(range(3), ("-", "--", ":")):
-            axes[1].plot(points[:, k, d] - np.nanmean(points[:, k, d]), style, lw=0.8,
-                         label=f"{names[k]} {'xyz'[d]}" if d == 0 else None)
+            axes[1].plot(points[:, k, d] - np.nanmean(points[:, k, d]), style, lw=0.8, color=f"C{i}",
+                         label=names[k] if d == 0 else None)
     axes[1].set_xlabel("frame")
     axes[1].set_ylabel(f"position - mean ({units}); x solid, y dashed, z dotted")
     axes[1].legend(fontsize=7)

@@ -94,3 +94,14 @@ def test_import_calibration_errors(project, capsys, tmp_path):
     (bad / "cam1.yml").write_text((bad / "cam1.yml").read_text().replace("camera_matrix", "other_matrix"))
     one_line_error(capsys, ["-p", project, "import-calibration", bad, "--units", "mm"], "cam1.yml", "no camera matrix")
     one_line_error(capsys, ["-p", project, "import-calibration", DATA / "opencv", "--units", "furlong"], "--units")
+
+
+def test_a_camera_section_without_its_matrix_names_the_field(project, capsys, tmp_path):
+    """Not "no camera cam2": the section is there, its intrinsics are not."""
+    text = (DATA / "anipose_calibration.toml").read_text()
+    head, rest = text.split("[cam_1]", 1)
+    section, tail = rest.split("\n[", 1)
+    section = "\n".join(line for line in section.splitlines() if not line.startswith("matrix"))
+    (tmp_path / "calibration.toml").write_text(f"{head}[cam_1]{section}\n[{tail}")
+    one_line_error(capsys, ["-p", project, "import-calibration", tmp_path / "calibration.toml", "--units", "mm"],
+                   "calibration.toml", "[cam_1]", "missing key 'matrix'")

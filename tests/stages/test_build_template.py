@@ -108,3 +108,45 @@ def test_helper_bones_move_no_skin(scan):
     assert main(["-p", str(scan), "build-template", "scan.npy", "-s", "helper.yaml", "-o", "h.h5"]) == 0
     W = read_template(scan / "h.h5").weights.to_dense().numpy()
     assert W[:, 2].max() == 0 and W[:, :2].sum(1).min() > 0.999
+
+
+@pytest.mark.parametrize("creature", ["bee", "pig"])
+def test_a_templates_own_skeleton_rebuilds_it(creature, tmp_path, monkeypatch, capsys, request):
+    """export-skeleton, then build-template --from-mesh template.ply -s that spec: the same
+    bones, joints, frames and keypoints on the same surface. The bee is several closed parts
+    (body, antennae, legs: none may be dropped as an island); the PIG's mesh has 32 open edges
+    (small holes, closed with a note)."""
+    from animrecon.io.template import write_template
+
+    if creature == "bee":
+        from animrecon.synth.bee import build_bee
+
+        source = build_bee()
+    else:
+        source = request.getfixturevalue("pig")
+    monkeypatch.chdir(tmp_path)
+    write_template(tmp_path / "template.h5", source)
+    assert main(["-q", "export-skeleton"]) == 0
+    assert main(["build-template", "--from-mesh", "template.ply", "-s", "skeleton.yaml", "-o", "rebuilt.h5"]) == 0
+    err = capsys.readouterr().err
+    assert ("closed its small holes" in err) == (creature == "pig")
+    rebuilt = read_template(tmp_path / "rebuilt.h5")
+    assert rebuilt.bone_names == source.bone_names and rebuilt.keypoint_names == source.keypoint_names
+    assert rebuilt.parents.tolist() == source.parents.tolist()
+    np.testing.assert_allclose(rebuilt.rest_transforms.numpy(), source.rest_transforms.double().numpy(), atol=1e-5)
+    assert len(rebuilt.vertices) == len(source.vertices)
+    size = float(np.ptp(source.vertices.numpy(), 0).max())
+    kp = lambda t: (t.keypoint_map.to_dense().double() @ t.vertices.double()).numpy()  # noqa: E731
+    assert np.abs(kp(rebuilt) - kp(source)).max() < 5e-3 * size  # interior keypoints bound across the body (most to 1e-7)
+
+
+@pytest.mark.parametrize("kind", ["constant", "noise"])
+def test_a_volume_without_contrast_is_an_error(kind, scan, capsys):
+    """A blank scan (constant, or noise about one value) has no body to segment: an error, not
+    a box-shaped template."""
+    shape = np.load(scan / "scan.npy").shape
+    vol = np.full(shape, 100.0) + (np.random.default_rng(1).normal(0, 20, shape) if kind == "noise" else 0)
+    np.save(scan / "scan.npy", vol.astype(np.float32))
+    one_line_error(capsys, ["-p", scan, "build-template", "scan.npy", "-s", "skeleton.yaml", "-o", "x.h5"],
+                   "scan.npy", "no contrast")
+    assert not (scan / "x.h5").exists()

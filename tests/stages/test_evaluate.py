@@ -59,6 +59,33 @@ def test_keypoints_matched_by_name(tmp_path):
         evaluate(Project(tmp_path), "x.h5", "gt.h5")
 
 
+def test_the_headline_follows_how_the_cameras_were_made(tmp_path):
+    """Points triangulated with cameras calibrated from keypoints alone live in an arbitrary
+    frame: the sequence-aligned figures lead (table and JSON); with given cameras the raw ones."""
+    rng = np.random.default_rng(1)
+    kp = rng.normal(size=(5, 4, 3))
+    write_artifact(tmp_path / "gt.h5", "animrecon.keypoints3d", {"keypoints": kp, "keypoint_names": names(*"abcd")},
+                   units="m")
+    cams = {"names": names("c0", "c1"), "image_size": np.array([[640, 480]] * 2), "K": np.tile(np.eye(3), (2, 1, 1)),
+            "dist": np.zeros((2, 5)), "R": np.tile(np.eye(3), (2, 1, 1)), "t": np.zeros((2, 3))}
+    moved = 2 * kp @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]).T + 5  # another frame, same shape
+    for world in ("keypoints", "given"):
+        write_artifact(tmp_path / f"cams_{world}.h5", "animrecon.cameras", cams, units="m", attrs={"world": world})
+        write_artifact(tmp_path / f"pred_{world}.h5", "animrecon.keypoints3d",
+                       {"keypoints": moved, "keypoint_names": names(*"abcd")}, units="m",
+                       inputs={"cameras": tmp_path / f"cams_{world}.h5"})
+    arbitrary = evaluate(Project(tmp_path), "pred_keypoints.h5", "gt.h5")
+    k = arbitrary["keypoints"]
+    assert k["world"] == "keypoints" and k["headline"]["alignment"] == "one similarity for the sequence"
+    assert k["headline"]["mpjpe"] == pytest.approx(0, abs=1e-9) and k["mpjpe"] > 1
+    rows = summary_rows(arbitrary)
+    assert rows[0][0] == "MPJPE (one similarity for the sequence)" and float(rows[0][1]) < 1e-6
+    assert any("raw world frame: arbitrary, cameras from keypoints" in r[0] for r in rows)
+    given = evaluate(Project(tmp_path), "pred_given.h5", "gt.h5")
+    assert given["keypoints"]["world"] == "given" and given["keypoints"]["headline"]["mpjpe"] > 1
+    assert summary_rows(given)[0][0] == "MPJPE (raw world frame)"
+
+
 def test_incomparable_schemas(tmp_path):
     write_artifact(tmp_path / "x.h5", "animrecon.measurements",
                    {"values": np.ones((1, 1)), "names": names("h"), "subjects": names("s")}, units="m")

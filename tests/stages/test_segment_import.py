@@ -43,6 +43,21 @@ def test_synth_masks_and_frames(project, capsys):
     assert "C T H W" in capsys.readouterr().out
 
 
+def test_a_camera_without_masks_keeps_its_frames(project, capsys):
+    """cam3's masks missing: a warning naming it; its frames are kept in frames.h5."""
+    import shutil
+
+    shutil.rmtree(project / "raw" / "masks" / "cam3")
+    assert main(["-p", str(project), "segment-import"]) == 0
+    err = capsys.readouterr().err
+    assert "no masks for camera cam3" in err and "frames are kept" in err
+    assert read_artifact(project / "masks.h5", "animrecon.masks").names("camera_names") == ["cam1", "cam2"]
+    f = read_artifact(project / "frames.h5", "animrecon.frames")
+    assert f.names("camera_names") == ["cam1", "cam2", "cam3"] and f["frames"].shape[0] == 3
+    rgb = cv2.imread(str(project / "raw" / "frames" / "cam3" / "frame_0004.png"))[..., ::-1]
+    np.testing.assert_array_equal(f["frames"][2, 4], rgb)
+
+
 def test_formats_agree(project, tmp_path):
     from pycocotools import mask as rle
 
