@@ -3,11 +3,12 @@ VENV   ?= .venv
 PYTHON ?= python3
 # Install torch before the package: a bare `torch` requirement can pull a multi-GB CUDA build.
 TORCH  ?= torch==2.13.0
-PIG    ?= $(abspath ../shared/data/pig_model)
+# the PIG model: pig, the one shipped with animrecon, or a folder of its files
+PIG    ?= pig
 PY     := $(VENV)/bin/python
 BIN    := $(abspath $(VENV)/bin)
 
-.PHONY: setup test demo bench clean libusb
+.PHONY: setup test demo demo-full bench clean libusb
 
 setup: $(VENV)/.installed libusb
 
@@ -29,25 +30,26 @@ libusb:
 	fi
 
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=10
 
-# The example pipelines in fresh project folders under demo/:
-#  demo/bee: `animrecon synth small`, a synthetic bumblebee recording with ground truth;
-#  demo/pig: import the real PIG template, pose it, write and inspect the artifacts, and
-#            evaluate a perturbed copy against the original;
-#  demo/livestock: body measurements from synthetic depth views of the PIG (clean-cloud,
-#            scan-keypoints, fit --points, measure, evaluate) and a shape model (build-ssm).
+# `make demo`: the quick tour (examples/tour/Makefile, about two minutes on 2 cores): a bee
+# calibrated, triangulated, fitted and tracked, and a pig measured from depth cameras, under
+# demo/, printing where the pictures are. `make demo-full`: the complete pipelines under
+# demo-full/ (examples/bee, pig, livestock and cattle, default schedules; tens of minutes).
 demo: setup
 	rm -rf demo
-	mkdir -p demo/bee
-	cp examples/bee/Makefile demo/bee/
-	$(MAKE) -C demo/bee ANIMRECON=$(BIN)/animrecon
-	$(BIN)/animrecon init demo/pig
-	cp examples/pig/Makefile examples/pig/angles.yaml demo/pig/
-	$(MAKE) -C demo/pig ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
-	mkdir -p demo/livestock
-	cp examples/livestock/Makefile demo/livestock/
-	$(MAKE) -C demo/livestock ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+	mkdir -p demo
+	cp examples/tour/Makefile demo/
+	$(MAKE) -j2 -C demo ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+
+demo-full: setup
+	rm -rf demo-full
+	for ex in bee pig livestock cattle; do mkdir -p demo-full/$$ex && cp examples/$$ex/* demo-full/$$ex/; done
+	$(BIN)/animrecon -q init demo-full/pig
+	$(MAKE) -C demo-full/bee ANIMRECON=$(BIN)/animrecon
+	$(MAKE) -C demo-full/pig ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+	$(MAKE) -C demo-full/livestock ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
+	$(MAKE) -C demo-full/cattle ANIMRECON=$(BIN)/animrecon PIG=$(PIG)
 
 bench: setup
 	$(PY) -m pip install -q -e '.[bench]'
@@ -58,10 +60,10 @@ bench: setup
 	$(PY) bench/bench_render.py
 	$(PY) bench/bench_fit.py
 	$(PY) bench/bench_build_template.py
-	$(PY) bench/bench_livestock.py --pig $(PIG)
-	$(PY) bench/bench_cattle.py --pig $(PIG)
+	$(PY) bench/bench_livestock.py
+	$(PY) bench/bench_cattle.py
 	$(PY) bench/bench_track_gs.py
 	$(PY) bench/bench_startup.py
 
 clean:
-	rm -rf demo .pytest_cache
+	rm -rf demo demo-full .pytest_cache

@@ -35,11 +35,12 @@ class Globals:
     force: bool = False
     debug: bool = False
     quiet: bool = False
+    settings: Optional[dict] = None
 
     def open(self):
         from animrecon.project import Project
 
-        return Project(self.project, self.config, device=self.device, force=self.force)
+        return Project(self.project, self.config, device=self.device, force=self.force, settings=self.settings)
 
 
 G = Globals()
@@ -59,12 +60,17 @@ def main_options(
     force: bool = typer.Option(False, "--force", help="redo stages whose outputs are up to date; overwrite"),
     debug: bool = typer.Option(False, "--debug", help="show tracebacks for errors"),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="print results and errors only"),
+    settings: Optional[list[str]] = typer.Option(None, "--set", help="SECTION.KEY=VALUE over animrecon.yaml "
+                                                 "for this command (repeatable), e.g. --set fit.stage1_iters=25"),
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version"),
 ):
     """Global options, given before the command: ``animrecon --project DIR fit ...``."""
     from animrecon.console import set_quiet
 
     G.project, G.config, G.device, G.force, G.debug, G.quiet = project, config, device, force, debug, quiet
+    from animrecon.config import parse_settings
+
+    G.settings = parse_settings(settings or [])
     if device is not None and device not in ("auto", "cpu", "cuda"):
         raise typer.BadParameter(f"expected auto, cpu or cuda, got {device!r}", param_hint="--device")
     set_quiet(quiet)
@@ -410,6 +416,15 @@ def _user_path(value: Path) -> Path:
     return (there if not here.exists() and there.exists() else here).resolve()
 
 
+def _is_named_model(value: Path) -> bool:
+    """A shipped model's name (``pig``: see :mod:`animrecon.io.bundled`) where no file of that
+    name is here or in the project: as a template, its template artifact; as a model to
+    import, its folder."""
+    from animrecon.io.bundled import is_model_name
+
+    return is_model_name(value) and not (Path.cwd() / value).exists() and not (G.project / value).exists()
+
+
 def _paths_from_cwd(func):
     """Wrap a command so that the paths given on its command line (not its defaults, which
     name files in the project) are resolved by :func:`_user_path`."""
@@ -424,7 +439,11 @@ def _paths_from_cwd(func):
         for name, value in kwargs.items():
             if value is None or value == defaults.get(name):
                 continue
-            if isinstance(value, Path):
+            if isinstance(value, Path) and _is_named_model(value):
+                from animrecon.io import bundled
+
+                kwargs[name] = bundled.template_path(str(value)) if name == "template" else bundled.model_dir(value)
+            elif isinstance(value, Path):
                 kwargs[name] = _user_path(value)
             elif isinstance(value, list) and value and all(isinstance(v, Path) for v in value):
                 kwargs[name] = [_user_path(v) for v in value]

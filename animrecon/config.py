@@ -71,7 +71,8 @@ class SynthConfig:
     outlier_rate: float = option(0.02, "fraction of 2D keypoints replaced by gross outliers")
     swap_rate: float = option(0.02, "fraction of left/right keypoint pairs swapped")
     image_noise: float = option(0.01, "std. dev. of RGB sensor noise (0..1 intensity)")
-    pig_model: str = option("", "folder of the PIG model, for the pig preset (or pass --model)")
+    pig_model: str = option("pig", "the PIG model for the pig and cattle presets: pig (the one shipped with "
+                            "animrecon) or a folder of its files (or pass --model)")
     ssm: str = option("", "pig: draw the scene animal's shape from this shape model (build-ssm) instead of bone scales")
 
 
@@ -533,6 +534,26 @@ def read_config_file(path: Path) -> dict[str, dict]:
         # validate eagerly so a typo anywhere in the file is reported, not only in the stage run
         build_section(key, (str(path), value))
     return {k: (v or {}) for k, v in data.items()}
+
+
+def parse_settings(settings: list[str], where: str = "--set") -> dict[str, dict]:
+    """``SECTION.KEY=VALUE`` strings (VALUE in YAML: ``25``, ``[0, 1, 0]``, ``warn``) as
+    {section: {key: value}}, each checked as a config file's keys are."""
+    out: dict[str, dict] = {}
+    for text in settings:
+        name, sep, value = text.partition("=")
+        section, dot, key = name.strip().partition(".")
+        if not sep or not dot or not key:
+            raise ConfigError(f"{where} {text!r}: expected SECTION.KEY=VALUE (e.g. fit.stage1_iters=25)")
+        if section not in SECTIONS:
+            raise _unknown_key(section, SECTIONS, where)
+        try:
+            parsed = yaml.safe_load(value) if value.strip() else ""
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{where} {text!r}: the value is not YAML ({exc})") from None
+        out.setdefault(section, {})[key] = parsed
+        build_section(section, (where, out[section]))
+    return out
 
 
 def section_to_dict(obj) -> dict:

@@ -100,7 +100,7 @@ class Project:
     """A project folder plus the global options of one command."""
 
     def __init__(self, root: Path = Path("."), config_file: Path | None = None, *,
-                 device: str | None = None, force: bool = False):
+                 device: str | None = None, force: bool = False, settings: dict[str, dict] | None = None):
         self.root = Path(root)
         if not self.root.is_dir():
             raise AnimreconError(f"{self.root}: project folder not found (create one with `animrecon init`)")
@@ -108,6 +108,8 @@ class Project:
             config_file = self.root / CONFIG_NAME
         self.config_file = Path(config_file) if config_file is not None else None
         self.file_config = read_config_file(self.config_file) if self.config_file else {}
+        for section, values in (settings or {}).items():  # --set SECTION.KEY=VALUE, over the file
+            self.file_config[section] = {**self.file_config.get(section, {}), **values}
         self.device_flag = device
         self.force = force
 

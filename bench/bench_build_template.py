@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from common import cli  # noqa: E402  (bench/common.py, beside this script)
 
-REPO = Path(__file__).resolve().parents[1]
+from animrecon.io.bundled import model_dir
 
 
 def posed_distance(built, truth, n: int = 10, deg: float = 15.0) -> float:
@@ -140,7 +140,7 @@ def big_worker(work: Path) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", type=Path, default=None)
-    ap.add_argument("--pig", type=Path, default=REPO.parent / "shared" / "data" / "pig_model")
+    ap.add_argument("--pig", type=Path, default=model_dir("pig"))
     ap.add_argument("--big", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_bt_"))

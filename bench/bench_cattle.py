@@ -13,7 +13,7 @@ free-shape fits (``fit_points.shape_sd: 0.5``) of --adapt other animals. Prints,
 measurement, the MAPE with either template (median over the --seeds animals), the flags
 measure raised, and the chain's time per animal (in-process, imports excluded).
 
-    python bench/bench_cattle.py --pig ../shared/data/pig_model [--seeds 0 10] [--adapt 3]
+    python bench/bench_cattle.py [--pig DIR] [--seeds 0 10] [--adapt 3]
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 
 import yaml
+
+from animrecon.io.bundled import model_dir
 
 
 def cli(*args) -> None:
@@ -70,7 +72,7 @@ def chain(folder: Path, template: Path, tag: str) -> tuple[dict, float, list[str
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pig", type=Path, required=True, help="the PIG model folder")
+    ap.add_argument("--pig", type=Path, default=model_dir("pig"), help="the PIG model folder")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 10], help="animals measured")
     ap.add_argument("--adapt", type=int, default=3, help="other animals the cattle template is adapted from")
     args = ap.parse_args()

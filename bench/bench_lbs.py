@@ -18,7 +18,8 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from animrecon.io.bundled import model_dir
+
 BATCHES = (1, 64, 1024)
 
 
@@ -70,7 +71,7 @@ def worker(args) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--pig", type=Path, default=REPO.parent / "shared" / "data" / "pig_model")
+    ap.add_argument("--pig", type=Path, default=model_dir("pig"))
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
     ap.add_argument("--repeats", type=int, default=7)

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from common import cli  # noqa: E402  (bench/common.py, beside this script)
 
-REPO = Path(__file__).resolve().parents[1]
+from animrecon.io.bundled import model_dir
 
 
 def mape(pred_path: Path, truth_csv: Path) -> tuple[list[str], np.ndarray]:
@@ -97,7 +97,7 @@ def main() -> None:
     ap.add_argument("--animals", type=int, default=6)
     ap.add_argument("--population", type=int, default=40)
     ap.add_argument("--work", type=Path, default=None)
-    ap.add_argument("--pig", type=Path, default=REPO.parent / "shared" / "data" / "pig_model")
+    ap.add_argument("--pig", type=Path, default=model_dir("pig"))
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_livestock_"))
     shutil.rmtree(work, ignore_errors=True)

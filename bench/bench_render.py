@@ -22,7 +22,8 @@ import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from animrecon.io.bundled import model_dir
+
 MESHES = {"bee": (24, 8), "bee-8k": (42, 12), "pig": None}
 
 
@@ -115,7 +116,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--device", default="cpu")
-    ap.add_argument("--pig", type=Path, default=REPO.parent / "shared" / "data" / "pig_model")
+    ap.add_argument("--pig", type=Path, default=model_dir("pig"))
     ap.add_argument("--mesh", help=argparse.SUPPRESS)
     ap.add_argument("--size", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--backend", help=argparse.SUPPRESS)

@@ -6,14 +6,21 @@ from pathlib import Path
 import pytest
 import torch
 
-REPO = Path(__file__).resolve().parents[1]
-PIG_DIR = Path(os.environ.get("ANIMRECON_PIG", REPO.parent / "shared" / "data" / "pig_model"))
+from animrecon.io.bundled import model_dir
+
+PIG_DIR = Path(os.environ.get("ANIMRECON_PIG") or model_dir("pig"))  # the PIG model shipped with animrecon
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache(tmp_path_factory):
+    """The shipped models' template artifacts in a cache of the test session's own."""
+    os.environ["ANIMRECON_CACHE"] = str(tmp_path_factory.mktemp("cache"))
 
 
 @pytest.fixture(scope="session")
 def pig_dir() -> Path:
     if not (PIG_DIR / "vertices.txt").exists():
-        pytest.fail(f"the PIG model is expected at {PIG_DIR} (set ANIMRECON_PIG to its folder)")
+        pytest.fail(f"the PIG model is expected at {PIG_DIR}")
     return PIG_DIR
 
 

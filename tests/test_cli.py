@@ -213,3 +213,17 @@ def test_import_keypoints(tmp_path, capsys):
     assert_user_error(capsys, tmp_path, ["import-keypoints", tmp_path / "none"], "none: not found")
     assert_user_error(capsys, tmp_path, ["import-keypoints", *files, "--cam-regex", "(["], "not a valid regular expression")
     assert snapshot(tmp_path) == before
+
+
+def test_the_shipped_pig_by_name(tmp_path, monkeypatch, capsys):
+    """`import-template pig` imports the PIG model shipped in the package; `--template pig`
+    (here `pose pig`) reads its template artifact, with no file of that name anywhere."""
+    from animrecon.io.bundled import model_dir
+
+    assert (model_dir("pig") / "LICENSE").read_text().startswith("MIT License")
+    monkeypatch.chdir(tmp_path)
+    assert main(["-q", "import-template", "pig"]) == 0
+    assert len(read_artifact(tmp_path / "template.h5", "animrecon.template")["parents"]) == 62
+    assert main(["-q", "pose", "pig", "--frames", "2", "--out", "posed.h5"]) == 0
+    pose = read_artifact(tmp_path / "posed.h5", "animrecon.pose")
+    assert pose["vertices"].shape == (2, 11239, 3) and "pig-" in pose.inputs["template"]["path"]

@@ -83,3 +83,18 @@ def test_a_former_default_in_an_old_project_is_pointed_out(tmp_path, capsys):
     project.config("triangulate")
     err = capsys.readouterr().err
     assert err.count("sets triangulate.lambda_t: 1.0 (the default is now auto)") == 1 and "kernel" not in err
+
+
+def test_set_overrides_the_file_for_one_command(tmp_path, capsys):
+    """--set SECTION.KEY=VALUE (YAML values) over animrecon.yaml; checked as a file's keys are."""
+    from animrecon.config import parse_settings
+    from animrecon.project import Project, init_project
+    from tests.helpers import one_line_error
+
+    init_project(tmp_path)
+    p = Project(tmp_path, settings=parse_settings(["fit.stage1_iters=7", "clean_cloud.up=[0, 1, 0]"]))
+    assert p.config("fit").stage1_iters == 7 and p.config("clean_cloud").up == [0, 1, 0]
+    assert p.config("fit").stage2_iters == Project(tmp_path).config("fit").stage2_iters
+    for bad, said in (("fit.stage1_iter=7", "did you mean 'stage1_iters'"), ("fitt.stage1_iters=7", "did you mean 'fit'"),
+                      ("fit=7", "expected SECTION.KEY=VALUE"), ("fit.stage1_iters=-3", "stage1_iters")):
+        one_line_error(capsys, ["--set", bad, "-p", tmp_path, "evaluate"], "--set", said)

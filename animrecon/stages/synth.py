@@ -32,6 +32,7 @@ import torch
 from animrecon.console import progress, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
+from animrecon.io.bundled import model_dir
 from animrecon.io.calibration_toml import write_calibration_toml
 from animrecon.io.dlc import write_dlc_h5
 from animrecon.io.template import write_template
@@ -208,7 +209,7 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
         cfg = project.config("synth", **overrides)
         text = project.config_text(cfg) + f"preset: {json.dumps(asdict(preset))}\nseed: {seed}\n"
-        inputs = {"model": Path(cfg.pig_model)} if preset.creature == "pig" and cfg.pig_model else {}
+        inputs = {"model": model_dir(cfg.pig_model or "pig")} if preset.creature == "pig" else {}
         if preset.creature == "pig" and cfg.ssm:
             inputs["ssm"] = project.path(cfg.ssm)
         manifest_path = out / "synth.json"

@@ -32,6 +32,7 @@ from animrecon.core.cameras import project
 from animrecon.core.measurements import measure_all, named_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
+from animrecon.io.bundled import model_dir
 from animrecon.io.mesh import write_mesh, write_point_cloud
 from animrecon.io.depth import depth_to_points
 from animrecon.io.dlc import write_dlc_h5
@@ -202,10 +203,11 @@ def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_worl
 def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.stages.synth import DLC_SCORER, created_stamp
 
-    model = Path(cfg.pig_model) if cfg.pig_model else None
-    if model is None or not all((model / f).exists() for f in FILES):
-        raise AnimreconError(f"synth pig: synth.pig_model must name the PIG model folder (got {cfg.pig_model!r}); "
-                             "set it in animrecon.yaml or pass --model DIR")
+    model = model_dir(cfg.pig_model or "pig")
+    if not all((model / f).exists() for f in FILES):
+        raise AnimreconError(f"synth pig: synth.pig_model must be pig (the model shipped with animrecon) or name a "
+                             f"PIG model folder (got {cfg.pig_model!r}, which lacks some of {', '.join(FILES)}); set it "
+                             "in animrecon.yaml or pass --model DIR")
     root, stamp = project.root, created_stamp()
     rng_shape, rng_pose, rng_depth, rng_pop = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
     template = load_pig(model)

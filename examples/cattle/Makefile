@@ -1,9 +1,10 @@
 # A cow as a Kinect v2 rig records it (synth cattle), measured from the raw files as they come:
 # 512x424 depth PNGs with side-to-top text-matrix poses, DeepLabCut keypoints on the
 # 1920x1080 colour images under a cattle project's names (mapped to the PIG's landmarks in
-# animrecon.yaml). Run `make PIG=/path/to/pig_model` in an empty folder (SEED=N).
+# animrecon.yaml). Run `make` in an empty folder (SEED=N).
 ANIMRECON ?= animrecon
-PIG       ?= ../../shared/data/pig_model
+# the PIG model shipped with animrecon (or a folder of its files)
+PIG       ?= pig
 SEED      ?= 0
 
 all: reports/metrics.json

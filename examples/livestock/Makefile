@@ -3,9 +3,10 @@
 #   depth views -> clean-cloud -> scan-keypoints -> fit --points -> measure -> evaluate
 # and a statistical shape model of the synthetic population (build-ssm), then the same fit
 # with it. Copy this file into an empty folder (`animrecon init DIR`) and run
-# `make PIG=/path/to/pig_model`. One folder per animal: the folder's name is its subject.
+# `make`. One folder per animal: the folder's name is its subject.
 ANIMRECON ?= animrecon
-PIG       ?= ../../shared/data/pig_model
+# the PIG model shipped with animrecon (or a folder of its files)
+PIG       ?= pig
 SEED      ?= 2
 
 all: reports/metrics.json reports/metrics_ssm.json

@@ -1,13 +1,14 @@
 # Example pipeline on the real PIG model. Copy this file and angles.yaml into a project
-# folder (`animrecon init DIR`), then run `make PIG=/path/to/pig_model`.
+# folder (`animrecon init DIR`), then run `make`.
 ANIMRECON ?= animrecon
-PIG       ?= ../../shared/data/pig_model
+# the PIG model shipped with animrecon (or a folder of its files)
+PIG       ?= pig
 FRAMES    ?= 24
 
 all: inspect reports/metrics.json built.h5
 
 template.h5: animrecon.yaml
-	$(ANIMRECON) import-template $(PIG) --format pig-txt --out $@
+	$(ANIMRECON) import-template $(PIG) --out $@
 
 pose.h5: template.h5 angles.yaml
 	$(ANIMRECON) pose template.h5 --angles angles.yaml --frames $(FRAMES) --out $@

@@ -86,6 +86,7 @@ def test_colour_pixels_against_the_depth_image_say_so(project, capsys):
                    "outside the 512x424 depth image", "colour camera in intrinsics.json")
 
 
+@pytest.mark.slow  # covered by bench/bench_cattle.py: PIG vs adapted template on new cows
 def test_an_adapted_template_fits_a_new_cow_better_than_the_pig(project, capsys):
     """Adapted from a free-shape fit of this cow, the template has a cow's legs: the heights of
     the PIG's fit with its tight shape prior are far off (and floating or flagged), the

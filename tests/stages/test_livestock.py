@@ -124,6 +124,7 @@ def test_fit_points_errors(project, tiny, capsys):  # noqa: F811
     assert not (project / "x.h5").exists()
 
 
+@pytest.mark.slow  # covered by bench/bench_livestock.py: the shape-model fit and its MAPE
 def test_build_ssm_and_fit_with_it(cow, tmp_path, pig_dir, capsys, monkeypatch):
     project = tmp_path / "pig"
     shutil.copytree(cow, project)

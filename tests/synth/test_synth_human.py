@@ -56,6 +56,7 @@ def test_person_tracks_follow_the_subject_through_a_gap():
     assert np.allclose(tracks[1][30][:, 0], a[:, 0] + 60)
 
 
+@pytest.mark.slow  # covered by bench/bench_human.py: calibrate on the human preset, 5 seeds
 def test_calibrate_from_keypoints_alone_within_a_degree(project, capsys):
     assert main(["-p", str(project), "import-keypoints", "raw/openpose"]) == 0
     assert "the one the other cameras' detections agree with" in capsys.readouterr().err  # the bystander was seen

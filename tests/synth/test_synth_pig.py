@@ -86,8 +86,10 @@ def test_depth_pngs_and_landmarks(pig_synth):
 
 
 def test_pig_needs_the_model(tmp_path, capsys):
-    assert main(["synth", "pig", "--out", str(tmp_path / "p")]) == 2
-    assert "synth.pig_model must name the PIG model folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["synth", "pig", "--out", str(tmp_path / "p"), "--model", str(tmp_path / "empty")]) == 2
+    assert "synth.pig_model must be pig (the model shipped with animrecon) or name a PIG model folder" in \
+        capsys.readouterr().err
 
 
 def test_pig_is_reproducible(tmp_path, pig_dir, pig_synth):
