@@ -320,6 +320,8 @@ class FitConfig:
     w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of E_temp, smoothness of consecutive joint angles")
+    ablate: list[str] = option([], "terms switched off (ablations: sym, kine, mask, rgb, temp), as the --no-* flags "
+                            "do")
     stage1_frames: int = option(4, "Stage I (shape, scale, colours): this many evenly spaced frames", min=1)
     stage1_kp_iters: int = option(200, "Stage I iterations on the keypoints alone (no rendering)", min=0)
     stage1_iters: int = option(60, "Stage I iterations on all terms", min=0)
@@ -333,6 +335,7 @@ class FitConfig:
     tol: float = option(1e-4, "relative loss improvement that counts as one")
     render_px: int = option(160, "longest image side (px) at which silhouettes and colours are compared", min=8)
     sigma: float = option(0.1, "soft silhouette sharpness at the render size (px^2); small keeps thin legs sharp")
+    gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
     filled_weight: float = option(0.3, "E_kp weight of keypoints BPST filled from fewer than 2 views")
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/fit/")
@@ -407,6 +410,7 @@ class TrackGSConfig:
     max_gap_frames: int = option(1, "a frame follows the one before when their frame numbers are at most this far "
                                  "apart; after a longer gap it starts from --init's pose, tied to nothing before", min=1)
     patience: int = option(15, "stop a frame after this many iterations without improvement", min=1)
+    tol: float = option(1e-4, "relative loss improvement that counts as one")
     render_px: int = option(128, "longest side (px) of the views as compared", min=8)
     crop: float = option(0.15, "compare the box around each view's mask, grown by this share of its side "
                                "(0: the whole frame)")
@@ -534,6 +538,21 @@ def read_config_file(path: Path) -> dict[str, dict]:
         # validate eagerly so a typo anywhere in the file is reported, not only in the stage run
         build_section(key, (str(path), value))
     return {k: (v or {}) for k, v in data.items()}
+
+
+def settings_for(cls, cfg, terms: tuple[str, ...] = (), **given):
+    """A fitter's settings dataclass (which has no defaults of its own) filled from its config
+    section by field name, so the config is the one source of defaults; a ``weights`` field
+    gets ``{term: cfg.w_<term>}`` for ``terms``; ``given`` sets fields outright."""
+    values = {}
+    for f in dataclasses.fields(cls):
+        if f.name in given:
+            values[f.name] = given[f.name]
+        elif f.name == "weights":
+            values["weights"] = {k: float(getattr(cfg, f"w_{k}")) for k in terms}
+        else:
+            values[f.name] = getattr(cfg, f.name)  # AttributeError: a setting the config lacks (a bug)
+    return cls(**values)
 
 
 def parse_settings(settings: list[str], where: str = "--set") -> dict[str, dict]:

@@ -98,3 +98,24 @@ def test_set_overrides_the_file_for_one_command(tmp_path, capsys):
     for bad, said in (("fit.stage1_iter=7", "did you mean 'stage1_iters'"), ("fitt.stage1_iters=7", "did you mean 'fit'"),
                       ("fit=7", "expected SECTION.KEY=VALUE"), ("fit.stage1_iters=-3", "stage1_iters")):
         one_line_error(capsys, ["--set", bad, "-p", tmp_path, "evaluate"], "--set", said)
+    # the --no-* ablations are a config field too
+    one_line_error(capsys, ["--set", "fit.ablate=[sym, wings]", "-p", tmp_path, "fit"], "fit.ablate", "cannot switch off 'wings'")
+
+
+def test_the_fitters_settings_take_every_default_from_the_config():
+    """One source of defaults: each fitter's settings are its config section's values by name."""
+    import dataclasses
+
+    from animrecon.config import FitConfig, FitPointsConfig, TrackGSConfig, settings_for
+    from animrecon.models.fit import TERMS as FIT_TERMS, FitSettings
+    from animrecon.models.fit_points import TERMS as POINT_TERMS, PointsSettings
+    from animrecon.models.track_gs import TrackSettings
+
+    for cls, cfg, terms in ((FitSettings, FitConfig(), FIT_TERMS), (PointsSettings, FitPointsConfig(), POINT_TERMS),
+                            (TrackSettings, TrackGSConfig(), ())):
+        assert all(f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+                   for f in dataclasses.fields(cls)), cls
+        s = settings_for(cls, cfg, terms)
+        for f in dataclasses.fields(cls):
+            expected = {k: getattr(cfg, f"w_{k}") for k in terms} if f.name == "weights" else getattr(cfg, f.name)
+            assert getattr(s, f.name) == expected, (cls, f.name)

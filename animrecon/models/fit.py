@@ -60,17 +60,18 @@ class FitData:
 
 @dataclass
 class FitSettings:
-    weights: dict[str, float] = field(default_factory=lambda: dict(kp=1.0, mask=1.0, rgb=0.2, sym=1.0, kine=1.0,
-                                                                     temp=0.1))
-    stage1_kp_iters: int = 200
-    stage1_iters: int = 100
-    stage2_kp_iters: int = 60
-    stage2_iters: int = 60
-    lr: float = 0.02           # rotations (rad); translations use lr x body length, scales lr / 4
-    patience: int = 15
-    tol: float = 1e-4
-    sigma: float = 1.0         # soft silhouette sharpness (px^2)
-    gamma: float = 1e-4        # soft z-buffer temperature
+    """The ``fit`` config section's values by name (``config.settings_for``): no defaults here."""
+
+    weights: dict[str, float]
+    stage1_kp_iters: int
+    stage1_iters: int
+    stage2_kp_iters: int
+    stage2_iters: int
+    lr: float  # rotations (rad); translations use lr x body length, scales lr / 4
+    patience: int
+    tol: float
+    sigma: float  # soft silhouette sharpness (px^2)
+    gamma: float  # soft z-buffer temperature
 
 
 @dataclass

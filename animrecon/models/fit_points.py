@@ -29,7 +29,7 @@ distances to them are differentiable.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 
@@ -60,20 +60,21 @@ class PointsData:
 
 @dataclass
 class PointsSettings:
-    weights: dict[str, float] = field(default_factory=lambda: dict(kp=1.0, data=1.0, pose=0.01, shape=0.01,
-                                                                     rotate=1.0, kine=1.0, sym=1.0))
-    kp_iters: int = 100
-    iters: int = 250
-    lr: float = 0.02
-    patience: int = 30
-    tol: float = 1e-5
-    sigma: float = 0.01          # robust kernel scale of E_data (world units)
-    model_to_scan: float = 0.5   # weight of the model -> scan direction in E_data
-    gate: float = 2.0            # ... whose pairs count only within gate x sigma (unseen sides do not)
-    normal_min: float = 0.0      # pairs whose normals' cosine is below this are dropped
-    refresh: int = 5             # nearest neighbours are searched again every this many iterations
-    pose_sd: float = 0.3         # rad: the pose prior without a pose model
-    shape_sd: float = 0.05       # the per-bone scale prior without a shape model
+    """The ``fit_points`` config section's values by name (``config.settings_for``): no defaults here."""
+
+    weights: dict[str, float]
+    kp_iters: int
+    iters: int
+    lr: float
+    patience: int
+    tol: float
+    sigma: float  # robust kernel scale of E_data (world units)
+    model_to_scan: float  # weight of the model -> scan direction in E_data
+    gate: float  # ... whose pairs count only within gate x sigma (unseen sides do not)
+    normal_min: float  # pairs whose normals' cosine is below this are dropped
+    refresh: int  # nearest neighbours are searched again every this many iterations
+    pose_sd: float  # rad: the pose prior without a pose model
+    shape_sd: float  # the per-bone scale prior without a shape model
 
 
 @dataclass

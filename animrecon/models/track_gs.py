@@ -59,22 +59,24 @@ class Reference:
 
 @dataclass
 class TrackSettings:
-    ref_iters: int = 300
-    ref_lr: float = 0.01          # orientation, scales, colours; means: body lengths x this x ref_move
-    ref_move: float = 0.05
-    w_mask: float = 0.5
-    w_normal: float = 0.05
-    w_distortion: float = 0.0
-    w_parts: float = 0.1
-    relocate_every: int = 50
-    dead_opacity: float = 0.005
-    track_iters: int = 60
-    lr: float = 0.012             # joint angles (rad); root rotation lr / 2, translation lr x body / 4
-    w_limits: float = 0.01
-    pyramid: int = 3
-    w_anchor: float = 0.01
-    patience: int = 15
-    tol: float = 1e-4
+    """The ``track_gs`` config section's values by name (``config.settings_for``): no defaults here."""
+
+    ref_iters: int
+    ref_lr: float  # orientation, scales, colours; means: body lengths x this x ref_move
+    ref_move: float
+    w_mask: float
+    w_normal: float
+    w_distortion: float
+    w_parts: float
+    relocate_every: int
+    dead_opacity: float
+    track_iters: int
+    lr: float  # joint angles (rad); root rotation lr / 2, translation lr x body / 4
+    w_limits: float
+    pyramid: int
+    w_anchor: float
+    patience: int
+    tol: float
 
 
 def photometric(render, views: Views, w_mask: float, levels: int = 1) -> torch.Tensor:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon.config import settings_for
 from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
@@ -147,10 +148,10 @@ def load_views(project: Project, cam, masks_path: Path, frames_path: Path, numbe
 
 
 def settings_from(cfg, off: set[str]) -> FitSettings:
-    weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in TERMS}
-    return FitSettings(weights=weights, stage1_kp_iters=cfg.stage1_kp_iters, stage1_iters=cfg.stage1_iters,
-                       stage2_kp_iters=cfg.stage2_kp_iters, stage2_iters=cfg.stage2_iters, lr=cfg.lr,
-                       patience=cfg.patience, tol=cfg.tol, sigma=cfg.sigma)
+    """The config's settings, the ``--no-*`` ablations' terms weighted 0."""
+    s = settings_for(FitSettings, cfg, TERMS)
+    s.weights.update({k: 0.0 for k in off})
+    return s
 
 
 def _save_resume(path: Path, state: dict, units: str) -> None:
@@ -252,10 +253,11 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("fit.h5"), off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
     cfg = project.config("fit")
-    off = set(off)
+    off = set(off) | set(cfg.ablate)  # the --no-* flags, and fit.ablate in animrecon.yaml
     unknown = off - set(ABLATIONS)
     if unknown:
-        raise AnimreconError(f"fit: cannot switch off '{sorted(unknown)[0]}' (one of {', '.join(ABLATIONS)})")
+        raise AnimreconError(f"{project.config_file or 'fit'}: fit.ablate: cannot switch off '{sorted(unknown)[0]}' "
+                             f"(one of {', '.join(ABLATIONS)})")
     paths = {"template": project.path(template), "keypoints": project.path(keypoints),
              "cameras": project.path(cameras)}
     use_views = not {"mask", "rgb"} <= off

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon.config import settings_for
 from animrecon.console import note, progress, warn, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
@@ -36,10 +37,7 @@ AXES = {"x": 0, "y": 1, "z": 2}
 
 
 def settings_from(cfg) -> PointsSettings:
-    return PointsSettings(weights={k: getattr(cfg, f"w_{k}") for k in TERMS}, kp_iters=cfg.kp_iters, iters=cfg.iters,
-                          lr=cfg.lr, patience=cfg.patience, tol=cfg.tol, sigma=cfg.sigma,
-                          model_to_scan=cfg.model_to_scan, gate=cfg.gate, normal_min=cfg.normal_min,
-                          refresh=cfg.refresh, pose_sd=cfg.pose_sd, shape_sd=cfg.shape_sd)
+    return settings_for(PointsSettings, cfg, TERMS)
 
 
 def rotate_axes(spec: dict, template, where: str) -> torch.Tensor:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
@@ -275,8 +276,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     views = [Views(dev(Ks[t]), R, t_, size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
     if labels is not None:
         views[r0].parts = labels[r0].to(device)
-    # every setting the config names, by the same name (tol: the model's default)
-    settings = TrackSettings(**{f.name: getattr(cfg, f.name) for f in fields(TrackSettings) if hasattr(cfg, f.name)})
+    settings = settings_for(TrackSettings, cfg)
     V = subject.vertices
     body = float(np.linalg.norm(V.max(0) - V.min(0)))
     rng = np.random.default_rng(project.config("project").seed)

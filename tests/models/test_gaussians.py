@@ -15,6 +15,14 @@ from animrecon.synth.bee import build_bee
 f64 = dict(dtype=torch.float64)
 
 
+
+def track_settings(**given):
+    """The track_gs defaults (the config is their one source), with ``given`` changed."""
+    from animrecon.config import TrackGSConfig, settings_for
+    from animrecon.models.track_gs import TrackSettings
+
+    return settings_for(TrackSettings, TrackGSConfig(), **given)
+
 def test_markley_average():
     g = torch.Generator().manual_seed(0)
     q = rotvec_to_quat_wxyz(random_rotvec(5, 3, max_angle=0.3, generator=g))  # (5, 3, 4)
@@ -119,9 +127,9 @@ def test_part_cross_entropy_relabels_splats_from_part_masks():
                       (48, 48), torch.tensor([1.0, 1, 1, 1, 0, 0]), extras=False)
     labels = torch.where(r.alpha > 0.3, r.rgb[..., 3:].argmax(-1), torch.zeros_like(r.alpha, dtype=torch.long))
     views = Views(K, R, t, (48, 48), r.rgb[..., :3], r.alpha, torch.ones(3), parts=labels)
-    fitted = fit_reference(s, views, 1.0, TrackSettings(ref_iters=60, w_normal=0.0, w_parts=1.0),
+    fitted = fit_reference(s, views, 1.0, track_settings(ref_iters=60, w_normal=0.0, w_parts=1.0),
                            torch.ones(G, dtype=torch.long), 3)
     assert (fitted.labels == truth).float().mean() > 0.95
     without = fit_reference(s, Views(K, R, t, (48, 48), r.rgb[..., :3], r.alpha, torch.ones(3)), 1.0,
-                            TrackSettings(ref_iters=5, w_normal=0.0), torch.ones(G, dtype=torch.long), 3)
+                            track_settings(ref_iters=5, w_normal=0.0), torch.ones(G, dtype=torch.long), 3)
     assert (without.labels == 1).all()  # no part masks: the model's labels stand
