@@ -23,11 +23,9 @@ from typing import Any, Literal
 import yaml
 
 from animrecon.errors import ConfigError
+from animrecon.io.keypoints2d import DEFAULT_CAM_REGEX
 
 SECTIONS: dict[str, type] = {}
-
-# a camera name in a file or folder name: cam1, Camera-3, cam_B2 ...
-DEFAULT_CAM_REGEX = r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)"
 
 
 def section(name: str):

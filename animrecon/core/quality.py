@@ -26,7 +26,6 @@ import numpy as np
 import torch
 
 MAD_TO_SIGMA = 1.4826
-RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))  # the median length of a 2D error of sigma 1 per axis
 
 
 def median_p90(errors: np.ndarray) -> tuple[float, float]:

@@ -25,6 +25,8 @@ import torch
 
 from animrecon.core.checks import check_shape
 
+RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))  # the median length of a 2D error of sigma 1 per axis
+
 
 def normalized_observations(xy: torch.Tensor, K: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
     """Undistorted normalised coordinates of pixel observations xy (C, ..., 2)."""
@@ -192,7 +194,6 @@ def noise_from_residuals(err: torch.Tensor, inliers: torch.Tensor) -> float:
     ok = inliers & torch.isfinite(err) & (n >= 3)
     if not ok.any():
         return float("nan")
-    from animrecon.core.quality import RAYLEIGH_MEDIAN
 
     shrink = torch.sqrt(1 - 1.5 / n[ok].to(err.dtype))
     return float(torch.median(err[ok] / shrink)) / RAYLEIGH_MEDIAN

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.config import DEFAULT_CAM_REGEX
 from animrecon.errors import AnimreconError
 from animrecon.io.registry import FormatRegistry
 
@@ -48,6 +47,8 @@ HALPE26 = ["Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LE
 # the layouts a JSON of bare keypoint lists can be in, by name; a count shared by two needs --skeleton
 LAYOUTS = {"body25": OPENPOSE_BODY25, "body25b": OPENPOSE_BODY25B, "coco18": OPENPOSE_COCO18, "coco17": COCO17,
            "halpe26": HALPE26}
+
+DEFAULT_CAM_REGEX = r"(?i)(cam(?:era)?[-_ ]?[a-z]?\d+)"  # a file name's camera: cam1, Cam_02, camera-3, camA1
 
 
 def layout_segments(skeleton: str) -> list[list[str]]:

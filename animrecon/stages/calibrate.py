@@ -135,7 +135,8 @@ def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: d
     ``noise_px`` (C,): each camera's noise from :func:`core.quality.detection_noise`. With
     rigid keypoint pairs ``segments``, also the median of their lengths' spread over frames
     (:func:`core.quality.segment_spread`; NaN without)."""
-    from animrecon.core.quality import RAYLEIGH_MEDIAN, camera_consistency, segment_spread
+    from animrecon.core.quality import camera_consistency, segment_spread
+    from animrecon.core.triangulation import RAYLEIGH_MEDIAN
     from animrecon.core.triangulation import normalized_observations
 
     C, T = xy.shape[:2]

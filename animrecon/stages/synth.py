@@ -38,16 +38,7 @@ from animrecon.io.dlc import write_dlc_h5
 from animrecon.io.template import write_template
 from animrecon.models.template import PoseParams, Template
 from animrecon.project import CONFIG_NAME, Project, init_project
-from animrecon.synth.presets import PRESETS, Preset
-
-DLC_SCORER = "DLC_resnet50_animreconsynthshuffle1_100000"
-
-
-def created_stamp() -> str:
-    """A fixed creation time for reproducible files (SOURCE_DATE_EPOCH, else the epoch)."""
-    epoch = int(os.environ.get("SOURCE_DATE_EPOCH", "0"))
-    return _dt.datetime.fromtimestamp(epoch, _dt.timezone.utc).isoformat(timespec="seconds")
-
+from animrecon.synth.presets import DLC_SCORER, PRESETS, Preset, created_stamp
 
 def write_png(path: Path, image: np.ndarray) -> None:
     """PNG via OpenCV (RGB in, 8 or 16 bit), atomically."""

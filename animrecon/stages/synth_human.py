@@ -37,7 +37,7 @@ def _people_json(people: list[np.ndarray]) -> str:
 
 def synth_human(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.synth.human import camera_ring, detect, person, project_all
-    from animrecon.stages.synth import created_stamp
+    from animrecon.synth.presets import created_stamp
 
     root, stamp = project.root, created_stamp()
     rng_motion, rng_other, rng_cams, rng_obs, rng_order = (np.random.default_rng(s) for s in

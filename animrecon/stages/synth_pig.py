@@ -201,7 +201,7 @@ def write_depth_pngs(folder: Path, images: list[np.ndarray], cams: dict, to_worl
 
 
 def synth_pig(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
-    from animrecon.stages.synth import DLC_SCORER, created_stamp
+    from animrecon.synth.presets import DLC_SCORER, created_stamp
 
     model = model_dir(cfg.pig_model or "pig")
     if not all((model / f).exists() for f in FILES):

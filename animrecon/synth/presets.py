@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import datetime as _dt
+import os
 from dataclasses import dataclass, replace
+
+DLC_SCORER = "DLC_resnet50_animreconsynthshuffle1_100000"  # the scorer synthetic DeepLabCut files name
+
+
+def created_stamp() -> str:
+    """A fixed creation time for reproducible files (SOURCE_DATE_EPOCH, else the epoch)."""
+    epoch = int(os.environ.get("SOURCE_DATE_EPOCH", "0"))
+    return _dt.datetime.fromtimestamp(epoch, _dt.timezone.utc).isoformat(timespec="seconds")
 
 
 @dataclass(frozen=True)
