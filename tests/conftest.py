@@ -17,6 +17,14 @@ def _cache(tmp_path_factory):
     os.environ["ANIMRECON_CACHE"] = str(tmp_path_factory.mktemp("cache"))
 
 
+@pytest.fixture(autouse=True)
+def _loud():
+    """Each test starts with notes on: a `-q` run before it leaves the console quiet."""
+    from animrecon.console import set_quiet
+
+    set_quiet(False)
+
+
 @pytest.fixture(scope="session")
 def pig_dir() -> Path:
     if not (PIG_DIR / "vertices.txt").exists():

@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "animrecon"
 LAYERS = [
     ("__main__", "cli"),
     ("stages",),
-    ("synth", "plots"),
+    ("fitting", "synth", "plots"),
     ("project", "config", "console", "resources"),
     ("io",),
     ("models",),

@@ -107,9 +107,9 @@ def test_the_fitters_settings_take_every_default_from_the_config():
     import dataclasses
 
     from animrecon.config import FitConfig, FitPointsConfig, TrackGSConfig, settings_for
-    from animrecon.models.fit import TERMS as FIT_TERMS, FitSettings
-    from animrecon.models.fit_points import TERMS as POINT_TERMS, PointsSettings
-    from animrecon.models.track_gs import TrackSettings
+    from animrecon.fitting.multiview import TERMS as FIT_TERMS, FitSettings
+    from animrecon.fitting.points import TERMS as POINT_TERMS, PointsSettings
+    from animrecon.fitting.track import TrackSettings
 
     for cls, cfg, terms in ((FitSettings, FitConfig(), FIT_TERMS), (PointsSettings, FitPointsConfig(), POINT_TERMS),
                             (TrackSettings, TrackGSConfig(), ())):

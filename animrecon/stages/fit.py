@@ -2,7 +2,7 @@
 
 Reads ``template.h5``, the 3D keypoints (``points3d.h5`` from triangulate-bpst, or any
 keypoints3d artifact), ``cameras.h5``, ``masks.h5`` and ``frames.h5`` (from segment-import),
-and fits BioMTBee's energy (:mod:`animrecon.models.fit`) in two stages. Silhouettes and colours
+and fits BioMTBee's energy (:mod:`animrecon.fitting.multiview`) in two stages. Silhouettes and colours
 are compared at ``fit.render_px`` (the longest side): masks and frames are area-averaged down
 and the cameras' intrinsics scaled with them.
 
@@ -30,7 +30,7 @@ from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
-from animrecon.models.fit import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
+from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
 from animrecon.project import Project, writes
 
 ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")

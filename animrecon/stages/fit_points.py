@@ -5,7 +5,7 @@ scan keypoints (``scan_keypoints.h5`` from ``scan-keypoints``, or a CSV ``name,x
 whose names are landmarks of the template (``landmarks.vertices``), and optionally a shape
 model (``--ssm ssm.h5`` from ``build-ssm``: PCA shape, pose prior, SSDR weights). The floor
 plane comes from ``reports/clean_cloud.json`` when that report belongs to the cloud. The fit
-is :mod:`animrecon.models.fit_points`.
+is :mod:`animrecon.fitting.points`.
 
 Writes ``fit.h5`` (``animrecon.fit``: pose, shape, losses, landmarks), the fitted mesh
 (``fit.ply``, world) and the pose-normalised one (``fit_normalised.ply``: theta = 0, model
@@ -29,7 +29,7 @@ from animrecon.io.artifact import write_artifact
 from animrecon.io.keypoints3d import read_scan_keypoints
 from animrecon.io.mesh import read_point_cloud, write_mesh
 from animrecon.io.template import read_template
-from animrecon.models.fit_points import TERMS, PointCloudFit, PointsData, PointsSettings
+from animrecon.fitting.points import TERMS, PointCloudFit, PointsData, PointsSettings
 from animrecon.project import Project, writes
 from animrecon.stages.measure import resolve_landmarks
 

@@ -6,7 +6,7 @@ fit): its pose at ``track_gs.ref_frame`` places the splats, and its other frames
 coordinates that are not tracked. With ``--model`` an MJCF model (a file or a myo-sim name)
 takes the template's place: ``--init`` is an OpenSim ``.mot`` of its joints and the splats
 start on its visible geoms. Views are undistorted, compared at ``track_gs.render_px``
-and masked onto a white background. See :mod:`animrecon.models.track_gs`.
+and masked onto a white background. See :mod:`animrecon.fitting.track`.
 
 Writes ``track.h5`` (``animrecon.track``: coordinates per frame in radians and degrees,
 losses, the reference splats and their rigging), ``track.mot`` (OpenSim motion, degrees),
@@ -34,7 +34,7 @@ from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
 from animrecon.models.gaussians import RiggedSplats, nearest_in_part, rig_weights, surface_splats
 from animrecon.models.rig import TemplateRig
-from animrecon.models.track_gs import TrackSettings, Views, fit_reference, track_frames
+from animrecon.fitting.track import TrackSettings, Views, fit_reference, track_frames
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 from animrecon.render.splats import Splats, render_splats

@@ -19,7 +19,7 @@ f64 = dict(dtype=torch.float64)
 def track_settings(**given):
     """The track_gs defaults (the config is their one source), with ``given`` changed."""
     from animrecon.config import TrackGSConfig, settings_for
-    from animrecon.models.track_gs import TrackSettings
+    from animrecon.fitting.track import TrackSettings
 
     return settings_for(TrackSettings, TrackGSConfig(), **given)
 
@@ -110,7 +110,7 @@ def test_splats_at_the_vertices_move_exactly_as_the_mesh_skinning():
 
 def test_part_cross_entropy_relabels_splats_from_part_masks():
     # two clusters of splats, all starting as part 1; the part image says the right one is part 2
-    from animrecon.models.track_gs import TrackSettings, Views, fit_reference
+    from animrecon.fitting.track import TrackSettings, Views, fit_reference
     from animrecon.render.splats import render_splats
 
     g = torch.Generator().manual_seed(0)

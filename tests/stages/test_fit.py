@@ -66,7 +66,7 @@ def test_ablation_switches_zero_their_weights(project):
 
 
 def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_path, monkeypatch):
-    from animrecon.models.fit import MultiViewFit
+    from animrecon.fitting.multiview import MultiViewFit
 
     reference = tmp_path / "reference"
     shutil.copytree(base, reference)
@@ -117,7 +117,7 @@ def test_a_crafted_resume_file_is_never_unpickled(project):
 def test_a_gap_in_the_frame_numbers_starts_a_frame_afresh(project, monkeypatch):
     """Keypoints of frames 0, 1, 2, 7, 8 (a dropout): frame 7 gets no temporal term to frame 2
     and starts from its own Umeyama pose; masks are matched by frame number."""
-    from animrecon.models.fit import MultiViewFit
+    from animrecon.fitting.multiview import MultiViewFit
 
     kp = read_artifact(project / "truth" / "keypoints3d.h5", "animrecon.keypoints3d")
     rows = [0, 1, 2, 7, 8]

@@ -21,7 +21,6 @@ decay; a stage stops early when its loss has not improved by ``tol`` (relative) 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import torch
@@ -29,6 +28,7 @@ import torch
 from animrecon.core import losses as L
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.fitting.adam import adam
 from animrecon.models.template import PoseParams, Template
 from animrecon.render.mesh import render_mesh
 
@@ -104,36 +104,6 @@ class StageResult:
     history: list[float]             # total loss per iteration
     switch: int = 0                  # iterations on the keypoints alone, before rendering began
     per_frame: list = field(default_factory=list)  # Stage II: (weighted total, unweighted terms) of each frame
-
-
-def adam(groups: list[dict], iters: int, closure, floor: float, tol: float, patience: int,
-         on_iter=None) -> list[float]:
-    """Adam over parameter ``groups`` with each group's learning rate decayed along a cosine
-    to ``floor`` times its own; stops early once the loss has not improved by ``tol``
-    (relative) for ``patience`` iterations. ``closure()`` returns the loss. Returns the loss
-    of each iteration."""
-    if iters <= 0:
-        return []
-    opt = torch.optim.Adam(groups)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * k / iters)))
-    history, best, since = [], math.inf, 0
-    for _ in range(iters):
-        opt.zero_grad(set_to_none=True)
-        loss = closure()
-        loss.backward()
-        opt.step()
-        sched.step()
-        value = float(loss.detach())
-        history.append(value)
-        if on_iter is not None:
-            on_iter()
-        if value < best * (1 - tol):
-            best, since = value, 0
-        else:
-            since += 1
-            if since >= patience:
-                break
-    return history
 
 
 class MultiViewFit:

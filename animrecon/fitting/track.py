@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
-from animrecon.models.fit import adam
+from animrecon.fitting.adam import adam
 from animrecon.models.gaussians import RiggedSplats, relocate
 from animrecon.render.splats import Splats, render_splats
 

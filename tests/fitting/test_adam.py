@@ -1,8 +1,8 @@
-"""models.fit.adam, the one Adam loop of the fits: each group decays to a share of its own rate."""
+"""fitting.adam, the one Adam loop of the fits: each group decays to a share of its own rate."""
 
 import torch
 
-from animrecon.models.fit import adam
+from animrecon.fitting.adam import adam
 
 
 def test_each_group_keeps_its_own_rate():
