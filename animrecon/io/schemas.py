@@ -161,7 +161,10 @@ POINTS3D = register(Schema(
 
 CAMERAS = register(Schema(
     "animrecon.cameras", (1, 0),
-    "Calibrated OpenCV pinhole cameras: x_cam = R X + t, distortion [k1, k2, p1, p2, k3].",
+    "Calibrated OpenCV pinhole cameras: x_cam = R X + t, distortion [k1, k2, p1, p2, k3]. File "
+    "attributes: `method` (how they were made) and `world`: `keypoints` when calibrated from keypoints "
+    "alone (an arbitrary world frame: evaluate leads with similarity-aligned figures), `given` when "
+    "imported or refined from a calibration file.",
     {
         "names": D("C", "camera names, in natural order"),
         "image_size": D("C 2", "image (width, height)", "px"),

@@ -7,8 +7,9 @@ Which metrics are computed follows from the two artifacts' schemas:
   whole sequence, or one per frame (PA). The headline follows how the prediction was made:
   when its cameras were calibrated from keypoints alone, its world frame is arbitrary (where,
   which way and, without ``calibrate.scale_keypoints``, how big), so the sequence-aligned
-  figures lead and the raw ones are labelled as such; pose vs pose also joint-angle violation rates (needs the template's limits),
-  Pearson correlation of joint-angle trajectories and bilateral segment-length discrepancy;
+  figures lead and the raw ones are labelled as such. Pose vs pose also joint-angle violation
+  rates (needs the template's limits), Pearson correlation of joint-angle trajectories and
+  bilateral segment-length discrepancy;
 - masks vs masks: multi-view mask IoU;
 - measurements vs measurements (artifacts, or a CSV of manual measurements; see
   :mod:`animrecon.io.measurements`): MAE and MAPE per measurement over the subjects both name,
@@ -101,9 +102,8 @@ def point_metrics(pred: Artifact, gt: Artifact, threshold: float) -> dict:
     per_kp = M.keypoint_errors(kp, kg)
     aligned = M.sequence_align(kp, kg)
     world = world_frame(pred)
-    lead = "sequence" if world == "keypoints" else "none"
     headline = ({"alignment": "one similarity for the sequence", "mpjpe": M.mpjpe(aligned, kg),
-                 "pck": M.pck(aligned, kg, threshold)} if lead == "sequence" else
+                 "pck": M.pck(aligned, kg, threshold)} if world == "keypoints" else
                 {"alignment": "none (raw world frame)", "mpjpe": M.mpjpe(kp, kg), "pck": M.pck(kp, kg, threshold)})
     return {
         "world": world,
