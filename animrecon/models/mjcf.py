@@ -11,13 +11,13 @@ over bodies of equal depth and any leading batch dims, differentiable in the joi
 
 The tracked coordinates are a subset of the joints (:meth:`MJCFModel.select`): the others
 are held at ``qpos0`` or follow a tracked one through an equality (the model's own, or one
-added in the config). Named models come from the PyPI package ``myo-sim`` (MyoArm ...).
+added in the config). Files and named models (the PyPI package ``myo-sim``: MyoArm ...) are read by
+:func:`animrecon.io.mjcf.load_mjcf`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -294,36 +294,3 @@ def geom_skin(m) -> Skin | None:
     return Skin(np.vstack([p[0] for p in parts]), np.vstack([p[1] + o for p, o in zip(parts, offsets)]),
                 np.concatenate([np.full(len(p[0]), p[2]) for p in parts]),
                 np.vstack([np.tile(np.clip(p[3], 0, 1), (len(p[0]), 1)) for p in parts]))
-
-
-def load_mjcf(source: str | Path) -> MJCFModel:
-    """An MJCF file (``.xml``), or a model named in ``myo-sim`` (``myoarm`` ...)."""
-    try:
-        import mujoco
-    except ImportError:
-        raise AnimreconError("MJCF models need the `mujoco` package: pip install mujoco") from None
-    text = str(source)
-    if not text.lower().endswith(".xml") and not Path(text).exists():
-        try:
-            import myo_sim
-        except ImportError:
-            raise AnimreconError(f"model '{text}' is neither an MJCF file nor loadable: named models come from the "
-                                 "`myo-sim` package (pip install myo-sim)") from None
-        import warnings
-
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                m = myo_sim.load_model(text)
-        except ValueError as exc:
-            raise AnimreconError(f"model '{text}': {exc}") from None
-        return from_mujoco(m, text)
-    path = Path(text)
-    if not path.exists():
-        raise AnimreconError(f"{path}: file not found (an MJCF model)")
-    try:
-        m = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else "invalid"
-        raise AnimreconError(f"{path}: cannot parse as MJCF: {first}") from None
-    return from_mujoco(m, str(path))

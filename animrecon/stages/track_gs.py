@@ -196,7 +196,8 @@ def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int,
     """An MJCF model (a file or a myo-sim name): coordinates from an OpenSim .mot of its joint
     names (joints it lacks: qpos0), splats on its visible geoms, one part per body."""
     from animrecon.io.opensim import read_mot
-    from animrecon.models.mjcf import HINGE, load_mjcf
+    from animrecon.io.mjcf import load_mjcf
+    from animrecon.models.mjcf import HINGE
     from animrecon.models.rig import MJCFRig
 
     rig = MJCFRig(load_mjcf(model).select(None, couple or None))

@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from animrecon.errors import AnimreconError
-from animrecon.models.mjcf import BALL, FREE, load_mjcf
+from animrecon.io.mjcf import load_mjcf
+from animrecon.models.mjcf import BALL, FREE
 
 mujoco = pytest.importorskip("mujoco")
 SMALL = Path(__file__).parents[1] / "data" / "kinematics_all_joints.xml"

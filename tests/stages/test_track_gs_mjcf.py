@@ -26,7 +26,7 @@ def truth_q():
 
 @pytest.fixture(scope="module")
 def arm_project(tmp_path_factory):
-    from animrecon.models.mjcf import load_mjcf
+    from animrecon.io.mjcf import load_mjcf
     from animrecon.models.rig import MJCFRig
     from animrecon.project import init_project
     from animrecon.synth.render import RayRenderer
@@ -64,7 +64,7 @@ def arm_project(tmp_path_factory):
 def test_mjcf_geoms_follow_mujoco(arm_project):
     import mujoco
 
-    from animrecon.models.mjcf import load_mjcf
+    from animrecon.io.mjcf import load_mjcf
     from animrecon.models.rig import MJCFRig
 
     m = mujoco.MjModel.from_xml_path(str(ARM))
