@@ -26,8 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from animrecon.errors import AnimreconError
+
 KINDS = ("length", "breadth", "distance", "height", "depth", "width", "girth", "limb_girth")
 TWO_POINTS = ("length", "breadth", "distance", "limb_girth")
+SPEC_KEYS = {"name", "kind", "points", "parts", "at"}
 
 
 @dataclass(frozen=True)
@@ -117,3 +120,49 @@ def measure_all(vertices: np.ndarray, labels: np.ndarray, points: dict[str, np.n
     :func:`named_points`; with the mesh's ``faces`` (F, 3), sections are exact plane cuts."""
     floor = float(vertices[:, 2].min()) if floor is None else floor
     return np.array([measure(vertices, labels, points, s, floor, slab, faces) for s in specs])
+
+
+def landmarks_from(vertices: dict, num_vertices: int, where: str) -> dict[str, list[int]]:
+    """Landmark name -> vertex indices (``landmarks.vertices``), checked against a mesh of
+    ``num_vertices``; ``where`` names the config in errors."""
+    out = {}
+    for name, idx in vertices.items():
+        idx = [idx] if isinstance(idx, int) else idx
+        if not isinstance(idx, list) or not idx or not all(isinstance(i, int) and not isinstance(i, bool) for i in idx):
+            raise AnimreconError(f"{where}: landmarks.vertices.{name}: expected a list of vertex indices, got {idx!r}")
+        bad = [i for i in idx if not 0 <= i < num_vertices]
+        if bad:
+            raise AnimreconError(f"{where}: landmarks.vertices.{name}: vertex {bad[0]} is not on the template mesh "
+                                 f"({num_vertices} vertices); declare this template's own landmarks")
+        out[str(name)] = idx
+    return out
+
+
+def specs_from(raw: list[dict], bones: list[str], landmarks: dict, part_names: list[str],
+               where: str) -> list[MeasureSpec]:
+    """Measurements as the config writes them (``{name, kind, points, parts, at}``), checked
+    against the template's bones, landmarks and part names."""
+    known = set(bones) | set(landmarks)
+    specs = []
+    for i, s in enumerate(raw):
+        at = f"{where}: measure.specs[{i}]"
+        bad = set(s) - SPEC_KEYS
+        if bad or "name" not in s or s.get("kind") not in KINDS:
+            raise AnimreconError(f"{at}: expected {{name, kind ({', '.join(KINDS)}), points, parts, at}}, got {s!r}")
+        points = tuple(str(j) for j in s.get("points", []))
+        need = 2 if s["kind"] in TWO_POINTS else 1
+        if len(points) < need:
+            raise AnimreconError(f"{at}: a {s['kind']} needs {need} points")
+        missing = [j for j in points if j not in known]
+        if missing:
+            raise AnimreconError(f"{at}: point '{missing[0]}' is neither a bone of the template nor a declared "
+                                 "landmark (landmarks.vertices)")
+        parts = []
+        for p in s.get("parts", []):
+            if isinstance(p, str):
+                if p not in part_names:
+                    raise AnimreconError(f"{at}: part '{p}' is not a part of the template ({', '.join(part_names)})")
+                p = part_names.index(p)
+            parts.append(int(p))
+        specs.append(MeasureSpec(str(s["name"]), s["kind"], points, tuple(parts), float(s.get("at", 0.0))))
+    return specs

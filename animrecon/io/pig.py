@@ -166,3 +166,21 @@ def pig_measurements():
         M("oblique_body_length", "distance", ("R_shoulder", "R_pin")),
         M("hip_length", "length", ("R_hook", "R_pin")),
     ]
+
+
+def is_pig(template) -> bool:
+    """The template is the PIG (its bones), so its built-in landmarks and measurements apply."""
+    return list(template.bone_names) == list(BONE_NAMES)
+
+
+def builtin_landmarks(template) -> dict[str, list[int]]:
+    """:data:`PIG_LANDMARKS` for the PIG, none for another template."""
+    return dict(PIG_LANDMARKS) if is_pig(template) else {}
+
+
+def builtin_specs(template) -> list[dict]:
+    """:func:`pig_measurements` as config entries for the PIG, none for another template."""
+    if not is_pig(template):
+        return []
+    return [{"name": s.name, "kind": s.kind, "points": list(s.points), "parts": list(s.parts), "at": s.at}
+            for s in pig_measurements()]

@@ -28,9 +28,9 @@ from animrecon.config import settings_for
 from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
+from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
-from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
 from animrecon.project import Project, writes
 
 ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")

@@ -24,14 +24,15 @@ import torch
 
 from animrecon.config import settings_for
 from animrecon.console import note, progress, warn, wrote
+from animrecon.core.measurements import landmarks_from
 from animrecon.errors import AnimreconError
+from animrecon.fitting.points import TERMS, PointCloudFit, PointsData, PointsSettings
 from animrecon.io.artifact import write_artifact
 from animrecon.io.keypoints3d import read_scan_keypoints
 from animrecon.io.mesh import read_point_cloud, write_mesh
+from animrecon.io.pig import builtin_landmarks
 from animrecon.io.template import read_template
-from animrecon.fitting.points import TERMS, PointCloudFit, PointsData, PointsSettings
 from animrecon.project import Project, writes
-from animrecon.stages.measure import resolve_landmarks
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -219,7 +220,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
     dtype = torch.float32  # a point cloud at millimetres: float32 is plenty and twice as fast
     where = str(project.config_file)
     tmpl = read_template(paths["template"], dtype=dtype, device=device)
-    landmarks = resolve_landmarks(lcfg.vertices, tmpl, where)
+    landmarks = landmarks_from(lcfg.vertices or builtin_landmarks(tmpl), tmpl.num_vertices, where)
     if not landmarks:
         raise AnimreconError(f"{where}: landmarks.vertices is empty and the template has no built-in landmarks; "
                              "declare the vertices the scan keypoints name")

@@ -27,74 +27,14 @@ import numpy as np
 import torch
 
 from animrecon.console import out as stdout, warn, wrote
-from animrecon.core.measurements import KINDS, TWO_POINTS, MeasureSpec, measure_all, named_points
+from animrecon.core.measurements import landmarks_from, measure_all, named_points, specs_from
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.measurements import write_measurements_csv
+from animrecon.io.pig import builtin_landmarks, builtin_specs
 from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
-
-SPEC_KEYS = {"name", "kind", "points", "parts", "at"}
-
-
-def resolve_landmarks(vertices: dict, template, where: str) -> dict[str, list[int]]:
-    """``landmarks.vertices`` (or the template's built-in set), checked against the mesh."""
-    if not vertices:
-        from animrecon.io.pig import BONE_NAMES, PIG_LANDMARKS
-
-        vertices = PIG_LANDMARKS if list(template.bone_names) == list(BONE_NAMES) else {}
-    N = template.num_vertices
-    out = {}
-    for name, idx in vertices.items():
-        idx = [idx] if isinstance(idx, int) else idx
-        if not isinstance(idx, list) or not idx or not all(isinstance(i, int) and not isinstance(i, bool) for i in idx):
-            raise AnimreconError(f"{where}: landmarks.vertices.{name}: expected a list of vertex indices, got {idx!r}")
-        bad = [i for i in idx if not 0 <= i < N]
-        if bad:
-            raise AnimreconError(f"{where}: landmarks.vertices.{name}: vertex {bad[0]} is not on the template mesh "
-                                 f"({N} vertices); declare this template's own landmarks")
-        out[str(name)] = idx
-    return out
-
-
-def resolve_specs(cfg, template, landmarks: dict, where: str) -> list[MeasureSpec]:
-    """The configured measurements, checked against the template's bones, landmarks and parts."""
-    if not cfg.specs:
-        from animrecon.io.pig import BONE_NAMES, pig_measurements
-
-        if list(template.bone_names) != list(BONE_NAMES):
-            raise AnimreconError(f"{where}: measure.specs is empty and the template has no built-in measurements; "
-                                 "declare them as {name, kind, points, parts, at}")
-        raw = [{"name": s.name, "kind": s.kind, "points": list(s.points), "parts": list(s.parts), "at": s.at}
-               for s in pig_measurements()]
-    else:
-        raw = cfg.specs
-    known = set(template.bone_names) | set(landmarks)
-    specs = []
-    for i, s in enumerate(raw):
-        at = f"{where}: measure.specs[{i}]"
-        bad = set(s) - SPEC_KEYS
-        if bad or "name" not in s or s.get("kind") not in KINDS:
-            raise AnimreconError(f"{at}: expected {{name, kind ({', '.join(KINDS)}), points, parts, at}}, got {s!r}")
-        points = tuple(str(j) for j in s.get("points", []))
-        need = 2 if s["kind"] in TWO_POINTS else 1
-        if len(points) < need:
-            raise AnimreconError(f"{at}: a {s['kind']} needs {need} points")
-        missing = [j for j in points if j not in known]
-        if missing:
-            raise AnimreconError(f"{at}: point '{missing[0]}' is neither a bone of the template nor a declared "
-                                 "landmark (landmarks.vertices)")
-        parts = []
-        for p in s.get("parts", []):
-            if isinstance(p, str):
-                if p not in template.part_names:
-                    raise AnimreconError(f"{at}: part '{p}' is not a part of the template ({', '.join(template.part_names)})")
-                p = template.part_names.index(p)
-            parts.append(int(p))
-        specs.append(MeasureSpec(str(s["name"]), s["kind"], points, tuple(parts), float(s.get("at", 0.0))))
-    return specs
-
 
 def individual(template, art):
     """The template reshaped to the fitted individual when the artifact carries its rest mesh
@@ -169,8 +109,12 @@ def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("
     if art.names("bone_names") != tmpl.bone_names:
         raise AnimreconError(f"{source}: bone_names differ from those of {template_path.name}")
     where = str(project.config_file)
-    landmarks = resolve_landmarks(lcfg.vertices, tmpl, where)
-    specs = resolve_specs(cfg, tmpl, landmarks, where)
+    landmarks = landmarks_from(lcfg.vertices or builtin_landmarks(tmpl), tmpl.num_vertices, where)
+    raw = cfg.specs or builtin_specs(tmpl)
+    if not raw:
+        raise AnimreconError(f"{where}: measure.specs is empty and the template has no built-in measurements; "
+                             "declare them as {name, kind, points, parts, at}")
+    specs = specs_from(raw, tmpl.bone_names, landmarks, tmpl.part_names, where)
     norm, raw = measure_frames(individual(tmpl, art), art, specs, landmarks, cfg.slab)
     names = np.array([s.name for s in specs], dtype=object)
     subjects = np.array([subject] if len(norm) == 1 else [f"{subject}/frame_{t:04d}" for t in range(len(norm))],

@@ -29,12 +29,12 @@ from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
+from animrecon.fitting.track import TrackSettings, Views, fit_reference, track_frames
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
 from animrecon.models.gaussians import RiggedSplats, nearest_in_part, rig_weights, surface_splats
 from animrecon.models.rig import TemplateRig
-from animrecon.fitting.track import TrackSettings, Views, fit_reference, track_frames
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 from animrecon.render.splats import Splats, render_splats
