@@ -26,6 +26,7 @@ import torch
 
 from animrecon.config import settings_for
 from animrecon.console import note, out as stdout, progress, wrote
+from animrecon.core.cameras import crop_intrinsics
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
@@ -68,15 +69,9 @@ def target_keypoints(art, template, filled_weight: float) -> tuple[torch.Tensor,
 def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int]]:
     """The cameras at the render resolution: (K, dist, R, t as float64 tensors), (W, H)."""
     W, H = (int(v) for v in cam["image_size"][0])
-    f = min(1.0, size_px / max(W, H))
+    f = min(1.0, size_px / max(W, H))  # never upsampled
     w, h = max(1, round(W * f)), max(1, round(H * f))
-    K = cam["K"].astype(np.float64).copy()
-    sx, sy = w / W, h / H
-    # pixel centres at integers: x' = (x + 0.5) s - 0.5
-    K[:, 0] *= sx
-    K[:, 1] *= sy
-    K[:, 0, 2] += 0.5 * sx - 0.5
-    K[:, 1, 2] += 0.5 * sy - 0.5
+    K = np.stack([crop_intrinsics(k, (0, 0, W, H), (w, h)) for k in cam["K"]])  # the whole image, resized
     return ({"K": torch.as_tensor(K), "dist": torch.as_tensor(cam["dist"], dtype=torch.float64),
              "R": torch.as_tensor(cam["R"], dtype=torch.float64), "t": torch.as_tensor(cam["t"], dtype=torch.float64)},
             (w, h))
