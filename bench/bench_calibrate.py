@@ -52,9 +52,10 @@ def main() -> None:
     def calibrate():
         frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
         o = observations(obs["xy"], obs["likelihood"], cams["K"], cams["dist"], frames, cfg.min_confidence)
-        R, t, X, err, _, pair, failed, tried = sfm.multistart(
+        sol = sfm.multistart(
             o, C, T * K, focal, threshold_px=th["threshold_px"], min_matches=cfg.min_matches, starts=cfg.starts,
             kernel=cfg.kernel, ba_threshold_px=th["ba_threshold_px"], ba_iterations=cfg.ba_iterations)
+        R, t, err, failed, tried = sol.R, sol.t, sol.errors, sol.failed, sol.tried
         rows = observations(obs["xy"][:, :, [a, b]], obs["likelihood"][:, :, [a, b]], cams["K"], cams["dist"],
                             np.arange(T), cfg.min_confidence)
         Xab = sfm.triangulate(R, t, rows, 2 * T)

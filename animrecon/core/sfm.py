@@ -29,6 +29,28 @@ class SfMResult:
     pair: tuple[int, int] = (0, 1)
 
 
+@dataclass
+class Adjusted:
+    """A bundle adjustment's result: poses by camera index, the points, each observation's
+    reprojection error (px; NaN where not used) and the focal lengths (refined or as given)."""
+
+    R: dict[int, np.ndarray]
+    t: dict[int, np.ndarray]
+    points: np.ndarray           # (P, 3)
+    errors: np.ndarray           # (O,)
+    focal: np.ndarray            # (C,)
+
+
+@dataclass
+class Calibration(Adjusted):
+    """:func:`multistart`'s result: the adjusted solution, its initial pair (the gauge), the
+    cameras it could not register (index -> why) and every start tried ((pair, cost))."""
+
+    pair: tuple[int, int] = (0, 1)
+    failed: dict[int, str] = field(default_factory=dict)
+    tried: list = field(default_factory=list)
+
+
 def triangulate(Rs: dict, ts: dict, obs: np.ndarray, n_points: int, min_views: int = 2) -> np.ndarray:
     """DLT of every point seen by at least ``min_views`` registered cameras.
 
@@ -166,7 +188,7 @@ def _skew(v: np.ndarray) -> np.ndarray:
 
 def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.ndarray, gauge: tuple[int, int],
                   kernel: str = "cauchy", threshold_px: float = 2.0, iterations: int = 30, tol: float = 1e-10,
-                  refine_focal: bool = False) -> tuple[dict, dict, np.ndarray, np.ndarray] | tuple:
+                  refine_focal: bool = False) -> Adjusted:
     """Levenberg-Marquardt bundle adjustment with a Schur complement on the points and robust
     (IRLS) weights.
 
@@ -280,9 +302,8 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     Xout[pts] = P
     errors = np.full(len(obs), np.nan)
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
-    if refine_focal:
-        return R, t, Xout, errors, np.array([fc.get(c, focal[c]) for c in range(len(focal))])
-    return R, t, Xout, errors
+    refined = np.array([fc.get(c, focal[c]) for c in range(len(focal))]) if refine_focal else np.asarray(focal)
+    return Adjusted(R, t, Xout, errors, refined)
 
 
 def robust_cost(errors: np.ndarray, threshold_px: float, kernel: str) -> float:
@@ -303,7 +324,7 @@ def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *
 
     With a narrow field of view the relative pose of one pair can fall into the bas-relief or
     Necker ambiguity; other pairs usually do not, and the multi-view cost tells them apart.
-    Returns (R, t, X, errors, focal, pair, failed, tried) with tried = [(pair, cost)].
+    Returns a :class:`Calibration`.
     """
     counts = pair_counts(obs, n_cams)
     pairs = [p for p, n in sorted(counts.items(), key=lambda kv: -kv[1]) if n >= 8][:max(1, starts)]
@@ -316,16 +337,15 @@ def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *
             continue
         if len(res.R) < 2:
             continue
-        R, t, X, err = bundle_adjust(res.R, res.t, res.points, obs, focal, res.pair, kernel=kernel,
-                                     threshold_px=ba_threshold_px, iterations=min(10, ba_iterations))
-        cost = robust_cost(err, ba_threshold_px, kernel) + 1e3 * len(res.failed)  # prefer registering all
+        short = bundle_adjust(res.R, res.t, res.points, obs, focal, res.pair, kernel=kernel,
+                              threshold_px=ba_threshold_px, iterations=min(10, ba_iterations))
+        cost = robust_cost(short.errors, ba_threshold_px, kernel) + 1e3 * len(res.failed)  # prefer registering all
         tried.append((res.pair, cost))
         if best is None or cost < best[0]:
-            best = (cost, R, t, X, res)
+            best = (cost, short, res)
     if best is None:
         raise ValueError("no camera pair shares 8 or more confident keypoint detections with a usable relative pose")
-    _, R, t, X, res = best
-    out = bundle_adjust(R, t, X, obs, focal, res.pair, kernel=kernel, threshold_px=ba_threshold_px,
-                        iterations=ba_iterations, refine_focal=refine_focal)
-    R, t, X, err = out[:4]
-    return R, t, X, err, (out[4] if refine_focal else focal), res.pair, res.failed, tried
+    _, short, res = best
+    out = bundle_adjust(short.R, short.t, short.points, obs, focal, res.pair, kernel=kernel,
+                        threshold_px=ba_threshold_px, iterations=ba_iterations, refine_focal=refine_focal)
+    return Calibration(out.R, out.t, out.points, out.errors, out.focal, res.pair, res.failed, tried)

@@ -264,24 +264,24 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         if len(reg) < 2:
             raise AnimreconError(f"{kp_path}: fewer than 2 cameras have enough confident detections to refine")
         gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
-        out_ba = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
-                                   kernel=cfg.kernel, threshold_px=thresholds["ba_threshold_px"],
-                                   iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
-        R, t, X, err = out_ba[:4]
-        new_focal = out_ba[4] if cfg.refine_focal else focal
+        sol = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
+                                kernel=cfg.kernel, threshold_px=thresholds["ba_threshold_px"],
+                                iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
         how = f"refined from {inputs['init'].name}"
     else:
         try:
-            R, t, X, err, new_focal, gauge, more_failed, tried = sfm.multistart(
+            sol = sfm.multistart(
                 usable, C, T * Kp, focal, threshold_px=thresholds["threshold_px"], min_matches=cfg.min_matches,
                 starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=thresholds["ba_threshold_px"],
                 ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal,
                 seed=project.config("project").seed)
         except ValueError as exc:
             raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
-        failed.update(more_failed)
+        failed.update(sol.failed)
+        gauge = sol.pair
         how = (f"from keypoints (initial pair {names[gauge[0]]}-{names[gauge[1]]}, best of "
-               f"{len(tried)} starts)")
+               f"{len(sol.tried)} starts)")
+    R, t, X, err, new_focal = sol.R, sol.t, sol.points, sol.errors, sol.focal
     for c, why in sorted(failed.items()):
         note(f"[yellow]warning:[/] {names[c]} cannot be registered: {why}")
     if len(R) < 2:
