@@ -46,12 +46,17 @@ def symmetry(beta: torch.Tensor, pairs: torch.Tensor) -> torch.Tensor:
     return ((beta[pairs[:, 0]] - beta[pairs[:, 1]]) ** 2).sum()
 
 
+def limit_hinge(values: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
+    """Elementwise squared hinge of ``values`` outside [lo, hi]: 0 inside, and 0 where either
+    limit is not finite (an unlimited coordinate)."""
+    h = torch.relu(lo - values) ** 2 + torch.relu(values - hi) ** 2
+    return torch.where(torch.isfinite(lo) & torch.isfinite(hi), h, torch.zeros_like(h))
+
+
 def joint_limits(theta: torch.Tensor, limits: torch.Tensor) -> torch.Tensor:
     """E_kine: squared hinge of each joint-angle component outside its limits, summed over
     bones and axes, averaged over leading (frame) dims."""
-    lo, hi = limits[..., 0], limits[..., 1]
-    h = torch.relu(lo - theta) ** 2 + torch.relu(theta - hi) ** 2
-    return h.sum((-1, -2)).mean()
+    return limit_hinge(theta, limits[..., 0], limits[..., 1]).sum((-1, -2)).mean()
 
 
 def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch.Tensor:

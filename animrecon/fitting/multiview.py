@@ -113,9 +113,7 @@ class MultiViewFit:
         self.template, self.data, self.s = template, data, settings
         B = template.num_bones
         like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
-        free = ~template.locked_axes.to(torch.bool)
-        free[template.parents < 0] = False
-        self.free = free.to(**like)
+        self.free = template.free_axes.to(**like)
         rest = template(template.rest_params()).keypoints
         ok = torch.isfinite(rest).all(-1)
         span = rest[ok].amax(0) - rest[ok].amin(0)

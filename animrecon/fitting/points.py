@@ -109,9 +109,7 @@ class PointCloudFit:
         like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
         self.like = like
         B = template.num_bones
-        free = ~template.locked_axes.to(torch.bool)
-        free[template.parents < 0] = False
-        self.free = free.to(**like)
+        self.free = template.free_axes.to(**like)
         self.rotate_axes = torch.zeros(B, 3, **like) if rotate_axes is None else rotate_axes.to(**like)
         rest = template.vertices
         span = rest.amax(0) - rest.amin(0)

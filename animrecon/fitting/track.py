@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import torch
 
+from animrecon.core import losses as L
 from animrecon.fitting.adam import adam
 from animrecon.models.gaussians import RiggedSplats, relocate
 from animrecon.render.splats import Splats, render_splats
@@ -218,7 +219,6 @@ def track_frames(rigged: RiggedSplats, rig, init: torch.Tensor, base: torch.Tens
     # one Adam group, the parameters pre-scaled: step sizes lr x scale per coordinate
     z = (values / scale).clone().requires_grad_()
     lo, hi = limits[tracked, 0], limits[tracked, 1]
-    finite = torch.isfinite(lo) & torch.isfinite(hi)
     angles = ~(is_trans | is_root)
 
     def loss():
@@ -231,8 +231,7 @@ def track_frames(rigged: RiggedSplats, rig, init: torch.Tensor, base: torch.Tens
             r = render_splats(posed, views[f].K, views[f].R, views[f].t, views[f].size, views[f].background,
                               extras=False)
             total = total + photometric(r, views[f], s.w_mask, s.pyramid) / F
-        hinge = torch.where(finite, torch.relu(lo - v) ** 2 + torch.relu(v - hi) ** 2, torch.zeros_like(v))
-        total = total + s.w_limits * hinge.sum() / F
+        total = total + s.w_limits * L.limit_hinge(v, lo, hi).sum() / F  # GHOST eq. 4
         if anchor is not None and s.w_anchor > 0:
             chain = torch.cat([anchor[tracked][None], v])
             total = total + s.w_anchor * ((chain[1:] - chain[:-1]) ** 2 * angles).sum() / F

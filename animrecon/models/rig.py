@@ -59,9 +59,7 @@ class TemplateRig:
         B = template.num_bones
         self.beta = torch.ones(B, 3, **like) if beta is None else beta.to(**like)
         self.scale = torch.ones(3, **like) if scale is None else scale.to(**like)
-        free = ~template.locked_axes.cpu().bool()
-        free[template.parents.cpu() < 0] = False
-        self.free = free
+        self.free = free = template.free_axes.cpu()
         self.index = torch.nonzero(free.reshape(-1))[:, 0]
         every = template_coordinate_names(template.bone_names)
         self.dof_names = every[:6] + [every[6 + i] for i in self.index.tolist()]

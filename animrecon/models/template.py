@@ -99,6 +99,14 @@ class Template:
         return len(self.bone_names)
 
     @property
+    def free_axes(self) -> torch.Tensor:
+        """(B, 3) bool: the joint axes a pose may turn (not locked; the root's turn is the
+        global rotation, so none of its own)."""
+        free = ~self.locked_axes.to(torch.bool)
+        free[self.parents < 0] = False
+        return free
+
+    @property
     def num_vertices(self) -> int:
         return self.vertices.shape[0]
 

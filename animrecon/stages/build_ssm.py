@@ -138,8 +138,7 @@ def run(project: Project, sources: list[Path], template: Path = Path("template.h
     quality = S.quality(aligned, max(len(lam), 1), cfg.quality_samples, project.config("project").seed)
     pose_mean = pose_cov = None
     if pose_data:
-        free = ~tmpl.locked_axes.numpy().astype(bool)
-        free[tmpl.parents.numpy() < 0] = False
+        free = tmpl.free_axes.cpu().numpy()
         pose_mean, pose_cov = S.pose_prior(np.concatenate([t for t, _ in pose_data]), free, cfg.pose_ridge)
     W, rmse, frames = ssdr(tmpl, pose_data, cfg) if cfg.ssdr else (None, float("nan"), 0)
     model = S.ShapeModel(mean, comps, lam, joint_mean, joint_comps, W, pose_mean, pose_cov)

@@ -53,6 +53,16 @@ def test_symmetry_value_and_gradient():
     assert gradcheck(lambda b: L.symmetry(b, pairs), (beta.clone().requires_grad_(),))
 
 
+def test_limit_hinge_by_hand_and_unlimited_coordinates():
+    """(0.5 - 0.2)^2 below, (1.4 - 1.0)^2 above, 0 inside and where a limit is infinite."""
+    v = torch.tensor([0.2, 0.7, 1.4, 5.0, -3.0], **f64)
+    lo = torch.tensor([0.5, 0.5, 0.5, -torch.inf, 0.0], **f64)
+    hi = torch.tensor([1.0, 1.0, 1.0, torch.inf, torch.inf], **f64)
+    h = L.limit_hinge(v, lo, hi)
+    assert torch.allclose(h, torch.tensor([0.09, 0.0, 0.16, 0.0, 0.0], **f64))
+    assert gradcheck(lambda x: L.limit_hinge(x, lo, hi).sum(), (v.clone().requires_grad_(),))
+
+
 def test_joint_limit_hinge_is_zero_inside_and_squared_outside():
     limits = torch.tensor([[[-0.5, 0.5], [0.0, 0.0], [-1.0, 2.0]]], **f64)
     inside = torch.tensor([[[0.2, 0.0, 1.5]]], **f64)
