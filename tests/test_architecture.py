@@ -74,3 +74,11 @@ def test_no_import_cycle():
     for m in sorted(graph):
         if m not in state:
             visit(m, [m])
+
+
+def test_every_stage_run_says_what_it_reads_and_writes():
+    for p in sorted((PACKAGE / "stages").glob("*.py")):
+        for node in ast.parse(p.read_text()).body:
+            if isinstance(node, ast.FunctionDef) and node.name == "run":
+                doc = ast.get_docstring(node) or ""
+                assert "read" in doc.lower() or "write" in doc.lower(), f"{p.name}: run has no docstring of its inputs and outputs"

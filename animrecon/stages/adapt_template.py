@@ -40,6 +40,9 @@ def rest_shape(template, art) -> tuple[torch.Tensor, torch.Tensor]:
 @writes
 def run(project: Project, fits: list[Path], template: Path = Path("template.h5"),
         out: Path = Path("template_adapted.h5")) -> Path | None:
+    """Reads the free-shape ``fits`` (fit --points) and the ``template`` they were made with;
+    writes the re-proportioned template ``out`` (+ PLY) and ``reports/<out>.json``. None when
+    up to date."""
     if not fits:
         raise AnimreconError("adapt-template: give at least one fit (fit.h5 of `animrecon fit --points`)")
     paths = {f"fit_{i}": project.path(f) for i, f in enumerate(fits)} | {"template": project.path(template)}

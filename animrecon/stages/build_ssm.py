@@ -111,6 +111,9 @@ def ssdr(template, poses: list, cfg) -> tuple[np.ndarray, float, int]:
 @writes
 def run(project: Project, sources: list[Path], template: Path = Path("template.h5"),
         poses: list[Path] | None = None, out: Path = Path("ssm.h5")) -> Path | None:
+    """Reads the registered meshes ``sources`` (one topology with ``template``) and optionally
+    fitted ``poses``; writes the shape model ``out`` (``animrecon.ssm``) and
+    ``reports/build_ssm.png``. None when up to date."""
     cfg = project.config("build_ssm")
     template_path = project.path(template)
     project.require({"template": template_path})

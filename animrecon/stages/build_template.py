@@ -196,6 +196,9 @@ def report_pngs(project: Project, template: Template, stem: str) -> list[Path]:
 @writes
 def run(project: Project, source: Path, skeleton: Path, out: Path = Path("template.h5"),
         from_mesh: bool = False, fmt: str | None = None, fill_holes: bool | None = None) -> Path | None:
+    """Reads a CT volume (or, ``from_mesh``, a mesh) ``source`` and the skeleton spec
+    ``skeleton``; writes the template ``out`` (+ PLY) and its report PNGs (histogram,
+    skeleton, weights). None when up to date."""
     cfg = project.config("build_template", format=fmt, fill_holes=fill_holes)
     source, skeleton, out = project.path(source), project.path(skeleton), project.path(out)
     for p in (source, skeleton):

@@ -217,6 +217,10 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = Path("cameras.h5"),
         init: Path | None = None, intrinsics: Path | None = None) -> Path | None:
+    """Reads the 2D ``keypoints`` and the intrinsics (``intrinsics`` / ``calibrate.intrinsics``,
+    or board images; ``init`` to refine a calibration); writes ``out``
+    (``animrecon.cameras``), ``calibration.toml`` beside it and ``reports/calibration.json``
+    / ``.png``; fails (or warns) when the quality gate does. None when up to date."""
     from rich.table import Table
 
     from animrecon.stages.import_keypoints import ensure_keypoints

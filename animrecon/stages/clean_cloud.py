@@ -189,6 +189,10 @@ def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -
 
 @writes
 def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply")) -> Path | None:
+    """Reads the depth views in ``depth`` (PLY/PCD or 16-bit PNG + intrinsics, with their
+    poses); writes one clean cloud ``out`` (points and normals), ``reports/clean_cloud.json``
+    (floor plane, left, points per step) and ``reports/clean_cloud.png``. None when up to
+    date."""
     import open3d as o3d
 
     cfg = project.config("clean_cloud")

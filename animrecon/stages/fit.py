@@ -247,6 +247,11 @@ def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict]
 def run(project: Project, template: Path = Path("template.h5"), keypoints: Path = Path("points3d.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("fit.h5"), off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
+    """Reads the ``template``, the 3D ``keypoints``, the ``cameras`` and (unless switched off by
+    ``off`` / ``fit.ablate``) the ``masks`` and RGB ``frames``; writes ``out``
+    (``animrecon.fit``), ``fit_masks.h5``, a PLY per frame, the overlay PNGs and the loss
+    curves; resumes a killed run. ``frame_limit`` fits the first N frames. None when up to
+    date."""
     cfg = project.config("fit")
     off = set(off) | set(cfg.ablate)  # the --no-* flags, and fit.ablate in animrecon.yaml
     unknown = off - set(ABLATIONS)

@@ -202,6 +202,10 @@ def left_angle(rotvec: np.ndarray, left: np.ndarray | None) -> float:
 @writes
 def run(project: Project, points: Path, template: Path = Path("template.h5"), keypoints: Path | None = None,
         ssm: Path | None = None, out: Path = Path("fit.h5")) -> Path | None:
+    """Reads the ``template``, the cloud ``points`` (clean-cloud), the scan ``keypoints`` and
+    optionally a shape model ``ssm``; writes ``out`` (``animrecon.fit``, with its quality
+    attributes), the fitted and pose-normalised meshes and ``reports/<out>_points.png``. None
+    when up to date."""
     cfg, lcfg = project.config("fit_points"), project.config("landmarks")
     paths = {"template": project.path(template), "points": project.path(points),
              "keypoints": project.path(keypoints or "scan_keypoints.h5")}

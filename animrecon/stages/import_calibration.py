@@ -24,6 +24,9 @@ from animrecon.project import Project, writes
 @writes
 def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str = "auto", units: str | None = None,
         keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
+    """Reads a calibration file ``source`` (anipose/Pose2Sim TOML, OpenCV YAML/XML) in
+    ``units``, its cameras matched to those of ``keypoints`` when present; writes ``out``
+    (``animrecon.cameras``) and ``calibration.toml``. None when up to date."""
     from animrecon.errors import AnimreconError
 
     source, out, kp_path = project.path(source), project.path(out), project.path(keypoints)

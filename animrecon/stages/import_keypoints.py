@@ -58,6 +58,9 @@ def expand_sources(sources: list[Path], fmt: str) -> tuple[list[Path], dict[Path
 def run(project: Project, sources: list[Path] | None = None, out: Path = Path("keypoints2d.h5"), *,
         fmt: str | None = None, cam_regex: str | None = None, individual: str | None = None,
         skeleton: str | None = None) -> Path | None:
+    """Reads the 2D keypoint files ``sources`` (DeepLabCut, SLEAP, OpenPose, anipose CSV), one
+    camera each; writes ``out`` (``animrecon.keypoints2d``, rows by frame number). None when
+    up to date."""
     cfg = project.config("import_keypoints", format=fmt, cam_regex=cam_regex, individual=individual, skeleton=skeleton)
     sources = [project.path(s) for s in (sources or [DEFAULT_SOURCE])]
     files, folders = expand_sources(sources, cfg.format)

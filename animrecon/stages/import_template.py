@@ -14,7 +14,8 @@ from animrecon.project import Project, writes
 
 @writes
 def run(project: Project, source: Path, out: Path, fmt: str | None = None) -> Path | None:
-    """Import ``source`` into ``out`` (template.h5 and template.ply). None when up to date."""
+    """Reads the model ``source`` (a folder or file in a known format; ``pig``: the shipped PIG);
+    writes ``out`` (template.h5) and the PLY beside it. None when up to date."""
     cfg = project.config("import_template", format=fmt)
     source, out = Path(source), project.path(out)
     f = TEMPLATE_FORMATS.resolve(source, cfg.format)

@@ -94,6 +94,10 @@ def quality_flags(art, names: list[str], norm: np.ndarray, raw: np.ndarray, cfg,
 @writes
 def run(project: Project, source: Path = Path("fit.h5"), template: Path = Path("template.h5"),
         out: Path = Path("measurements.h5"), subject: str | None = None) -> Path | None:
+    """Reads the fit ``source`` and its ``template``; writes the pose-normalised measurements
+    ``out``, the raw-pose ones beside it, ``measurements.csv`` (with flags) and
+    ``reports/<out>.json``; ``measure.on_flag: fail`` makes a flag an error. None when up to
+    date."""
     cfg, lcfg = project.config("measure"), project.config("landmarks")
     source, template_path, out = project.path(source), project.path(template), project.path(out)
     raw_out, csv = out.with_name(f"{out.stem}_raw.h5"), out.with_suffix(".csv")

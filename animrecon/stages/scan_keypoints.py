@@ -97,6 +97,9 @@ def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg, color
 @writes
 def run(project: Project, sources: list[Path] | None = None, depth: Path | None = None,
         out: Path = Path("scan_keypoints.h5"), fmt: str = "auto") -> Path | None:
+    """Reads the 2D keypoint files ``sources`` of the depth views (a file per view, or one file
+    of single images) and the ``depth`` folder (PNG views, intrinsics, poses, colour
+    cameras); writes ``out`` (``animrecon.keypoints3d``, one frame). None when up to date."""
     cfg = project.config("scan_keypoints")
     folder = project.path(depth or DEFAULT_DEPTH)
     if not folder.is_dir():

@@ -287,6 +287,11 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
         out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
         template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5"),
         sam: Path | None = None, keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
+    """Reads the ``masks`` (or makes them with ``sam``) and the RGB ``frames`` per camera,
+    checked against ``cameras`` and ``keypoints`` when present; writes ``out``
+    (``animrecon.masks``), ``frames_out`` (``animrecon.frames``) and
+    ``reports/segment_import.png`` (with ``pose``, its rendered silhouette too). None when up
+    to date."""
     cfg = project.config("segment_import", format=fmt)
     if sam is not None and masks:
         raise AnimreconError("segment-import: give mask sources or --sam, not both")

@@ -230,6 +230,10 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
         model: str | None = None) -> Path | None:
+    """Reads the ``template`` (or an MJCF ``model``), the initial pose ``init``, the
+    ``cameras``, ``masks``, RGB ``frames`` and optionally part masks ``parts``; writes
+    ``out`` (``animrecon.track``), an OpenSim ``.mot`` beside it and ``reports/track_*.png``.
+    ``frame_limit`` tracks the first N frames. None when up to date."""
     cfg = project.config("track_gs")
     paths = {"init": project.path(init), "cameras": project.path(cameras),
              "masks": project.path(masks), "frames": project.path(frames)}

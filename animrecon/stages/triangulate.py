@@ -169,6 +169,9 @@ def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str]
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
         out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
+    """Reads the 2D ``keypoints`` and the ``cameras`` (and the ``template`` for segments when
+    none are configured); writes ``out`` (``animrecon.points3d``), ``points3d.trc`` and
+    ``reports/triangulation.png``. None when up to date."""
     from animrecon.stages.import_keypoints import ensure_keypoints
 
     cfg = project.config("triangulate")
