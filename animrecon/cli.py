@@ -65,11 +65,10 @@ def main_options(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version"),
 ):
     """Global options, given before the command: ``animrecon --project DIR fit ...``."""
+    from animrecon.config import parse_settings
     from animrecon.console import set_quiet
 
     G.project, G.config, G.device, G.force, G.debug, G.quiet = project, config, device, force, debug, quiet
-    from animrecon.config import parse_settings
-
     G.settings = parse_settings(settings or [])
     if device is not None and device not in ("auto", "cpu", "cuda"):
         raise typer.BadParameter(f"expected auto, cpu or cuda, got {device!r}", param_hint="--device")

@@ -21,7 +21,7 @@ E_shape + w_rotate E_rotate + w_kine E_kine + w_sym E_sym``:
   E_sym: bilateral symmetry of beta (without a shape model).
 
 Optimisation: the global similarity starts from Umeyama between the template's rest landmarks
-and the scan keypoints (eq. 1); then Adam (:func:`animrecon.fitting.multiview.adam`), first on the
+and the scan keypoints (eq. 1); then Adam (:func:`animrecon.fitting.adam.adam`), first on the
 keypoints and priors alone (pose and similarity), then on every term. Nearest neighbours are
 found without gradient every ``refresh`` iterations (scipy's cKDTree, as ICP does); the
 distances to them are differentiable.

@@ -92,7 +92,8 @@ def keypoint_map(vertices: np.ndarray, faces: np.ndarray, landmarks: np.ndarray,
 
     near, dist, tri, bary = closest_points(vertices, faces, landmarks)
     F = np.asarray(faces)
-    rows, cols, vals = [np.repeat(np.arange(len(landmarks)), 3)], [F[tri].reshape(-1)], [bary.reshape(-1)]
+    near_w = np.array(bary, float)  # (K, 3) weights of each landmark's nearest triangle
+    rows, cols, vals = [np.repeat(np.arange(len(landmarks)), 3)], [F[tri].reshape(-1)], []
     deep = np.flatnonzero(np.asarray(inside, bool) & (dist > 1e-9)) if inside is not None else np.zeros(0, int)
     if len(deep):
         import open3d as o3d
@@ -107,10 +108,8 @@ def keypoint_map(vertices: np.ndarray, faces: np.ndarray, landmarks: np.ndarray,
         ok = np.isfinite(t_hit)
         s = np.where(ok, dist[deep] / (dist[deep] + np.where(ok, t_hit, 1.0)), 0.0)  # |p - a| / |b - a|
         far_bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], 1)
-        vals[0] = vals[0].reshape(-1, 3)
-        vals[0][deep] *= (1 - s)[:, None]
-        vals[0] = vals[0].reshape(-1)
+        near_w[deep] *= (1 - s)[:, None]
         rows.append(np.repeat(deep[ok], 3))
         cols.append(F[prim[ok].astype(np.int64)].reshape(-1))
         vals.append((s[ok, None] * far_bary[ok]).reshape(-1))
-    return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), dist
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate([near_w.reshape(-1)] + vals), dist

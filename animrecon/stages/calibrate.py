@@ -136,8 +136,7 @@ def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: d
     rigid keypoint pairs ``segments``, also the median of their lengths' spread over frames
     (:func:`core.quality.segment_spread`; NaN without)."""
     from animrecon.core.quality import camera_consistency, segment_spread
-    from animrecon.core.triangulation import RAYLEIGH_MEDIAN
-    from animrecon.core.triangulation import normalized_observations
+    from animrecon.core.triangulation import RAYLEIGH_MEDIAN, normalized_observations
 
     C, T = xy.shape[:2]
     noise = np.array(noise_px, dtype=np.float64)

@@ -20,9 +20,7 @@ Everything is a function of the preset and the seed: two runs give byte-identica
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
-import os
 from dataclasses import asdict
 from pathlib import Path
 
