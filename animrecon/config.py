@@ -346,17 +346,21 @@ class FitPointsConfig:
 
     w_kp: float = option(1.0, "weight of E_kp, landmarks against the scan keypoints (L1 per body length)")
     w_data: float = option(1.0, "weight of E_data, robust two-way point-to-surface distances")
-    w_pose: float = option(0.01, "weight of E_pose, Mahalanobis distance to the pose prior")
+    w_pose: float = option(0.2, "weight of E_pose, Mahalanobis distance to the pose prior")
     w_shape: float = option(0.01, "weight of E_shape, Mahalanobis distance to the shape prior")
     w_rotate: float = option(1.0, "weight of E_rotate, rotation about the axes of rotate_axes")
     w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
     w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales (no shape model)")
-    kp_iters: int = option(100, "iterations on the keypoints and priors alone (pose and similarity)", min=0)
-    iters: int = option(250, "iterations on every term", min=0)
+    kp_iters: int = option(60, "iterations on the keypoints and priors alone (pose and similarity)", min=0)
+    iters: int = option(150, "iterations on every term", min=0)
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
     patience: int = option(30, "stop after this many iterations without improvement", min=1)
     tol: float = option(1e-5, "relative loss improvement that counts as one")
     sigma: float = option(0.01, "E_data: robust kernel scale (world units), about the scan's noise")
+    sigma_start: float = option(4.0, "E_data: the kernel (and the gate) starts this many times sigma wide and "
+                                     "narrows to sigma over the first half of the iterations, so that parts "
+                                     "further off than sigma (a cow's thighs on a pig's proportions) are pulled in too",
+                                min=1)
     model_to_scan: float = option(0.5, "E_data: weight of the model -> scan direction")
     gate: float = option(2.0, "E_data: model -> scan pairs count within gate x sigma only")
     normal_min: float = option(0.0, "E_data: pairs whose normals' cosine is below this are dropped")
@@ -366,6 +370,8 @@ class FitPointsConfig:
     rotate_axes: dict = option({}, "E_rotate: bone name (or '*': every bone) -> local axes [x, y, z] whose "
                                    "rotation costs, e.g. {'*': [x]}")
     max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)", min=0)
+    max_vertices: int = option(4000, "E_data compares at most this many template vertices, spread evenly over "
+                                     "its surface (0: all); measure reads the whole mesh", min=0)
     hooves_from_floor: bool = option(True, "without hoof keypoints, take the hooves from the feet on the floor "
                                            "clean-cloud found (the lowest points' four largest clusters)")
 

@@ -72,6 +72,24 @@ def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | 
     ax.set_yticks([])
 
 
+def draw_points(ax, points2d: np.ndarray, values: np.ndarray, cmap: str = "viridis", vmin=None, vmax=None,
+                bins: int = 500, zorder: float = 2):
+    """Many points (P, 2) as an image: each of ``bins`` cells along the longer side takes the
+    mean of its points' ``values``, empty cells are transparent. Drawing 100,000 points costs
+    what one image does (a scatter of them takes seconds); returns the image for a colour bar."""
+    lo, hi = points2d.min(0), points2d.max(0)
+    cell = max(float((hi - lo).max()) / bins, 1e-12)
+    shape = np.maximum(np.ceil((hi - lo) / cell).astype(int), 1)
+    ij = np.minimum(((points2d - lo) / cell).astype(int), shape - 1)
+    flat = ij[:, 1] * shape[0] + ij[:, 0]
+    count = np.bincount(flat, minlength=shape.prod())
+    total = np.bincount(flat, weights=values, minlength=shape.prod())
+    with np.errstate(invalid="ignore", divide="ignore"):
+        img = np.where(count > 0, total / count, np.nan).reshape(shape[1], shape[0])
+    return ax.imshow(img, origin="lower", extent=(lo[0], lo[0] + shape[0] * cell, lo[1], lo[1] + shape[1] * cell),
+                     cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", zorder=zorder, aspect="equal")
+
+
 def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None,
                     joints: np.ndarray | None = None, parents: np.ndarray | None = None,
                     views=("side", "top"), max_frames: int = 4, title: str = "") -> Path:

@@ -45,16 +45,16 @@ def animals(work: Path, pig: Path, n: int, ssm: Path | None) -> dict:
     for i in range(n):
         p = work / f"animal{i:02d}"
         cli("synth", "pig", "--out", p, "--model", pig, "--seed", 100 + i)
-        cli("-p", p, "clean-cloud", "raw/depth_png")
+        cli("-p", p, "clean-cloud", p / "raw" / "depth_png")  # paths on the command line are the shell's
         cli("-p", p, "scan-keypoints")
-        t = cli("-p", p, "fit", "--points", "cloud.ply") + cli("-p", p, "measure", "fit.h5")
+        t = cli("-p", p, "fit", "--points", p / "cloud.ply") + cli("-p", p, "measure", p / "fit.h5")
         seconds.append(t)
         names, m = mape(p / "measurements.h5", p / "truth" / "measurements.csv")
         rows["normalised"].append(m)
         rows["raw"].append(mape(p / "measurements_raw.h5", p / "truth" / "measurements.csv")[1])
         if ssm is not None:
-            cli("-p", p, "fit", "--points", "cloud.ply", "--ssm", ssm, "-o", "fit_ssm.h5")
-            cli("-p", p, "measure", "fit_ssm.h5", "-o", "m_ssm.h5")
+            cli("-p", p, "fit", "--points", p / "cloud.ply", "--ssm", ssm, "-o", p / "fit_ssm.h5")
+            cli("-p", p, "measure", p / "fit_ssm.h5", "-o", p / "m_ssm.h5")
             rows["ssm"].append(mape(p / "m_ssm.h5", p / "truth" / "measurements.csv")[1])
         print(f"  animal {i}: fit + measure {t:.1f} s, mean MAPE {m.mean():.2f}%", flush=True)
     return {"names": names, "seconds": seconds, **{k: np.array(v) for k, v in rows.items()}}
@@ -63,7 +63,7 @@ def animals(work: Path, pig: Path, n: int, ssm: Path | None) -> dict:
 def population(work: Path, pig: Path, n: int) -> tuple[Path, dict]:
     p = work / "population"
     cli("synth", "pig", "--out", p, "--model", pig, "--seed", 7, "--population", n)
-    t = cli("-p", p, "build-ssm", "raw/population/shapes", "--poses", "truth/population_pose.h5")
+    t = cli("-p", p, "build-ssm", p / "raw" / "population" / "shapes", "--poses", p / "truth" / "population_pose.h5")
     report = json.loads((p / "reports" / "build_ssm.json").read_text())
     report["seconds"] = t
     return p / "ssm.h5", report

@@ -29,6 +29,7 @@ distances to them are differentiable.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -36,6 +37,7 @@ import torch
 from animrecon.core import losses as L
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.core.sampling import spread_points
 from animrecon.fitting.adam import adam
 from animrecon.models.template import PoseParams, Template, sparse_from_dense
 
@@ -69,11 +71,13 @@ class PointsSettings:
     patience: int
     tol: float
     sigma: float  # robust kernel scale of E_data (world units)
+    sigma_start: float  # ... starts this many times wider, narrowing to sigma over half the iterations
     model_to_scan: float  # weight of the model -> scan direction in E_data
     gate: float  # ... whose pairs count only within gate x sigma (unseen sides do not)
     normal_min: float  # pairs whose normals' cosine is below this are dropped
     refresh: int  # nearest neighbours are searched again every this many iterations
     pose_sd: float  # rad: the pose prior without a pose model
+    max_vertices: int  # E_data compares at most this many template vertices, spread over the surface (0: all)
     shape_sd: float  # the per-bone scale prior without a shape model
 
 
@@ -125,6 +129,14 @@ class PointCloudFit:
             self.pose_precision = torch.eye(3 * B, **like) / settings.pose_sd ** 2
         self.pose_keep = self.free.reshape(-1) > 0
         self._pairs, self._step = None, -1
+        # the vertices each stage poses: the landmarks' alone while only E_kp and the priors
+        # count; for E_data as well some thousands spread over the surface
+        marks = torch.unique(torch.nonzero(data.landmarks.detach().cpu() != 0)[:, 1])
+        spread = torch.as_tensor(spread_points(rest.detach().cpu().numpy(), settings.max_vertices))
+        self.rows = {k: r.to(like["device"]) for k, r in (("kp", marks), ("data", torch.unique(torch.cat([spread, marks]))))}
+        W = template.weights if self.weights is None else self.weights
+        self.row_weights = {k: torch.index_select(W, 0, r) for k, r in self.rows.items()}
+        self.row_landmarks = {k: data.landmarks[:, r] for k, r in self.rows.items()}
 
     # ----------------------------------------------------------------------------- model
     def shaped(self, shape: torch.Tensor) -> tuple[Template, torch.Tensor | None]:
@@ -144,6 +156,12 @@ class PointCloudFit:
         if neutral:
             return t(PoseParams(theta, beta, scale))
         return t(PoseParams(theta, beta, scale, p.rotation, p.translation))
+
+    def posed_rows(self, p: PointParams, which: str) -> torch.Tensor:
+        """The posed vertices of ``self.rows[which]`` (R, 3) for parameters p."""
+        t, beta = self.shaped(p.shape)
+        params = PoseParams(p.theta * self.free, beta, p.scale.expand(3), p.rotation, p.translation)
+        return t.forward_rows(params, self.rows[which], self.row_weights[which])
 
     # ----------------------------------------------------------------------------- set-up
     def initial(self) -> PointParams:
@@ -168,9 +186,10 @@ class PointCloudFit:
         """The weighted total and each term. Correspondences are searched again every
         ``refresh`` calls, or now with ``fresh`` (to score a result)."""
         d, s, w = self.data, self.s, self.s.weights
-        out = self.posed(p)
-        V = out.vertices
-        terms = {"kp": L.keypoint_l1((d.landmarks @ V)[None], d.keypoints[None], d.kp_weight[None], self.body)}
+        which = "data" if data else "kp"
+        V = self.posed_rows(p, which)
+        terms = {"kp": L.keypoint_l1((self.row_landmarks[which] @ V)[None], d.keypoints[None], d.kp_weight[None],
+                                     self.body)}
         theta = (p.theta * self.free).reshape(-1)
         terms["pose"] = L.mahalanobis(theta[self.pose_keep], self.pose_mean[self.pose_keep],
                                       self.pose_precision[self.pose_keep][:, self.pose_keep])
@@ -183,25 +202,35 @@ class PointCloudFit:
         terms["kine"] = L.joint_limits(p.theta * self.free, self.template.joint_limits)
         if data:
             self._step += 1
+            sigma = s.sigma if fresh else self.sigma_at(self._step)
             if fresh or self._pairs is None or self._step % self.s.refresh == 0:
-                self._pairs = self.correspondences(V)
-            terms["data"] = self.data_term(V, self._pairs)
+                with torch.no_grad():  # normals of the whole surface, at the rows compared
+                    normals = vertex_normals(self.posed(p).vertices, self.template.faces)[self.rows["data"]]
+                self._pairs = self.correspondences(V, normals, sigma)
+            terms["data"] = self.data_term(V, self._pairs, sigma)
         total = sum(w.get(k, 0.0) * v for k, v in terms.items())
         return total, terms
 
-    def correspondences(self, V: torch.Tensor) -> dict:
-        """Nearest model vertex of each scan point and nearest scan point of each vertex, the
-        model's normals there, and which pairs' normals agree (no gradient)."""
+    def sigma_at(self, step: int) -> float:
+        """E_data's kernel scale at data iteration ``step``: ``sigma_start`` x sigma at first,
+        sigma from half the iterations on (a cosine between)."""
+        s = self.s
+        f = min(1.0, step / max(1.0, s.iters / 2))
+        return s.sigma * (1 + (s.sigma_start - 1) * 0.5 * (1 + math.cos(math.pi * f)))
+
+    def correspondences(self, V: torch.Tensor, n_model: torch.Tensor, sigma: float) -> dict:
+        """Nearest model vertex (of V, with unit normals ``n_model``) of each scan point and
+        nearest scan point of each vertex (within ``gate`` x ``sigma``), the model's normals
+        there, and which pairs' normals agree (no gradient)."""
         from scipy.spatial import cKDTree
 
         d, s = self.data, self.s
-        n_model = vertex_normals(V.detach(), self.template.faces)
         Vd = V.detach().cpu().numpy()
         dev = V.device
         to_model = torch.as_tensor(cKDTree(Vd).query(d.points.detach().cpu().numpy(), workers=-1)[1], device=dev)
         dist, to_scan = self.scan_tree.query(Vd, workers=-1)
         to_scan = torch.as_tensor(to_scan, device=dev)
-        near = torch.as_tensor(dist < s.gate * s.sigma, device=dev)
+        near = torch.as_tensor(dist < s.gate * sigma, device=dev)
         if d.floor is not None:  # the clean-up cut everything this low: no partners there
             near &= V.detach() @ d.floor[:3] + d.floor[3] > d.floor_cut + s.gate * s.sigma
         nm = n_model[to_model]
@@ -211,12 +240,12 @@ class PointCloudFit:
                 "w1": None if d.normals is None else ((d.normals * nm).sum(-1) > s.normal_min).to(V.dtype),
                 "w2": near.to(V.dtype) * (ones if d.normals is None else ((n_model * ns).sum(-1) > s.normal_min))}
 
-    def data_term(self, V: torch.Tensor, c: dict) -> torch.Tensor:
+    def data_term(self, V: torch.Tensor, c: dict, sigma: float) -> torch.Tensor:
         """E_data: both directions of the robust point-to-surface distance (module doc), for
-        correspondences ``c`` (:meth:`correspondences`)."""
+        correspondences ``c`` (:meth:`correspondences`) and kernel scale ``sigma``."""
         d, s = self.data, self.s
-        e1 = L.point_to_surface(d.points, V[c["to_model"]], c["n_model"], s.sigma, weight=c["w1"])
-        e2 = L.point_to_surface(V, d.points[c["to_scan"]], c["n_scan"], s.sigma, weight=c["w2"])
+        e1 = L.point_to_surface(d.points, V[c["to_model"]], c["n_model"], sigma, weight=c["w1"])
+        e2 = L.point_to_surface(V, d.points[c["to_scan"]], c["n_scan"], sigma, weight=c["w2"])
         return e1 + s.model_to_scan * e2
 
     # ----------------------------------------------------------------------------- optimise
@@ -232,5 +261,6 @@ class PointCloudFit:
         shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr / 4}]
         history = adam(pose, s.kp_iters, lambda: self.energy(p, data=False)[0], 0.05, s.tol, s.patience, on_iter)
         switch = len(history)
-        history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05, s.tol, s.patience, on_iter)
+        settle = s.iters // 2 if s.sigma_start > 1 else 0
+        history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05, s.tol, s.patience, on_iter, settle)
         return p.detach(), history, switch

@@ -208,6 +208,30 @@ def depth_at(z: np.ndarray, uv: np.ndarray, radius: int = 2, near: float = 0.03)
     return out
 
 
+def view_cosines(points: np.ndarray, z: np.ndarray, K: np.ndarray, radius: float) -> np.ndarray:
+    """How squarely a depth camera sees each of ``points`` (M, 3; its own frame, NaN rows
+    allowed): |cos| of the angle between the viewing ray and the surface normal, the normal
+    being the least-variance axis of the depth points within ``radius`` (world units). A
+    keypoint seen at a grazing angle lifts badly (a pixel of detector error slides it along
+    the surface by 1 / cos), so the views' estimates are weighted by cos^2. NaN where fewer
+    than 5 depth points are near."""
+    from scipy.spatial import cKDTree
+
+    cloud = depth_to_points(z, K)
+    out = np.full(len(points), np.nan)
+    ok = np.isfinite(points).all(1)
+    if not ok.any() or not len(cloud):
+        return out
+    tree = cKDTree(cloud)
+    for i, hits in zip(np.flatnonzero(ok), tree.query_ball_point(points[ok], radius)):
+        if len(hits) < 5:
+            continue
+        patch = cloud[hits] - cloud[hits].mean(0)
+        normal = np.linalg.svd(patch, full_matrices=False)[2][-1]
+        out[i] = abs(float(normal @ points[i])) / max(float(np.linalg.norm(points[i])), 1e-12)
+    return out
+
+
 def lift_color_pixels(uv: np.ndarray, z: np.ndarray, K: np.ndarray, color: dict, radius_px: float,
                       near: float) -> np.ndarray:
     """Depth-camera points (M, 3) under colour-image pixels uv (M, 2): every valid depth pixel is

@@ -20,7 +20,7 @@ def read_yaml(path: Path, what: str, error: type[AnimreconError] = AnimreconErro
     except UnicodeDecodeError:
         raise error(f"{path}: not a text file; expected the YAML of a {what}") from None
     try:
-        return yaml.safe_load(text) or {}
+        return yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)) or {}  # libyaml: 10x faster
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f" line {mark.line + 1}" if mark else ""

@@ -143,6 +143,19 @@ class Template:
 
     __call__ = forward
 
+    def row_weights(self, rows: torch.Tensor) -> torch.Tensor:
+        """The skinning weights of vertices ``rows`` (R,) long: (R, B), for :meth:`forward_rows`."""
+        return torch.index_select(self.weights, 0, rows.to(self.vertices.device))
+
+    def forward_rows(self, params: PoseParams, rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """The posed vertices ``rows`` (..., R, 3) only, their weights from :meth:`row_weights`:
+        what :meth:`forward` gives for those vertices, at the cost of R of them (an optimiser
+        that compares a few thousand vertices of a fine mesh need not skin all of them)."""
+        T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
+                               levels=self._levels)
+        v = linear_blend_skinning(self.vertices[rows], weights, skinning_matrices(T, self.rest_transforms))
+        return apply_similarity(v, params.scale, params.rotation, params.translation)
+
     def to(self, device=None, dtype=None) -> "Template":
         """A copy with float tensors cast to ``dtype`` and everything moved to ``device``."""
         changes = {}

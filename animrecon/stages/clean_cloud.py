@@ -6,13 +6,13 @@ Input: one PLY/PCD cloud (camera frame) or PNG depth image per view and each vie
 default. Steps, each counted in the report:
 
 1. each view to the world by its camera-to-world transform; the crop box (the passage);
-2. statistical outlier removal; normals, oriented towards the view's camera; an optional
-   empty-scene background;
+2. statistical outlier removal; an optional empty-scene background;
 3. the floor: the largest RANSAC plane of all views within ``floor_max_tilt_deg`` of ``up``;
-   its points and everything below ``keep_above`` are removed;
+   its points and everything below ``keep_above`` are removed; normals, oriented towards
+   each view's camera;
 4. registration: each view refined by point-to-plane ICP against the others, on what is left
-   of them (the animal: floor and walls would pull the views along themselves), from the
-   given transforms (``icp_distance`` 0 trusts them);
+   of them (the animal: floor and walls would pull the views along themselves), thinned to a
+   quarter of ``icp_distance``, from the given transforms (``icp_distance`` 0 trusts them);
 5. radius outlier removal; the largest DBSCAN cluster (the animal); voxel down-sampling.
 
 Writes ``cloud.ply`` (points, normals), ``reports/clean_cloud.json`` (the floor plane, the
@@ -63,14 +63,20 @@ def read_views(folder: Path) -> tuple[dict, dict]:
     return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}
 
 
-def denoise(cloud, camera_centre: np.ndarray, cfg):
-    """A world-frame view without its statistical outliers, normals towards its camera."""
+def denoise(cloud, cfg):
+    """A world-frame view without its statistical outliers."""
     if len(cloud.points) < max(cfg.statistical_neighbors, 3):
         return cloud  # (nothing left in the crop box: said once the views are merged)
-    c, _ = cloud.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)
-    c.estimate_normals()
-    c.orient_normals_towards_camera_location(camera_centre)
-    return c
+    return cloud.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)[0]
+
+
+def with_normals(cloud, camera_centre: np.ndarray):
+    """The view with normals, oriented towards its camera (once the floor is gone: a third
+    of the points)."""
+    if len(cloud.points) >= 3:
+        cloud.estimate_normals()
+        cloud.orient_normals_towards_camera_location(camera_centre)
+    return cloud
 
 
 def register(views: dict, cfg) -> dict:
@@ -83,11 +89,13 @@ def register(views: dict, cfg) -> dict:
         return fixes
     reg = o3d.pipelines.registration
     for k, c in views.items():
-        others = merge(o for j, o in views.items() if j != k)
+        # on clouds thinned to a quarter of the correspondence distance: as exact, and fast
+        others = merge(o for j, o in views.items() if j != k).voxel_down_sample(cfg.icp_distance / 4)
         if len(c.points) < 10 or len(others.points) < 10:
             continue
         loss = reg.TukeyLoss(k=cfg.icp_distance / 2)
-        r = reg.registration_icp(c, others, cfg.icp_distance, np.eye(4), reg.TransformationEstimationPointToPlane(loss))
+        r = reg.registration_icp(c.voxel_down_sample(cfg.icp_distance / 4), others, cfg.icp_distance, np.eye(4),
+                                 reg.TransformationEstimationPointToPlane(loss))
         if r.fitness > 0.05:
             fixes[k] = r.transformation
             c.transform(r.transformation)
@@ -172,15 +180,14 @@ def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np
 
 
 def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -> None:
-    from animrecon.plots import _pyplot, _save
+    from animrecon.plots import _pyplot, _save, draw_points
 
     plt = _pyplot()
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
     for row, (pts, what) in enumerate(((before, "before (all views, world)"), (after, "after"))):
-        sub = pts[:: max(1, len(pts) // 20000)]
+        lo, hi = np.percentile(pts[:, 2], [1, 99]) if len(pts) else (0, 1)
         for ax, (i, j, view) in zip(axes[row], ((0, 2, "side: x, z"), (0, 1, "top: x, y"))):
-            ax.scatter(sub[:, i], sub[:, j], s=0.4, c=sub[:, 2], cmap="viridis", rasterized=True)
-            ax.set_aspect("equal")
+            draw_points(ax, pts[:, [i, j]], pts[:, 2], vmin=lo, vmax=hi, bins=300)
             ax.set_title(f"{what}, {view}: {len(pts):,} points", fontsize=9)
     half = (len(steps) + 1) // 2
     text = "\n".join("; ".join(f"{name} {n:,}" for name, n in part) for part in (steps[:half], steps[half:]))
@@ -214,7 +221,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     # would take most of the stage's time
     views = {k: crop(c, cfg.crop, str(project.config_file)) for k, c in world.items()}
     steps.append(("crop box", sum(len(c.points) for c in views.values())))
-    views = {k: denoise(c, poses[k][:3, 3], cfg) for k, c in views.items()}
+    views = {k: denoise(c, cfg) for k, c in views.items()}
     steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
     if cfg.background:
         bg = o3d.io.read_point_cloud(str(project.path(cfg.background)))
@@ -228,7 +235,8 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
         raise AnimreconError(f"{folder}: only {len(cloud.points)} points are left inside clean_cloud.crop")
     floor = find_floor(cloud, cfg, str(folder), np.array([T[:3, 3] for T in poses.values()]))
     left = left_axis(cfg, floor, str(project.config_file))
-    views = {k: c.select_by_index(np.flatnonzero(np.asarray(c.points) @ floor[:3] + floor[3] > cfg.keep_above))
+    views = {k: with_normals(c.select_by_index(np.flatnonzero(np.asarray(c.points) @ floor[:3] + floor[3]
+                                                             > cfg.keep_above)), poses[k][:3, 3])
              for k, c in views.items()}
     steps.append(("floor", sum(len(c.points) for c in views.values())))
     fixes = register(views, cfg)

@@ -317,17 +317,16 @@ def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.
     top; the normalised mesh; the loss curve."""
     from scipy.spatial import cKDTree
 
-    from animrecon.plots import _pyplot, _save, draw_mesh
+    from animrecon.plots import _pyplot, _save, draw_mesh, draw_points
 
     plt = _pyplot()
     dist = cKDTree(vertices).query(cloud)[0]
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
     cap = float(np.quantile(dist, 0.95)) or 1e-3
-    shown = np.linspace(0, len(cloud) - 1, min(len(cloud), 5000)).astype(int)
     for ax, (i, j, view) in zip(axes[0], ((0, 2, "side"), (0, 1, "top"))):
         draw_mesh(ax, vertices, faces, None, view)
-        sc = ax.scatter(cloud[shown, i], cloud[shown, j], s=0.5, c=np.minimum(dist[shown], cap), cmap="magma",
-                        vmin=0, vmax=cap)
+        sc = draw_points(ax, cloud[:, [i, j]], np.minimum(dist, cap), cmap="magma", vmin=0, vmax=cap, bins=160)
+        ax.set_xlim(*ax.get_xlim())
         ax.set_title(f"fit (grey) under the cloud, {view}", fontsize=9)
     fig.colorbar(sc, ax=axes[0, 1], shrink=0.8, label="cloud to mesh")
     draw_mesh(axes[1, 0], neutral, faces, None, "side")

@@ -70,11 +70,12 @@ def view_rows(files: list[Path], views: list[str], fmt: str, frame: int, folder:
 
 
 def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg, color: dict | None = None,
-         source: Path | None = None) -> np.ndarray:
+         source: Path | None = None) -> tuple[np.ndarray, np.ndarray]:
     """World points (M, 3) of pixels uv (M, 2): of the depth image z, or, with the view's
     ``color`` camera, of its colour image (through the depth registered to it); NaN without
-    depth. Pixels outside the image they belong to are an error naming their range."""
-    from animrecon.io.depth import backproject, depth_at, lift_color_pixels
+    depth. And how squarely the depth camera sees each (:func:`view_cosines`). Pixels outside
+    the image they belong to are an error naming their range."""
+    from animrecon.io.depth import backproject, depth_at, lift_color_pixels, view_cosines
 
     W, H = color["size"] if color else (z.shape[1], z.shape[0])
     outside = (uv[:, 0] < -0.5) | (uv[:, 0] > W - 0.5) | (uv[:, 1] < -0.5) | (uv[:, 1] > H - 0.5)
@@ -91,7 +92,27 @@ def lift(uv: np.ndarray, z: np.ndarray, K: np.ndarray, T: np.ndarray, cfg, color
         cam = lift_color_pixels(uv, z, K, color, radius, cfg.near)
     else:
         cam = backproject(uv[:, 0], uv[:, 1], depth_at(z, uv, cfg.window, cfg.near), K)
-    return cam @ T[:3, :3].T + T[:3, 3]
+    return cam @ T[:3, :3].T + T[:3, 3], view_cosines(cam, z, K, cfg.near)
+
+
+def combine_views(stack: np.ndarray, cos: np.ndarray, near: float, floor: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """One point (K, 3) per keypoint from the views' estimates ``stack`` (V, K, 3; NaN where a
+    view has none) with how squarely each view sees it ``cos`` (V, K): the mean weighted by
+    cos^2 (the inverse variance of a detector's error slid along the surface), cos at least
+    ``floor``. With three or more views, an estimate further than ``near`` (and three times
+    the median) from every other one is left out (a wrong depth). Also the views counted (K,)."""
+    seen = np.isfinite(stack).all(-1)
+    w = np.where(seen, np.maximum(cos, floor) ** 2, 0.0)
+    kp = np.full(stack.shape[1:], np.nan)
+    for k in np.flatnonzero(seen.any(0)):
+        idx = np.flatnonzero(seen[:, k])
+        if len(idx) >= 3:
+            d = np.linalg.norm(stack[idx, k][:, None] - stack[idx, k][None], axis=-1)
+            np.fill_diagonal(d, np.inf)
+            nearest = d.min(1)
+            idx = idx[nearest <= max(near, 3 * float(np.median(nearest)))]
+        kp[k] = np.average(stack[idx, k], axis=0, weights=w[idx, k])
+    return kp, seen.sum(0)
 
 
 @writes
@@ -121,18 +142,18 @@ def run(project: Project, sources: list[Path] | None = None, depth: Path | None 
         z, K = read_depth_png(folder / f"{view}.png")
         T = camera_to_world(folder, view)
         seen = (conf >= cfg.min_likelihood) & np.isfinite(xy).all(1)
-        world = np.full((len(xy), 3), np.nan)
-        world[seen] = lift(xy[seen], z, K, T, cfg, color_camera(folder, view), f)
+        world, cos = np.full((len(xy), 3), np.nan), np.full(len(xy), np.nan)
+        world[seen], cos[seen] = lift(xy[seen], z, K, T, cfg, color_camera(folder, view), f)
         for n in track.names:
             if n not in names:
                 names.append(n)
-        estimates.append((view, np.array([names.index(n) for n in track.names]), world))
+        estimates.append((np.array([names.index(n) for n in track.names]), world, cos))
     stack = np.full((len(estimates), len(names), 3), np.nan)
-    for i, (_, idx, world) in enumerate(estimates):
+    square = np.zeros((len(estimates), len(names)))
+    for i, (idx, world, cos) in enumerate(estimates):
         stack[i, idx] = world
-    count = np.isfinite(stack).all(-1).sum(0)
-    kp = np.full((len(names), 3), np.nan)
-    kp[count > 0] = np.nanmedian(stack[:, count > 0], axis=0)
+        square[i, idx] = np.nan_to_num(cos, nan=0.0)
+    kp, count = combine_views(stack, square, cfg.near)
     conf = np.minimum(count / 2.0, 1.0)  # one view: half the confidence of two
     if (count > 0).sum() < 3:
         raise AnimreconError(f"{files[0].parent}: only {(count > 0).sum()} keypoints were seen with depth "

@@ -30,3 +30,18 @@ def test_the_cosine_ends_at_the_floor_share():
     import math
 
     assert seen[0] == 0.5 and abs(seen[-1] - (0.05 + 0.45 * 0.5 * (1 + math.cos(math.pi * 19 / 20)))) < 1e-12
+
+
+def test_settle_defers_the_early_stop():
+    """A loss that rises for a while (an annealed kernel narrowing) must not stop the loop
+    before ``settle``; after it, patience counts as usual."""
+    x = torch.zeros(1, requires_grad=True)
+    calls = []
+
+    def closure():
+        calls.append(0)
+        return (x * 0).sum() + len(calls)  # rises every call: never an improvement
+
+    assert len(adam([{"params": [x], "lr": 0.1}], 100, closure, 0.1, 0.0, 5)) == 6
+    calls.clear()
+    assert len(adam([{"params": [x], "lr": 0.1}], 100, closure, 0.1, 0.0, 5, settle=40)) == 46

@@ -101,3 +101,16 @@ def test_cuda_matches_cpu(pig):
     cuda = pig.to(device="cuda")
     pc = PoseParams(**{k: (None if v is None else v.cuda()) for k, v in vars(p).items()})
     np.testing.assert_allclose(cuda(pc).vertices.cpu().numpy(), ref.numpy(), atol=1e-10)
+
+
+def test_forward_rows_is_forward_at_those_rows(pig):
+    """forward_rows poses only some vertices: the same as forward's, with similarity and scales."""
+    p = random_params(pig, scale=0.5, seed=7)
+    g = torch.Generator().manual_seed(2)
+    p.beta = 0.8 + 0.4 * torch.rand(pig.num_bones, 3, generator=g, dtype=torch.float64)
+    p.scale = torch.full((3,), 2.5, dtype=torch.float64)
+    p.rotation = torch.tensor([0.3, -0.2, 1.0], dtype=torch.float64)
+    p.translation = torch.tensor([1.0, 2.0, -0.5], dtype=torch.float64)
+    rows = torch.tensor([0, 17, 400, pig.num_vertices - 1])
+    sub = pig.forward_rows(p, rows, pig.row_weights(rows))
+    torch.testing.assert_close(sub, pig(p).vertices[rows], atol=1e-12, rtol=0)

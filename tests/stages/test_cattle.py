@@ -204,3 +204,37 @@ def test_mirror_ratio_against_the_truth(cattle):
     assert mirror_ratio(rest, seen, w) > 1.5 and mirror_ratio(rest, swapped, w) < 0.5
     mid = [i for i, n in enumerate(names) if not n.startswith(("R_", "L_"))]
     assert 0.5 < mirror_ratio(rest[mid], seen[mid], w[mid]) < 2.0
+
+
+def test_views_are_combined_by_how_squarely_they_see_a_keypoint():
+    """A keypoint seen squarely by one view and at a grazing angle by another takes mostly
+    the square view's estimate (weights cos^2); of three views, one wild estimate is left out."""
+    from animrecon.stages.scan_keypoints import combine_views
+
+    truth = np.zeros(3)
+    stack = np.array([[[0.001, 0.0, 0.0]], [[0.0, 0.05, 0.0]]])  # square view 1 mm off; grazing 5 cm
+    kp, count = combine_views(stack, np.array([[1.0], [0.2]]), 0.03)
+    assert count.tolist() == [2] and np.linalg.norm(kp[0] - truth) < 0.003  # a plain mean: 2.5 cm
+    wild = np.array([[[0.002, 0, 0]], [[-0.002, 0, 0]], [[0.0, 0.4, 0]]])
+    kp, _ = combine_views(wild, np.ones((3, 1)), 0.03)
+    assert np.linalg.norm(kp[0]) < 1e-9
+    missing = np.full((2, 1, 3), np.nan)
+    kp, count = combine_views(missing, np.zeros((2, 1)), 0.03)
+    assert count.tolist() == [0] and np.isnan(kp).all()
+
+
+def test_view_cosines_of_a_plane_seen_square_and_tilted():
+    """|cos| between the viewing ray and a plane's normal: 1 for a wall straight ahead, about
+    cos 60 deg for the same wall turned 60 degrees."""
+    from animrecon.io.depth import view_cosines
+
+    K = np.array([[300.0, 0, 100], [0, 300.0, 100], [0, 0, 1]])
+    v, u = np.mgrid[0:200, 0:200]
+    flat = np.full((200, 200), 2.0)
+    assert abs(view_cosines(np.array([[0.0, 0.0, 2.0]]), flat, K, 0.05)[0] - 1) < 1e-6
+    x = (u - 100) / 300.0  # a plane z = 2 + x tan(60 deg) tilted about the y axis
+    tilted = 2.0 / (1 - x * np.tan(np.radians(60)))
+    tilted[tilted <= 0] = 0
+    tilted[tilted > 10] = 0
+    cos = view_cosines(np.array([[0.0, 0.0, 2.0]]), tilted, K, 0.05)[0]
+    assert abs(cos - np.cos(np.radians(60))) < 0.02, cos
