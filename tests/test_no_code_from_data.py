@@ -108,7 +108,8 @@ BANNED = {
     r"\bpickle\.(loads?|Unpickler)\b": "unpickling",
     r"\b(read_pickle|read_hdf|HDFStore)\s*\(": "pandas' HDF5/pickle readers (they unpickle)",
     r"allow_pickle\s*=\s*True": "np.load(allow_pickle=True)",
-    r"\byaml\.(load|load_all|unsafe_load|full_load)\s*\(": "yaml loading without safe_load",
+    r"\byaml\.(load_all|unsafe_load|full_load)\s*\(": "yaml loading without safe_load",
+    r"\byaml\.load\s*\((?![^)]*SafeLoader)": "yaml.load without a SafeLoader",
     r"\b(eval|exec)\s*\(": "eval/exec",
     r"shell\s*=\s*True": "subprocess with shell=True",
     r"\bos\.system\s*\(": "os.system",
@@ -135,5 +136,6 @@ def test_the_scan_catches_what_it_bans(tmp_path):
                "eval(s)", "subprocess.run(c, shell=True)", "os.system(c)"]
     for s in samples:
         assert any(re.search(p, s) for p in BANNED), s
-    assert not any(re.search(p, "yaml.safe_load(text)") for p in BANNED)
+    for safe in ("yaml.safe_load(text)", 'yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))'):
+        assert not any(re.search(p, safe) for p in BANNED), safe
     assert os.path.isdir(REPO / "animrecon")

@@ -102,7 +102,7 @@ def test_a_failed_report_write_keeps_every_output(project, capsys, monkeypatch):
     assert snapshot(project) == before and not list(project.rglob("*.tmp"))
 
 
-def test_a_kill_after_the_first_rename_is_redone_not_up_to_date(project):
+def test_a_kill_after_the_first_rename_is_redone_not_up_to_date(project, capsys):
     """SIGKILL right after points3d.h5 is renamed into place (before the TRC, the PNG and the
     stage record): the next run redoes the stage instead of calling it up to date."""
     (project / "animrecon.yaml").write_text("triangulate:\n  lambda_t: 0.5\n")
@@ -122,12 +122,9 @@ def test_a_kill_after_the_first_rename_is_redone_not_up_to_date(project):
     assert r.returncode == -signal.SIGKILL
     assert png.read_bytes() == old_png and not (project / ".points3d.h5.stage.json").exists()
     assert list(project.rglob("*.tmp"))  # the dead run's temporaries ...
-    r = python(f"""
-        import sys
-        from animrecon.cli import main
-        sys.exit(main(["-p", {str(project)!r}, "triangulate-bpst"]))
-    """)
-    assert r.returncode == 0 and "up to date" not in r.stderr, r.stderr
+    assert main(["-p", str(project), "triangulate-bpst"]) == 0  # the next run, in this process
+    err = capsys.readouterr().err
+    assert "up to date" not in err, err
     assert png.read_bytes() != old_png
     assert not list(project.rglob("*.tmp"))  # ... are removed by the next writer
     record = json.loads((project / ".points3d.h5.stage.json").read_text())
@@ -164,14 +161,14 @@ def test_a_second_writer_waits_or_fails_naming_the_holder(project, capsys):
         holder.wait()
 
 
-def test_concurrent_writers_take_turns_and_record_what_they_read(project):
+def test_concurrent_writers_take_turns_and_record_what_they_read(project, capsys):
     """triangulate-bpst --force and calibrate --force at once: one waits for the other, and
     points3d.h5 records the cameras.h5 it read, in its stage key as in its inputs."""
     old_cameras = sha256_file(project / "cameras.h5")
     run = "import sys; from animrecon.cli import main; sys.exit(main({args!r}))"
     procs = [subprocess.Popen([sys.executable, "-c", run.format(args=["-p", str(project), "--force", *cmd])],
                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)
-             for cmd in (["calibrate"], ["triangulate-bpst"])]
+             for cmd in (["--set", "calibrate.starts=2", "calibrate"], ["triangulate-bpst"])]
     errs = [p.communicate(timeout=600)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs
     assert any("waiting for pid" in e for e in errs)
@@ -179,9 +176,9 @@ def test_concurrent_writers_take_turns_and_record_what_they_read(project):
     used = points.inputs["cameras"]["sha256"]
     now = sha256_file(project / "cameras.h5")
     assert used in (old_cameras, now)
-    redo = subprocess.run([sys.executable, "-c", run.format(args=["-p", str(project), "triangulate-bpst"])],
-                          capture_output=True, text=True, cwd=REPO)
-    assert ("up to date" in redo.stderr) == (used == now), (used == now, redo.stderr)
+    assert main(["-p", str(project), "triangulate-bpst"]) == 0
+    err = capsys.readouterr().err
+    assert ("up to date" in err) == (used == now), (used == now, err)
 
 
 def test_an_input_replaced_while_a_stage_runs_aborts_it(project, capsys, monkeypatch):

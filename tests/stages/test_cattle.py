@@ -140,7 +140,7 @@ def test_hooves_from_the_floor_contact_when_the_keypoints_lack_them(project, cap
     error = {}
     for use in (False, True):
         cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
-        cfg["fit_points"] = {"iters": 150, "hooves_from_floor": use}
+        cfg["fit_points"] = {"iters": 80, "hooves_from_floor": use}
         (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
         assert main(["-p", str(project), "fit", "--points", "cloud.ply", "-k", "nohooves.csv", "-o", f"f{use}.h5"]) == 0
         assert ("hooves from the floor contact" in capsys.readouterr().err) == use

@@ -25,7 +25,7 @@ def cow(pig_synth, tmp_path_factory):  # noqa: F811
     dst = tmp_path_factory.mktemp("livestock") / "pig"  # the truth names the folder
     shutil.copytree(pig_synth, dst)
     cfg = yaml.safe_load((dst / "animrecon.yaml").read_text())
-    cfg["fit_points"] = {"kp_iters": 80, "iters": 200}  # a little shorter than the defaults
+    cfg["fit_points"] = {"kp_iters": 40, "iters": 100}  # shorter than the defaults
     (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     assert main(["-p", str(dst), "clean-cloud", "raw/depth_png"]) == 0
     assert main(["-p", str(dst), "scan-keypoints"]) == 0

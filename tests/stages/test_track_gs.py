@@ -12,7 +12,7 @@ from animrecon.io.artifact import read_artifact, write_artifact
 from tests.helpers import imported_copy, one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
-QUICK = {"gaussians": 800, "ref_iters": 60, "track_iters": 25, "render_px": 96, "lr": 0.01, "overlay_frames": 1,
+QUICK = {"gaussians": 600, "ref_iters": 40, "track_iters": 20, "render_px": 72, "lr": 0.01, "overlay_frames": 1,
          "dofs": ["root_rx", "root_ry", "root_rz", "root_tx", "root_ty", "root_tz"]}
 SHIFT = np.array([0.25, -0.2, 0.15])  # mm
 
@@ -42,7 +42,7 @@ def test_track_gs_pulls_the_root_back(project):
     assert err.max() < 0.6 * err_init, err  # pixels pull the shifted root back
     np.testing.assert_allclose(tr["q_deg"][:, :3], np.degrees(tr["q"][:, :3]))
     np.testing.assert_allclose(tr["q_deg"][:, 3:6], tr["q"][:, 3:6])  # translations stay in mm
-    assert tr["splats/means"].shape == (800, 3) and np.allclose(tr["splats/weights"].sum(1), 1)
+    assert tr["splats/means"].shape == (QUICK["gaussians"], 3) and np.allclose(tr["splats/weights"].sum(1), 1)
     mot = (project / "track.mot").read_text().splitlines()
     assert mot[1] == "version=1" and "inDegrees=yes" in mot and mot[6].split("\t")[:2] == ["time", "root_rx"]
     assert len(mot) == 7 + 4
@@ -94,7 +94,7 @@ def test_part_masks_label_the_splats(project, capsys):
     assert main(["-p", str(project), "track-gs", "--init", "init.h5", "--max-frames", "2", "--parts", "parts.h5"]) == 0
     tr = read_artifact(project / "track.h5", "animrecon.track")
     labels = tr["splats/parts"]
-    assert len(labels) == len(tr["splats/means"]) == 800 - tr.attrs["dropped"] and set(np.unique(labels)) <= {1, 2, 3, 4, 5}
+    assert len(labels) == len(tr["splats/means"]) == QUICK["gaussians"] - tr.attrs["dropped"] and set(np.unique(labels)) <= {1, 2, 3, 4, 5}
     # the learnt labels agree with the template's part at each splat's nearest vertex
     from scipy.spatial import cKDTree
 

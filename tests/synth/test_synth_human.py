@@ -89,7 +89,9 @@ def test_a_bystander_taken_for_the_subject_fails_calibration(project, capsys):
     write_artifact(project / "keypoints2d.h5", "animrecon.keypoints2d", {
         "keypoints": xy, "confidence": conf, "camera_names": np.array(cams, dtype=object),
         "keypoint_names": np.array(names, dtype=object), "frames": frames}, units="px")
-    one_line_error(capsys, ["-p", project, "-q", "calibrate"], "rigid segments", "vary by", "bystander")
+    # fewer frames and starts than the defaults: the limbs vary as much in 100 frames as in 300
+    one_line_error(capsys, ["-p", project, "-q", "--set", "calibrate.max_frames=100", "--set", "calibrate.starts=2",
+                            "calibrate"], "rigid segments", "vary by", "bystander")
     assert not (project / "cameras.h5").exists()
     assert associate_people({c: t for c, t in tracks.items()})[1] == []  # nothing left to choose
     assert names == OPENPOSE_BODY25B
