@@ -30,6 +30,7 @@ libusb:
 	fi
 
 test: setup
+	$(BIN)/ruff check animrecon tests bench examples
 	$(PY) -m pytest -q --durations=10
 
 # `make demo`: the quick tour (examples/tour/Makefile, about two minutes on 2 cores): a bee

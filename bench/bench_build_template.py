@@ -123,9 +123,9 @@ def big_worker(work: Path) -> dict:
     p.mkdir(parents=True, exist_ok=True)
     np.save(p / "scan.npy", vol)
     (p / "scan.json").write_text(json.dumps({"voxel_size": voxel, "origin_xyz": lo.tolist()}))
-    from animrecon.io.skeleton import spec_from_template
-
     import yaml
+
+    from animrecon.io.skeleton import spec_from_template
 
     (p / "skeleton.yaml").write_text(yaml.safe_dump(spec_from_template(t)))
     (p / "bt.yaml").write_text("build_template:\n  bone_tolerance: 0.1\n  keypoint_max_distance: 0.1\n")

@@ -72,7 +72,7 @@ def population(work: Path, pig: Path, n: int) -> tuple[Path, dict]:
 def ssdr(pig: Path, poses: int = 30, noise_deg: float = 1.0) -> list[tuple[str, float, float, float]]:
     from animrecon.io.pig import load_pig
     from animrecon.models.ssm import bone_motion, ssdr_weights
-    from animrecon.stages.synth_pig import random_pose
+    from animrecon.synth.pig_scene import random_pose
 
     T = load_pig(pig)
     rng = np.random.default_rng(0)

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animrecon.cli import main
 from tests.helpers import one_line_error
 
 REPO = Path(__file__).resolve().parents[1]

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from animrecon.cli import main
-from animrecon.io.artifact import read_artifact, sha256_file, transaction, atomic_path
+from animrecon.io.artifact import atomic_path, read_artifact, sha256_file, transaction
 from tests.helpers import one_line_error
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 

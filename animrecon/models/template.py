@@ -13,8 +13,7 @@ import numpy as np
 import torch
 
 from animrecon.core.checks import check_shape
-from animrecon.core.kinematics import (apply_similarity, blend, forward_kinematics,
-                                       linear_blend_skinning, skinning_matrices, tree_levels)
+from animrecon.core.kinematics import apply_similarity, blend, forward_kinematics, linear_blend_skinning, skinning_matrices, tree_levels
 from animrecon.errors import ShapeError
 
 

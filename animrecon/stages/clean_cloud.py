@@ -33,6 +33,7 @@ from animrecon.io.artifact import atomic_path
 from animrecon.io.depth import camera_to_world, depth_to_points, read_depth_png
 from animrecon.io.mesh import write_point_cloud
 from animrecon.project import Project, writes
+from animrecon.reports.clean_cloud import report_png
 
 DEFAULT_DEPTH = Path("raw") / "depth"
 VIEW_SUFFIXES = (".ply", ".pcd", ".png")
@@ -177,21 +178,6 @@ def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np
     raise AnimreconError(f"{source}: no floor plane found (no plane within {cfg.floor_max_tilt_deg:g} deg of up "
                          f"{cfg.up} holding {100 * cfg.floor_min_share:g}% of the points); check clean_cloud.up, "
                          f"floor_distance and the crop box{hint}")
-
-
-def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -> None:
-    from animrecon.plots import _pyplot, _save, draw_points
-
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
-    for row, (pts, what) in enumerate(((before, "before (all views, world)"), (after, "after"))):
-        lo, hi = np.percentile(pts[:, 2], [1, 99]) if len(pts) else (0, 1)
-        for ax, (i, j, view) in zip(axes[row], ((0, 2, "side: x, z"), (0, 1, "top: x, y"))):
-            draw_points(ax, pts[:, [i, j]], pts[:, 2], vmin=lo, vmax=hi, bins=300)
-            ax.set_title(f"{what}, {view}: {len(pts):,} points", fontsize=9)
-    half = (len(steps) + 1) // 2
-    text = "\n".join("; ".join(f"{name} {n:,}" for name, n in part) for part in (steps[:half], steps[half:]))
-    _save(fig, path, f"clean-cloud, points after each step:\n{text}")
 
 
 @writes

@@ -38,6 +38,7 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import Artifact, atomic_path, read_artifact, read_header
 from animrecon.io.template import read_template
 from animrecon.project import Project, writes
+from animrecon.reports.evaluate import mape_png
 
 POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
@@ -232,25 +233,6 @@ def measurement_metrics(pred_path: Path, gt_path: Path) -> dict:
     per = {n: {"mae": errs["mae"][i], "mape": errs["mape"][i]} for i, n in enumerate(names)}
     return {"subjects": subjects, "per_measurement": per, "mape_mean": float(np.nanmean(errs["mape"])),
             "mae_mean": float(np.nanmean(errs["mae"])), "values": {"pred": p.tolist(), "gt": g.tolist()}}
-
-
-def mape_png(path: Path, result: dict, units: str) -> None:
-    from animrecon.plots import _pyplot, _save
-
-    per = result["per_measurement"]
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(per) + 1.5))
-    names = list(per)
-    vals = [per[n]["mape"] for n in names]
-    ax.barh(names, vals, color=["tab:red" if v > 3 else "tab:blue" for v in vals])
-    for i, n in enumerate(names):
-        ax.text(vals[i], i, f" {vals[i]:.2f}% (MAE {per[n]['mae']:.3g} {units})", va="center", fontsize=8)
-    ax.axvline(3, color="grey", ls="--", lw=0.8)
-    ax.invert_yaxis()
-    ax.set_xlabel("MAPE (%)")
-    ax.set_xlim(0, max(max(vals) * 1.6, 4))
-    _save(fig, path, f"measurements vs truth: {len(result['subjects'])} subjects, mean MAPE "
-                     f"{result['mape_mean']:.2f}%")
 
 
 def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,

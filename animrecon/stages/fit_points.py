@@ -33,6 +33,7 @@ from animrecon.io.mesh import read_point_cloud, write_mesh
 from animrecon.io.pig import builtin_landmarks
 from animrecon.io.template import read_template
 from animrecon.project import Project, writes
+from animrecon.reports.fit_points import report_png
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -141,7 +142,7 @@ def add_floor_hooves(points, floor, cut, landmarks, template, target, weight, M,
                 found[missing[k]] = mine.mean(0)
     add = [m for m in missing if m in found]
     if not add:
-        note(f"[yellow]note:[/] no hoof keypoints, and no feet found on the floor near where the template puts them")
+        note("[yellow]note:[/] no hoof keypoints, and no feet found on the floor near where the template puts them")
         return target, weight, M, used
     rows = torch.zeros(len(add), M.shape[1], dtype=M.dtype)
     for r, name in enumerate(add):
@@ -311,31 +312,3 @@ def fit_quality(cloud: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floo
             "body_size": float(np.linalg.norm(vertices.max(0) - vertices.min(0))), "floor_gap": gap}
 
 
-def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.ndarray, faces: np.ndarray,
-               history: list[float], switch: int, terms: dict) -> None:
-    """The fitted mesh (grey) over the cloud (coloured by its distance to the mesh), side and
-    top; the normalised mesh; the loss curve."""
-    from scipy.spatial import cKDTree
-
-    from animrecon.plots import _pyplot, _save, draw_mesh, draw_points
-
-    plt = _pyplot()
-    dist = cKDTree(vertices).query(cloud)[0]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5))
-    cap = float(np.quantile(dist, 0.95)) or 1e-3
-    for ax, (i, j, view) in zip(axes[0], ((0, 2, "side"), (0, 1, "top"))):
-        draw_mesh(ax, vertices, faces, None, view)
-        sc = draw_points(ax, cloud[:, [i, j]], np.minimum(dist, cap), cmap="magma", vmin=0, vmax=cap, bins=160)
-        ax.set_xlim(*ax.get_xlim())
-        ax.set_title(f"fit (grey) under the cloud, {view}", fontsize=9)
-    fig.colorbar(sc, ax=axes[0, 1], shrink=0.8, label="cloud to mesh")
-    draw_mesh(axes[1, 0], neutral, faces, None, "side")
-    axes[1, 0].set_title("pose-normalised (theta = 0), side: what measure reads", fontsize=9)
-    ax = axes[1, 1]
-    ax.semilogy(history, lw=1)
-    ax.axvline(switch, color="grey", ls="--", lw=0.8)
-    ax.text(switch, max(history), " + E_data", fontsize=8, va="top")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("total energy")
-    ax.set_title("loss: " + ", ".join(f"{k} {float(v):.2g}" for k, v in terms.items()), fontsize=8)
-    _save(fig, path, f"fit --points: median cloud-to-mesh distance {np.median(dist):.4g}, 95% {cap:.4g}")

@@ -36,6 +36,7 @@ from animrecon.io.template import read_template
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 
+
 def individual(template, art):
     """The template reshaped to the fitted individual when the artifact carries its rest mesh
     (``rest_vertices``, ``rest_joints``: a shape-model fit), else the template itself."""

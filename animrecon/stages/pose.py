@@ -22,10 +22,10 @@ import torch
 
 from animrecon.console import progress, wrote
 from animrecon.errors import AnimreconError
-from animrecon.io.yamlfile import read_yaml
 from animrecon.io.artifact import write_artifact
 from animrecon.io.mesh import write_mesh
 from animrecon.io.template import read_template
+from animrecon.io.yamlfile import read_yaml
 from animrecon.models.template import PoseParams, Template
 from animrecon.plots import mesh_frames_png
 from animrecon.project import Project, writes

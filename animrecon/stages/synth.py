@@ -38,6 +38,7 @@ from animrecon.models.template import PoseParams, Template
 from animrecon.project import CONFIG_NAME, Project, init_project
 from animrecon.synth.presets import DLC_SCORER, PRESETS, Preset, created_stamp
 
+
 def write_png(path: Path, image: np.ndarray) -> None:
     """PNG via OpenCV (RGB in, 8 or 16 bit), atomically."""
     import cv2
@@ -209,11 +210,11 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         if preset.creature == "bee":
             manifest = synth_bee(project, cfg, preset, seed, key, text)
         elif preset.creature == "human":
-            from animrecon.stages.synth_human import synth_human
+            from animrecon.synth.human_scene import synth_human
 
             manifest = synth_human(project, cfg, preset, seed, key, text)
         else:
-            from animrecon.stages.synth_pig import synth_pig
+            from animrecon.synth.pig_scene import synth_pig
 
             manifest = synth_pig(project, cfg, preset, seed, key, text)
         values = manifest.pop("config", None)

@@ -21,6 +21,7 @@ from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.cameras import match_cameras
 from animrecon.io.opensim import write_trc
 from animrecon.project import Project, writes
+from animrecon.reports.triangulate import report_png
 
 FILLED, NEVER_SEEN = 1, 2
 
@@ -140,32 +141,6 @@ def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
     return out
 
 
-def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str], units: str) -> None:
-    from animrecon.plots import _pyplot, _save
-
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(14, 4.5), gridspec_kw={"width_ratios": [1.3, 1]})
-    med = [np.nanmedian(e) if np.isfinite(e).any() else np.nan for e in err.T]
-    p90 = [np.nanpercentile(e, 90) if np.isfinite(e).any() else np.nan for e in err.T]
-    x = np.arange(len(names))
-    axes[0].bar(x, p90, color="tab:orange", label="90th percentile")
-    axes[0].bar(x, med, color="tab:blue", label="median")
-    axes[0].set_xticks(x, names, rotation=90, fontsize=6)
-    axes[0].set_ylabel("reprojection error (px)")
-    axes[0].legend(fontsize=8)
-    speed = np.linalg.norm(np.diff(points, axis=0), axis=-1)
-    pick = np.argsort(-np.nan_to_num(np.nanmean(speed, axis=0)))[:4]
-    for i, k in enumerate(pick):  # one colour per keypoint, one line style per axis
-        for d, style in zip(range(3), ("-", "--", ":")):
-            axes[1].plot(points[:, k, d] - np.nanmean(points[:, k, d]), style, lw=0.8, color=f"C{i}",
-                         label=names[k] if d == 0 else None)
-    axes[1].set_xlabel("frame")
-    axes[1].set_ylabel(f"position - mean ({units}); x solid, y dashed, z dotted")
-    axes[1].legend(fontsize=7)
-    axes[1].set_title("trajectories of the fastest keypoints", fontsize=9)
-    _save(fig, path, "triangulate-bpst")
-
-
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
         out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
@@ -247,7 +222,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
         attrs={"segments_from": seg_source, "robust": robust, "summary": summary})
     fps = float(kp.attrs.get("fps", cfg.fps))
     write_trc(out.with_suffix(".trc"), P, names, fps, units, frames)
-    report_png(project.path("reports") / "triangulation.png", P, err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp), names, units)
+    per_detection = err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp)
+    report_png(project.path("reports") / "triangulation.png", P, per_detection, names, units)
     wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
           f"{len(S)} shared segments ({seg_source})",
           f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "

@@ -31,7 +31,7 @@ def test_bilateral_pairs_mirror_each_other(pig):
     np.testing.assert_allclose(J[pairs[:, 0]] * [1, -1, 1], J[pairs[:, 1]], atol=1e-6)
     assert (J[pairs[:, 0], 1] > 0).all()  # left is +y
     names = pig.bone_names
-    assert all(names[l].replace("L", "R", 1) == names[r] for l, r in pairs)
+    assert all(names[left].replace("L", "R", 1) == names[right] for left, right in pairs)
 
 
 def test_mirror_map(pig):

@@ -31,8 +31,9 @@ def test_template_float32(pig_h5):
 
 
 def test_template_bad_indices(pig_h5, tmp_path):
-    import h5py
     import shutil
+
+    import h5py
 
     bad = tmp_path / "bad.h5"
     shutil.copy(pig_h5, bad)
@@ -43,8 +44,9 @@ def test_template_bad_indices(pig_h5, tmp_path):
 
 
 def test_template_nan(pig_h5, tmp_path):
-    import h5py
     import shutil
+
+    import h5py
 
     bad = tmp_path / "nan.h5"
     shutil.copy(pig_h5, bad)

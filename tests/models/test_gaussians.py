@@ -110,7 +110,7 @@ def test_splats_at_the_vertices_move_exactly_as_the_mesh_skinning():
 
 def test_part_cross_entropy_relabels_splats_from_part_masks():
     # two clusters of splats, all starting as part 1; the part image says the right one is part 2
-    from animrecon.fitting.track import TrackSettings, Views, fit_reference
+    from animrecon.fitting.track import Views, fit_reference
     from animrecon.render.splats import render_splats
 
     g = torch.Generator().manual_seed(0)

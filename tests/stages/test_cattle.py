@@ -45,7 +45,7 @@ def test_colour_keypoints_lift_onto_the_cows_landmarks(cattle):
     """Keypoints in 1920x1080 colour pixels, depth at 512x424: lifted through the depth
     registered to the colour camera, they land on the true landmarks."""
     from animrecon.io.pig import PIG_LANDMARKS
-    from animrecon.stages.synth_pig import CATTLE_NAMES
+    from animrecon.synth.pig_scene import CATTLE_NAMES
 
     kp = read_artifact(cattle / "scan_keypoints.h5", "animrecon.keypoints3d")
     V = read_artifact(cattle / "truth" / "pose.h5", "animrecon.pose")["vertices"][0]

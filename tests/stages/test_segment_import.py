@@ -10,8 +10,8 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
-from tests.helpers import one_line_error, project_copy
 from animrecon.io.masks import MASK_FORMATS, frame_number
+from tests.helpers import one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 
@@ -100,7 +100,8 @@ def test_cleanup_and_part_labels(project):
     assert m[0, 0, 2:4, 2:4].max() == 0 and m[0, 0].sum() > 50
     # part labels through the template's part names
     parts = project / "truth" / "parts"
-    cfg = cfg.replace("labels: false", "labels: true").replace("part_map: []", "part_map: ['1:head', '5:legs', '2:thorax', '3:abdomen', '4:antennae']")
+    parts_map = "part_map: ['1:head', '5:legs', '2:thorax', '3:abdomen', '4:antennae']"
+    cfg = cfg.replace("labels: false", "labels: true").replace("part_map: []", parts_map)
     (project / "animrecon.yaml").write_text(cfg.replace("largest_component: true", "largest_component: false"))
     assert main(["-p", str(project), "--force", "segment-import", str(parts), "--out", "parts.h5", "--frames-out", "f2.h5"]) == 0
     p = read_artifact(project / "parts.h5")["masks"]
@@ -147,8 +148,8 @@ def test_frame_number():
 def test_overlay_with_the_rendered_pose(project, capsys):
     assert main(["-p", str(project), "segment-import", "--pose", "truth/pose.h5", "--cameras", "truth/cameras.h5"]) == 0
     assert (project / "reports" / "segment_import.png").stat().st_size > 20000
-    from animrecon.stages.segment_import import rendered_outlines
     from animrecon.project import Project
+    from animrecon.stages.segment_import import rendered_outlines
 
     r = rendered_outlines(Project(project), "truth/pose.h5", "truth/cameras.h5", "template.h5", ["cam1", "cam2", "cam3"], 0, (128, 96))
     m = read_artifact(project / "masks.h5")["masks"][:, 0] > 0

@@ -3,7 +3,7 @@
 import numpy as np
 
 import animrecon.plots as plots
-from animrecon.stages.triangulate import report_png
+from animrecon.reports.triangulate import report_png
 
 
 def test_the_traces_of_one_keypoint_share_its_colour(tmp_path, monkeypatch):

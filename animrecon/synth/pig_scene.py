@@ -33,10 +33,10 @@ from animrecon.core.measurements import measure_all, named_points
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, write_artifact
 from animrecon.io.bundled import model_dir
-from animrecon.io.mesh import write_mesh, write_point_cloud
 from animrecon.io.depth import depth_to_points
 from animrecon.io.dlc import write_dlc_h5
 from animrecon.io.measurements import write_measurements_csv
+from animrecon.io.mesh import write_mesh, write_point_cloud
 from animrecon.io.pig import FILES, PIG_LANDMARKS, load_pig, pig_measurements
 from animrecon.io.template import write_template
 from animrecon.models.template import PoseParams, Template, sparse_from_dense
