@@ -31,7 +31,7 @@ libusb:
 
 test: setup
 	$(BIN)/ruff check animrecon tests bench examples
-	$(PY) -m pytest -q --durations=10
+	$(PY) -m pytest -q -n auto --dist loadfile --durations=10
 
 # `make demo`: the quick tour (examples/tour/Makefile, about two minutes on 2 cores): a bee
 # calibrated, triangulated, fitted and tracked, and a pig measured from depth cameras, under

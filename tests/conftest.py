@@ -6,7 +6,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from animrecon.io.bundled import model_dir
+# pytest-xdist's workers are told COLUMNS=80; the tests read tables as a log gets them (120)
+os.environ.pop("COLUMNS", None)
+if os.environ.get("PYTEST_XDIST_WORKER"):  # `make test` runs one worker per core: a thread each
+    torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))))
+
+from animrecon.io.bundled import model_dir  # noqa: E402
 
 PIG_DIR = Path(os.environ.get("ANIMRECON_PIG") or model_dir("pig"))  # the PIG model shipped with animrecon
 
