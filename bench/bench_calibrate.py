@@ -29,8 +29,7 @@ def main() -> None:
     from animrecon.config import CalibrateConfig
     from animrecon.core import sfm
     from animrecon.core.metrics import camera_errors
-    from animrecon.core.quality import detection_noise
-    from animrecon.stages.calibrate import observations, sfm_thresholds
+    from animrecon.core.quality import calibration_gate, detection_noise
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=2000)
@@ -47,16 +46,16 @@ def main() -> None:
     true_length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
 
     noise = detection_noise(obs["xy"], obs["likelihood"], None, cfg.min_confidence)
-    th = sfm_thresholds(noise, cfg)
+    th = sfm.thresholds(noise, cfg.threshold_px, cfg.ba_threshold_px)
 
     def calibrate():
         frames = np.unique(np.linspace(0, T - 1, min(T, cfg.max_frames)).round().astype(int))
-        o = observations(obs["xy"], obs["likelihood"], cams["K"], cams["dist"], frames, cfg.min_confidence)
+        o = sfm.observations(obs["xy"], obs["likelihood"], cams["K"], cams["dist"], frames, cfg.min_confidence)
         sol = sfm.multistart(
             o, C, T * K, focal, threshold_px=th["threshold_px"], min_matches=cfg.min_matches, starts=cfg.starts,
             kernel=cfg.kernel, ba_threshold_px=th["ba_threshold_px"], ba_iterations=cfg.ba_iterations)
         R, t, err, failed, tried = sol.R, sol.t, sol.errors, sol.failed, sol.tried
-        rows = observations(obs["xy"][:, :, [a, b]], obs["likelihood"][:, :, [a, b]], cams["K"], cams["dist"],
+        rows = sfm.observations(obs["xy"][:, :, [a, b]], obs["likelihood"][:, :, [a, b]], cams["K"], cams["dist"],
                             np.arange(T), cfg.min_confidence)
         Xab = sfm.triangulate(R, t, rows, 2 * T)
         s = true_length / float(np.nanmedian(np.linalg.norm(Xab[0::2] - Xab[1::2], axis=1)))
@@ -87,9 +86,6 @@ def main() -> None:
     print(f"scale error with the known length ({true_length:.3f} mm): {100 * abs(e['alignment_scale'] - 1):.3f}%")
     print(f"time: median {statistics.median(times):.1f} s of {args.repeats} runs")
     # the quality gate calibrate ends with: the estimate passes it; one camera turned 2 degrees fails it
-    from animrecon.stages.calibrate import quality_gate
-
-    intr = {"K": cams["K"], "dist": cams["dist"]}
     for label, turn in (("as estimated", 0.0), ("camera 3 turned 2 deg", 2.0)):
         Rg, tg = dict(R), dict(t)
         if turn:
@@ -98,7 +94,9 @@ def main() -> None:
             Q = cv2.Rodrigues(np.array([0.0, np.deg2rad(turn), 0.0]))[0]
             Rg[2], tg[2] = Q @ Rg[2], Q @ tg[2]
         t0 = time.perf_counter()
-        gate = quality_gate(obs["xy"], obs["likelihood"], noise, intr, list(range(C)), Rg, tg, cfg)
+        gate = calibration_gate(obs["xy"], obs["likelihood"], noise, cams["K"], cams["dist"], list(range(C)), Rg, tg,
+                                frames=cfg.gate_frames, min_confidence=cfg.min_confidence,
+                                noise_factor=cfg.gate_noise_factor)
         g = gate["cameras"]
         print(f"quality gate, {label}: {time.perf_counter() - t0:.1f} s for {gate['frames']} frames; noise "
               + ", ".join(f"{g[c]['noise_px']:.2f}" for c in range(C)) + " px (true 1.00); median "

@@ -28,8 +28,8 @@ import torch
 def make_data(frames: int, seed: int):
     from animrecon.core.cameras import project
     from animrecon.models.template import PoseParams, rigid_keypoint_segments
-    from animrecon.stages.synth import keypoint_tolerance
     from animrecon.synth.bee import build_bee
+    from animrecon.synth.bee_scene import keypoint_tolerance
     from animrecon.synth.motion import bee_motion
     from animrecon.synth.observe import mirror_index, observe_keypoints
     from animrecon.synth.render import keypoint_visibility_exact

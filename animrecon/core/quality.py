@@ -105,3 +105,51 @@ def segment_spread(X: np.ndarray, segments: list[tuple[int, int]], min_frames: i
             m = np.median(d)
             out[i] = MAD_TO_SIGMA * np.median(np.abs(d - m)) / m
     return out
+
+
+def calibration_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                     reg: list[int], R: dict, t: dict, *, frames: int, min_confidence: float, noise_factor: float,
+                     segments: list[tuple[int, int]] = ()) -> dict:
+    """Every confident detection (of up to ``frames`` evenly spaced frames) triangulated with
+    the calibrated cameras (``K``, ``dist`` of all C; ``R``, ``t`` of the registered ``reg``)
+    and reprojected: per registered camera
+    its noise (px, from its tracks' jitter), the median and 90th percentile of all its
+    detections' errors, the share within ``noise_factor`` noise levels, the triangulation
+    angle, and whether it is consistent (median within that bound, half its detections in it).
+    ``noise_px`` (C,): each camera's noise from :func:`detection_noise`. With
+    rigid keypoint pairs ``segments``, also the median of their lengths' spread over frames
+    (:func:`segment_spread`; NaN without)."""
+    from animrecon.core.sampling import evenly_spaced
+    from animrecon.core.triangulation import RAYLEIGH_MEDIAN, normalized_observations
+
+    C, T = xy.shape[:2]
+    noise = np.array(noise_px, dtype=np.float64)
+    noise_from = "each camera's track jitter"
+    if np.isnan(noise[reg]).all():
+        noise[:] = np.nan
+        noise_from = "the residuals (no three consecutive frames to measure track jitter on)"
+    else:
+        noise = np.where(np.isnan(noise), np.nanmedian(noise[reg]), noise)
+    keep = evenly_spaced(T, frames)
+    f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
+    K, dist = f64(K[reg]), f64(dist[reg])
+    Rt = torch.cat([f64(np.stack([R[c] for c in reg])), f64(np.stack([t[c] for c in reg]))[..., None]], -1)
+    focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
+    pix = f64(xy[reg][:, keep])
+    cf = f64(conf[reg][:, keep])
+    cf = torch.where((cf >= min_confidence) & torch.isfinite(pix).all(-1), cf.clamp(min=1e-3), torch.zeros_like(cf))
+    xn = normalized_observations(pix, K, dist).permute(1, 2, 0, 3).reshape(-1, len(reg), 2)
+    cf = cf.permute(1, 2, 0).reshape(-1, len(reg))
+    if np.isnan(noise).all():  # a first pass at a loose threshold, noise from its residuals
+        first, _ = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
+        noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / RAYLEIGH_MEDIAN, nan=1.0)
+    bound = np.maximum(noise_factor * noise[reg], 1.0)
+    res, X = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
+    cams = {}
+    for i, c in enumerate(reg):
+        ok = bool(res["median_px"][i] <= bound[i] and res["inlier_share"][i] >= 0.5)
+        cams[c] = {"noise_px": float(noise[c]), "inlier_px": float(bound[i]), "consistent": ok,
+                   **{k: float(v[i]) for k, v in res.items()}}
+    spread = segment_spread(X.reshape(len(keep), xy.shape[2], 3), segments) if segments else np.zeros(0)
+    return {"cameras": cams, "frames": len(keep), "noise_from": noise_from,
+            "segment_spread": float(np.nanmedian(spread)) if np.isfinite(spread).any() else float("nan")}

@@ -12,7 +12,7 @@ Observations are undistorted normalised coordinates; errors are reported in pixe
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -49,6 +49,36 @@ class Calibration(Adjusted):
     pair: tuple[int, int] = (0, 1)
     failed: dict[int, str] = field(default_factory=dict)
     tried: list = field(default_factory=list)
+
+
+def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarray, frames: np.ndarray,
+                 min_conf: float) -> np.ndarray:
+    """Rows (camera, point id = t * K + k, x, y) of confident detections, undistorted and
+    normalised; only ``frames``."""
+    import torch
+
+    from animrecon.core import cameras
+
+    C, T, Kp, _ = xy.shape
+    rows = []
+    for c in range(C):
+        sub = xy[c, frames].reshape(-1, 2)
+        ok = np.isfinite(sub).all(1) & (conf[c, frames].reshape(-1) >= min_conf)
+        pid = (frames[:, None] * Kp + np.arange(Kp)[None]).reshape(-1)
+        xn = cameras.undistort_points(torch.as_tensor(sub[ok]), torch.as_tensor(K[c]), torch.as_tensor(dist[c])).numpy()
+        rows.append(np.column_stack([np.full(ok.sum(), c), pid[ok], xn]))
+    return np.vstack(rows)
+
+
+def thresholds(noise_px: np.ndarray, threshold_px: float | str, ba_threshold_px: float | str) -> dict:
+    """The RANSAC and bundle-adjustment thresholds (px): as given, or ("auto") twice the
+    median detection noise of the cameras ``noise_px`` (C,) (their tracks' jitter,
+    :func:`core.quality.detection_noise`; NaN where unknown), at least 1 and 2 px: a 1080p
+    detector's 10 px noise is not the synthetic bee's 1.5 px."""
+    noise = float(np.nanmedian(noise_px)) if np.isfinite(noise_px).any() else 1.0
+    pick = lambda v, least: max(2.0 * noise, least) if isinstance(v, str) else float(v)  # noqa: E731
+    return {"threshold_px": pick(threshold_px, 1.0), "ba_threshold_px": pick(ba_threshold_px, 2.0),
+            "noise_px": noise}
 
 
 def triangulate(Rs: dict, ts: dict, obs: np.ndarray, n_points: int, min_views: int = 2) -> np.ndarray:
@@ -244,42 +274,10 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     E, w = cost(r, z, fc)
     lam = 1e-3
     for _ in range(iterations):
-        inv = 1 / z
-        dpi = np.zeros((len(o), 2, 3))
-        dpi[:, 0, 0] = dpi[:, 1, 1] = inv
-        dpi[:, 0, 2] = -xc[:, 0] * inv * inv
-        dpi[:, 1, 2] = -xc[:, 1] * inv * inv
-        dpi *= f[:, None, None]
-        Jc = np.concatenate([dpi @ -_skew(xc - tc), dpi, proj[:, :, None]], axis=2)  # (N, 2, 7)
-        Jp = dpi @ Rc  # (N, 2, 3)
-        W = w[:, None, None]
-        Hpp = np.zeros((len(pts), 3, 3))
-        np.add.at(Hpp, p_of, np.einsum("nki,nkj->nij", Jp * W, Jp))
-        gp = np.zeros((len(pts), 3))
-        np.add.at(gp, p_of, np.einsum("nki,nk->ni", Jp * W, r))
-        Hcc = np.zeros((nf, D, nf, D))
-        gc = np.zeros((nf, D))
-        Hcp = np.zeros((nf, len(pts), D, 3))
-        for c in cams:
-            m = cam == c
-            i = slot[c]
-            Hcc[i, :, i] = np.einsum("nki,nkj->ij", Jc[m] * W[m], Jc[m])
-            gc[i] = np.einsum("nki,nk->i", Jc[m] * W[m], r[m])
-            Hcc[i, 6, i, 6] += prior[c]  # the focal prior (robust_loss is 2x a half-square: same scale)
-            gc[i, 6] += prior[c] * (fc[c] - f0[c])
-            np.add.at(Hcp[i], p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
+        H = _normal_equations(r, xc, z, proj, f, Rc, tc, w, cam, p_of, len(pts), cams, slot, prior, fc, f0)
         done = False
         while True:
-            Hpp_inv = np.linalg.inv(Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3))
-            BHinv = np.einsum("anij,njk->anik", Hcp, Hpp_inv, optimize=True)  # (C, P, D, 3)
-            S = (Hcc - np.einsum("anik,bnjk->aibj", BHinv, Hcp, optimize=True)).reshape(D * nf, D * nf)
-            S[np.diag_indices_from(S)] += lam * np.diag(Hcc.reshape(D * nf, D * nf))
-            rhs = (gc - np.einsum("anik,nk->ai", BHinv, gp, optimize=True)).reshape(-1)
-            sel = mask_c.reshape(-1)
-            dc = np.zeros(D * nf)
-            dc[sel] = -np.linalg.solve(S[np.ix_(sel, sel)], rhs[sel])
-            dcm = dc.reshape(nf, D)
-            dp = -np.einsum("nij,nj->ni", Hpp_inv, gp + np.einsum("anij,ai->nj", Hcp, dcm, optimize=True))
+            dcm, dp = _damped_step(*H, lam, mask_c)
             R2 = {c: cv2.Rodrigues(dcm[slot[c], :3])[0] @ R[c] for c in cams}
             t2 = {c: t[c] + dcm[slot[c], 3:6] for c in cams}
             f2 = {c: fc[c] + dcm[slot[c], 6] for c in cams}
@@ -304,6 +302,55 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
     refined = np.array([fc.get(c, focal[c]) for c in range(len(focal))]) if refine_focal else np.asarray(focal)
     return Adjusted(R, t, Xout, errors, refined)
+
+
+def _normal_equations(r, xc, z, proj, f, Rc, tc, w, cam, p_of, n_pts, cams, slot, prior, fc, f0):
+    """The robustly weighted Gauss-Newton system of :func:`bundle_adjust`: camera block Hcc
+    (C, 7, C, 7), point blocks Hpp (P, 3, 3), their coupling Hcp (C, P, 7, 3) and the
+    gradients gc (C, 7), gp (P, 3); the focal prior on the cameras' 7th parameter."""
+    nf, D = len(cams), 7
+    inv = 1 / z
+    dpi = np.zeros((len(r), 2, 3))
+    dpi[:, 0, 0] = dpi[:, 1, 1] = inv
+    dpi[:, 0, 2] = -xc[:, 0] * inv * inv
+    dpi[:, 1, 2] = -xc[:, 1] * inv * inv
+    dpi *= f[:, None, None]
+    Jc = np.concatenate([dpi @ -_skew(xc - tc), dpi, proj[:, :, None]], axis=2)  # (N, 2, 7)
+    Jp = dpi @ Rc  # (N, 2, 3)
+    W = w[:, None, None]
+    Hpp = np.zeros((n_pts, 3, 3))
+    np.add.at(Hpp, p_of, np.einsum("nki,nkj->nij", Jp * W, Jp))
+    gp = np.zeros((n_pts, 3))
+    np.add.at(gp, p_of, np.einsum("nki,nk->ni", Jp * W, r))
+    Hcc = np.zeros((nf, D, nf, D))
+    gc = np.zeros((nf, D))
+    Hcp = np.zeros((nf, n_pts, D, 3))
+    for c in cams:
+        m = cam == c
+        i = slot[c]
+        Hcc[i, :, i] = np.einsum("nki,nkj->ij", Jc[m] * W[m], Jc[m])
+        gc[i] = np.einsum("nki,nk->i", Jc[m] * W[m], r[m])
+        Hcc[i, 6, i, 6] += prior[c]  # the focal prior (robust_loss is 2x a half-square: same scale)
+        gc[i, 6] += prior[c] * (fc[c] - f0[c])
+        np.add.at(Hcp[i], p_of[m], np.einsum("nki,nkj->nij", Jc[m] * W[m], Jp[m]))
+    return Hcc, Hpp, Hcp, gc, gp
+
+
+def _damped_step(Hcc, Hpp, Hcp, gc, gp, lam: float, mask_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One Levenberg-Marquardt step at damping ``lam``: the cameras' update (C, 7) from the
+    Schur complement (the parameters ``mask_c`` leaves out stay fixed), then the points' (P, 3)."""
+    nf, D = gc.shape
+    Hpp_inv = np.linalg.inv(Hpp + lam * np.einsum("nii->ni", Hpp)[:, :, None] * np.eye(3) + 1e-12 * np.eye(3))
+    BHinv = np.einsum("anij,njk->anik", Hcp, Hpp_inv, optimize=True)  # (C, P, D, 3)
+    S = (Hcc - np.einsum("anik,bnjk->aibj", BHinv, Hcp, optimize=True)).reshape(D * nf, D * nf)
+    S[np.diag_indices_from(S)] += lam * np.diag(Hcc.reshape(D * nf, D * nf))
+    rhs = (gc - np.einsum("anik,nk->ai", BHinv, gp, optimize=True)).reshape(-1)
+    sel = mask_c.reshape(-1)
+    dc = np.zeros(D * nf)
+    dc[sel] = -np.linalg.solve(S[np.ix_(sel, sel)], rhs[sel])
+    dcm = dc.reshape(nf, D)
+    dp = -np.einsum("nij,nj->ni", Hpp_inv, gp + np.einsum("anij,ai->nj", Hcp, dcm, optimize=True))
+    return dcm, dp
 
 
 def robust_cost(errors: np.ndarray, threshold_px: float, kernel: str) -> float:
@@ -349,3 +396,32 @@ def multistart(obs: np.ndarray, n_cams: int, n_points: int, focal: np.ndarray, *
     out = bundle_adjust(short.R, short.t, short.points, obs, focal, res.pair, kernel=kernel,
                         threshold_px=ba_threshold_px, iterations=ba_iterations, refine_focal=refine_focal)
     return Calibration(out.R, out.t, out.points, out.errors, out.focal, res.pair, res.failed, tried)
+
+
+def refine(Rs: dict, ts: dict, obs: np.ndarray, n_points: int, focal: np.ndarray, **adjust) -> Calibration:
+    """A known calibration (``Rs``, ``ts`` by camera index) refined by :func:`bundle_adjust`
+    (``adjust``: its keyword arguments) on points triangulated from ``obs``: its first camera
+    stays the world frame and the one farthest from it keeps the scale."""
+    reg = sorted(Rs)
+    if len(reg) < 2:
+        raise ValueError("fewer than 2 cameras have enough confident detections to refine")
+    gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
+    out = bundle_adjust(Rs, ts, triangulate(Rs, ts, obs, n_points), obs, focal, gauge, **adjust)
+    return Calibration(out.R, out.t, out.points, out.errors, out.focal, gauge)
+
+
+def with_focal(K: np.ndarray, obs: np.ndarray, focal: np.ndarray, new_focal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Intrinsics (C, 3, 3) and normalised observations rescaled from the focal lengths
+    ``focal`` (C,) they were made with to the refined ``new_focal``: the pixels stay."""
+    K = K.copy()
+    K[:, 0, 0] *= new_focal / focal
+    K[:, 1, 1] *= new_focal / focal
+    obs = obs.copy()
+    obs[:, 2:4] *= (focal / new_focal)[obs[:, 0].astype(int), None]
+    return K, obs
+
+
+def scaled(cal: Calibration, s: float) -> Calibration:
+    """The calibration ``cal`` with its world scaled by ``s`` (camera centres and points; the
+    rotations and the errors stay)."""
+    return replace(cal, t={c: v * s for c, v in cal.t.items()}, points=cal.points * s)

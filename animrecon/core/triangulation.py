@@ -342,3 +342,33 @@ def bpst(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Te
     out = X.detach()
     out = torch.where(known[..., None], out, torch.nan)  # keypoints never seen stay unknown
     return BPSTResult(out, lengths if lengths is not None else torch.zeros(0), filled, state["n"], state["loss"])
+
+
+def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """Overlapping [start, stop) windows covering 0..T."""
+    if T <= size:
+        return [(0, T)]
+    out, start = [], 0
+    while start < T:
+        stop = min(T, start + size)
+        out.append((start, stop))
+        if stop == T:
+            break
+        start = stop - overlap
+    return out
+
+
+def bpst_chunked(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor, conf: torch.Tensor, init: torch.Tensor,
+                 segments: torch.Tensor, lengths: torch.Tensor | None, windows: list[tuple[int, int]], overlap: int,
+                 on_chunk=None, *, frames: np.ndarray, **options) -> torch.Tensor:
+    """:func:`bpst` over a long recording in the overlapping frame ``windows`` of
+    :func:`chunks` (``options``: its keyword arguments), the overlaps split at their middle;
+    the points (T, K, 3). ``on_chunk()`` after each window."""
+    points = torch.full_like(init, torch.nan)
+    for i, (a, b) in enumerate(windows):
+        res = bpst(Rt, focal, xy[a:b], conf[a:b], init[a:b], segments, lengths, frames=frames[a:b], **options)
+        start = a if i == 0 else a + overlap // 2
+        points[start:b] = res.points[start - a:]
+        if on_chunk is not None:
+            on_chunk()
+    return points

@@ -21,6 +21,7 @@ decay; a stage stops early when its loss has not improved by ``tol`` (relative) 
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import torch
@@ -72,6 +73,8 @@ class FitSettings:
     tol: float
     sigma: float  # soft silhouette sharpness (px^2)
     gamma: float  # soft z-buffer temperature
+    batch_frames: int  # Stage II: consecutive frames optimised together
+    max_gap_frames: int  # Stage II: frames further apart in frame number start afresh
 
 
 @dataclass
@@ -218,6 +221,34 @@ class MultiViewFit:
                 total, terms = self.energy([f], p.frame(i), shape, before, True, True)
                 per_frame.append((float(total), {k: float(v) for k, v in terms.items()}))
         return StageResult(p, history, switch, per_frame)
+
+    def stage2_sequence(self, shape: Shape, init: Poses, numbers, done: list[dict], on_batch=None) -> list[dict]:
+        """Stage II over every frame: batches of ``batch_frames`` consecutive frames, each
+        started from the frame before it and tied to it by E_temp, unless a gap of more than
+        ``max_gap_frames`` in the frame ``numbers`` (T,) lies between: then from ``init``'s
+        (Umeyama's) pose and tied to nothing. Appends one dict per frame (poses, terms, loss,
+        history, switch, seconds) to ``done`` (a resumed fit passes the frames it has) and
+        calls ``on_batch(n)`` after each batch of n frames; returns ``done``."""
+        T, gap = len(numbers), self.s.max_gap_frames
+        while len(done) < T:
+            t = len(done)
+            frames = [t]
+            while len(frames) < self.s.batch_frames and frames[-1] + 1 < T and \
+                    numbers[frames[-1] + 1] - numbers[frames[-1]] <= gap:
+                frames.append(frames[-1] + 1)
+            joined = t > 0 and numbers[t] - numbers[t - 1] <= gap
+            prev = done[-1]["poses"] if done and joined else None
+            start = init.frame(t) if prev is None else prev  # every frame of the batch starts there
+            start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in (start.theta, start.rotation, start.translation)))
+            t0 = time.perf_counter()
+            r = self.stage2(frames, shape, start, None if prev is None else prev.theta[0])
+            seconds = (time.perf_counter() - t0) / len(frames)
+            for i, (loss, terms) in enumerate(r.per_frame):
+                done.append({"poses": r.poses.frame(i), "terms": terms, "loss": loss, "history": r.history,
+                             "switch": r.switch, "seconds": seconds})
+            if on_batch is not None:
+                on_batch(len(frames))
+        return done
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""

@@ -21,13 +21,15 @@ Images are compared masked (the animal over the render's background) and undisto
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from animrecon.core import losses as L
 from animrecon.fitting.adam import adam
-from animrecon.models.gaussians import RiggedSplats, relocate
+from animrecon.models.gaussians import RiggedSplats, nearest_in_part, relocate, rig_weights
 from animrecon.render.splats import Splats, render_splats
 
 
@@ -78,6 +80,9 @@ class TrackSettings:
     w_anchor: float
     patience: int
     tol: float
+    batch_frames: int  # consecutive frames tracked together
+    max_gap_frames: int  # frames further apart than this in frame number: tracking starts afresh
+    extrapolate: bool  # start at constant velocity from the two frames before
 
 
 def photometric(render, views: Views, w_mask: float, levels: int = 1) -> torch.Tensor:
@@ -239,3 +244,93 @@ def track_frames(rigged: RiggedSplats, rig, init: torch.Tensor, base: torch.Tens
 
     history = adam([{"params": [z], "lr": s.lr}], s.track_iters, loss, 0.1, s.tol, s.patience, on_iter)
     return q0.index_copy(1, tracked, (z * scale).detach()), history
+
+
+def part_bones(vertex_parts: np.ndarray, vertex_weights: np.ndarray, parts: int) -> np.ndarray:
+    """(P, B) bool: the bones that dominate some vertex of each part."""
+    out = np.zeros((parts, vertex_weights.shape[1]), bool)
+    out[vertex_parts, vertex_weights.argmax(1)] = True
+    return out
+
+
+def rig_reference(fitted: Reference, rig, q_ref: torch.Tensor, vertices: np.ndarray, vertex_parts: np.ndarray,
+                  vertex_weights: np.ndarray, parts: int, body: float, rigging: str, tau: float,
+                  bones_per_splat: int) -> tuple[RiggedSplats, torch.Tensor, np.ndarray]:
+    """The reference splats rigged to the model at its reference pose ``q_ref``: with
+    ``rigging`` "template" each splat takes the skinning weights of the nearest vertex of its
+    part, else weights from its distances to the bones that dominate its part (``tau``: the
+    falloff length). Splats labelled background belong to no bone and are dropped. Returns
+    the rigged splats, which splats were kept (bool), and the kept splats' parts."""
+    keep = fitted.labels > 0
+    part_of = fitted.labels[keep].cpu().numpy()
+    ref64 = fitted.splats.select(keep).to(dtype=torch.float64)
+    means = ref64.means.cpu().numpy()
+    if rigging == "template":
+        W = vertex_weights[nearest_in_part(means, part_of, vertices, vertex_parts)]
+    else:
+        heads, tails = rig.segments(q_ref, 0.02 * body)
+        W = rig_weights(means, heads, tails, tau, part_bones(vertex_parts, vertex_weights, parts)[part_of])
+    return RiggedSplats.from_dense(ref64, W, rig.frames(q_ref), rig.rest_frames(), bones_per_splat), keep, part_of
+
+def windows(numbers, r0: int, batch: int, max_gap: int) -> list[list[int]]:
+    """The order tracking visits the frames in: batches of up to ``batch`` consecutive frame
+    indices outwards from the reference ``r0`` (forwards, then backwards), never across a gap
+    of more than ``max_gap`` in the recorded frame ``numbers`` (T,)."""
+    T, batch = len(numbers), max(1, batch)
+    near = lambda a, b: abs(int(numbers[a]) - int(numbers[b])) <= max_gap  # noqa: E731
+    out: list[list[int]] = []
+    for order in (range(r0 + 1, T), range(r0 - 1, -1, -1)):
+        for t in order:
+            step = 1 if t > r0 else -1
+            if out and len(out[-1]) < batch and out[-1][-1] == t - step and near(t, t - step):
+                out[-1].append(t)
+            else:
+                out.append([t])
+    return out
+
+
+@dataclass
+class Tracked:
+    """:func:`track_sequence`'s result: coordinates (T, D), and per frame the final loss, the
+    iterations and seconds taken (the reference frame's left 0), and the restarts after gaps."""
+
+    q: torch.Tensor
+    losses: np.ndarray
+    iterations: np.ndarray
+    seconds: np.ndarray
+    restarts: int
+
+
+def track_sequence(rigged: RiggedSplats, rig, q_init: torch.Tensor, tracked: torch.Tensor, limits: torch.Tensor,
+                   views: list[Views], body: float, s: TrackSettings, r0: int, numbers, on_window=None) -> Tracked:
+    """Every frame but the reference ``r0`` tracked (:func:`track_frames`) in the
+    :func:`windows` order: each window starts from the frame before it, at constant velocity
+    (``s.extrapolate``) when the two before it are consecutive, and is anchored to it; after a
+    gap in the frame ``numbers`` it starts afresh from ``q_init`` (T, D), tied to nothing.
+    ``on_window(n)`` after each window of n frames."""
+    T = len(q_init)
+    near = lambda a, b: abs(int(numbers[a]) - int(numbers[b])) <= s.max_gap_frames  # noqa: E731
+    q = q_init.clone()
+    losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
+    restarts = 0
+    for window in windows(numbers, r0, s.batch_frames, s.max_gap_frames):
+        step = 1 if window[0] > r0 else -1
+        prev, before = window[0] - step, window[0] - 2 * step
+        if near(window[0], prev):  # from the frame before, at constant velocity
+            joined = s.extrapolate and (before - r0) * step >= 0 and near(prev, before)
+            velocity = q[prev] - q[before] if joined else torch.zeros_like(q[prev])
+            start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
+            anchor = q[prev]
+        else:  # after a gap: from the initial pose, tied to nothing before
+            start, anchor = q_init[window].clone(), None
+            restarts += 1
+        t0 = time.perf_counter()
+        q_w, hist = track_frames(rigged, rig, start, q_init[window].clone(), tracked, limits,
+                                 [views[t] for t in window], body, s, anchor=anchor)
+        q[window] = q_w
+        for t in window:
+            seconds[t], losses[t], iters[t] = (time.perf_counter() - t0) / len(window), \
+                hist[-1] if hist else np.nan, len(hist)
+        if on_window is not None:
+            on_window(len(window))
+    return Tracked(q, losses, iters, seconds, restarts)

@@ -17,12 +17,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from animrecon.console import note, out as stdout, warn, wrote
 from animrecon.core import sfm
-from animrecon.core.cameras import undistort_points
-from animrecon.core.quality import detection_noise
+from animrecon.core.quality import calibration_gate, detection_noise
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
@@ -100,76 +98,117 @@ def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str
                          "or calibrate.focal_px and calibrate.image_size")
 
 
-def observations(xy: np.ndarray, conf: np.ndarray, K: np.ndarray, dist: np.ndarray, frames: np.ndarray,
-                 min_conf: float) -> np.ndarray:
-    """Rows (camera, point id = t * K + k, x, y) of confident detections, undistorted and
-    normalised; only ``frames``."""
-    C, T, Kp, _ = xy.shape
-    rows = []
-    for c in range(C):
-        sub = xy[c, frames].reshape(-1, 2)
-        ok = np.isfinite(sub).all(1) & (conf[c, frames].reshape(-1) >= min_conf)
-        pid = (frames[:, None] * Kp + np.arange(Kp)[None]).reshape(-1)
-        xn = undistort_points(torch.as_tensor(sub[ok]), torch.as_tensor(K[c]), torch.as_tensor(dist[c])).numpy()
-        rows.append(np.column_stack([np.full(ok.sum(), c), pid[ok], xn]))
-    return np.vstack(rows)
+def solve(project: Project, cfg, inputs: dict, kp_path: Path, names: list[str], usable: np.ndarray,
+          failed: dict[int, str], n_points: int, focal: np.ndarray, thresholds: dict) -> tuple[sfm.Calibration, str]:
+    """The cameras' poses from the confident observations ``usable``: the ``--init`` calibration
+    refined, or structure from motion from keypoints alone; and how they were made."""
+    adjust = {"kernel": cfg.kernel, "iterations": cfg.ba_iterations, "refine_focal": cfg.refine_focal}
+    if cfg.init:
+        from animrecon.io.cameras import match_cameras
+
+        given, _ = read_calibration_toml(inputs["init"])
+        idx, said = match_cameras(names, list(given["names"]), kp_path.name, str(inputs["init"]))
+        if said:
+            note(f"cameras matched to {inputs['init'].name}: {', '.join(said)}")
+        keep = [(c, i) for c, i in enumerate(idx) if c not in failed]
+        try:
+            sol = sfm.refine({c: given["R"][i] for c, i in keep}, {c: given["t"][i] for c, i in keep}, usable,
+                             n_points, focal, threshold_px=thresholds["ba_threshold_px"], **adjust)
+        except ValueError as exc:
+            raise AnimreconError(f"{kp_path}: {exc}") from None
+        return sol, f"refined from {inputs['init'].name}"
+    try:
+        sol = sfm.multistart(usable, len(names), n_points, focal, threshold_px=thresholds["threshold_px"],
+                             min_matches=cfg.min_matches, starts=cfg.starts,
+                             ba_threshold_px=thresholds["ba_threshold_px"], ba_iterations=cfg.ba_iterations,
+                             kernel=cfg.kernel, refine_focal=cfg.refine_focal, seed=project.config("project").seed)
+    except ValueError as exc:
+        raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
+    a, b = sol.pair
+    return sol, f"from keypoints (initial pair {names[a]}-{names[b]}, best of {len(sol.tried)} starts)"
 
 
-def sfm_thresholds(noise_px: np.ndarray, cfg) -> dict:
-    """The RANSAC and bundle-adjustment thresholds (px): as configured, or ("auto") twice the
-    median detection noise of the cameras ``noise_px`` (C,) (their tracks' jitter,
-    :func:`core.quality.detection_noise`; NaN where unknown), at least 1 and 2 px: a 1080p
-    detector's 10 px noise is not the synthetic bee's 1.5 px."""
-    noise = float(np.nanmedian(noise_px)) if np.isfinite(noise_px).any() else 1.0
-    pick = lambda v, least: max(2.0 * noise, least) if isinstance(v, str) else float(v)  # noqa: E731
-    return {"threshold_px": pick(cfg.threshold_px, 1.0), "ba_threshold_px": pick(cfg.ba_threshold_px, 2.0),
-            "noise_px": noise}
+def metric_scale(project: Project, cfg, sol: sfm.Calibration, kp, kp_path: Path, intr: dict) -> tuple[sfm.Calibration, str]:
+    """The calibration in ``calibrate.units`` when two keypoints' distance is known
+    (``calibrate.scale_keypoints``, ``scale_length``: the median over the frames both are
+    triangulated in); else as it is, in baselines."""
+    if not cfg.scale_keypoints:
+        return sol, "baseline"
+    kp_names, xy, conf = kp.names("keypoint_names"), kp["keypoints"], kp["confidence"]
+    if len(cfg.scale_keypoints) != 2 or any(k not in kp_names for k in cfg.scale_keypoints) or cfg.scale_length <= 0:
+        raise AnimreconError(f"{project.config_file}: calibrate.scale_keypoints must name two keypoints of "
+                             f"{kp_path.name} and calibrate.scale_length be positive")
+    a, b = (kp_names.index(k) for k in cfg.scale_keypoints)
+    T, reg = xy.shape[1], sorted(sol.R)
+    rows = sfm.observations(xy[:, :, [a, b]], conf[:, :, [a, b]], intr["K"], intr["dist"], np.arange(T), cfg.min_confidence)
+    Xab = sfm.triangulate(sol.R, sol.t, rows[np.isin(rows[:, 0], reg)], 2 * T)
+    measured = float(np.nanmedian(np.linalg.norm(Xab[0::2] - Xab[1::2], axis=1)))
+    if not np.isfinite(measured) or measured <= 0:
+        raise AnimreconError(f"{kp_path}: keypoints {cfg.scale_keypoints} are never triangulated together; "
+                             "cannot set the scale")
+    return sfm.scaled(sol, cfg.scale_length / measured), cfg.units
 
 
-def quality_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, intr: dict, reg: list[int], R: dict,
-                 t: dict, cfg, segments: list[tuple[int, int]] = ()) -> dict:
-    """Every confident detection (of up to ``gate_frames`` frames) triangulated with the
-    calibrated cameras and reprojected (:mod:`animrecon.core.quality`): per registered camera
-    its noise (px, from its tracks' jitter), the median and 90th percentile of all its
-    detections' errors, the share within ``gate_noise_factor`` noise levels, the triangulation
-    angle, and whether it is consistent (median within that bound, half its detections in it).
-    ``noise_px`` (C,): each camera's noise from :func:`core.quality.detection_noise`. With
-    rigid keypoint pairs ``segments``, also the median of their lengths' spread over frames
-    (:func:`core.quality.segment_spread`; NaN without)."""
-    from animrecon.core.quality import camera_consistency, segment_spread
-    from animrecon.core.triangulation import RAYLEIGH_MEDIAN, normalized_observations
+def check(project: Project, cfg, sol: sfm.Calibration, kp, kp_path: Path, intr: dict, noise: np.ndarray,
+          usable: np.ndarray, counts: np.ndarray, failed: dict[int, str]) -> tuple[dict, dict]:
+    """The quality gate (:func:`core.quality.calibration_gate`) and the limb-length check run on the result:
+    per camera its figures (name -> dict), and the gate's summary (``segment_spread``,
+    ``segments_from``, ``segments``); fails, or warns with ``calibrate.quality_gate: warn``."""
+    from animrecon.stages.triangulate import resolve_segments
 
-    C, T = xy.shape[:2]
-    noise = np.array(noise_px, dtype=np.float64)
-    noise_from = "each camera's track jitter"
-    if np.isnan(noise[reg]).all():
-        noise[:] = np.nan
-        noise_from = "the residuals (no three consecutive frames to measure track jitter on)"
-    else:
-        noise = np.where(np.isnan(noise), np.nanmedian(noise[reg]), noise)
-    keep = evenly_spaced(T, cfg.gate_frames)
-    f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)  # noqa: E731
-    K, dist = f64(intr["K"][reg]), f64(intr["dist"][reg])
-    Rt = torch.cat([f64(np.stack([R[c] for c in reg])), f64(np.stack([t[c] for c in reg]))[..., None]], -1)
-    focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
-    pix = f64(xy[reg][:, keep])
-    cf = f64(conf[reg][:, keep])
-    cf = torch.where((cf >= cfg.min_confidence) & torch.isfinite(pix).all(-1), cf.clamp(min=1e-3), torch.zeros_like(cf))
-    xn = normalized_observations(pix, K, dist).permute(1, 2, 0, 3).reshape(-1, len(reg), 2)
-    cf = cf.permute(1, 2, 0).reshape(-1, len(reg))
-    if np.isnan(noise).all():  # a first pass at a loose threshold, noise from its residuals
-        first, _ = camera_consistency(Rt, focal, xn, cf, 8.0, np.full(len(reg), 8.0))
-        noise[:] = np.nan_to_num(np.nanmedian(first["median_px"]) / RAYLEIGH_MEDIAN, nan=1.0)
-    bound = np.maximum(cfg.gate_noise_factor * noise[reg], 1.0)
-    res, X = camera_consistency(Rt, focal, xn, cf, float(np.median(bound)), bound)
-    cams = {}
-    for i, c in enumerate(reg):
-        ok = bool(res["median_px"][i] <= bound[i] and res["inlier_share"][i] >= 0.5)
-        cams[c] = {"noise_px": float(noise[c]), "inlier_px": float(bound[i]), "consistent": ok,
-                   **{k: float(v[i]) for k, v in res.items()}}
-    spread = segment_spread(X.reshape(len(keep), xy.shape[2], 3), segments) if segments else np.zeros(0)
-    return {"cameras": cams, "frames": len(keep), "noise_from": noise_from,
-            "segment_spread": float(np.nanmedian(spread)) if np.isfinite(spread).any() else float("nan")}
+    names, kp_names = kp.names("camera_names"), kp.names("keypoint_names")
+    reg = sorted(sol.R)
+    tcfg = project.config("triangulate")
+    segments, seg_source = resolve_segments(project, tcfg.segments, kp_names, project.path("template.h5"),
+                                            tcfg.skeleton, tcfg.rigid)
+    gate = calibration_gate(kp["keypoints"], kp["confidence"], noise, intr["K"], intr["dist"], reg, sol.R, sol.t,
+                            frames=cfg.gate_frames, min_confidence=cfg.min_confidence,
+                            noise_factor=cfg.gate_noise_factor, segments=segments)
+    cam_err = {}
+    for c, name in enumerate(names):
+        e = sol.errors[usable[:, 0] == c] if c in sol.R else np.array([])
+        e = e[np.isfinite(e)]
+        cam_err[name] = {"registered": c in sol.R, "detections": int(counts[c]),
+                         "ba_median_px": float(np.median(e)) if len(e) else float("nan"),
+                         "why_not": failed.get(c, ""), **gate["cameras"].get(c, {})}
+
+    def fail_or_warn(message: str) -> None:
+        if cfg.quality_gate == "fail":
+            raise AnimreconError(f"{kp_path}: {message}")
+        warn(message)
+
+    bad = [names[c] for c in reg if not gate["cameras"][c]["consistent"]]
+    if bad:
+        why = "; ".join(f"{n}: median {cam_err[n]['median_px']:.1f} px, {cam_err[n]['inlier_share']:.0%} within "
+                        f"{cam_err[n]['inlier_px']:.1f} px" for n in bad)
+        fail_or_warn(f"the calibration is not consistent with the detections of {', '.join(bad)} ({why}): these "
+                     "poses disagree with the other cameras' (or all do); start from a known calibration (--init or "
+                     "calibrate.init), give more frames or cameras, or set calibrate.quality_gate: warn to keep it")
+    spread = gate["segment_spread"]
+    if spread > cfg.max_segment_spread:
+        fail_or_warn(f"triangulated with this calibration, the lengths of {len(segments)} rigid segments ({seg_source}) "
+                     f"vary by {spread:.0%} over the frames (calibrate.max_segment_spread {cfg.max_segment_spread:.0%}), "
+                     "where a body's stay fixed: the poses are wrong, or the cameras do not all see the same animal "
+                     "(a bystander taken for it in some); check the keypoints per camera, or start from a known "
+                     "calibration (--init)")
+    return cam_err, {"frames": gate["frames"], "noise_from": gate["noise_from"], "segment_spread": spread,
+                     "segments": len(segments), "segments_from": seg_source if segments else ""}
+
+
+def print_table(title: str, cam_err: dict) -> None:
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in ("camera", "detections", "noise px", "median px", "90% px", "consistent", "angle deg", "status"):
+        table.add_column(col)
+    for n, e in cam_err.items():
+        if not e["registered"]:
+            table.add_row(n, str(e["detections"]), "", "", "", "", "", f"not registered: {e['why_not']}")
+            continue
+        table.add_row(n, str(e["detections"]), f"{e['noise_px']:.2f}", f"{e['median_px']:.2f}", f"{e['p90_px']:.2f}",
+                      f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
+                      "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
+    stdout.print(table)
 
 
 @writes
@@ -179,8 +218,6 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     or board images; ``init`` to refine a calibration); writes ``out``
     (``animrecon.cameras``), ``calibration.toml`` beside it and ``reports/calibration.json``
     / ``.png``; fails (or warns) when the quality gate does. None when up to date."""
-    from rich.table import Table
-
     from animrecon.stages.import_keypoints import ensure_keypoints
 
     cfg = project.config("calibrate", intrinsics=None if intrinsics is None else str(intrinsics),
@@ -198,7 +235,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     if key is None:
         return None
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
-    names, kp_names = kp.names("camera_names"), kp.names("keypoint_names")
+    names = kp.names("camera_names")
     xy, conf = kp["keypoints"], kp["confidence"]
     C, T, Kp, _ = xy.shape
     if C < 2:
@@ -206,122 +243,33 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     intr, intr_source = intrinsics_for(project, cfg, names)
     focal = (intr["K"][:, 0, 0] + intr["K"][:, 1, 1]) / 2
     frames = evenly_spaced(T, cfg.max_frames)
-    obs = observations(xy, conf, intr["K"], intr["dist"], frames, cfg.min_confidence)
+    obs = sfm.observations(xy, conf, intr["K"], intr["dist"], frames, cfg.min_confidence)
     counts = np.bincount(obs[:, 0].astype(int), minlength=C)
     failed: dict[int, str] = {c: f"only {counts[c]} confident detections (need {cfg.min_matches})"
                               for c in range(C) if counts[c] < cfg.min_matches}
     usable = obs[~np.isin(obs[:, 0], list(failed))]
     noise = detection_noise(xy, conf, kp["frames"] if "frames" in kp else None, cfg.min_confidence)
-    thresholds = sfm_thresholds(noise, cfg)
-    if cfg.init:
-        from animrecon.io.cameras import match_cameras
-
-        given, _ = read_calibration_toml(inputs["init"])
-        idx, said = match_cameras(names, list(given["names"]), kp_path.name, str(inputs["init"]))
-        if said:
-            note(f"cameras matched to {inputs['init'].name}: {', '.join(said)}")
-        Rs = {c: given["R"][i] for c, i in enumerate(idx) if c not in failed}
-        ts = {c: given["t"][i] for c, i in enumerate(idx) if c not in failed}
-        reg = sorted(Rs)
-        if len(reg) < 2:
-            raise AnimreconError(f"{kp_path}: fewer than 2 cameras have enough confident detections to refine")
-        gauge = (reg[0], max(reg[1:], key=lambda c: np.linalg.norm(ts[c] - ts[reg[0]])))
-        sol = sfm.bundle_adjust(Rs, ts, sfm.triangulate(Rs, ts, usable, T * Kp), usable, focal, gauge,
-                                kernel=cfg.kernel, threshold_px=thresholds["ba_threshold_px"],
-                                iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal)
-        how = f"refined from {inputs['init'].name}"
-    else:
-        try:
-            sol = sfm.multistart(
-                usable, C, T * Kp, focal, threshold_px=thresholds["threshold_px"], min_matches=cfg.min_matches,
-                starts=cfg.starts, kernel=cfg.kernel, ba_threshold_px=thresholds["ba_threshold_px"],
-                ba_iterations=cfg.ba_iterations, refine_focal=cfg.refine_focal,
-                seed=project.config("project").seed)
-        except ValueError as exc:
-            raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
-        failed.update(sol.failed)
-        gauge = sol.pair
-        how = (f"from keypoints (initial pair {names[gauge[0]]}-{names[gauge[1]]}, best of "
-               f"{len(sol.tried)} starts)")
-    R, t, X, err, new_focal = sol.R, sol.t, sol.points, sol.errors, sol.focal
+    thresholds = sfm.thresholds(noise, cfg.threshold_px, cfg.ba_threshold_px)
+    sol, how = solve(project, cfg, inputs, kp_path, names, usable, failed, T * Kp, focal, thresholds)
+    failed.update(sol.failed)
     for c, why in sorted(failed.items()):
         note(f"[yellow]warning:[/] {names[c]} cannot be registered: {why}")
-    if len(R) < 2:
+    if len(sol.R) < 2:
         raise AnimreconError(f"{kp_path}: fewer than 2 cameras could be calibrated")
-    reg = sorted(R)
     if cfg.refine_focal:  # the observations were normalised with the old focal lengths: rescale them
-        ratio = focal / new_focal
-        intr["K"] = intr["K"].copy()
-        intr["K"][:, 0, 0] *= new_focal / focal
-        intr["K"][:, 1, 1] *= new_focal / focal
-        usable = usable.copy()
-        usable[:, 2:4] *= ratio[usable[:, 0].astype(int), None]
-        focal = new_focal
-    units = "baseline"
-    if cfg.scale_keypoints:
-        if len(cfg.scale_keypoints) != 2 or any(k not in kp_names for k in cfg.scale_keypoints) or cfg.scale_length <= 0:
-            raise AnimreconError(f"{project.config_file}: calibrate.scale_keypoints must name two keypoints of "
-                                 f"{kp_path.name} and calibrate.scale_length be positive")
-        a, b = (kp_names.index(k) for k in cfg.scale_keypoints)
-        allf = np.arange(T)
-        rows = observations(xy[:, :, [a, b]], conf[:, :, [a, b]], intr["K"], intr["dist"], allf, cfg.min_confidence)
-        Xab = sfm.triangulate({c: R[c] for c in reg}, {c: t[c] for c in reg}, rows[np.isin(rows[:, 0], reg)], 2 * T)
-        d = np.linalg.norm(Xab[0::2] - Xab[1::2], axis=1)
-        measured = float(np.nanmedian(d))
-        if not np.isfinite(measured) or measured <= 0:
-            raise AnimreconError(f"{kp_path}: keypoints {cfg.scale_keypoints} are never triangulated together; "
-                                 "cannot set the scale")
-        s = cfg.scale_length / measured
-        t = {c: t[c] * s for c in reg}
-        X = X * s
-        units = cfg.units
-    from animrecon.stages.triangulate import resolve_segments
-
-    tcfg = project.config("triangulate")
-    segments, seg_source = resolve_segments(project, tcfg.segments, kp_names, project.path("template.h5"),
-                                            tcfg.skeleton, tcfg.rigid)
-    gate = quality_gate(xy, conf, noise, intr, reg, R, t, cfg, segments)
-    cam_err = {}
-    for c in range(C):
-        m = usable[:, 0] == c
-        e = err[m] if c in R else np.array([])
-        e = e[np.isfinite(e)]
-        g = gate["cameras"].get(c, {})
-        cam_err[names[c]] = {"registered": c in R, "detections": int(counts[c]),
-                             "ba_median_px": float(np.median(e)) if len(e) else float("nan"),
-                             "why_not": failed.get(c, ""), **g}
-    used = len(frames) / T
-    bad = [names[c] for c in reg if not gate["cameras"][c]["consistent"]]
-    summary = (f"{len(frames)} of {T} frames calibrated ({used:.0%} of the recording, calibrate.max_frames = "
+        intr["K"], usable = sfm.with_focal(intr["K"], usable, focal, sol.focal)
+    sol, units = metric_scale(project, cfg, sol, kp, kp_path, intr)
+    cam_err, gate = check(project, cfg, sol, kp, kp_path, intr, noise, usable, counts, failed)
+    summary = (f"{len(frames)} of {T} frames calibrated ({len(frames) / T:.0%} of the recording, calibrate.max_frames = "
                f"{cfg.max_frames}); RANSAC threshold {thresholds['threshold_px']:.2f} px, bundle adjustment "
                f"{thresholds['ba_threshold_px']:.2f} px; the quality gate triangulated {gate['frames']} frames' "
-               f"detections, noise from {gate['noise_from']}")
-    if bad:
-        why = "; ".join(f"{n}: median {cam_err[n]['median_px']:.1f} px, {cam_err[n]['inlier_share']:.0%} within "
-                        f"{cam_err[n]['inlier_px']:.1f} px" for n in bad)
-        message = (f"the calibration is not consistent with the detections of {', '.join(bad)} ({why}): these "
-                   "poses disagree with the other cameras' (or all do); start from a known calibration (--init or "
-                   "calibrate.init), give more frames or cameras, or set calibrate.quality_gate: warn to keep it")
-        if cfg.quality_gate == "fail":
-            raise AnimreconError(f"{kp_path}: {message}")
-        warn(message)
-    spread = gate["segment_spread"]
-    if segments:
-        summary += (f"; limb lengths vary by {spread:.0%} over the frames (median of {len(segments)} segments, "
-                    f"{seg_source})")
-    else:
-        summary += "; no segments to check limb lengths on (set triangulate.skeleton or triangulate.segments)"
-    if spread > cfg.max_segment_spread:
-        message = (f"triangulated with this calibration, the lengths of {len(segments)} rigid segments ({seg_source}) "
-                   f"vary by {spread:.0%} over the frames (calibrate.max_segment_spread {cfg.max_segment_spread:.0%}), "
-                   "where a body's stay fixed: the poses are wrong, or the cameras do not all see the same animal "
-                   "(a bystander taken for it in some); check the keypoints per camera, or start from a known "
-                   "calibration (--init)")
-        if cfg.quality_gate == "fail":
-            raise AnimreconError(f"{kp_path}: {message}")
-        warn(message)
+               f"detections, noise from {gate['noise_from']}; ")
+    summary += (f"limb lengths vary by {gate['segment_spread']:.0%} over the frames (median of {gate['segments']} "
+                f"segments, {gate['segments_from']})" if gate["segments"] else
+                "no segments to check limb lengths on (set triangulate.skeleton or triangulate.segments)")
+    reg = sorted(sol.R)
     sel = [names[c] for c in reg]
-    Rm, tm = np.stack([R[c] for c in reg]), np.stack([t[c] for c in reg])
+    Rm, tm = np.stack([sol.R[c] for c in reg]), np.stack([sol.t[c] for c in reg])
     cams = {"names": sel, "image_size": intr["image_size"][reg], "K": intr["K"][reg], "dist": intr["dist"][reg],
             "R": Rm, "t": tm}
     write_artifact(out, "animrecon.cameras", {**cams, "names": np.array(sel, dtype=object)}, units=units,
@@ -332,20 +280,10 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     reports = project.path("reports")
     with atomic_path(reports / "calibration.json") as tmp:
         tmp.write_text(json.dumps({"method": how, "intrinsics": intr_source, "units": units, "summary": summary,
-                                   "segment_spread": spread, "segments_from": seg_source if segments else "",
+                                   "segment_spread": gate["segment_spread"], "segments_from": gate["segments_from"],
                                    "frames_used": len(frames), "frames": T, "cameras": cam_err}, indent=2) + "\n")
-    layout_png(reports / "calibration.png", Rm, tm, sel, X, cam_err, units)
-    table = Table(title=f"calibrate: {how}; intrinsics from {intr_source}")
-    for col in ("camera", "detections", "noise px", "median px", "90% px", "consistent", "angle deg", "status"):
-        table.add_column(col)
-    for n, e in cam_err.items():
-        if not e["registered"]:
-            table.add_row(n, str(e["detections"]), "", "", "", "", "", f"not registered: {e['why_not']}")
-            continue
-        table.add_row(n, str(e["detections"]), f"{e['noise_px']:.2f}", f"{e['median_px']:.2f}", f"{e['p90_px']:.2f}",
-                      f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
-                      "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
-    stdout.print(table)
+    layout_png(reports / "calibration.png", Rm, tm, sel, sol.points, cam_err, units)
+    print_table(f"calibrate: {how}; intrinsics from {intr_source}", cam_err)
     note(summary)
     wrote(f"{out}, {toml.name}, reports/calibration.json, "
          f"reports/calibration.png ({len(reg)} of {C} cameras, units: {units})")

@@ -18,7 +18,6 @@ continues from the first unfinished frame. The file is removed once ``fit.h5`` i
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +31,7 @@ from animrecon.errors import AnimreconError
 from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
+from animrecon.io.views import fit_views
 from animrecon.project import Project, writes
 from animrecon.reports.fit import losses_png
 
@@ -76,71 +76,6 @@ def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int]]:
     return ({"K": torch.as_tensor(K), "dist": torch.as_tensor(cam["dist"], dtype=torch.float64),
              "R": torch.as_tensor(cam["R"], dtype=torch.float64), "t": torch.as_tensor(cam["t"], dtype=torch.float64)},
             (w, h))
-
-
-def resize_stack(stack: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Area-averaged resize of (..., H, W[, 3]) images to size (W, H), as float32 in 0..1."""
-    import cv2
-
-    lead = stack.shape[:2]
-    flat = stack.reshape(-1, *stack.shape[2:]).astype(np.float32)
-    if flat.max(initial=0) > 1:
-        flat = flat / 255.0
-    if flat.shape[1:3] == (size[1], size[0]):
-        return flat.reshape(*lead, *flat.shape[1:])
-    out = np.stack([cv2.resize(x, size, interpolation=cv2.INTER_AREA) for x in flat])
-    return out.reshape(*lead, *out.shape[1:])
-
-
-def by_frame(art_frames: np.ndarray, wanted) -> np.ndarray:
-    """Column of each wanted frame number (an array, or T for 0 .. T-1) in an artifact's frame
-    numbers, -1 where absent."""
-    wanted = np.arange(wanted) if np.isscalar(wanted) else np.asarray(wanted)
-    pos = {int(f): i for i, f in enumerate(art_frames)}
-    return np.array([pos.get(int(t), -1) for t in wanted], dtype=np.int64)
-
-
-def load_views(project: Project, cam, masks_path: Path, frames_path: Path, numbers: np.ndarray, size: tuple[int, int],
-               want_rgb: bool, shown: list[int]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, tuple, dict]:
-    """Masks (C, T, h, w), view weights (C, T), images (C, T, h, w, 3) or None, background, and
-    for the overlay frames ``shown``: frame -> (full-size masks (C, H, W), RGB (C, H, W, 3) or None)."""
-    names = cam.names("names")
-    art = read_artifact(masks_path, "animrecon.masks")
-    mnames = art.names("camera_names")
-    missing = [c for c in names if c not in mnames]
-    if missing:
-        raise AnimreconError(f"{masks_path}: camera_names has no {', '.join(missing)} (the cameras of "
-                             f"{cam.path.name}: {', '.join(names)})")
-    W, H = (int(v) for v in cam["image_size"][0])
-    if art["masks"].shape[-2:] != (H, W):
-        raise AnimreconError(f"{masks_path}: masks are {art['masks'].shape[-1]}x{art['masks'].shape[-2]}, "
-                             f"{cam.path.name} says image_size {W}x{H}")
-    T = len(numbers)
-    col = by_frame(art["frames"], numbers)
-    order = [mnames.index(c) for c in names]
-    raw = art["masks"][order][:, np.maximum(col, 0)] > 0
-    masks = resize_stack(raw.astype(np.float32), size)
-    weight = np.broadcast_to((col >= 0)[None], (len(names), T)).astype(np.float64)
-    images, background = None, (1.0, 1.0, 1.0)
-    overlay = {t: [raw[:, t] if col[t] >= 0 else np.zeros_like(raw[:, t]), None] for t in shown}
-    if want_rgb and frames_path.exists():
-        fr = read_artifact(frames_path, "animrecon.frames")
-        fnames = fr.names("camera_names")
-        missing = [c for c in names if c not in fnames]
-        if missing:
-            raise AnimreconError(f"{frames_path}: camera_names has no {', '.join(missing)}")
-        fcol = by_frame(fr["frame_index"], numbers)
-        rgb = fr["frames"][[fnames.index(c) for c in names]][:, np.maximum(fcol, 0)]
-        outside = rgb[~raw]
-        if len(outside):
-            background = tuple(float(v) for v in np.median(outside.reshape(-1, 3), 0) / 255.0)
-        images = torch.as_tensor(resize_stack(rgb, size), dtype=torch.float64)
-        weight = weight * (fcol >= 0)[None]
-        for t in shown:
-            overlay[t][1] = rgb[:, t] if fcol[t] >= 0 else None
-    elif want_rgb:
-        note(f"[yellow]note:[/] {frames_path} not found: fitting without the colour term")
-    return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background, overlay
 
 
 def settings_from(cfg, off: set[str]) -> FitSettings:
@@ -220,6 +155,67 @@ def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int
     return out
 
 
+def prepare(project: Project, cfg, paths: dict, off: set[str], frames: Path, frame_limit: int | None) -> tuple:
+    """The fitter with its data (the template, the keypoints' targets, the cameras at the
+    render size, the masks and RGB unless switched ``off``), the cameras, the frame numbers,
+    and the observed views of the overlay frames (frame -> (masks, RGB)) and which those are."""
+    use_views = not {"mask", "rgb"} <= off
+    device = project.device()
+    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
+    kp_art = read_artifact(paths["keypoints"], ("animrecon.points3d", "animrecon.keypoints3d", "animrecon.pose",
+                                                "animrecon.fit"))
+    target, weight = target_keypoints(kp_art, tmpl, cfg.filled_weight)
+    if frame_limit is not None:
+        target, weight = target[:frame_limit], weight[:frame_limit]
+    T = target.shape[0]
+    numbers = np.asarray(kp_art["frames"], dtype=np.int64)[:T] if "frames" in kp_art else np.arange(T)
+    cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
+    sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
+    if len(sizes) > 1:
+        raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
+    rc, size = render_cameras(cam, cfg.render_px)
+    shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
+    if use_views:
+        rgb = frames if "rgb" not in off else None
+        if rgb is not None and not rgb.exists():
+            note(f"[yellow]note:[/] {rgb} not found: fitting without the colour term")
+            rgb = None
+        mk, vw, images, background, overlay = fit_views(cam, paths["masks"], rgb, numbers, size, shown)
+    else:
+        mk = vw = images = None
+        background, overlay = (1.0, 1.0, 1.0), {}
+    dev = lambda x, dtype=torch.float32: None if x is None else x.to(device=device, dtype=dtype)  # noqa: E731
+    data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
+                   size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
+    return MultiViewFit(tmpl, data, settings_from(cfg, off)), cam, numbers, overlay, shown
+
+
+def frame_terms(rs: list[dict]) -> np.ndarray:
+    """Each frame's final energy terms (T, len(TERMS)), NaN where a term was off."""
+    return np.array([[r["terms"].get(k, np.nan) for k in TERMS] for r in rs])
+
+
+def fit_datasets(fitter: MultiViewFit, shape: Shape, poses: Poses, posed, state: dict, s1_frames: list[int],
+                 numbers: np.ndarray) -> dict:
+    """The ``animrecon.fit`` datasets: the fitted shape and poses, their meshes, and each
+    frame's loss, terms and Stage II history (``state``: Stage I's history, the frames' results)."""
+    rs, tmpl = state["frames"], fitter.template
+    T, J = len(rs), max(len(r["history"]) for r in rs)
+    hist2 = np.full((T, max(J, 1)), np.nan)
+    for t, r in enumerate(rs):
+        hist2[t, :len(r["history"])] = r["history"]
+    return {
+        "theta": (poses.theta * fitter.free).cpu(), "beta": shape.beta.cpu(), "scale": shape.scale.cpu(),
+        "rotation": poses.rotation.cpu(), "translation": poses.translation.cpu(), "vertices": posed.vertices.cpu(),
+        "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
+        "bone_names": np.array(tmpl.bone_names, dtype=object), "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
+        "colors": shape.colors.clamp(0, 1).cpu(), "loss": np.array([r["loss"] for r in rs]), "terms": frame_terms(rs),
+        "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
+        "stage1_frames": np.array(s1_frames), "stage1_history": np.array(state["stage1_history"] or [np.nan]),
+        "stage2_history": hist2, "stage2_seconds": np.array([r["seconds"] for r in rs]), "frames": numbers,
+    }
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), keypoints: Path = Path("points3d.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
@@ -252,32 +248,9 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     if key is None:
         return None
 
-    device = project.device()
-    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    kp_art = read_artifact(paths["keypoints"], ("animrecon.points3d", "animrecon.keypoints3d", "animrecon.pose",
-                                                "animrecon.fit"))
-    target, weight = target_keypoints(kp_art, tmpl, cfg.filled_weight)
-    if frame_limit is not None:
-        target, weight = target[:frame_limit], weight[:frame_limit]
-    T = target.shape[0]
-    numbers = np.asarray(kp_art["frames"], dtype=np.int64)[:T] if "frames" in kp_art else np.arange(T)
-    cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
-    sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
-    if len(sizes) > 1:
-        raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
-    full = next(iter(sizes))
-    rc, size = render_cameras(cam, cfg.render_px)
-    shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
-    if use_views:
-        mk, vw, images, background, overlay = load_views(project, cam, paths["masks"], project.path(frames), numbers, size,
-                                                         "rgb" not in off, shown)
-    else:
-        mk = vw = images = None
-        background, overlay = (1.0, 1.0, 1.0), {}
-    dev = lambda x, dtype=torch.float32: None if x is None else x.to(device=device, dtype=dtype)  # noqa: E731
-    data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
-                   size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
-    fitter = MultiViewFit(tmpl, data, settings_from(cfg, off))
+    fitter, cam, numbers, overlay, shown = prepare(project, cfg, paths, off, project.path(frames), frame_limit)
+    tmpl, T, device = fitter.template, len(numbers), fitter.data.keypoints.device
+    full = tuple(int(v) for v in cam["image_size"][0])
     s1_frames = evenly_spaced(T, max(1, cfg.stage1_frames)).tolist()
 
     resume_path = out.with_name(f".{out.name}.resume.h5")
@@ -297,38 +270,17 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
             _save_resume(resume_path, state, tmpl.units)
         shape, init = state["shape"], state["init"]
         task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
-        while len(state["frames"]) < T:
-            t = len(state["frames"])
-            # a batch of consecutive frames; a gap longer than fit.max_gap_frames starts afresh:
-            # no temporal term to the unrelated pose before it, Umeyama's pose as the start
-            frames = [t]
-            while len(frames) < cfg.batch_frames and frames[-1] + 1 < T and \
-                    numbers[frames[-1] + 1] - numbers[frames[-1]] <= cfg.max_gap_frames:
-                frames.append(frames[-1] + 1)
-            joined = t > 0 and numbers[t] - numbers[t - 1] <= cfg.max_gap_frames
-            prev = state["frames"][-1]["poses"] if state["frames"] and joined else None
-            # every frame of the batch starts from the frame before it (the first: Umeyama's pose)
-            start = init.frame(t) if prev is None else prev
-            start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in (start.theta, start.rotation, start.translation)))
-            t0 = time.perf_counter()
-            r = fitter.stage2(frames, shape, start, None if prev is None else prev.theta[0])
-            seconds = (time.perf_counter() - t0) / len(frames)
-            for i, (loss, terms) in enumerate(r.per_frame):
-                state["frames"].append({"poses": r.poses.frame(i), "terms": terms, "loss": loss, "history": r.history,
-                                        "switch": r.switch, "seconds": seconds})
+
+        def saved(n: int) -> None:  # each batch kept, so a killed fit resumes after it
             _save_resume(resume_path, state, tmpl.units)
-            bar.advance(task, len(frames))
+            bar.advance(task, n)
+
+        fitter.stage2_sequence(shape, init, numbers, state["frames"], saved)
 
     rs = state["frames"]
     poses = Poses(*(torch.cat([getattr(r["poses"], k) for r in rs]) for k in ("theta", "rotation", "translation")))
     with torch.no_grad():
         posed = fitter.posed(shape, poses)
-    theta = (poses.theta * fitter.free).cpu()
-    terms = np.array([[r["terms"].get(k, np.nan) for k in TERMS] for r in rs])
-    J = max(len(r["history"]) for r in rs)
-    hist2 = np.full((T, max(J, 1)), np.nan)
-    for t, r in enumerate(rs):
-        hist2[t, :len(r["history"])] = r["history"]
     weights = fitter.s.weights
     vertices = posed.vertices.cpu()
     rendered = fit_masks(fitter, vertices, cam, full)
@@ -336,20 +288,12 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(cam.names("names"), dtype=object),
                    "frames": numbers}, chunks={"masks": (1, 1, full[1], full[0])}, **{**common, "units": "px"})
-    write_artifact(out, "animrecon.fit", {
-        "theta": theta, "beta": shape.beta.cpu(), "scale": shape.scale.cpu(), "rotation": poses.rotation.cpu(),
-        "translation": poses.translation.cpu(), "vertices": vertices, "joints": posed.joints.cpu(),
-        "keypoints": posed.keypoints.cpu(), "bone_names": np.array(tmpl.bone_names, dtype=object),
-        "keypoint_names": np.array(tmpl.keypoint_names, dtype=object), "colors": shape.colors.clamp(0, 1).cpu(),
-        "loss": np.array([r["loss"] for r in rs]), "terms": terms, "term_names": np.array(TERMS, dtype=object),
-        "weights": np.array([weights[k] for k in TERMS]), "stage1_frames": np.array(s1_frames),
-        "stage1_history": np.array(state["stage1_history"] or [np.nan]), "stage2_history": hist2,
-        "stage2_seconds": np.array([r["seconds"] for r in rs]), "frames": numbers,
-    }, compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
+    write_artifact(out, "animrecon.fit", fit_datasets(fitter, shape, poses, posed, state, s1_frames, numbers),
+                   compress=True, attrs={"stage1_switch": int(state["stage1_switch"])}, **common)
     on_commit(lambda: resume_path.unlink(missing_ok=True))  # once fit.h5 is in place
     written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out)
     losses_png(project.path("reports") / "fit_losses.png", state["stage1_history"], state["stage1_switch"], rs,
-               terms, weights)
+               frame_terms(rs), weights)
     wrote(f"{out}, {masks_out.name}: {T} frames; "
          + ("meshes in meshes/fit/, " if cfg.write_meshes else "") + "reports/fit_losses.png")
     for p in written:
@@ -360,7 +304,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
 def report(project: Project, fitter: MultiViewFit, cam, vertices: torch.Tensor, shape: Shape, overlay: dict,
            shown: list[int], cfg, rendered: np.ndarray, out: Path) -> list[Path]:
     """Meshes per frame and the overlay PNGs of frames ``shown`` (``overlay``: frame -> the
-    observed masks and RGB, from :func:`load_views`); the overlay paths."""
+    observed masks and RGB, from :func:`io.views.fit_views`); the overlay paths."""
     from animrecon.io.mesh import write_mesh
     from animrecon.plots import outline_overlay_png
 

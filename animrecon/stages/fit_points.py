@@ -200,6 +200,41 @@ def left_angle(rotvec: np.ndarray, left: np.ndarray | None) -> float:
     return float(np.degrees(np.arccos(np.clip(fitted @ left / np.linalg.norm(fitted), -1, 1))))
 
 
+def read_cloud(path: Path, max_points: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The cloud's points (P, 3) and normals (or None), evenly thinned to ``max_points`` (0: all)."""
+    cloud = read_point_cloud(path)
+    P = np.asarray(cloud.points)
+    if len(P) < 100 or not np.isfinite(P).all():
+        raise AnimreconError(f"{path}: {len(P)} points (need at least 100 finite ones)")
+    normals = np.asarray(cloud.normals) if cloud.has_normals() else None
+    if max_points and len(P) > max_points:
+        keep = np.linspace(0, len(P) - 1, max_points).astype(int)
+        P, normals = P[keep], None if normals is None else normals[keep]
+    return P, normals
+
+
+def fit_datasets(fitter: PointCloudFit, p, posed, total, terms: dict, history: list[float], M: torch.Tensor,
+                 used: list[str], shape_model) -> dict:
+    """The ``animrecon.fit`` datasets of the fitted parameters ``p`` and their posed mesh."""
+    tmpl, cpu = fitter.template, lambda x: x.detach().double().cpu().numpy()  # noqa: E731
+    B = tmpl.num_bones
+    data_out = {
+        "theta": cpu(p.theta * fitter.free)[None], "beta": cpu(p.shape) if shape_model is None else np.ones((B, 3)),
+        "scale": cpu(p.scale.expand(3)), "rotation": cpu(p.rotation)[None], "translation": cpu(p.translation)[None],
+        "vertices": cpu(posed.vertices)[None], "joints": cpu(posed.joints)[None], "keypoints": cpu(posed.keypoints)[None],
+        "bone_names": np.array(tmpl.bone_names, dtype=object),
+        "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
+        "loss": np.array([float(total)]), "terms": np.array([[float(terms.get(k, np.nan)) for k in TERMS]]),
+        "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
+        "history": np.array(history), "landmarks": cpu(M @ posed.vertices)[None],
+        "landmark_names": np.array(used, dtype=object),
+    }
+    if shape_model is not None:
+        V, J = shape_model.shape(p.shape)
+        data_out |= {"rest_vertices": cpu(V), "rest_joints": cpu(J), "shape_coeffs": cpu(p.shape)}
+    return data_out
+
+
 @writes
 def run(project: Project, points: Path, template: Path = Path("template.h5"), keypoints: Path | None = None,
         ssm: Path | None = None, out: Path = Path("fit.h5")) -> Path | None:
@@ -230,14 +265,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         raise AnimreconError(f"{where}: landmarks.vertices is empty and the template has no built-in landmarks; "
                              "declare the vertices the scan keypoints name")
     target, weight, M, used = scan_targets(paths["keypoints"], landmarks, tmpl, dtype, lcfg.map, where)
-    cloud = read_point_cloud(paths["points"])
-    P = np.asarray(cloud.points)
-    if len(P) < 100 or not np.isfinite(P).all():
-        raise AnimreconError(f"{paths['points']}: {len(P)} points (need at least 100 finite ones)")
-    normals = np.asarray(cloud.normals) if cloud.has_normals() else None
-    if cfg.max_points and len(P) > cfg.max_points:
-        keep = np.linspace(0, len(P) - 1, cfg.max_points).astype(int)
-        P, normals = P[keep], None if normals is None else normals[keep]
+    P, normals = read_cloud(paths["points"], cfg.max_points)
     shape_model = None
     if ssm is not None:
         from animrecon.io.ssm import read_ssm
@@ -264,21 +292,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
         total, terms = fitter.energy(p, fresh=True)
         posed, neutral = fitter.posed(p), fitter.posed(p, neutral=True)
     cpu = lambda x: x.detach().double().cpu().numpy()  # noqa: E731
-    B = tmpl.num_bones
-    data_out = {
-        "theta": cpu(p.theta * fitter.free)[None], "beta": cpu(p.shape) if shape_model is None else np.ones((B, 3)),
-        "scale": cpu(p.scale.expand(3)), "rotation": cpu(p.rotation)[None], "translation": cpu(p.translation)[None],
-        "vertices": cpu(posed.vertices)[None], "joints": cpu(posed.joints)[None], "keypoints": cpu(posed.keypoints)[None],
-        "bone_names": np.array(tmpl.bone_names, dtype=object),
-        "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
-        "loss": np.array([float(total)]), "terms": np.array([[float(terms.get(k, np.nan)) for k in TERMS]]),
-        "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
-        "history": np.array(history), "landmarks": cpu(M @ posed.vertices)[None],
-        "landmark_names": np.array(used, dtype=object),
-    }
-    if shape_model is not None:
-        V, J = shape_model.shape(p.shape)
-        data_out |= {"rest_vertices": cpu(V), "rest_joints": cpu(J), "shape_coeffs": cpu(p.shape)}
+    data_out = fit_datasets(fitter, p, posed, total, terms, history, M, used, shape_model)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     faces = tmpl.faces.cpu().numpy()
     quality = fit_quality(P, cpu(posed.vertices), faces, floor) | {"mirror_ratio": mirror}

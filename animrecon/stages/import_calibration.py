@@ -56,7 +56,7 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
     toml = out.with_name("calibration.toml") if out.name == "cameras.h5" else out.with_suffix(".toml")
     if toml.resolve() != source.resolve():
         write_calibration_toml(toml, {"names": names, **sel}, {"units": unit, "method": f"imported from {source.name}"})
-    from animrecon.stages.calibrate import layout_png
+    from animrecon.reports.calibrate import layout_png
 
     layout_png(project.path("reports") / "calibration.png", sel["R"], sel["t"], names, np.zeros((0, 3)), None, unit,
                title=f"import-calibration: {source.name} ({unit})")

@@ -24,154 +24,12 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
-import torch
-
-from animrecon.console import progress, wrote
+from animrecon.console import wrote
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import atomic_path, write_artifact
+from animrecon.io.artifact import atomic_path
 from animrecon.io.bundled import model_dir
-from animrecon.io.calibration_toml import write_calibration_toml
-from animrecon.io.dlc import write_dlc_h5
-from animrecon.io.template import write_template
-from animrecon.models.template import PoseParams, Template
 from animrecon.project import CONFIG_NAME, Project, init_project
-from animrecon.synth.presets import DLC_SCORER, PRESETS, Preset, created_stamp
-
-
-def write_png(path: Path, image: np.ndarray) -> None:
-    """PNG via OpenCV (RGB in, 8 or 16 bit), atomically."""
-    import cv2
-
-    img = image[..., ::-1] if image.ndim == 3 else image
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        ok, buf = cv2.imencode(".png", np.ascontiguousarray(img))
-        if not ok:
-            raise AnimreconError(f"{path}: PNG encoding failed")
-        tmp.write_bytes(buf.tobytes())
-
-
-def keypoint_tolerance(template: Template) -> np.ndarray:
-    """(K,) how deep each keypoint sits inside the surface: its largest distance to the
-    vertices it is made of (0 for a keypoint on one vertex)."""
-    M = template.keypoint_map.coalesce()
-    k, v = M.indices()
-    kp = (M.to_dense() @ template.vertices).numpy()
-    d = np.linalg.norm(template.vertices.numpy()[v.numpy()] - kp[k.numpy()], axis=1)
-    out = np.zeros(len(kp))
-    np.maximum.at(out, k.numpy(), d)
-    return out
-
-
-def _names(x) -> np.ndarray:
-    return np.array(list(x), dtype=object)
-
-
-def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
-    from animrecon.synth.bee import build_bee
-    from animrecon.synth.ct import BUILD_ISO_LEVEL, BUILD_MAX_LEVEL, ISO_LEVEL, ct_scan
-    from animrecon.synth.motion import bee_motion
-    from animrecon.synth.observe import mirror_index, observe_keypoints
-    from animrecon.synth.render import RayRenderer, keypoint_visibility
-    from animrecon.synth.rig import ring_rig
-
-    root, stamp = project.root, created_stamp()
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
-    rng_motion, rng_cams, rng_obs, rng_img, rng_ct = streams
-    template = build_bee()
-    write_template(root / "template.h5", template, config=text, stage_key=key, created=stamp)
-    motion = bee_motion(template, preset.frames, preset.fps, rng_motion)
-    T = preset.frames
-    f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
-    params = PoseParams(theta=f64(motion.theta), beta=f64(motion.beta), scale=f64(motion.scale),
-                        rotation=f64(motion.rotation), translation=f64(motion.translation))
-    out = template(params)
-    V, J, KP = out.vertices.numpy(), out.joints.numpy(), out.keypoints.numpy()
-    cams = ring_rig(preset.cameras, preset.size, rng_cams, target=(0.0, 0.0, -2.0))
-    C, (W, H) = len(cams["names"]), preset.size
-    common = dict(units="mm", config=text, stage_key=key, created=stamp)
-    truth = root / "truth"
-    write_artifact(truth / "cameras.h5", "animrecon.cameras", {**cams, "names": _names(cams["names"])}, **common)
-    write_calibration_toml(root / "raw" / "calibration.toml", cams, {"units": "mm", "source": f"animrecon synth {preset.name} --seed {seed}"})
-    write_artifact(truth / "pose.h5", "animrecon.pose", {
-        "theta": motion.theta, "beta": motion.beta, "scale": motion.scale, "rotation": motion.rotation,
-        "translation": motion.translation, "vertices": V, "joints": J, "keypoints": KP,
-        "bone_names": _names(template.bone_names), "keypoint_names": _names(template.keypoint_names)},
-        compress=True, attrs={"fps": preset.fps}, **common)
-    write_artifact(truth / "keypoints3d.h5", "animrecon.keypoints3d",
-                   {"keypoints": KP, "keypoint_names": _names(template.keypoint_names)}, **common)
-
-    renderer = RayRenderer(cams, template.faces.numpy(), template.vertex_colors.numpy(), template.part_labels.numpy())
-    tol = keypoint_tolerance(template) * float(motion.scale.max() * motion.beta.max())
-    max_depth = float(np.linalg.norm(cams["t"], axis=1).max() * 1.2)
-    depth_scale = 10.0 ** np.ceil(np.log10(max_depth / 60000.0))
-    uv_all = np.zeros((C, T, len(tol), 2))
-    vis_all = np.zeros((C, T, len(tol)), dtype=bool)
-    first = None
-    with progress() as bar:
-        task = bar.add_task(f"rendering {C} views x {T} frames", total=T)
-        for t in range(T):
-            views = renderer.render(V[t], rng_img, noise=cfg.image_noise)
-            uv, vis = keypoint_visibility(KP[t], cams, views.depth, tol)
-            uv_all[:, t], vis_all[:, t] = uv, vis
-            for c, cam in enumerate(cams["names"]):
-                name = f"frame_{t:04d}.png"
-                write_png(root / "raw" / "frames" / cam / name, views.rgb[c])
-                write_png(root / "raw" / "masks" / cam / name, views.mask[c].astype(np.uint8) * 255)
-                write_png(truth / "parts" / cam / name, views.parts[c])
-                dep = np.nan_to_num(views.depth[c] / depth_scale, nan=0.0)
-                write_png(truth / "depth" / cam / name, np.clip(np.round(dep), 0, 65535).astype(np.uint16))
-            if t == 0:
-                first = views
-            bar.advance(task)
-    write_artifact(truth / "keypoints2d.h5", "animrecon.keypoints2d", {
-        "keypoints": uv_all, "confidence": vis_all.astype(np.float64), "camera_names": _names(cams["names"]),
-        "keypoint_names": _names(template.keypoint_names)}, units="px", config=text, stage_key=key, created=stamp)
-    obs = observe_keypoints(uv_all, vis_all, cams["image_size"], mirror_index(template.keypoint_names), rng_obs,
-                            sigma=cfg.keypoint_sigma_px, outlier_rate=cfg.outlier_rate, swap_rate=cfg.swap_rate)
-    for c, cam in enumerate(cams["names"]):
-        write_dlc_h5(root / "raw" / "dlc" / f"{cam}{DLC_SCORER}.h5", obs["xy"][c], obs["likelihood"][c],
-                     template.keypoint_names, DLC_SCORER)
-
-    from animrecon.plots import contact_sheet_png
-
-    contact_sheet_png(root / "reports" / "contact_sheet.png", first.rgb, first.mask, obs["xy"][:, 0], vis_all[:, 0],
-                      cams["names"], title=f"animrecon synth {preset.name} --seed {seed}: frame 0 "
-                      "(dots: visible detections, crosses: occluded; outline: silhouette)")
-    # a length a user could measure on the specimen: the rigid keypoint pair seen together most often
-    from animrecon.models.template import rigid_keypoint_segments
-
-    names = template.keypoint_names
-    both = [(int(((vis_all[:, :, a] & vis_all[:, :, b]).sum(0) >= 2).sum()), a, b)
-            for a, b in rigid_keypoint_segments(template)]
-    _, a, b = max(both)
-    known = (names[a], names[b])
-    length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
-    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": "mm"}},
-                "units": "mm", "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
-                "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),
-                "visible_fraction": float(vis_all.mean()), "outliers": int(obs["outlier"].sum()),
-                "swapped": int(obs["swapped"].sum()), "dlc_scorer": DLC_SCORER}
-    if preset.ct_voxel > 0:
-        import tifffile
-
-        scan = ct_scan(template.vertices.numpy(), template.faces.numpy(), preset.ct_voxel, rng_ct)
-        ct_dir = root / "raw" / "ct"
-        ct_dir.mkdir(parents=True, exist_ok=True)
-        with atomic_path(ct_dir / "scan.tif") as tmp:
-            tifffile.imwrite(tmp, scan.volume, imagej=True, resolution=(1 / scan.voxel_size, 1 / scan.voxel_size),
-                             metadata={"spacing": scan.voxel_size, "unit": "mm", "axes": "ZYX"})
-        with atomic_path(ct_dir / "scan.npy") as tmp:
-            with open(tmp, "wb") as f:
-                np.save(f, scan.volume)
-        info = {"voxel_size": scan.voxel_size, "units": "mm", "axes": "zyx", "origin_xyz": scan.origin.tolist(),
-                "iso_level": ISO_LEVEL, "mounting_pin": scan.pin, "shape_zyx": list(scan.volume.shape)}
-        with atomic_path(ct_dir / "scan.json") as tmp:
-            tmp.write_text(json.dumps(info, indent=2) + "\n")
-        manifest["ct"] = info
-        manifest["config"]["build_template"] = {"iso_level": BUILD_ISO_LEVEL, "max_level": BUILD_MAX_LEVEL}
-    return manifest
+from animrecon.synth.presets import PRESETS
 
 
 def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None, cameras: int | None = None,
@@ -208,6 +66,8 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         if key is None:
             return None
         if preset.creature == "bee":
+            from animrecon.synth.bee_scene import synth_bee
+
             manifest = synth_bee(project, cfg, preset, seed, key, text)
         elif preset.creature == "human":
             from animrecon.synth.human_scene import synth_human

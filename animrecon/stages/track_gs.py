@@ -29,101 +29,16 @@ from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.track import TrackSettings, Views, fit_reference, track_frames
+from animrecon.fitting.track import TrackSettings, Views, fit_reference, rig_reference, track_sequence
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
-from animrecon.models.gaussians import RiggedSplats, nearest_in_part, rig_weights, surface_splats
+from animrecon.io.views import track_views
+from animrecon.models.gaussians import surface_splats
 from animrecon.models.rig import TemplateRig
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 from animrecon.reports.track_gs import angles_png, overlay_png, reference_png
-from animrecon.stages.fit import by_frame
-
-
-def crop_resized(image: np.ndarray, box: tuple[int, int, int, int], size: tuple[int, int], fill: float,
-                 labels: bool = False) -> np.ndarray:
-    """The pixels of ``box`` (x0, y0, w, h; it may leave the image, padded with ``fill``)
-    resized to ``size`` (W, H): area-averaged when shrinking, bilinear when growing; nearest
-    for ``labels``."""
-    import cv2
-
-    x0, y0, w, h = box
-    H, W = image.shape[:2]
-    pad = max(0, -x0, -y0, x0 + w - W, y0 + h - H)
-    if pad:
-        image = cv2.copyMakeBorder(image, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=[fill] * 3)
-    window = image[y0 + pad:y0 + pad + h, x0 + pad:x0 + pad + w]
-    how = cv2.INTER_NEAREST if labels else cv2.INTER_AREA if w >= size[0] else cv2.INTER_LINEAR
-    return cv2.resize(window, size, interpolation=how)
-
-
-def load_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray,
-               crop: float = 0.0, parts_path: Path | None = None, num_parts: int = 0) -> tuple:
-    """Undistorted views of ``frames`` at the render size (W, H): images (T, C, H, W, 3) masked
-    onto white, masks (T, C, H, W), their intrinsics (T, C, 3, 3), and with ``parts_path``
-    part labels (T, C, H, W) (else None). With ``crop`` > 0 each view is the box around its
-    mask grown by that share (so the animal, not the room, fills the render, however far it
-    walks), else the whole frame. Raises if a frame has no mask or image in some camera, or a
-    label is not one of the ``num_parts`` parts."""
-    import cv2
-
-    from animrecon.core.cameras import crop_box, crop_intrinsics
-
-    names = cam.names("names")
-    out = {}
-    sources = [("masks", masks_path, "masks", "animrecon.masks"), ("frames", frames_path, "frames", "animrecon.frames")]
-    if parts_path is not None:
-        sources.append(("parts", parts_path, "masks", "animrecon.masks"))
-    for what, path, key, schema in sources:
-        art = read_artifact(path, schema)
-        have = art.names("camera_names")
-        missing = [c for c in names if c not in have]
-        if missing:
-            raise AnimreconError(f"{path}: camera_names has no {', '.join(missing)}")
-        index = art["frame_index"] if what == "frames" else art["frames"]
-        col = by_frame(index, frames)
-        if (col < 0).any():
-            raise AnimreconError(f"{path}: dataset '{key}' has no frame {int(frames[np.argmax(col < 0)])} "
-                                 f"(track-gs needs {what} for every tracked frame)")
-        out[what] = art[key][[have.index(c) for c in names]][:, col]  # (C, T, H, W[, 3])
-        if out[what].shape[2:4] != out["masks"].shape[2:4]:
-            raise AnimreconError(f"{path}: dataset '{key}' is {out[what].shape[3]}x{out[what].shape[2]} px, "
-                                 f"{masks_path.name} {out['masks'].shape[3]}x{out['masks'].shape[2]}")
-        if what == "parts" and out[what].max(initial=0) >= num_parts:
-            raise AnimreconError(f"{path}: dataset 'masks' has part label {int(out[what].max())}; the model has "
-                                 f"{num_parts - 1} parts (segment-import's part_map names them)")
-    C, T = out["masks"].shape[:2]
-    ims = np.zeros((T, C, size[1], size[0], 3), np.float32)
-    ms = np.zeros((T, C, size[1], size[0]), np.float32)
-    Ks = np.zeros((T, C, 3, 3))
-    labels = np.zeros((T, C, size[1], size[0]), np.int64) if parts_path is not None else None
-    H, W = out["masks"].shape[2:4]
-    for c in range(C):
-        K, dist = cam["K"][c], cam["dist"][c]
-        # cv2.undistort's own maps (fixed point, so the same pixels), made once per camera, not per image
-        mx, my = cv2.initUndistortRectifyMap(K, dist, None, K, (W, H), cv2.CV_16SC2)
-        for t in range(T):
-            m = cv2.remap((out["masks"][c, t] > 0).astype(np.float32), mx, my, cv2.INTER_LINEAR)
-            im = cv2.remap(out["frames"][c, t], mx, my, cv2.INTER_LINEAR).astype(np.float32) / 255.0
-            box = crop_box(m > 0.5, size[0] / size[1], crop) if crop > 0 else None
-            box = box or (0, 0, W, H)
-            ms[t, c] = crop_resized(m, box, size, 0.0)
-            ims[t, c] = crop_resized(im, box, size, 1.0)
-            Ks[t, c] = crop_intrinsics(K, box, size)
-            if labels is not None:
-                lab = cv2.remap(out["parts"][c, t].astype(np.float32), mx, my, cv2.INTER_NEAREST)
-                labels[t, c] = crop_resized(lab, box, size, 0.0, labels=True).round()
-    ims = ims * ms[..., None] + (1 - ms[..., None])
-    return torch.as_tensor(ims), torch.as_tensor(ms), torch.as_tensor(Ks), \
-        None if labels is None else torch.as_tensor(labels)
-
-
-def part_bones(vertex_parts: np.ndarray, vertex_weights: np.ndarray, parts: int) -> np.ndarray:
-    """(P, B) bool: the bones that dominate some vertex of each part."""
-    out = np.zeros((parts, vertex_weights.shape[1]), bool)
-    out[vertex_parts, vertex_weights.argmax(1)] = True
-    return out
 
 
 def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
@@ -225,6 +140,46 @@ def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int,
     return Subject(rig, q_init, V, F, colors, bone + 1, W, rig.num_bones + 1, "m", pose_data)
 
 
+def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg, device) -> list[Views]:
+    """Each frame's views at ``track_gs.render_px`` on the longer side (undistorted, cropped
+    around the mask with ``track_gs.crop``; the part labels on the reference frame ``r0``'s)."""
+    W, H = (int(v) for v in cam["image_size"][0])
+    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
+        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
+    images, mks, Ks, labels = track_views(cam, paths["masks"], paths["frames"], size, numbers, cfg.crop,
+                                          paths.get("parts"), parts)
+    white = torch.ones(3, device=device)
+    dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
+    R, t = dev(cam["R"]), dev(cam["t"])
+    views = [Views(dev(Ks[i]), R, t, size, dev(images[i]), dev(mks[i]), white) for i in range(len(numbers))]
+    if labels is not None:
+        views[r0].parts = labels[r0].to(device)
+    return views
+
+
+def initial_splats(subject: Subject, n: int, seed: int, device) -> tuple:
+    """``n`` splats sampled on the subject's surface at the reference pose, each labelled with
+    the part of the face it was sampled on (where parts overlap, as two capsules at a joint
+    do, the nearest vertex may be the other part's), and the body's size (bounding-box diagonal)."""
+    V = subject.vertices
+    splats, face = surface_splats(V, subject.faces, subject.colors, n, np.random.default_rng(seed))
+    labels = torch.as_tensor(subject.vertex_parts[subject.faces[face, 0]], device=device)
+    return splats.to(device=device, dtype=torch.float32), labels, float(np.linalg.norm(V.max(0) - V.min(0)))
+
+
+def report(reports: Path, ref, rigged, rig, views: list[Views], q: torch.Tensor, q_init: torch.Tensor,
+           mask: np.ndarray, r0: int, units: str, overlay_frames: int) -> None:
+    """The reference splats against their views, the angle trajectories and the overlays."""
+    angular = rig.angular()
+    deg = lambda x: np.where(angular, np.degrees(x.cpu().numpy()), x.cpu().numpy())  # noqa: E731
+    reference_png(reports / "track_reference.png", ref, views[r0])
+    angles_png(reports / "track_angles.png", deg(q), deg(q_init), rig.dof_names, mask, angular, r0, units)
+    for t in evenly_spaced(len(q), max(1, overlay_frames)).tolist():
+        with torch.no_grad():
+            s = rigged.posed(rig.frames(q[t]))
+        overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
@@ -268,86 +223,31 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         raise AnimreconError(f"{where}: track_gs.ref_frame {r0} is not one of the {T} frames")
     tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
     limits = torch.as_tensor(rig.limits(), device=device)
-    cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
-    W, H = (int(v) for v in cam["image_size"][0])
-    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
-        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
     numbers = subject.frames if subject.frames is not None else np.arange(T)
-    images, mks, Ks, labels = load_views(cam, paths["masks"], paths["frames"], size, numbers, cfg.crop,
-                                         paths.get("parts"), P)
-    white = torch.ones(3, device=device)
-    dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
-    R, t_ = dev(cam["R"]), dev(cam["t"])
-    views = [Views(dev(Ks[t]), R, t_, size, dev(images[t]), dev(mks[t]), white) for t in range(T)]
-    if labels is not None:
-        views[r0].parts = labels[r0].to(device)
+    views = frame_views(project.cameras(paths["cameras"]), paths, numbers, r0, P, cfg, device)
     settings = settings_for(TrackSettings, cfg)
-    V = subject.vertices
-    body = float(np.linalg.norm(V.max(0) - V.min(0)))
-    rng = np.random.default_rng(project.config("project").seed)
-    init_splats, face = surface_splats(V, subject.faces, subject.colors, cfg.gaussians, rng)
-    init_splats = init_splats.to(device=device, dtype=torch.float32)
-    vertex_parts = subject.vertex_parts
-    # each splat starts in the part of the face it was sampled on (where parts overlap, as
-    # two capsules at a joint do, the nearest vertex may be the other part's)
-    init_labels = torch.as_tensor(vertex_parts[subject.faces[face, 0]], device=device)
-    q = q_init.clone()
-    losses, iters, seconds = np.zeros(T), np.zeros(T, int), np.zeros(T)
+    init_splats, init_labels, body = initial_splats(subject, cfg.gaussians, project.config("project").seed, device)
     with progress() as bar:
         task = bar.add_task(f"reference fit: {cfg.gaussians} splats, frame {r0}", total=cfg.ref_iters)
         t0 = time.perf_counter()
         fitted = fit_reference(init_splats, views[r0], body, settings, init_labels, P, project.config("project").seed,
                                on_iter=lambda: bar.advance(task))
         ref_history, moved = fitted.history, fitted.relocated
-        seconds[r0], losses[r0], iters[r0] = time.perf_counter() - t0, ref_history[-1], len(ref_history)
-        # splats labelled background belong to no bone: dropped
-        keep = fitted.labels > 0
+        ref_seconds = time.perf_counter() - t0
+        rigged, keep, part_of = rig_reference(fitted, rig, q_init[r0], subject.vertices, subject.vertex_parts,
+                                              subject.vertex_weights, P, body, cfg.rigging, cfg.tau * body,
+                                              cfg.bones_per_splat)
         ref = fitted.splats.select(keep)
-        part_of = fitted.labels[keep].cpu().numpy()
         ref64 = ref.to(dtype=torch.float64)
-        means = ref64.means.cpu().numpy()
-        if cfg.rigging == "template":  # the skinning weights of the nearest vertex of the splat's part
-            W = subject.vertex_weights[nearest_in_part(means, part_of, V, vertex_parts)]
-        else:
-            heads, tails = rig.segments(q_init[r0], 0.02 * body)
-            W = rig_weights(means, heads, tails, cfg.tau * body,
-                            part_bones(vertex_parts, subject.vertex_weights, P)[part_of])
-        rigged = RiggedSplats.from_dense(ref64, W, rig.frames(q_init[r0]), rig.rest_frames(), cfg.bones_per_splat)
         task = bar.add_task("tracking", total=T - 1)
-        B = max(1, cfg.batch_frames)
-        forward, backward = list(range(r0 + 1, T)), list(range(r0 - 1, -1, -1))  # away from the reference
-        near = lambda a, b: abs(int(numbers[a]) - int(numbers[b])) <= cfg.max_gap_frames  # noqa: E731
-        windows = []  # batches of frames, never across a gap in the recorded frame numbers
-        for order in (forward, backward):
-            for t in order:
-                step = 1 if t > r0 else -1
-                if windows and len(windows[-1]) < B and windows[-1][-1] == t - step and near(t, t - step):
-                    windows[-1].append(t)
-                else:
-                    windows.append([t])
-        restarts = 0
-        for window in windows:
-            step = 1 if window[0] > r0 else -1
-            prev, before = window[0] - step, window[0] - 2 * step
-            if near(window[0], prev):  # from the frame before, at constant velocity
-                joined = cfg.extrapolate and (before - r0) * step >= 0 and near(prev, before)
-                velocity = q[prev] - q[before] if joined else torch.zeros_like(q[prev])
-                start = torch.stack([q[prev] + (k + 1) * velocity for k in range(len(window))])
-                anchor = q[prev]
-            else:  # after a gap: from --init's pose, tied to nothing before
-                start, anchor = q_init[window].clone(), None
-                restarts += 1
-            t0 = time.perf_counter()
-            q_w, hist = track_frames(rigged, rig, start, q_init[window].clone(), tracked, limits,
-                                     [views[t] for t in window], body, settings, anchor=anchor)
-            q[window] = q_w
-            for t in window:
-                seconds[t], losses[t], iters[t] = (time.perf_counter() - t0) / len(window), \
-                    hist[-1] if hist else np.nan, len(hist)
-            bar.advance(task, len(window))
-        if restarts:
-            note(f"{restarts} gaps in the frame numbers (over track_gs.max_gap_frames = {cfg.max_gap_frames}): "
-                 "tracking started afresh from --init's pose after each")
+        result = track_sequence(rigged, rig, q_init, tracked, limits, views, body, settings, r0, numbers,
+                                on_window=lambda n: bar.advance(task, n))
+    q, restarts = result.q, result.restarts
+    losses, iters, seconds = result.losses, result.iterations, result.seconds
+    seconds[r0], losses[r0], iters[r0] = ref_seconds, ref_history[-1], len(ref_history)
+    if restarts:
+        note(f"{restarts} gaps in the frame numbers (over track_gs.max_gap_frames = {cfg.max_gap_frames}): "
+             "tracking started afresh from --init's pose after each")
     angular = rig.angular()
     qn = q.cpu().numpy()
     q_deg = np.where(angular, np.degrees(qn), qn)
@@ -367,15 +267,7 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": r0, "rigging": cfg.rigging}, **common)
     mot = out.with_suffix(".mot")
     write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], subject.fps or cfg.fps)
-    reports = project.path("reports")
-    reference_png(reports / "track_reference.png", ref, views[r0])
-    angles_png(reports / "track_angles.png", q_deg, np.where(angular, np.degrees(q_init.cpu().numpy()), q_init.cpu().numpy()),
-               rig.dof_names, mask, angular, r0, subject.units)
-    shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
-    for t in shown:
-        with torch.no_grad():
-            s = rigged.posed(rig.frames(q[t]))
-        overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
+    report(project.path("reports"), ref, rigged, rig, views, q, q_init, mask, r0, subject.units, cfg.overlay_frames)
     track_s = seconds[[t for t in range(T) if t != r0]]
     wrote(f"{out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "
          f"{seconds[r0]:.1f} s ({moved} splats relocated), tracking "

@@ -127,20 +127,6 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
                          "noise_from": "a guess: too few views to measure it" if fallback else "the RANSAC inliers' residuals"}
 
 
-def chunks(T: int, size: int, overlap: int) -> list[tuple[int, int]]:
-    """Overlapping [start, stop) windows covering 0..T."""
-    if T <= size:
-        return [(0, T)]
-    out, start = [], 0
-    while start < T:
-        stop = min(T, start + size)
-        out.append((start, stop))
-        if stop == T:
-            break
-        start = stop - overlap
-    return out
-
-
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
         out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
@@ -194,18 +180,14 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
     lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
     w = cf * inliers.to(cf.dtype)  # BPST sees the RANSAC inliers; the robust kernel guards the rest
-    points = torch.full_like(X0, torch.nan)
-    windows = chunks(T, cfg.chunk_frames, cfg.chunk_overlap)
+    windows = tri.chunks(T, cfg.chunk_frames, cfg.chunk_overlap)
     with progress() as bar:
         task = bar.add_task(f"BPST: {T} frames x {Kp} keypoints x {C} views", total=len(windows))
-        for i, (a, b) in enumerate(windows):
-            res = tri.bpst(Rt, focal, xn[a:b], w[a:b], X0[a:b], S, lengths, kernel=cfg.kernel,
-                           threshold=robust["threshold_px"], lambda_t=robust["lambda_t"], lambda_s=cfg.lambda_s,
-                           order=cfg.temporal_order, max_iter=cfg.max_iter, frames=frames[a:b],
-                           max_gap=cfg.max_gap_frames)
-            start = a if i == 0 else a + cfg.chunk_overlap // 2  # split overlaps at their middle
-            points[start:b] = res.points[start - a:]
-            bar.advance(task)
+        points = tri.bpst_chunked(Rt, focal, xn, w, X0, S, lengths, windows, cfg.chunk_overlap,
+                                  on_chunk=lambda: bar.advance(task), kernel=cfg.kernel,
+                                  threshold=robust["threshold_px"], lambda_t=robust["lambda_t"], lambda_s=cfg.lambda_s,
+                                  order=cfg.temporal_order, max_iter=cfg.max_iter, frames=frames,
+                                  max_gap=cfg.max_gap_frames)
     err = tri.reprojection_errors(Rt, focal, torch.nan_to_num(points), xn)  # (T, K, C)
     err_in = torch.where(inliers, err, torch.nan)
     reproj = torch.nanmedian(err_in, dim=-1).values
@@ -225,15 +207,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     per_detection = err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp)
     report_png(project.path("reports") / "triangulation.png", P, per_detection, names, units)
     wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
-          f"{len(S)} shared segments ({seg_source})",
-          f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
-          f"the temporal and segment terms, {summary['missing']} left NaN (of {T * Kp})",
-          f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
-          f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
-          f"{summary['inlier_median_px']:.2f} px",
-          f"detection noise {robust['noise_px']:.2f} px (from {robust['noise_from']}); RANSAC threshold "
-          f"{robust['ransac_threshold_px']:.2f} px, robust kernel {robust['threshold_px']:.2f} px, lambda_t "
-          f"{robust['lambda_t']:.3g} ({robust['lambda_from']})")
+          f"{len(S)} shared segments ({seg_source})", *summary_lines(summary, robust, T * Kp))
     if summary["missing"] > 0.2 * T * Kp:
         warn(f"{out.name}: {summary['missing']} of {T * Kp} points ({summary['missing'] / (T * Kp):.0%}) are NaN: "
              "keypoints seen in fewer than 2 cameras, or cameras that disagree")
@@ -254,3 +228,15 @@ def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: 
             "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
             "all_median_px": median, "all_p90_px": p90, "inlier_median_px": median_p90(inl)[0],
             "inlier_share": float(len(inl) / max(len(every), 1))}
+
+
+def summary_lines(summary: dict, robust: dict, n: int) -> list[str]:
+    """What :func:`quality` found and the robust settings used, as lines for the console."""
+    return [f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
+            f"the temporal and segment terms, {summary['missing']} left NaN (of {n})",
+            f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
+            f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
+            f"{summary['inlier_median_px']:.2f} px",
+            f"detection noise {robust['noise_px']:.2f} px (from {robust['noise_from']}); RANSAC threshold "
+            f"{robust['ransac_threshold_px']:.2f} px, robust kernel {robust['threshold_px']:.2f} px, lambda_t "
+            f"{robust['lambda_t']:.3g} ({robust['lambda_from']})"]
