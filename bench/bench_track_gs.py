@@ -91,7 +91,7 @@ def tracking(work: Path, frames: int, views: list[int], every: bool) -> None:
         tr = read_artifact(p / "track.h5", "animrecon.track")
         secs = np.delete(tr["seconds"], tr.attrs.get("reference_frame", 0))
         gt = read_artifact(p / "truth" / "pose.h5", "animrecon.pose")
-        from animrecon.stages.evaluate import coordinates_of
+        from animrecon.evaluation import coordinates_of
 
         names_g, vg, _ = coordinates_of(gt)
         big = [c["pearson"] for n, c in m["per_coordinate"].items()
@@ -107,8 +107,8 @@ LEG = ("coxa", "femur", "trochanter", "tibia", "basitarsus", "tarsus")
 def group_rmse(pred: Path, truth: Path, frames: int, names: list[str]) -> dict:
     """RMSE (deg) of the leg bones' long-axis (x) angles and of all their angles, over the
     coordinates ``names`` (the free ones both methods have)."""
+    from animrecon.evaluation import coordinates_of
     from animrecon.io.artifact import read_artifact
-    from animrecon.stages.evaluate import coordinates_of
 
     names_p, vp, _ = coordinates_of(read_artifact(pred))
     names_g, vg, _ = coordinates_of(read_artifact(truth))

@@ -32,10 +32,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon import evaluation as E
 from animrecon.console import note, out as stdout, wrote
 from animrecon.core import metrics as M
 from animrecon.errors import AnimreconError
-from animrecon.io.artifact import Artifact, atomic_path, read_artifact, read_header
+from animrecon.io.artifact import Artifact, atomic_path, read_artifact
 from animrecon.io.template import read_template
 from animrecon.project import Project, writes
 from animrecon.reports.evaluate import mape_png
@@ -44,23 +45,6 @@ POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint ang
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
 SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements", "animrecon.track",
                            "animrecon.keypoints2d")
-
-
-def _matched_keypoints(pred: Artifact, gt: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
-    names_p, names_g = pred.names("keypoint_names"), gt.names("keypoint_names")
-    shared = [n for n in names_g if n in set(names_p)]
-    if not shared:
-        raise AnimreconError(f"{pred.path}: no keypoint names in common with {gt.path}")
-    kp, kg = pred["keypoints"], gt["keypoints"]
-    if kp.shape[0] > kg.shape[0]:
-        raise AnimreconError(f"{pred.path}: dataset 'keypoints' has {kp.shape[0]} frames, "
-                             f"{gt.path} has {kg.shape[0]}")
-    if kp.shape[0] < kg.shape[0]:  # e.g. `fit --max-frames`: the first frames of the recording
-        note(f"{pred.path.name}: {kp.shape[0]} frames, scored against the first {kp.shape[0]} of {gt.path.name}")
-        kg = kg[:kp.shape[0]]
-    ip = [names_p.index(n) for n in shared]
-    ig = [names_g.index(n) for n in shared]
-    return shared, kp[:, ip], kg[:, ig]
 
 
 def _find_template(project: Project, pred: Artifact, template: Path | None):
@@ -73,174 +57,12 @@ def _find_template(project: Project, pred: Artifact, template: Path | None):
     return None
 
 
-def world_frame(art: Artifact) -> str:
-    """How the prediction's world frame was fixed: ``keypoints`` when its cameras (its own, or
-    those its ``cameras`` input records, followed back a few steps) were calibrated from
-    keypoints alone (an arbitrary frame), ``given`` when they came from a calibration file,
-    ``unknown`` when the record does not say."""
-    attrs, inputs, here = art.attrs, art.inputs, art.path.parent
-    for _ in range(4):
-        if attrs.get("world"):
-            return str(attrs["world"])
-        if str(attrs.get("method", "")).startswith("from keypoints"):  # cameras.h5 written before `world`
-            return "keypoints"
-        recorded = inputs.get("cameras", {}).get("path")
-        path = next((c for c in ([Path(recorded), here / Path(recorded).name] if recorded else []) if c.is_file()), None)
-        if path is None:
-            break
-        if path.suffix.lower() == ".toml":  # a calibration file read as it is
-            return "given"
-        try:
-            _, _, attrs = read_header(path)
-        except (AnimreconError, OSError):
-            break
-        inputs, here = json.loads(attrs.get("inputs") or "{}"), path.parent
-    return "unknown"
-
-
-def point_metrics(pred: Artifact, gt: Artifact, threshold: float) -> dict:
-    names, kp, kg = _matched_keypoints(pred, gt)
-    per_kp = M.keypoint_errors(kp, kg)
-    aligned = M.sequence_align(kp, kg)
-    world = world_frame(pred)
-    headline = ({"alignment": "one similarity for the sequence", "mpjpe": M.mpjpe(aligned, kg),
-                 "pck": M.pck(aligned, kg, threshold)} if world == "keypoints" else
-                {"alignment": "none (raw world frame)", "mpjpe": M.mpjpe(kp, kg), "pck": M.pck(kp, kg, threshold)})
-    return {
-        "world": world,
-        "headline": headline,
-        "keypoints_matched": len(names),
-        "mpjpe": M.mpjpe(kp, kg), "pa_mpjpe": M.pa_mpjpe(kp, kg),
-        "pck": {"threshold": threshold, "value": M.pck(kp, kg, threshold)},
-        "sequence_aligned": {"mpjpe": M.mpjpe(aligned, kg), "pck": M.pck(aligned, kg, threshold)},
-        "per_keypoint_mpjpe": {n: M.nanmean(per_kp[:, i]) for i, n in enumerate(names)},
-    }
-
-
-def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[float]) -> dict:
-    bones = pred.names("bone_names")
-    if bones != gt.names("bone_names"):
-        raise AnimreconError(f"{pred.path}: bone names differ from those of {gt.path}")
-    if pred["theta"].shape[1:] != gt["theta"].shape[1:] or len(pred["theta"]) > len(gt["theta"]):
-        raise AnimreconError(f"{pred.path}: dataset 'theta' has shape {pred['theta'].shape}, "
-                             f"{gt.path} has {gt['theta'].shape}")
-    r = M.pearson(pred["theta"], gt["theta"][:len(pred["theta"])])  # (B, 3)
-    per_joint = {b: M.nanmean(r[i]) for i, b in enumerate(bones)}
-    result = {"pearson_mean": M.nanmean(r), "per_joint_pearson": per_joint}
-    if template is not None:
-        if template.bone_names != bones:
-            raise AnimreconError(f"template bone names differ from those of {pred.path}")
-        rates = M.joint_violation_rates(pred["theta"], template.joint_limits, np.deg2rad(margins_deg))
-        result["violation_rate"] = {f"{m:g}deg": {"mean": float(rates[i].mean()),
-                                                  "per_joint": dict(zip(bones, rates[i].tolist()))}
-                                    for i, m in enumerate(margins_deg)}
-        result["bilateral"] = M.bilateral_discrepancy(pred["joints"], template.bone_pairs, template.parents)
-    return result
-
-
-def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> dict:
-    names_p, names_g = pred.names("names"), gt.names("names")
-    if sorted(names_p) != sorted(names_g):
-        raise AnimreconError(f"{pred.path}: cameras {names_p} differ from {gt.path}'s {names_g}")
-    order = [names_p.index(n) for n in names_g]
-    p = {k: pred[k][order] for k in ("K", "dist", "R", "t")}
-    g = {k: gt[k] for k in ("K", "dist", "R", "t")}
-    res = M.camera_errors(p, g, points=points, n_points=n_points)
-    res["cameras"] = names_g
-    return res
-
-
-def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
-    """Mask IoU over the cameras (by name) and frames (by number) the two artifacts share."""
-    cams_p, cams_g = pred.names("camera_names"), gt.names("camera_names")
-    cams = [c for c in cams_g if c in cams_p]
-    fp, fg = pred["frames"].tolist(), gt["frames"].tolist()
-    frames = [f for f in fg if f in set(fp)]
-    if not cams or not frames:
-        raise AnimreconError(f"{pred.path}: no {'cameras' if not cams else 'frames'} in common with {gt.path}")
-    if pred["masks"].shape[-2:] != gt["masks"].shape[-2:]:
-        raise AnimreconError(f"{pred.path}: masks are {pred['masks'].shape[-1]}x{pred['masks'].shape[-2]}, "
-                             f"{gt.path}'s {gt['masks'].shape[-1]}x{gt['masks'].shape[-2]}")
-    take = lambda a, names, fr: a["masks"][[names.index(c) for c in cams]][:, [fr.index(f) for f in frames]]  # noqa: E731
-    res = M.mask_iou(take(pred, cams_p, fp), take(gt, cams_g, fg))
-    return {**res, "cameras": cams, "frames": len(frames)}
-
-
-def coordinates_of(art: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:
-    """(names, values (T, D) in radians / world units, angular (D,)) of a track artifact, or of
-    a pose's root rotation, translation and theta components as a template rig names them."""
-    if art.schema.name == "animrecon.track":
-        return art.names("dof_names"), art["q"], art["angular"].astype(bool)
-    from animrecon.models.rig import template_angular, template_coordinate_names
-
-    names = template_coordinate_names(art.names("bone_names"))
-    T = len(art["theta"])
-    values = np.concatenate([art["rotation"], art["translation"], art["theta"].reshape(T, -1)], 1)
-    return names, values, template_angular(names)
-
-
-def track_metrics(pred: Artifact, gt: Artifact | Path) -> dict:
-    """Per-coordinate RMSE and Pearson r over the coordinates the prediction tracked, against
-    a pose or track artifact or an OpenSim ``.mot`` (e.g. inverse kinematics; its angles are
-    those the prediction has as angles)."""
-    names_p, vp, ang = coordinates_of(pred)
-    if isinstance(gt, Path):
-        from animrecon.io.opensim import read_mot
-
-        names_g, vg, degrees = read_mot(gt)
-        gt_path = gt
-    else:
-        names_g, vg, _ = coordinates_of(gt)
-        degrees, gt_path = False, gt.path
-    tracked = pred["tracked"].astype(bool) if "tracked" in pred else np.ones(len(names_p), bool)
-    shared = [n for i, n in enumerate(names_p) if tracked[i] and n in set(names_g)]
-    if not shared:
-        raise AnimreconError(f"{pred.path}: no tracked coordinate is named in {gt_path}")
-    T = min(len(vp), len(vg))
-    ip, ig = [names_p.index(n) for n in shared], [names_g.index(n) for n in shared]
-    angular = ang[ip]
-    a, b = vp[:T, ip], vg[:T, ig] * np.where(angular & degrees, np.pi / 180, 1.0)
-    scale = np.where(angular, 180 / np.pi, 1.0)
-    rmse = np.sqrt(np.mean(((a - b) * scale) ** 2, axis=0))
-    r = M.pearson(a, b).numpy()
-    per = {n: {"rmse": float(rmse[i]), "pearson": float(r[i]), "unit": "deg" if angular[i] else "world"}
-           for i, n in enumerate(shared)}
-    moving = angular & (np.ptp(b, axis=0) > np.deg2rad(1))  # correlation means little for still joints
-    return {"coordinates": len(shared), "frames": T, "per_coordinate": per,
-            "rmse_deg_mean": float(rmse[angular].mean()) if angular.any() else None,
-            "rmse_deg_median": float(np.median(rmse[angular])) if angular.any() else None,
-            "pearson_mean_moving": float(np.nanmean(r[moving])) if moving.any() else None,
-            "moving": int(moving.sum())}
-
-
-def measurement_metrics(pred_path: Path, gt_path: Path) -> dict:
-    """MAE and MAPE per measurement (and overall) over the subjects and measurements that the
-    prediction and the truth both name."""
-    from animrecon.io.measurements import read_measurements
-
-    sp, np_, vp = read_measurements(pred_path)
-    sg, ng, vg = read_measurements(gt_path)
-    subjects = [s for s in sp if s in set(sg)]
-    names = [n for n in np_ if n in set(ng)]
-    if not subjects:
-        raise AnimreconError(f"{pred_path}: no subject in common with {gt_path} ({', '.join(sp[:3])} vs "
-                             f"{', '.join(sg[:3])}); name them alike (measure --subject)")
-    if not names:
-        raise AnimreconError(f"{pred_path}: no measurement names in common with {gt_path}")
-    take = lambda v, s_all, n_all: v[np.ix_([s_all.index(s) for s in subjects], [n_all.index(n) for n in names])]  # noqa: E731
-    p, g = take(vp, sp, np_), take(vg, sg, ng)
-    errs = M.measurement_errors(p, g)
-    per = {n: {"mae": errs["mae"][i], "mape": errs["mape"][i]} for i, n in enumerate(names)}
-    return {"subjects": subjects, "per_measurement": per, "mape_mean": float(np.nanmean(errs["mape"])),
-            "mae_mean": float(np.nanmean(errs["mae"])), "values": {"pred": p.tolist(), "gt": g.tolist()}}
-
-
 def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,
              pck_threshold: float | None = None) -> dict:
     """All metrics that apply to the two artifacts, as a JSON-able dict."""
     cfg = project.config("evaluate", pck_threshold=pck_threshold)
     if Path(pred_path).suffix.lower() == ".csv" or Path(gt_path).suffix.lower() == ".csv":
-        res = measurement_metrics(project.path(pred_path), project.path(gt_path))
+        res = E.measurement_metrics(project.path(pred_path), project.path(gt_path))
         h5 = [project.path(x) for x in (pred_path, gt_path) if Path(x).suffix.lower() != ".csv"]
         units = read_artifact(h5[0], "animrecon.measurements").units if h5 else ""
         return {"pred": str(project.path(pred_path)), "gt": str(project.path(gt_path)), "units": units,
@@ -250,25 +72,25 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
         if pred.schema.name != "animrecon.track":
             raise AnimreconError(f"{pred.path}: a .mot compares with a track artifact (track-gs), not {pred.schema.name}")
         return {"pred": str(pred.path), "gt": str(project.path(gt_path)), "units": pred.units,
-                "track": track_metrics(pred, project.path(gt_path))}
+                "track": E.track_metrics(pred, project.path(gt_path))}
     gt = read_artifact(project.path(gt_path), SCHEMAS)
     ps, gs = pred.schema.name, gt.schema.name
     if pred.units and gt.units and pred.units != gt.units and ps != "animrecon.cameras" and gs != "animrecon.keypoints2d":
         raise AnimreconError(f"{pred.path}: units '{pred.units}' differ from {gt.path}'s '{gt.units}'")
     result: dict = {"pred": str(pred.path), "gt": str(gt.path), "units": gt.units}
     if ps in POINT_SCHEMAS and gs in POINT_SCHEMAS:
-        result["keypoints"] = point_metrics(pred, gt, cfg.pck_threshold)
+        result["keypoints"] = E.point_metrics(pred, gt, cfg.pck_threshold)
         if ps in POSE_SCHEMAS and gs in POSE_SCHEMAS:
-            result["joint_angles"] = angle_metrics(pred, gt, _find_template(project, pred, template),
+            result["joint_angles"] = E.angle_metrics(pred, gt, _find_template(project, pred, template),
                                                    cfg.violation_deg)
     elif ps == gs == "animrecon.masks":
-        result["masks"] = mask_metrics(pred, gt)
+        result["masks"] = E.mask_metrics(pred, gt)
     elif ps == gs == "animrecon.measurements":
-        result["measurements"] = measurement_metrics(pred.path, gt.path)
+        result["measurements"] = E.measurement_metrics(pred.path, gt.path)
     elif ps == "animrecon.track" and gs in POSE_SCHEMAS + ("animrecon.track",):
-        result["track"] = track_metrics(pred, gt)
+        result["track"] = E.track_metrics(pred, gt)
     elif ps == gs == "animrecon.cameras":
-        result["cameras"] = camera_metrics(pred, gt, cfg.reprojection_points)
+        result["cameras"] = E.camera_metrics(pred, gt, cfg.reprojection_points)
     elif ps == "animrecon.cameras" and gs == "animrecon.keypoints2d":
         result["leave_one_camera_out"] = loo_metrics(project, pred, gt)
     else:
