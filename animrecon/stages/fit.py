@@ -29,6 +29,7 @@ from animrecon.core.cameras import crop_intrinsics
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
+from animrecon.fitting.resume import load_resume, save_resume
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
 from animrecon.io.views import fit_views
@@ -83,63 +84,6 @@ def settings_from(cfg, off: set[str]) -> FitSettings:
     s = settings_for(FitSettings, cfg, TERMS)
     s.weights.update({k: 0.0 for k in off})
     return s
-
-
-def _save_resume(path: Path, state: dict, units: str) -> None:
-    """The fit's progress as plain arrays (``animrecon.fit_resume``), renamed into place at
-    once: a killed run loses at most the frames since the last save."""
-    frames = state["frames"]
-    if frames:
-        done = {k: torch.cat([getattr(r["poses"], k) for r in frames]).cpu() for k in ("theta", "rotation",
-                                                                                          "translation")}
-    else:
-        B = state["shape"].beta.shape[0]
-        done = {"theta": np.zeros((0, B, 3)), "rotation": np.zeros((0, 3)), "translation": np.zeros((0, 3))}
-    J = max([len(r["history"]) for r in frames] + [1])
-    history = np.full((len(frames), J), np.nan)
-    for i, r in enumerate(frames):
-        history[i, :len(r["history"])] = r["history"]
-    shape, init = state["shape"], state["init"]
-    write_artifact(path, "animrecon.fit_resume", {
-        "beta": shape.beta.cpu(), "scale": shape.scale.cpu(), "colors": shape.colors.cpu(),
-        "init/theta": init.theta.cpu(), "init/rotation": init.rotation.cpu(), "init/translation": init.translation.cpu(),
-        "stage1_history": np.asarray(state["stage1_history"] or [np.nan], dtype=np.float64),
-        **{f"done/{k}": v for k, v in done.items()},
-        "done/terms": np.array([[r["terms"].get(k, np.nan) for k in TERMS] for r in frames]).reshape(-1, len(TERMS)),
-        "done/loss": np.array([r["loss"] for r in frames], dtype=np.float64),
-        "done/history": history, "done/history_length": np.array([len(r["history"]) for r in frames], dtype=np.int64),
-        "done/switch": np.array([r["switch"] for r in frames], dtype=np.int64),
-        "done/seconds": np.array([r["seconds"] for r in frames], dtype=np.float64),
-    }, units=units, attrs={"resume_key": state["key"], "stage1_switch": int(state["stage1_switch"])}, defer=False)
-
-
-def _load_resume(path: Path, key: str, device, dtype=torch.float64) -> dict | None:
-    """The progress saved by :func:`_save_resume` for stage ``key``, else None (a damaged or
-    foreign file only costs the work it held)."""
-    from animrecon.errors import ArtifactError
-
-    if not path.exists():
-        return None
-    try:
-        art = read_artifact(path, "animrecon.fit_resume")
-    except ArtifactError:
-        return None
-    if art.attrs.get("resume_key") != key:
-        return None
-    t = lambda name: torch.as_tensor(art[name], dtype=dtype, device=device)  # noqa: E731
-    poses = Poses(t("done/theta"), t("done/rotation"), t("done/translation"))
-    frames = []
-    for i in range(len(art["done/loss"])):
-        n = int(art["done/history_length"][i])
-        frames.append({"poses": poses.frame(i), "loss": float(art["done/loss"][i]),
-                       "terms": {k: float(v) for k, v in zip(TERMS, art["done/terms"][i]) if np.isfinite(v)},
-                       "history": art["done/history"][i, :n].tolist(), "switch": int(art["done/switch"][i]),
-                       "seconds": float(art["done/seconds"][i])})
-    history = art["stage1_history"]
-    return {"key": key, "frames": frames, "shape": Shape(t("beta"), t("scale"), t("colors")),
-            "init": Poses(t("init/theta"), t("init/rotation"), t("init/translation")),
-            "stage1_history": [] if np.isnan(history).all() else history.tolist(),
-            "stage1_switch": int(art.attrs.get("stage1_switch", 0))}
 
 
 def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int, int]) -> np.ndarray:
@@ -254,7 +198,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     s1_frames = evenly_spaced(T, max(1, cfg.stage1_frames)).tolist()
 
     resume_path = out.with_name(f".{out.name}.resume.h5")
-    state = _load_resume(resume_path, key, device, tmpl.vertices.dtype) or {"key": key, "frames": []}
+    state = load_resume(resume_path, key, device, tmpl.vertices.dtype) or {"key": key, "frames": []}
     if state["frames"]:
         note(f"resuming {out.name} from frame {len(state['frames'])} of {T} ({resume_path.name})")
     with progress() as bar:
@@ -267,12 +211,12 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
             shape, s1 = fitter.stage1(s1_frames, shape, sub, on_iter=lambda: bar.advance(task))
             bar.update(task, completed=iters)
             state.update(shape=shape, stage1_history=s1.history, stage1_switch=s1.switch, init=init)
-            _save_resume(resume_path, state, tmpl.units)
+            save_resume(resume_path, state, tmpl.units)
         shape, init = state["shape"], state["init"]
         task = bar.add_task("Stage II: pose per frame", total=T, completed=len(state["frames"]))
 
         def saved(n: int) -> None:  # each batch kept, so a killed fit resumes after it
-            _save_resume(resume_path, state, tmpl.units)
+            save_resume(resume_path, state, tmpl.units)
             bar.advance(task, n)
 
         fitter.stage2_sequence(shape, init, numbers, state["frames"], saved)
