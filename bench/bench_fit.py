@@ -24,18 +24,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-from animrecon.cli import main as cli
+from common import cli  # bench/common.py, beside this script
 
 
 def run(*args) -> None:
-    import contextlib
-    import io
-
-    with contextlib.redirect_stdout(io.StringIO()):  # the tables each command prints
-        code = cli(["--quiet", *map(str, args)])
-    if code != 0:
-        raise SystemExit(f"animrecon {' '.join(map(str, args))}: exit {code}")
+    cli(*args)  # inside the -p project: the paths below are the project's files
 
 
 def metrics(project: Path, fit: str) -> dict:

@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import io
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -33,9 +34,14 @@ def run_seed(root: Path, seed: int, frames: int) -> dict:
     from animrecon.cli import main
 
     out = root / f"human{seed}"
-    def ok(*args) -> bool:  # the command's tables are not the bench's output
-        with contextlib.redirect_stdout(io.StringIO()):
-            return main(["-q", "-p", str(out), *map(str, args)]) == 0
+    def ok(*args) -> bool:  # inside the project, as a user runs it; its tables are not the bench's output
+        before = os.getcwd()
+        try:
+            os.chdir(out)
+            with contextlib.redirect_stdout(io.StringIO()):
+                return main(["-q", "-p", str(out), *map(str, args)]) == 0
+        finally:
+            os.chdir(before)
 
     with contextlib.redirect_stdout(io.StringIO()):
         assert main(["-q", "synth", "human", "--out", str(out), "--seed", str(seed), "--frames", str(frames)]) == 0
