@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "animrecon"
 LAYERS = [
     ("__main__", "cli"),
     ("stages",),
-    ("fitting", "synth", "plots", "reports", "evaluation"),
+    ("fitting", "synth", "plots", "reports", "evaluation", "segmentation"),
     ("project", "config", "console", "resources"),
     ("io",),
     ("models",),
