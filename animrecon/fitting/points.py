@@ -32,8 +32,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
+from animrecon.console import note
 from animrecon.core import losses as L
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
@@ -264,3 +266,99 @@ class PointCloudFit:
         settle = s.iters // 2 if s.sigma_start > 1 else 0
         history += adam(pose + shape, s.iters, lambda: self.energy(p)[0], 0.05, s.tol, s.patience, on_iter, settle)
         return p.detach(), history, switch
+
+
+HOOVES = ("R_front_hoof", "L_front_hoof", "R_hind_hoof", "L_hind_hoof")
+
+
+def add_floor_hooves(points, floor, cut, landmarks, template, target, weight, M, used):
+    """Hoof targets from the floor contact where the scan keypoints lack them (a real cattle
+    project seldom labels hooves, and without them short template legs float above the floor).
+    The similarity that takes the template's landmarks onto the found keypoints places its
+    hooves roughly; the scan points within 4% of the body's size of the lowest ones (the feet on
+    the floor) are given to the nearest of those guesses (in the floor plane, within 15% of the
+    size), a few times over (k-means from the template), and each hoof is its points' centroid.
+    Returns the targets, weights, averaging matrix and names with the hooves found added
+    (weight 0.5)."""
+    from animrecon.core.procrustes import umeyama
+
+    missing = [n for n in HOOVES if n in landmarks and n not in used]
+    ok = (weight > 0).cpu().numpy()
+    if not missing or ok.sum() < 3:
+        return target, weight, M, used
+    V = template.vertices.detach().double().cpu().numpy()
+    sim = umeyama(torch.as_tensor((M.double().cpu().numpy() @ V)[ok]), torch.as_tensor(target.double().cpu().numpy()[ok]))
+    place = lambda x: (sim.scale * (sim.R @ torch.as_tensor(x).T).T + sim.t).numpy()  # noqa: E731
+    size = float(np.linalg.norm(V.max(0) - V.min(0)) * float(sim.scale))
+    guess = place(np.stack([V[landmarks[n]].mean(0) for n in missing]))
+    n = floor[:3]
+    h = points @ n + floor[3]
+    low = points[h < h.min() + 0.04 * size]
+    flat = lambda x: x - np.outer(x @ n, n)  # noqa: E731  (positions in the floor plane)
+    centres, found = flat(guess), {}
+    for _ in range(5):
+        d = np.linalg.norm(flat(low)[:, None] - centres[None], axis=-1)
+        near = d.argmin(1)
+        keep = d.min(1) < 0.15 * size
+        for k in range(len(missing)):
+            mine = low[keep & (near == k)]
+            if len(mine) >= 5:
+                centres[k] = flat(mine.mean(0)[None])[0]
+                found[missing[k]] = mine.mean(0)
+    add = [m for m in missing if m in found]
+    if not add:
+        note("[yellow]note:[/] no hoof keypoints, and no feet found on the floor near where the template puts them")
+        return target, weight, M, used
+    rows = torch.zeros(len(add), M.shape[1], dtype=M.dtype)
+    for r, name in enumerate(add):
+        rows[r, landmarks[name]] = 1.0 / len(landmarks[name])
+    note(f"hooves from the floor contact (no hoof keypoints): {', '.join(add)}")
+    return (torch.cat([target, torch.as_tensor(np.stack([found[m] for m in add]), dtype=target.dtype)]),
+            torch.cat([weight, torch.full((len(add),), 0.5, dtype=weight.dtype)]), torch.cat([M, rows]), used + add)
+
+
+def mirror_ratio(rest: np.ndarray, observed: np.ndarray, weights: np.ndarray) -> float:
+    """How much better a mirror image of the template's landmarks (L, 3) fits the observed
+    keypoints than the template itself: the weighted RMS after the best similarity that
+    reflects, over that of the best rotation (Umeyama's SVD with and without its sign
+    correction). Well below 1: the keypoints are mirrored, left and right swapped in their
+    names. NaN with fewer than 4 keypoints."""
+    ok = (weights > 0) & np.isfinite(observed).all(1)
+    if ok.sum() < 4:
+        return float("nan")
+    w = weights[ok] / weights[ok].sum()
+    x, y = rest[ok] - w @ rest[ok], observed[ok] - w @ observed[ok]
+    U, S, Vt = np.linalg.svd((y * w[:, None]).T @ x)
+    rms = []
+    for sign in (1.0, -1.0):  # proper rotation, then reflection
+        D = np.diag([1.0, 1.0, sign * np.sign(np.linalg.det(U @ Vt))])
+        R = U @ D @ Vt
+        scale = np.trace(np.diag(S) @ D) / (w @ (x ** 2).sum(1))
+        rms.append(np.sqrt(w @ ((y - scale * x @ R.T) ** 2).sum(1)))
+    return float(rms[1] / max(rms[0], 1e-12))
+
+
+def left_angle(rotvec: np.ndarray, left: np.ndarray | None) -> float:
+    """Degrees between the fitted animal's left (the template's +y, turned by the fit's global
+    rotation, a rotation vector) and the world's left the user declared; NaN when none was."""
+    if left is None:
+        return float("nan")
+    from animrecon.core.rotations import rotvec_to_matrix
+
+    fitted = rotvec_to_matrix(torch.as_tensor(rotvec, dtype=torch.float64)).numpy()[:, 1]
+    return float(np.degrees(np.arccos(np.clip(fitted @ left / np.linalg.norm(fitted), -1, 1))))
+
+
+def fit_quality(cloud: np.ndarray, vertices: np.ndarray, faces: np.ndarray, floor: np.ndarray | None) -> dict:
+    """How well the fitted mesh explains the cloud, for ``measure`` to judge: the median and
+    95th percentile of the cloud-to-surface distances, the body size (the diagonal of the
+    mesh's box), and how far the mesh's lowest point is above the floor plane (NaN without
+    one; negative: below it)."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(cloud.astype(np.float32))).numpy().astype(np.float64)
+    gap = float((vertices @ floor[:3] + floor[3]).min()) if floor is not None else float("nan")
+    return {"residual_median": float(np.median(d)), "residual_p95": float(np.percentile(d, 95)),
+            "body_size": float(np.linalg.norm(vertices.max(0) - vertices.min(0))), "floor_gap": gap}

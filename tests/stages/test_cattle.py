@@ -189,9 +189,9 @@ def test_the_animals_left_is_checked_against_clean_cloud_left(project, capsys):
 def test_mirror_ratio_against_the_truth(cattle):
     """On the true cow's landmarks: the right names fit the template better than its mirror
     image, the swapped names worse; landmarks all on the midline cannot tell (about 1)."""
+    from animrecon.fitting.points import mirror_ratio
     from animrecon.io.pig import PIG_LANDMARKS
     from animrecon.io.template import read_template
-    from animrecon.stages.fit_points import mirror_ratio
 
     V = read_artifact(cattle / "truth" / "pose.h5", "animrecon.pose")["vertices"][0]
     T = read_template(cattle / "template.h5").vertices.numpy()

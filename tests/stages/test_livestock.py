@@ -189,8 +189,8 @@ def test_a_landmark_map_renames_a_detector_projects_keypoints(project, capsys):
     """A cattle DLC project's names (withers_h, ...) reach the PIG's landmarks through
     landmarks.map; a name the map misses is an error listing it, a landmark the template
     lacks a warning, null leaves a keypoint out."""
+    from animrecon.fitting.points import HOOVES  # a hoof not seen comes from the floor contact
     from animrecon.io.keypoints3d import read_scan_keypoints
-    from animrecon.stages.fit_points import HOOVES  # a hoof not seen comes from the floor contact
 
     names, xyz, conf = read_scan_keypoints(project / "scan_keypoints.h5")
     rows = ["name,x,y,z,confidence"] + [f"{n}_h,{p[0]},{p[1]},{p[2]},{c}" for n, p, c in zip(names, xyz, conf)
