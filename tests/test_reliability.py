@@ -168,7 +168,8 @@ def test_concurrent_writers_take_turns_and_record_what_they_read(project, capsys
     run = "import sys; from animrecon.cli import main; sys.exit(main({args!r}))"
     procs = [subprocess.Popen([sys.executable, "-c", run.format(args=["-p", str(project), "--force", *cmd])],
                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)
-             for cmd in (["--set", "calibrate.starts=2", "calibrate"], ["triangulate-bpst"])]
+             for cmd in (["--set", "calibrate.starts=2", "--set", "calibrate.max_frames=60", "calibrate"],
+                         ["triangulate-bpst"])]
     errs = [p.communicate(timeout=600)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs
     assert any("waiting for pid" in e for e in errs)
