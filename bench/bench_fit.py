@@ -66,6 +66,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=None, help="fit only the first N frames (default: all 30)")
     ap.add_argument("--work", type=Path, default=None, help="folder for the projects (default: a temporary one)")
+    ap.add_argument("--no-speed", action="store_true", help="skip the two Stage II speed runs (6 views, 128 and 1000 px)")
     args = ap.parse_args()
     import torch
 
@@ -99,8 +100,9 @@ def main() -> None:
               ("no E_sym: discrepancy rises", rows["no-sym"]["bilateral"] > f["bilateral"])]
     for text, ok in checks:
         print(f"  {'ok  ' if ok else 'MISS'} {text}")
-    print(f"Stage II seconds per frame (median): 6 views x 128x128 {speed(work, 's128', '128x128'):.2f} s; "
-          f"6 views x 1000x800 (bee-dbs size) {speed(work, 'sdbs', '1000x800'):.2f} s")
+    if not args.no_speed:
+        print(f"Stage II seconds per frame (median): 6 views x 128x128 {speed(work, 's128', '128x128'):.2f} s; "
+              f"6 views x 1000x800 (bee-dbs size) {speed(work, 'sdbs', '1000x800'):.2f} s")
     print(f"total {time.perf_counter() - t0:.0f} s; projects in {work}")
 
 
