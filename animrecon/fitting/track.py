@@ -28,8 +28,9 @@ import numpy as np
 import torch
 
 from animrecon.core import losses as L
+from animrecon.errors import AnimreconError
 from animrecon.fitting.adam import adam
-from animrecon.models.gaussians import RiggedSplats, nearest_in_part, relocate, rig_weights
+from animrecon.models.gaussians import RiggedSplats, nearest_in_part, relocate, rig_weights, surface_splats
 from animrecon.render.splats import Splats, render_splats
 
 
@@ -334,3 +335,31 @@ def track_sequence(rigged: RiggedSplats, rig, q_init: torch.Tensor, tracked: tor
         if on_window is not None:
             on_window(len(window))
     return Tracked(q, losses, iters, seconds, restarts)
+
+
+def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
+    """The coordinates named in ``track_gs.dofs`` (names or shell patterns such as
+    ``*_coxa_?``), in the model's order; every one when the list is empty."""
+    if not cfg_dofs:
+        return torch.arange(len(names))
+    import fnmatch
+
+    chosen = set()
+    for entry in cfg_dofs:
+        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, entry)]
+        if not hits:
+            raise AnimreconError(f"{where}: track_gs.dofs: '{entry}' is not a coordinate of the model "
+                                 f"({', '.join(names[:8])} ...)")
+        chosen.update(hits)
+    return torch.tensor(sorted(chosen))
+
+
+def initial_splats(subject, n: int, seed: int, device) -> tuple:
+    """``n`` splats sampled on the subject's surface at the reference pose (its ``vertices``,
+    ``faces``, ``colors`` and ``vertex_parts``), each labelled with
+    the part of the face it was sampled on (where parts overlap, as two capsules at a joint
+    do, the nearest vertex may be the other part's), and the body's size (bounding-box diagonal)."""
+    V = subject.vertices
+    splats, face = surface_splats(V, subject.faces, subject.colors, n, np.random.default_rng(seed))
+    labels = torch.as_tensor(subject.vertex_parts[subject.faces[face, 0]], device=device)
+    return splats.to(device=device, dtype=torch.float32), labels, float(np.linalg.norm(V.max(0) - V.min(0)))

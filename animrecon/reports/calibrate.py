@@ -50,3 +50,22 @@ def layout_png(path: Path, R: np.ndarray, t: np.ndarray, names: list[str], point
     ax2.set_ylabel("reprojection error of confident detections (px)")
     ax2.legend(fontsize=8)
     _save(fig, path, "calibrate")
+
+
+def print_table(title: str, cam_err: dict) -> None:
+    """Per camera: its detections, noise, reprojection errors, consistency and triangulation angle."""
+    from rich.table import Table
+
+    from animrecon.console import out as stdout
+
+    table = Table(title=title)
+    for col in ("camera", "detections", "noise px", "median px", "90% px", "consistent", "angle deg", "status"):
+        table.add_column(col)
+    for n, e in cam_err.items():
+        if not e["registered"]:
+            table.add_row(n, str(e["detections"]), "", "", "", "", "", f"not registered: {e['why_not']}")
+            continue
+        table.add_row(n, str(e["detections"]), f"{e['noise_px']:.2f}", f"{e['median_px']:.2f}", f"{e['p90_px']:.2f}",
+                      f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
+                      "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
+    stdout.print(table)

@@ -1,4 +1,5 @@
-"""fit's picture: the loss of each stage and frame."""
+"""fit's pictures and meshes: the loss of each stage and frame, the fitted outline over each
+shown frame's masks and RGB, a PLY per frame."""
 
 from __future__ import annotations
 
@@ -31,3 +32,25 @@ def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict]
     axes[2].set(title="Stage II: weighted terms at the end", xlabel="frame", yscale="log")
     axes[2].legend(fontsize=7)
     _save(fig, path, "fit: loss curves")
+
+
+def report(project, fitter, cam, vertices, shape, overlay: dict,
+           shown: list[int], cfg, rendered: np.ndarray, out: Path) -> list[Path]:
+    """Meshes per frame and the overlay PNGs of frames ``shown`` (``overlay``: frame -> the
+    observed masks and RGB, from :func:`io.views.fit_views`); the overlay paths."""
+    from animrecon.io.mesh import write_mesh
+    from animrecon.plots import outline_overlay_png
+
+    faces = fitter.template.faces.cpu().numpy()
+    colors = shape.colors.clamp(0, 1).cpu().numpy()
+    if cfg.write_meshes:
+        for t in range(len(vertices)):
+            write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
+    names = cam.names("names")
+    written = []
+    for t in shown:
+        mt, it = overlay.get(t, (np.zeros_like(rendered[:, t]), None))
+        p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
+        outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
+        written.append(p)
+    return written

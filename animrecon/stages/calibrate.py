@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from animrecon.console import note, out as stdout, warn, wrote
+from animrecon.console import note, warn, wrote
 from animrecon.core import sfm
 from animrecon.core.quality import calibration_gate, detection_noise
 from animrecon.core.sampling import evenly_spaced
@@ -26,7 +26,7 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
 from animrecon.project import Project, writes
-from animrecon.reports.calibrate import layout_png
+from animrecon.reports.calibrate import layout_png, print_table
 
 
 def board_intrinsics(folder: Path, cfg, cameras: list[str]) -> dict:
@@ -193,22 +193,6 @@ def check(project: Project, cfg, sol: sfm.Calibration, kp, kp_path: Path, intr: 
                      "calibration (--init)")
     return cam_err, {"frames": gate["frames"], "noise_from": gate["noise_from"], "segment_spread": spread,
                      "segments": len(segments), "segments_from": seg_source if segments else ""}
-
-
-def print_table(title: str, cam_err: dict) -> None:
-    from rich.table import Table
-
-    table = Table(title=title)
-    for col in ("camera", "detections", "noise px", "median px", "90% px", "consistent", "angle deg", "status"):
-        table.add_column(col)
-    for n, e in cam_err.items():
-        if not e["registered"]:
-            table.add_row(n, str(e["detections"]), "", "", "", "", "", f"not registered: {e['why_not']}")
-            continue
-        table.add_row(n, str(e["detections"]), f"{e['noise_px']:.2f}", f"{e['median_px']:.2f}", f"{e['p90_px']:.2f}",
-                      f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
-                      "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
-    stdout.print(table)
 
 
 @writes

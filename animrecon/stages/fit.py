@@ -34,7 +34,7 @@ from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.template import read_template
 from animrecon.io.views import fit_views
 from animrecon.project import Project, writes
-from animrecon.reports.fit import losses_png
+from animrecon.reports.fit import losses_png, report
 
 ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")
 
@@ -243,25 +243,3 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     for p in written:
         stdout.print(f"overlay: {p}")
     return out
-
-
-def report(project: Project, fitter: MultiViewFit, cam, vertices: torch.Tensor, shape: Shape, overlay: dict,
-           shown: list[int], cfg, rendered: np.ndarray, out: Path) -> list[Path]:
-    """Meshes per frame and the overlay PNGs of frames ``shown`` (``overlay``: frame -> the
-    observed masks and RGB, from :func:`io.views.fit_views`); the overlay paths."""
-    from animrecon.io.mesh import write_mesh
-    from animrecon.plots import outline_overlay_png
-
-    faces = fitter.template.faces.cpu().numpy()
-    colors = shape.colors.clamp(0, 1).cpu().numpy()
-    if cfg.write_meshes:
-        for t in range(len(vertices)):
-            write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
-    names = cam.names("names")
-    written = []
-    for t in shown:
-        mt, it = overlay.get(t, (np.zeros_like(rendered[:, t]), None))
-        p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
-        outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
-        written.append(p)
-    return written

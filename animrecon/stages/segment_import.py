@@ -31,6 +31,7 @@ from animrecon.io.keypoints2d import by_camera, natural_key
 from animrecon.io.masks import MASK_FORMATS
 from animrecon.plots import outline_overlay_png
 from animrecon.project import Project, writes
+from animrecon.reports.segment_import import rendered_outlines
 from animrecon.segmentation import load_sam, sam_backend, sam_masks
 
 DEFAULT_MASKS, DEFAULT_FRAMES = Path("raw") / "masks", Path("raw") / "frames"
@@ -141,30 +142,6 @@ def warn_of_gaps(known: list[str], masks: dict[str, np.ndarray], source: str) ->
         if not m.any():
             warn(f"{source}: every mask of camera {cam} is empty ({len(m)} frames): check the segmenter's output "
                  "for this camera")
-
-
-def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Path, cams: list[str],
-                      frame: int, size: tuple[int, int]) -> np.ndarray:
-    """The silhouettes (C, H, W) of ``pose``'s mesh at ``frame``, rendered in ``cams``."""
-    import torch
-
-    from animrecon.io.template import read_template
-    from animrecon.render.mesh import soft_silhouette
-
-    p = read_artifact(project.path(pose), ("animrecon.pose",))
-    cam = read_artifact(project.path(cameras), "animrecon.cameras")
-    faces = read_template(project.path(template)).faces
-    names = cam.names("names")
-    missing = [c for c in cams if c not in names]
-    if missing:
-        raise AnimreconError(f"{project.path(cameras)}: no camera {', '.join(missing)}")
-    idx = [names.index(c) for c in cams]
-    T = p["vertices"].shape[0]
-    if not 0 <= frame < T:
-        raise AnimreconError(f"{project.path(pose)}: no frame {frame} (it has {T})")
-    f = lambda k: torch.as_tensor(cam[k][idx])  # noqa: E731
-    V = torch.as_tensor(p["vertices"][frame])
-    return soft_silhouette(V, faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05).numpy()
 
 
 def load_frames(frame_src: dict[str, Path], cams: list[str], where: str) -> tuple[np.ndarray, np.ndarray]:

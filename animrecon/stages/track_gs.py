@@ -29,33 +29,15 @@ from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.track import TrackSettings, Views, fit_reference, rig_reference, track_sequence
+from animrecon.fitting.track import TrackSettings, Views, fit_reference, initial_splats, rig_reference, track_sequence, tracked_index
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
 from animrecon.io.views import track_views
-from animrecon.models.gaussians import surface_splats
 from animrecon.models.rig import TemplateRig
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 from animrecon.reports.track_gs import angles_png, overlay_png, reference_png
-
-
-def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Tensor:
-    """The coordinates named in ``track_gs.dofs`` (names or shell patterns such as
-    ``*_coxa_?``), in the model's order; every one when the list is empty."""
-    if not cfg_dofs:
-        return torch.arange(len(names))
-    import fnmatch
-
-    chosen = set()
-    for entry in cfg_dofs:
-        hits = [i for i, n in enumerate(names) if fnmatch.fnmatchcase(n, entry)]
-        if not hits:
-            raise AnimreconError(f"{where}: track_gs.dofs: '{entry}' is not a coordinate of the model "
-                                 f"({', '.join(names[:8])} ...)")
-        chosen.update(hits)
-    return torch.tensor(sorted(chosen))
 
 
 @dataclass
@@ -155,16 +137,6 @@ def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg,
     if labels is not None:
         views[r0].parts = labels[r0].to(device)
     return views
-
-
-def initial_splats(subject: Subject, n: int, seed: int, device) -> tuple:
-    """``n`` splats sampled on the subject's surface at the reference pose, each labelled with
-    the part of the face it was sampled on (where parts overlap, as two capsules at a joint
-    do, the nearest vertex may be the other part's), and the body's size (bounding-box diagonal)."""
-    V = subject.vertices
-    splats, face = surface_splats(V, subject.faces, subject.colors, n, np.random.default_rng(seed))
-    labels = torch.as_tensor(subject.vertex_parts[subject.faces[face, 0]], device=device)
-    return splats.to(device=device, dtype=torch.float32), labels, float(np.linalg.norm(V.max(0) - V.min(0)))
 
 
 def report(reports: Path, ref, rigged, rig, views: list[Views], q: torch.Tensor, q_init: torch.Tensor,

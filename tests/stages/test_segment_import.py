@@ -149,7 +149,7 @@ def test_overlay_with_the_rendered_pose(project, capsys):
     assert main(["-p", str(project), "segment-import", "--pose", "truth/pose.h5", "--cameras", "truth/cameras.h5"]) == 0
     assert (project / "reports" / "segment_import.png").stat().st_size > 20000
     from animrecon.project import Project
-    from animrecon.stages.segment_import import rendered_outlines
+    from animrecon.reports.segment_import import rendered_outlines
 
     r = rendered_outlines(Project(project), "truth/pose.h5", "truth/cameras.h5", "template.h5", ["cam1", "cam2", "cam3"], 0, (128, 96))
     m = read_artifact(project / "masks.h5")["masks"][:, 0] > 0

@@ -117,7 +117,7 @@ def test_part_masks_label_the_splats(project, capsys):
 
 def test_dofs_by_name_or_pattern():
     from animrecon.errors import AnimreconError
-    from animrecon.stages.track_gs import tracked_index
+    from animrecon.fitting.track import tracked_index
 
     names = ["root_rx", "root_ry", "root_tx", "L1_coxa_x", "L1_coxa_z", "R1_coxa_x", "L1_tibia_y"]
     assert tracked_index(["L?_coxa_?", "root_rx"], names, "cfg").tolist() == [0, 3, 4]
