@@ -30,7 +30,8 @@ def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.
     ax = axes[1, 1]
     ax.semilogy(history, lw=1)
     ax.axvline(switch, color="grey", ls="--", lw=0.8)
-    ax.text(switch, max(history), " + E_data", fontsize=8, va="top")
+    ax.text(switch, max(history), " + E_data: its kernel narrows\n (fit_points.sigma_start), so the\n energy rises as it does",
+            fontsize=7, va="top")
     ax.set_xlabel("iteration")
     ax.set_ylabel("total energy")
     ax.set_title("loss: " + ", ".join(f"{k} {float(v):.2g}" for k, v in terms.items()), fontsize=8)
