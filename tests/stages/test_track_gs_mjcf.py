@@ -56,7 +56,7 @@ def arm_project(tmp_path_factory):
     init = np.degrees(q) + np.where(np.arange(T)[:, None] > 0, 5.0, 0.0)  # off by 5 degrees after frame 0
     write_mot(root / "init.mot", init, ["shoulder", "elbow", "pronation"], 100.0)
     cfg = yaml.safe_load((root / "animrecon.yaml").read_text()) or {}
-    cfg["track_gs"] = {"gaussians": 800, "ref_iters": 60, "track_iters": 30, "render_px": 80, "overlay_frames": 1}
+    cfg["track_gs"] = {"gaussians": 800, "ref_iters": 40, "track_iters": 30, "render_px": 80, "overlay_frames": 1}
     (root / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     return root
 
