@@ -38,3 +38,16 @@ def spread_points(points: np.ndarray, n: int) -> np.ndarray:
         if large / small < 1.02:
             break
     return np.sort(best)
+
+
+def frame_batches(numbers, order, batch: int, max_gap: int) -> list[list[int]]:
+    """The frame indices of ``order`` (each one next to the one before it, e.g. a range up or
+    down) in batches of up to ``batch``, a batch never joining two frames whose recorded
+    ``numbers`` lie more than ``max_gap`` apart."""
+    out: list[list[int]] = []
+    for t in order:
+        if out and len(out[-1]) < max(1, batch) and abs(int(numbers[t]) - int(numbers[out[-1][-1]])) <= max_gap:
+            out[-1].append(t)
+        else:
+            out.append([t])
+    return out

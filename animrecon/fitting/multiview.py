@@ -29,6 +29,7 @@ import torch
 from animrecon.core import losses as L
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.core.sampling import frame_batches
 from animrecon.fitting.adam import adam
 from animrecon.models.template import PoseParams, Template
 from animrecon.render.mesh import render_mesh
@@ -229,13 +230,9 @@ class MultiViewFit:
         (Umeyama's) pose and tied to nothing. Appends one dict per frame (poses, terms, loss,
         history, switch, seconds) to ``done`` (a resumed fit passes the frames it has) and
         calls ``on_batch(n)`` after each batch of n frames; returns ``done``."""
-        T, gap = len(numbers), self.s.max_gap_frames
-        while len(done) < T:
-            t = len(done)
-            frames = [t]
-            while len(frames) < self.s.batch_frames and frames[-1] + 1 < T and \
-                    numbers[frames[-1] + 1] - numbers[frames[-1]] <= gap:
-                frames.append(frames[-1] + 1)
+        gap = self.s.max_gap_frames
+        for frames in frame_batches(numbers, range(len(done), len(numbers)), self.s.batch_frames, gap):
+            t = frames[0]
             joined = t > 0 and numbers[t] - numbers[t - 1] <= gap
             prev = done[-1]["poses"] if done and joined else None
             start = init.frame(t) if prev is None else prev  # every frame of the batch starts there

@@ -280,8 +280,6 @@ def add_floor_hooves(points, floor, cut, landmarks, template, target, weight, M,
     size), a few times over (k-means from the template), and each hoof is its points' centroid.
     Returns the targets, weights, averaging matrix and names with the hooves found added
     (weight 0.5)."""
-    from animrecon.core.procrustes import umeyama
-
     missing = [n for n in HOOVES if n in landmarks and n not in used]
     ok = (weight > 0).cpu().numpy()
     if not missing or ok.sum() < 3:

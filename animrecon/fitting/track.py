@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from animrecon.core import losses as L
+from animrecon.core.sampling import frame_batches
 from animrecon.errors import AnimreconError
 from animrecon.fitting.adam import adam
 from animrecon.models.gaussians import RiggedSplats, nearest_in_part, relocate, rig_weights, surface_splats
@@ -277,17 +278,8 @@ def windows(numbers, r0: int, batch: int, max_gap: int) -> list[list[int]]:
     """The order tracking visits the frames in: batches of up to ``batch`` consecutive frame
     indices outwards from the reference ``r0`` (forwards, then backwards), never across a gap
     of more than ``max_gap`` in the recorded frame ``numbers`` (T,)."""
-    T, batch = len(numbers), max(1, batch)
-    near = lambda a, b: abs(int(numbers[a]) - int(numbers[b])) <= max_gap  # noqa: E731
-    out: list[list[int]] = []
-    for order in (range(r0 + 1, T), range(r0 - 1, -1, -1)):
-        for t in order:
-            step = 1 if t > r0 else -1
-            if out and len(out[-1]) < batch and out[-1][-1] == t - step and near(t, t - step):
-                out[-1].append(t)
-            else:
-                out.append([t])
-    return out
+    return [w for order in (range(r0 + 1, len(numbers)), range(r0 - 1, -1, -1))
+            for w in frame_batches(numbers, order, batch, max_gap)]
 
 
 @dataclass

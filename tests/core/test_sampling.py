@@ -23,3 +23,13 @@ def test_spread_points_covers_a_dense_and_a_sparse_region_alike():
     assert share_dense < 0.2  # the cluster is 0.1% of the volume; evenly by index it would hold 90%
     assert spread_points(pts, 0).tolist() == list(range(len(pts)))
     assert len(spread_points(pts, 20000)) == len(pts)
+
+
+def test_frame_batches_split_at_gaps_and_at_the_batch_size():
+    from animrecon.core.sampling import frame_batches
+
+    numbers = [0, 1, 2, 3, 7, 8, 9]  # a gap of 4 between indices 3 and 4
+    assert frame_batches(numbers, range(7), 3, 1) == [[0, 1, 2], [3], [4, 5, 6]]
+    assert frame_batches(numbers, range(7), 10, 4) == [[0, 1, 2, 3, 4, 5, 6]]
+    assert frame_batches(numbers, range(6, -1, -1), 2, 1) == [[6, 5], [4], [3, 2], [1, 0]]
+    assert frame_batches(numbers, range(2, 7), 0, 1) == [[2], [3], [4], [5], [6]]  # batch < 1 counts as 1
