@@ -55,8 +55,10 @@ def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | 
     shade = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
     base = (np.full((len(faces), 3), 0.7) if colors is None else colors[faces].mean(1))[front][order]
     polys = np.stack([tri @ sx, tri @ sy], axis=-1)
-    ax.add_collection(PolyCollection(polys, facecolors=np.clip(base * shade[:, None], 0, 1),
-                                     edgecolors="none", antialiased=False))
+    faces_drawn = PolyCollection(polys, facecolors=np.clip(base * shade[:, None], 0, 1), edgecolors="none",
+                                 antialiased=False)
+    faces_drawn.set_in_layout(False)  # the limits are set below; tight_layout need not measure 10^4 polygons
+    ax.add_collection(faces_drawn)
     if joints is not None and parents is not None:
         j2 = np.stack([joints @ sx, joints @ sy], axis=-1)
         segs = [(j2[p], j2[b]) for b, p in enumerate(parents) if p >= 0]
@@ -86,8 +88,10 @@ def draw_points(ax, points2d: np.ndarray, values: np.ndarray, cmap: str = "virid
     total = np.bincount(flat, weights=values, minlength=shape.prod())
     with np.errstate(invalid="ignore", divide="ignore"):
         img = np.where(count > 0, total / count, np.nan).reshape(shape[1], shape[0])
-    return ax.imshow(img, origin="lower", extent=(lo[0], lo[0] + shape[0] * cell, lo[1], lo[1] + shape[1] * cell),
-                     cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", zorder=zorder, aspect="equal")
+    image = ax.imshow(img, origin="lower", extent=(lo[0], lo[0] + shape[0] * cell, lo[1], lo[1] + shape[1] * cell),
+                      cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", zorder=zorder, aspect="equal")
+    image.set_in_layout(False)
+    return image
 
 
 def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None,

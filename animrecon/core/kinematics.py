@@ -80,35 +80,52 @@ def rest_local(rest_transforms: torch.Tensor, parents: torch.Tensor) -> tuple[to
     return R0, o
 
 
+def ancestor_jumps(parents: Sequence[int] | torch.Tensor) -> list[torch.Tensor]:
+    """Pointer tables (B + 1,) long for :func:`forward_kinematics`: table k holds each bone's
+    ancestor 2^k generations up (B, an identity sentinel, past the root; the sentinel points at
+    itself), as many tables as doubling needs to reach the root from the deepest bone
+    (ceil(log2(depth levels))). Validates ``parents`` as :func:`tree_levels` does."""
+    depth = len(tree_levels(parents))
+    p = [int(x) for x in (parents.tolist() if isinstance(parents, torch.Tensor) else parents)]
+    B = len(p)
+    ptr = torch.tensor([q if q >= 0 else B for q in p] + [B], dtype=torch.long)
+    tables = []
+    while 2 ** len(tables) < depth:
+        tables.append(ptr)
+        ptr = ptr[ptr]
+    return tables
+
+
 def forward_kinematics(theta: torch.Tensor, rest_transforms: torch.Tensor, parents: torch.Tensor,
                        beta: torch.Tensor | None = None,
-                       levels: list[torch.Tensor] | None = None) -> torch.Tensor:
+                       jumps: list[torch.Tensor] | None = None) -> torch.Tensor:
     """Bone transforms ``T_b`` (..., B, 4, 4) from theta (..., B, 3) and beta (..., B, 3).
 
-    rest_transforms (B, 4, 4), parents (B,) long. Work is batched over bones of equal depth.
+    rest_transforms (B, 4, 4), parents (B,) long; ``jumps`` from :func:`ancestor_jumps`
+    (computed when not given). The chain products are formed by pointer jumping: each round
+    composes every bone's partial product with its ancestor's, so a tree of depth d costs
+    log2(d) batched matrix products, not d.
     """
     B = check_shape("rest_transforms", rest_transforms, "B 4 4")["B"]
     check_shape("theta", theta, f"... {B} 3")
     if beta is not None:
         check_shape("beta", beta, f"... {B} 3")
-    levels = tree_levels(parents) if levels is None else levels
+    jumps = ancestor_jumps(parents) if jumps is None else jumps
     parents = parents.to(theta.device)
     R0, o = rest_local(rest_transforms.to(theta), parents)
     Rloc = R0 @ rotvec_to_matrix(theta)  # (..., B, 3, 3)
     par = parents.clamp(min=0)
     shape = theta.shape if beta is None else torch.broadcast_shapes(theta.shape, beta.shape)
     off = o if beta is None else torch.where(parents[:, None] >= 0, beta[..., par, :] * o, o)
-    R, t = Rloc.expand(shape + (3,)), off.expand(shape)
-    Rloc = R
-    for idx in levels[1:]:
-        idx = idx.to(theta.device)
-        pidx = par[idx]
-        Rp, tp = R[..., pidx, :, :], t[..., pidx, :]
-        R = R.index_copy(-3, idx, Rp @ Rloc[..., idx, :, :])
-        t = t.index_copy(-2, idx, (Rp @ off[..., idx, :, None])[..., 0] + tp)
-    if beta is not None:
-        R = R * beta[..., None, :]  # R diag(beta): scale the columns
-    return homogeneous(R, t)
+    local = homogeneous(Rloc.expand(shape + (3,)), off.expand(shape))  # bone in its parent's frame
+    eye = torch.eye(4, dtype=local.dtype, device=local.device).expand(shape[:-2] + (1, 4, 4))
+    G = torch.cat([local, eye], dim=-3)  # (..., B + 1, 4, 4): the sentinel last
+    for ptr in jumps:
+        G = G[..., ptr.to(theta.device), :, :] @ G
+    G = G[..., :B, :, :]
+    if beta is None:
+        return G
+    return homogeneous(G[..., :3, :3] * beta[..., None, :], G[..., :3, 3])  # R diag(beta): scale the columns
 
 
 def homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
@@ -125,6 +142,15 @@ def skinning_matrices(bone_transforms: torch.Tensor, rest_transforms: torch.Tens
     RA, tA = A[..., :3, :3], A[..., :3, 3]
     A_inv = homogeneous(RA.transpose(-1, -2), -(RA.transpose(-1, -2) @ tA[..., None])[..., 0])
     return bone_transforms @ A_inv
+
+
+def compute_weights(weights: torch.Tensor, max_entries: int = 2 ** 22) -> torch.Tensor:
+    """Skinning weights (N, B) in the form that :func:`blend` multiplies fastest: dense when
+    N x B is at most ``max_entries`` (on a CPU, torch's sparse product takes four to five times a
+    dense one's time at a template's size, its backward as much), else as given."""
+    if weights.layout == torch.strided or weights.shape[0] * weights.shape[1] > max_entries:
+        return weights
+    return weights.to_dense()
 
 
 def blend(weights: torch.Tensor, per_bone: torch.Tensor) -> torch.Tensor:

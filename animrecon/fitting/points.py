@@ -37,6 +37,7 @@ import torch
 
 from animrecon.console import note
 from animrecon.core import losses as L
+from animrecon.core.kinematics import compute_weights
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.core.sampling import spread_points
@@ -122,7 +123,7 @@ class PointCloudFit:
         self.body = float(span.norm())
         self.scan_tree = cKDTree(data.points.detach().cpu().numpy())
         self.weights = None if ssm is None or ssm.weights is None else \
-            sparse_from_dense(ssm.weights, like["dtype"]).to(like["device"])
+            compute_weights(sparse_from_dense(ssm.weights, like["dtype"]).to(like["device"]))
         if ssm is not None and ssm.pose_mean is not None:
             self.pose_mean = torch.as_tensor(ssm.pose_mean, **like).reshape(-1)
             self.pose_precision = torch.linalg.pinv(torch.as_tensor(ssm.pose_cov, **like))
@@ -137,7 +138,7 @@ class PointCloudFit:
         spread = torch.as_tensor(spread_points(rest.detach().cpu().numpy(), settings.max_vertices))
         self.rows = {k: r.to(like["device"]) for k, r in (("kp", marks), ("data", torch.unique(torch.cat([spread, marks]))))}
         W = template.weights if self.weights is None else self.weights
-        self.row_weights = {k: torch.index_select(W, 0, r) for k, r in self.rows.items()}
+        self.row_weights = {k: torch.index_select(compute_weights(W), 0, r) for k, r in self.rows.items()}
         self.row_landmarks = {k: data.landmarks[:, r] for k, r in self.rows.items()}
 
     # ----------------------------------------------------------------------------- model

@@ -100,7 +100,7 @@ class TemplateRig:
         individual's scales, then the global similarity (scale, rotation, translation)."""
         theta, rot, trans = self.pose(q)
         t = self.template
-        T = forward_kinematics(theta, t.rest_transforms.to(q), t.parents, self.beta.to(q), levels=t._levels)
+        T = forward_kinematics(theta, t.rest_transforms.to(q), t.parents, self.beta.to(q), jumps=t._jumps)
         S = rotvec_to_matrix(rot) * self.scale.to(q)  # R diag(s)
         R = S[..., None, :, :] @ T[..., :3, :3]
         p = (S[..., None, :, :] @ T[..., :3, 3:])[..., 0] + trans[..., None, :]

@@ -13,7 +13,15 @@ import numpy as np
 import torch
 
 from animrecon.core.checks import check_shape
-from animrecon.core.kinematics import apply_similarity, blend, forward_kinematics, linear_blend_skinning, skinning_matrices, tree_levels
+from animrecon.core.kinematics import (
+    ancestor_jumps,
+    apply_similarity,
+    blend,
+    compute_weights,
+    forward_kinematics,
+    linear_blend_skinning,
+    skinning_matrices,
+)
 from animrecon.errors import ShapeError
 
 
@@ -69,7 +77,8 @@ class Template:
     part_names: list[str]
     vertex_colors: torch.Tensor
     units: str = "m"
-    _levels: list[torch.Tensor] = field(default_factory=list, repr=False, compare=False)
+    _jumps: list[torch.Tensor] = field(default_factory=list, repr=False, compare=False)
+    _skin: torch.Tensor | None = field(default=None, repr=False, compare=False)  # weights as blend takes them
 
     def __post_init__(self) -> None:
         N = check_shape("vertices", self.vertices, "N 3")["N"]
@@ -91,7 +100,8 @@ class Template:
         check_shape("vertex_colors", self.vertex_colors, f"{N} 3")
         if self.faces.numel() and (self.faces.min() < 0 or self.faces.max() >= N):
             raise ShapeError(f"faces: vertex indices must lie in [0, {N})")
-        self._levels = tree_levels(self.parents)
+        self._jumps = ancestor_jumps(self.parents)
+        self._skin = compute_weights(self.weights)
 
     @property
     def num_bones(self) -> int:
@@ -131,9 +141,9 @@ class Template:
     def forward(self, params: PoseParams) -> Output:
         """Pose the template (BioMTBee eq. 2); batch dims follow ``params.theta``."""
         T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
-                               levels=self._levels)
+                               jumps=self._jumps)
         skin = skinning_matrices(T, self.rest_transforms)
-        v = linear_blend_skinning(self.vertices, self.weights, skin)
+        v = linear_blend_skinning(self.vertices, self._skin, skin)
         joints = T[..., :3, 3]
         v, joints = (apply_similarity(x, params.scale, params.rotation, params.translation)
                      for x in (v, joints))
@@ -144,14 +154,14 @@ class Template:
 
     def row_weights(self, rows: torch.Tensor) -> torch.Tensor:
         """The skinning weights of vertices ``rows`` (R,) long: (R, B), for :meth:`forward_rows`."""
-        return torch.index_select(self.weights, 0, rows.to(self.vertices.device))
+        return torch.index_select(self._skin, 0, rows.to(self.vertices.device))
 
     def forward_rows(self, params: PoseParams, rows: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
         """The posed vertices ``rows`` (..., R, 3) only, their weights from :meth:`row_weights`:
         what :meth:`forward` gives for those vertices, at the cost of R of them (an optimiser
         that compares a few thousand vertices of a fine mesh need not skin all of them)."""
         T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
-                               levels=self._levels)
+                               jumps=self._jumps)
         v = linear_blend_skinning(self.vertices[rows], weights, skinning_matrices(T, self.rest_transforms))
         return apply_similarity(v, params.scale, params.rotation, params.translation)
 
@@ -163,7 +173,8 @@ class Template:
             if isinstance(value, torch.Tensor):
                 cast = dtype if (dtype is not None and value.is_floating_point()) else None
                 changes[f.name] = value.to(device=device, dtype=cast)
-        changes.pop("_levels", None)
+        changes.pop("_jumps", None)
+        changes.pop("_skin", None)
         return replace(self, **changes)
 
 

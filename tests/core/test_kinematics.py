@@ -68,6 +68,42 @@ def test_scaled_parent_keeps_child_attached(gen):
     np.testing.assert_allclose(torch.linalg.svdvals(T[2, :3, :3]).numpy(), 1.0, atol=1e-12)
 
 
+def random_tree(B, depth, gen):
+    """A random tree of B bones, topologically ordered, whose deepest bone is at ``depth``
+    (a chain of depth + 1 bones, the rest hung anywhere above it), and its rest transforms."""
+    parents, level = [-1] + list(range(depth)), list(range(depth + 1))
+    while len(parents) < B:
+        shallower = [b for b in range(len(parents)) if level[b] < depth]
+        parents.append(shallower[int(torch.randint(0, len(shallower), (1,), generator=gen))])
+        level.append(level[parents[-1]] + 1)
+    R = torch.as_tensor(Rotation.random(B, random_state=int(torch.randint(0, 999, (1,), generator=gen))).as_matrix())
+    A = torch.eye(4, dtype=torch.float64).repeat(B, 1, 1)
+    A[:, :3, :3], A[:, :3, 3] = R, torch.randn(B, 3, generator=gen, dtype=torch.float64)
+    return torch.tensor(parents), A
+
+
+@pytest.mark.parametrize("depth", [0, 1, 2, 3, 4, 7, 8, 12, 16])
+def test_pointer_jumping_fk_matches_naive_on_deep_trees(depth, gen):
+    """Every depth around the powers of two the doubling rounds turn at, against the per-bone loop."""
+    B = depth + 1 + 6 * (depth > 0)
+    parents, A = random_tree(B, depth, gen)
+    assert len(kin.tree_levels(parents)) == depth + 1
+    assert len(kin.ancestor_jumps(parents)) == int(np.ceil(np.log2(depth + 1)))
+    theta = torch.randn(2, B, 3, generator=gen, dtype=torch.float64)
+    beta = 0.5 + torch.rand(B, 3, generator=gen, dtype=torch.float64)
+    T = kin.forward_kinematics(theta, A, parents, beta)
+    for i in range(2):
+        np.testing.assert_allclose(T[i].numpy(), naive_fk(theta[i], A, parents, beta), atol=1e-10)
+
+
+def test_ancestor_jumps_tables():
+    # 0 <- 1 <- 2 <- 3, 0 <- 4; the sentinel is 5
+    tables = kin.ancestor_jumps([-1, 0, 1, 2, 0])
+    assert [t.tolist() for t in tables] == [[5, 0, 1, 2, 0, 5], [5, 5, 0, 1, 5, 5]]
+    with pytest.raises(ShapeError, match="bone 2 has parent 3"):
+        kin.ancestor_jumps([-1, 0, 3, 0])
+
+
 def test_tree_levels_and_errors():
     levels = kin.tree_levels([-1, 0, 1, 0, 3])
     assert [lv.tolist() for lv in levels] == [[0], [1, 3], [2, 4]]
