@@ -261,7 +261,8 @@ class PointCloudFit:
         pose = [{"params": [p.theta], "lr": lr}, {"params": [p.rotation], "lr": lr / 2},
                 {"params": [p.translation], "lr": lr * self.body / 4},
                 {"params": [p.scale], "lr": lr / 4 * float(p.scale.detach())}]
-        shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr / 4}]
+        # per-bone scales step in proportion to how far their prior lets them go (shape_sd 0.05: lr / 4)
+        shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr * 5 * s.shape_sd}]
         history = adam(pose, s.kp_iters, lambda: self.energy(p, data=False)[0], 0.05, s.tol, s.patience, on_iter)
         switch = len(history)
         settle = s.iters // 2 if s.sigma_start > 1 else 0

@@ -2,7 +2,8 @@
 
 The PIG is the only quadruped template there is; a cow is not a big pig (its legs are twice as
 long for its body). Fit the template to a few scans of the new species with a loose shape
-prior (``fit --points`` with ``fit_points.shape_sd: 0.5``: per-bone scales free to go far),
+prior (``fit --points`` with ``fit_points.shape_sd: 0.5``: per-bone scales free to go far;
+``iters: 400``, as they have far to go),
 then this stage averages the fitted individuals' rest meshes (theta = 0, each one's bone
 scales and size, in the model frame) and joints into a new template: the same rig, skinning,
 parts, keypoints and landmark vertices, with the new species' proportions. Fits of new animals
