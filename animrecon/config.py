@@ -364,13 +364,13 @@ class FitPointsConfig:
     model_to_scan: float = option(0.5, "E_data: weight of the model -> scan direction")
     gate: float = option(2.0, "E_data: model -> scan pairs count within gate x sigma only")
     normal_min: float = option(0.0, "E_data: pairs whose normals' cosine is below this are dropped")
-    refresh: int = option(5, "nearest neighbours are searched again every this many iterations", min=1)
+    refresh: int = option(10, "nearest neighbours are searched again every this many iterations", min=1)
     pose_sd: float = option(0.3, "pose prior without a shape model's: theta ~ N(0, pose_sd^2) (rad)")
     shape_sd: float = option(0.05, "shape prior without a shape model: per-bone scales ~ N(1, shape_sd^2)")
     rotate_axes: dict = option({}, "E_rotate: bone name (or '*': every bone) -> local axes [x, y, z] whose "
                                    "rotation costs, e.g. {'*': [x]}")
-    max_points: int = option(20000, "use at most this many scan points (evenly subsampled; 0: all)", min=0)
-    max_vertices: int = option(4000, "E_data compares at most this many template vertices, spread evenly over "
+    max_points: int = option(10000, "use at most this many scan points (evenly subsampled; 0: all)", min=0)
+    max_vertices: int = option(2000, "E_data compares at most this many template vertices, spread evenly over "
                                      "its surface (0: all); measure reads the whole mesh", min=0)
     hooves_from_floor: bool = option(True, "without hoof keypoints, take the hooves from the feet on the floor "
                                            "clean-cloud found (the lowest points' four largest clusters)")

@@ -37,41 +37,80 @@ def _save(fig, path: Path, title: str = "") -> Path:
 
 
 def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None, view: str,
-              joints: np.ndarray | None = None, parents: np.ndarray | None = None) -> None:
-    """Orthographic, flat-shaded mesh (painter's algorithm, back faces culled) on ``ax``;
-    the skeleton on top when ``joints`` (B, 3) and ``parents`` (B,) are given."""
-    from matplotlib.collections import LineCollection, PolyCollection
+              joints: np.ndarray | None = None, parents: np.ndarray | None = None, px: int = 480) -> None:
+    """Orthographic, flat-shaded mesh on ``ax``, drawn as an image ``px`` pixels along its
+    longer side (:func:`raster_faces`: a z-buffer, back faces culled; 10^4 polygons handed to
+    matplotlib take it a second to draw); the skeleton on top when ``joints`` (B, 3) and
+    ``parents`` (B,) are given."""
+    from matplotlib.collections import LineCollection
 
     sx, sy, d = VIEWS[view]
     tri = vertices[faces]  # (F, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     n /= np.linalg.norm(n, axis=1, keepdims=True) + 1e-20
     front = n @ d < 0
-    tri, n = tri[front], n[front]
-    order = np.argsort(-(tri.mean(1) @ d))  # far faces first
-    tri, n = tri[order], n[order]
     light = -d + 0.4 * sy + 0.2 * sx
     light /= np.linalg.norm(light)
-    shade = 0.35 + 0.65 * np.clip(n @ light, 0, 1)
-    base = (np.full((len(faces), 3), 0.7) if colors is None else colors[faces].mean(1))[front][order]
-    polys = np.stack([tri @ sx, tri @ sy], axis=-1)
-    faces_drawn = PolyCollection(polys, facecolors=np.clip(base * shade[:, None], 0, 1), edgecolors="none",
-                                 antialiased=False)
-    faces_drawn.set_in_layout(False)  # the limits are set below; tight_layout need not measure 10^4 polygons
-    ax.add_collection(faces_drawn)
+    shade = 0.35 + 0.65 * np.clip(n[front] @ light, 0, 1)
+    base = (np.full((len(faces), 3), 0.7) if colors is None else colors[faces].mean(1))[front]
+    pts = np.stack([vertices @ sx, vertices @ sy], axis=-1)
+    lo, hi = pts.min(0), pts.max(0)
+    pad = 0.05 * (hi - lo).max()
+    lo, hi = lo - pad, hi + pad
+    image = raster_faces(pts[faces[front]], (vertices @ d)[faces[front]], np.clip(base * shade[:, None], 0, 1),
+                         lo, hi, px)
+    ax.imshow(image, origin="lower", extent=(lo[0], hi[0], lo[1], hi[1]), interpolation="nearest", zorder=1)
     if joints is not None and parents is not None:
         j2 = np.stack([joints @ sx, joints @ sy], axis=-1)
         segs = [(j2[p], j2[b]) for b, p in enumerate(parents) if p >= 0]
         ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.8))
         ax.scatter(j2[:, 0], j2[:, 1], s=3, c="tab:red", zorder=3)
-    pts = np.stack([vertices @ sx, vertices @ sy], axis=-1)
-    lo, hi = pts.min(0), pts.max(0)
-    pad = 0.05 * (hi - lo).max()
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
+
+
+def raster_faces(tri2d: np.ndarray, depth: np.ndarray, colors: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 px: int) -> np.ndarray:
+    """An RGBA image (H, W, 4) of triangles tri2d (F, 3, 2) with per-corner ``depth`` (F, 3;
+    larger is further) and flat ``colors`` (F, 3) over the box ``lo``..``hi`` at ``px`` pixels
+    along its longer side (row 0 at ``lo[1]``); transparent where no face is. Each face is
+    sampled on a barycentric grid at most a pixel apart and the nearest sample of each pixel
+    wins (a z-buffer); a pixel missed between covered ones takes their mean."""
+    cell = float((hi - lo).max()) / px
+    W, H = (np.ceil((hi - lo) / cell).astype(int) + 1).tolist()
+    uv = ((tri2d - lo) / cell).astype(np.float32)  # pixel units
+    edge = np.linalg.norm(uv - np.roll(uv, 1, axis=1), axis=-1).max(1)
+    steps = np.clip(np.ceil(edge).astype(int), 1, 256)  # samples at most a pixel apart
+    ix, iy, z, face = [], [], [], []
+    for k in np.unique(steps):
+        sel = np.flatnonzero(steps == k)
+        i, j = np.divmod(np.arange((k + 1) ** 2), k + 1)
+        keep = i + j <= k
+        bary = (np.stack([i[keep], j[keep], k - i[keep] - j[keep]], 1) / k).astype(np.float32)  # (S, 3)
+        t = uv[sel]
+        ix.append((t[:, :, 0] @ bary.T).ravel())
+        iy.append((t[:, :, 1] @ bary.T).ravel())
+        z.append((depth[sel].astype(np.float32) @ bary.T).ravel())
+        face.append(np.repeat(sel, len(bary)))
+    ix = np.clip(np.concatenate(ix).astype(np.int32), 0, W - 1)
+    iy = np.clip(np.concatenate(iy).astype(np.int32), 0, H - 1)
+    z, face = np.concatenate(z), np.concatenate(face)
+    pixel = iy * W + ix
+    order = np.lexsort((z, pixel))  # by pixel, nearest first
+    first = order[np.r_[True, pixel[order][1:] != pixel[order][:-1]]]
+    image = np.zeros((H * W, 4))
+    image[pixel[first], :3] = colors[face[first]]
+    image[pixel[first], 3] = 1.0
+    image = image.reshape(H, W, 4)
+    # a pixel the samples of a sliver missed, between covered ones, takes its neighbours' mean
+    pad = np.pad(image, ((1, 1), (1, 1), (0, 0)))
+    near = pad[:-2, 1:-1] + pad[2:, 1:-1] + pad[1:-1, :-2] + pad[1:-1, 2:]
+    hole = (image[..., 3] == 0) & (near[..., 3] >= 3)
+    image[hole] = near[hole] / near[hole, 3:4]
+    return image
 
 
 def draw_points(ax, points2d: np.ndarray, values: np.ndarray, cmap: str = "viridis", vmin=None, vmax=None,

@@ -9,7 +9,8 @@ scorer row), side-to-top poses as plain-text matrices. The chain runs from those
     fit --points cloud.ply; measure; evaluate measurements.h5 truth/measurements.csv
 
 First with the PIG, then with a template adapted to cattle (``adapt-template``) from the
-free-shape fits (``fit_points.shape_sd: 0.5``, ``iters: 400``) of --adapt other animals. Prints, per
+free-shape fits (``fit_points.shape_sd: 0.5``, ``iters: 400``, at twice the default points and
+vertices, ``refresh: 5``: the template is made once) of --adapt other animals. Prints, per
 measurement, the MAPE with either template (median over the --seeds animals), the flags
 measure raised, and the chain's time per animal (in-process, imports excluded).
 
@@ -83,7 +84,7 @@ def main() -> None:
         for seed in range(100, 100 + args.adapt):
             folder = root / f"scan{seed}"
             cli("synth", "cattle", "--out", folder, "--seed", seed, "--model", args.pig)
-            set_config(folder, "fit_points", shape_sd=0.5, iters=400)
+            set_config(folder, "fit_points", shape_sd=0.5, iters=400, max_points=20000, max_vertices=4000, refresh=5)
             chain(folder, folder / "template.h5", "free")
             fits.append(folder / "fit_free.h5")
         adapted = root / "cattle_template.h5"
