@@ -95,8 +95,12 @@ def register(views: dict, cfg) -> dict:
         if len(c.points) < 10 or len(others.points) < 10:
             continue
         loss = reg.TukeyLoss(k=cfg.icp_distance / 2)
+        # stopped once an iteration changes fitness and RMSE by under 1e-4 (open3d's 1e-6 runs all
+        # 30 iterations, sliding a view along the directions its overlap leaves free: on exact
+        # synthetic poses 0.4 deg and 7 mm off, against 0.2 deg and 4 mm; three times the time)
         r = reg.registration_icp(c.voxel_down_sample(cfg.icp_distance / 4), others, cfg.icp_distance, np.eye(4),
-                                 reg.TransformationEstimationPointToPlane(loss))
+                                 reg.TransformationEstimationPointToPlane(loss),
+                                 reg.ICPConvergenceCriteria(relative_fitness=1e-4, relative_rmse=1e-4, max_iteration=30))
         if r.fitness > 0.05:
             fixes[k] = r.transformation
             c.transform(r.transformation)

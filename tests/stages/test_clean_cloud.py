@@ -118,3 +118,26 @@ def test_depth_pngs_give_the_same_cloud(project, capsys):
     (folder / "intrinsics.json").unlink()
     one_line_error(capsys, ["-p", project, "clean-cloud", "raw/depth_png", "-o", "x.ply"], "intrinsics.json: not found")
     assert not (project / "x.ply").exists()
+
+
+def test_icp_pulls_a_misplaced_view_back(project, capsys):
+    """One view's pose a little off (0.5 degree about the animal, 1 cm): the registration moves
+    the animal's points of that view part of the way back (measured: 13 mm -> 8 mm; ICP's
+    optimum on this rig is not the exact pose, see docs/livestock.md: it moves the other two
+    views by up to 10 mm as well)."""
+    from scipy.spatial.transform import Rotation
+
+    path = project / "raw" / "depth" / "camera_to_world.json"
+    data = json.loads(path.read_text())
+    centre = np.array([0.1, 0.0, 0.3])  # about where the pig stands
+    off = np.eye(4)
+    off[:3, :3] = Rotation.from_rotvec(np.radians(0.5) * np.array([0.3, 0.8, 0.52]) / 1.0).as_matrix()
+    off[:3, 3] = centre - off[:3, :3] @ centre + [0.006, -0.004, 0.007]
+    data["camera_to_world"]["left"] = (off @ np.asarray(data["camera_to_world"]["left"])).tolist()
+    path.write_text(json.dumps(data))
+    assert main(["-p", str(project), "clean-cloud"]) == 0
+    fixes = {k: np.asarray(v) for k, v in json.loads((project / "reports" / "clean_cloud.json").read_text())
+             ["icp_refinement"].items()}
+    probe = centre + np.array([[0.0, 0, 0], [0.4, 0, 0], [-0.4, 0, 0], [0, 0.15, 0], [0, 0, 0.2]])  # over the body
+    moved = lambda T: np.linalg.norm(probe @ T[:3, :3].T + T[:3, 3] - probe, axis=1).max()  # noqa: E731
+    assert moved(fixes["left"] @ off) < 0.75 * moved(off), (moved(fixes["left"] @ off), moved(off))
