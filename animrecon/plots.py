@@ -127,10 +127,8 @@ def draw_points(ax, points2d: np.ndarray, values: np.ndarray, cmap: str = "virid
     total = np.bincount(flat, weights=values, minlength=shape.prod())
     with np.errstate(invalid="ignore", divide="ignore"):
         img = np.where(count > 0, total / count, np.nan).reshape(shape[1], shape[0])
-    image = ax.imshow(img, origin="lower", extent=(lo[0], lo[0] + shape[0] * cell, lo[1], lo[1] + shape[1] * cell),
-                      cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", zorder=zorder, aspect="equal")
-    image.set_in_layout(False)
-    return image
+    return ax.imshow(img, origin="lower", extent=(lo[0], lo[0] + shape[0] * cell, lo[1], lo[1] + shape[1] * cell),
+                     cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest", zorder=zorder, aspect="equal")
 
 
 def mesh_frames_png(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None,

@@ -137,8 +137,8 @@ class PointCloudFit:
         marks = torch.unique(torch.nonzero(data.landmarks.detach().cpu() != 0)[:, 1])
         spread = torch.as_tensor(spread_points(rest.detach().cpu().numpy(), settings.max_vertices))
         self.rows = {k: r.to(like["device"]) for k, r in (("kp", marks), ("data", torch.unique(torch.cat([spread, marks]))))}
-        W = template.weights if self.weights is None else self.weights
-        self.row_weights = {k: torch.index_select(compute_weights(W), 0, r) for k, r in self.rows.items()}
+        self.row_weights = {k: template.row_weights(r) if self.weights is None else torch.index_select(self.weights, 0, r)
+                            for k, r in self.rows.items()}
         self.row_landmarks = {k: data.landmarks[:, r] for k, r in self.rows.items()}
 
     # ----------------------------------------------------------------------------- model
