@@ -95,9 +95,9 @@ def register(views: dict, cfg) -> dict:
         if len(c.points) < 10 or len(others.points) < 10:
             continue
         loss = reg.TukeyLoss(k=cfg.icp_distance / 2)
-        # stopped once an iteration changes fitness and RMSE by under 1e-4 (open3d's 1e-6 runs all
-        # 30 iterations, sliding a view along the directions its overlap leaves free: on exact
-        # synthetic poses 0.4 deg and 7 mm off, against 0.2 deg and 4 mm; three times the time)
+        # stopped once an iteration changes fitness and RMSE by under 1e-4 (with open3d's default
+        # 1e-6, on synth cattle's exact poses, the views drifted 6.0, 2.7 and 2.2 mm, against 4.7,
+        # 0.6 and 0.6 mm, in six times the time)
         r = reg.registration_icp(c.voxel_down_sample(cfg.icp_distance / 4), others, cfg.icp_distance, np.eye(4),
                                  reg.TransformationEstimationPointToPlane(loss),
                                  reg.ICPConvergenceCriteria(relative_fitness=1e-4, relative_rmse=1e-4, max_iteration=30))
@@ -193,6 +193,9 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     import open3d as o3d
 
     cfg = project.config("clean_cloud")
+    # open3d's RANSAC draws from its own generator: seeded, the floor (and every step after it)
+    # is the same from run to run
+    o3d.utility.random.seed(project.config("project").seed)
     folder = project.path(depth or DEFAULT_DEPTH)
     if not folder.is_dir():
         raise AnimreconError(f"{folder}: not found (a folder of depth views: one PLY/PCD per view and "
