@@ -25,11 +25,16 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path, title: str = "") -> Path:
-    """Title, tighten, write the PNG atomically, close."""
+def _save(fig, path: Path, title: str = "", margins: dict | None = None) -> Path:
+    """Title, lay out, write the PNG atomically, close. ``margins`` (subplots_adjust's
+    fractions) fix the layout of a figure made on every run of a fast stage: tight_layout
+    draws the figure an extra time (half a second for a 2x2 grid)."""
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    if margins:
+        fig.subplots_adjust(**margins)
+    else:
+        fig.tight_layout()
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
     _pyplot().close(fig)

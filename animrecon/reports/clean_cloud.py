@@ -19,4 +19,5 @@ def report_png(path: Path, before: np.ndarray, after: np.ndarray, steps: list) -
             ax.set_title(f"{what}, {view}: {len(pts):,} points", fontsize=9)
     half = (len(steps) + 1) // 2
     text = "\n".join("; ".join(f"{name} {n:,}" for name, n in part) for part in (steps[:half], steps[half:]))
-    _save(fig, path, f"clean-cloud, points after each step:\n{text}")
+    _save(fig, path, f"clean-cloud, points after each step:\n{text}",
+          margins=dict(left=0.05, right=0.98, bottom=0.05, top=0.86, wspace=0.15, hspace=0.25))

@@ -35,4 +35,5 @@ def report_png(path: Path, cloud: np.ndarray, vertices: np.ndarray, neutral: np.
     ax.set_xlabel("iteration")
     ax.set_ylabel("total energy")
     ax.set_title("loss: " + ", ".join(f"{k} {float(v):.2g}" for k, v in terms.items()), fontsize=8)
-    _save(fig, path, f"fit --points: median cloud-to-mesh distance {np.median(dist):.4g}, 95% {cap:.4g}")
+    _save(fig, path, f"fit --points: median cloud-to-mesh distance {np.median(dist):.4g}, 95% {cap:.4g}",
+          margins=dict(left=0.03, right=0.97, bottom=0.07, top=0.92, wspace=0.2, hspace=0.2))
