@@ -1,5 +1,8 @@
 """Helpers shared by the CLI tests."""
 
+import os
+from pathlib import Path
+
 from animrecon.cli import main
 
 
@@ -37,3 +40,27 @@ def imported_copy(src, dst, section: str, values: dict):
     cfg[section] = values
     (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     return dst
+
+
+def shared_synth(tmp_path_factory, preset: str, *args) -> Path:
+    """``animrecon synth PRESET --out .../PRESET ARGS`` made once per test run, by whichever
+    pytest-xdist worker asks first (synth is byte-deterministic; the others wait for it), and
+    copied into this worker's own temporary folder (a test may write into its copy)."""
+    import hashlib
+    import shutil
+
+    from filelock import FileLock
+
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base  # the workers' common folder
+    made = root / "synth_cache" / hashlib.sha1(repr((preset, args)).encode()).hexdigest()[:12] / preset
+    made.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(made.parent) + ".lock"):
+        if not made.exists():
+            part = made.parent / "part" / preset  # the same folder name: it names a pig scene's animal
+            shutil.rmtree(part.parent, ignore_errors=True)
+            assert main(["synth", preset, "--out", str(part), *map(str, args)]) == 0
+            part.rename(made)
+    out = tmp_path_factory.mktemp("synth") / preset
+    shutil.copytree(made, out)
+    return out

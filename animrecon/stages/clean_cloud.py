@@ -145,19 +145,25 @@ def left_axis(cfg, floor: np.ndarray, where: str) -> list[float] | None:
     return (left / np.linalg.norm(left)).tolist()
 
 
+FLOOR_SAMPLE = 50_000  # points the floor's RANSAC runs on
+
+
 def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np.ndarray:
     """The floor plane (a, b, c, d) with (a, b, c) the unit normal pointing up; with the
     camera centres (C, 3), an error when they are below it (``up`` points into the floor)."""
     up = np.asarray(cfg.up, float)
     up /= np.linalg.norm(up)
-    rest, largest = cloud, None
+    # RANSAC on every k-th point, at most FLOOR_SAMPLE of them: as exact for a plane of
+    # thousands of points, and an uncropped room of half a million took 2 s per plane tried
+    rest = cloud.uniform_down_sample(max(1, -(-len(cloud.points) // FLOOR_SAMPLE)))
+    total, largest = len(rest.points), None
     for _ in range(4):  # the largest near-horizontal plane among the first few
         if len(rest.points) < 3:
             break
         plane, idx = rest.segment_plane(cfg.floor_distance, 3, 1000)
         n = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
         largest = n if largest is None else largest
-        if len(idx) >= cfg.floor_min_share * len(cloud.points) and abs(n @ up) >= np.cos(np.deg2rad(cfg.floor_max_tilt_deg)):
+        if len(idx) >= cfg.floor_min_share * total and abs(n @ up) >= np.cos(np.deg2rad(cfg.floor_max_tilt_deg)):
             plane = np.asarray(plane) / np.linalg.norm(plane[:3])
             plane = plane if plane[:3] @ up > 0 else -plane
             if cameras is not None and np.median(cameras @ plane[:3] + plane[3]) < 0:

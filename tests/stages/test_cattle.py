@@ -118,6 +118,7 @@ def test_a_world_whose_up_is_another_axis_is_told_which(project, capsys):
     (project / "raw" / "depth_png" / "top.txt").unlink()
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
     cfg["clean_cloud"]["crop"] = []
+    cfg["clean_cloud"]["statistical_neighbors"] = 3  # uncropped: the whole room goes through the outlier filter
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     one_line_error(capsys, ["-p", project, "--force", "clean-cloud", "raw/depth_png", "-o", "x.ply"],
                    "cameras are below the floor plane", "[0.0, 0.0, -1.0]", "y-down")

@@ -12,7 +12,7 @@ from animrecon.io.artifact import read_artifact, write_artifact
 from tests.helpers import imported_copy, one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
-QUICK = {"gaussians": 600, "ref_iters": 40, "track_iters": 20, "render_px": 72, "lr": 0.01, "overlay_frames": 1,
+QUICK = {"gaussians": 400, "ref_iters": 30, "track_iters": 15, "render_px": 64, "lr": 0.01, "overlay_frames": 1,
          "dofs": ["root_rx", "root_ry", "root_rz", "root_tx", "root_ty", "root_tz"]}
 SHIFT = np.array([0.25, -0.2, 0.15])  # mm
 

@@ -14,6 +14,7 @@ import torch
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
 from animrecon.io.template import read_template
+from tests.helpers import shared_synth
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -23,9 +24,7 @@ else:
 
 @pytest.fixture(scope="session")
 def tiny(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("synth") / "tiny"
-    assert main(["synth", "tiny", "--out", str(out), "--seed", "7"]) == 0
-    return out
+    return shared_synth(tmp_path_factory, "tiny", "--seed", "7")
 
 
 @pytest.fixture(scope="session")

@@ -7,13 +7,12 @@ import pytest
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
 from animrecon.io.mesh import read_mesh, read_point_cloud
+from tests.helpers import shared_synth
 
 
 @pytest.fixture(scope="session")
 def pig_synth(tmp_path_factory, pig_dir):
-    out = tmp_path_factory.mktemp("synth") / "pig"
-    assert main(["synth", "pig", "--out", str(out), "--model", str(pig_dir), "--seed", "2"]) == 0
-    return out
+    return shared_synth(tmp_path_factory, "pig", "--model", pig_dir, "--seed", "2")
 
 
 def test_depth_clouds_register_onto_the_animal(pig_synth):
