@@ -12,8 +12,9 @@ def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str]
 
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(14, 4.5), gridspec_kw={"width_ratios": [1.3, 1]})
-    med = [np.nanmedian(e) if np.isfinite(e).any() else np.nan for e in err.T]
-    p90 = [np.nanpercentile(e, 90) if np.isfinite(e).any() else np.nan for e in err.T]
+    seen = [e[np.isfinite(e)] for e in err.T]  # NaN / inf where a keypoint was not triangulated
+    med = [np.median(e) if len(e) else np.nan for e in seen]
+    p90 = [np.percentile(e, 90) if len(e) else np.nan for e in seen]
     x = np.arange(len(names))
     axes[0].bar(x, p90, color="tab:orange", label="90th percentile")
     axes[0].bar(x, med, color="tab:blue", label="median")
