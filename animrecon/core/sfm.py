@@ -237,11 +237,7 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
 
     cams = sorted(Rs)
     slot = {c: i for i, c in enumerate(cams)}
-    nf, D = len(cams), 7
-    mask_c = np.ones((nf, D), dtype=bool)
-    mask_c[slot[gauge[0]], :6] = False  # the world frame
-    mask_c[slot[gauge[1]], 3 + int(np.argmax(np.abs(ts[gauge[1]])))] = False  # the scale
-    mask_c[:, 6] = refine_focal
+    mask_c = _free_parameters(len(cams), slot[gauge[0]], slot[gauge[1]], ts[gauge[1]], refine_focal)
     keep = np.isin(obs[:, 0], cams) & np.isfinite(X[obs[:, 1].astype(int)]).all(1)
     o = obs[keep]
     cam = o[:, 0].astype(int)
@@ -302,6 +298,17 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
     refined = np.array([fc.get(c, focal[c]) for c in range(len(focal))]) if refine_focal else np.asarray(focal)
     return Adjusted(R, t, Xout, errors, refined)
+
+
+def _free_parameters(n_cams: int, world: int, scale: int, t_scale: np.ndarray, refine_focal: bool) -> np.ndarray:
+    """Which of each camera's 7 parameters (rotation, translation, focal) bundle adjustment
+    moves (C, 7) bool: none of the world camera's pose, not the largest translation
+    coordinate of the scale camera, the focal lengths only when refined."""
+    free = np.ones((n_cams, 7), dtype=bool)
+    free[world, :6] = False
+    free[scale, 3 + int(np.argmax(np.abs(t_scale)))] = False
+    free[:, 6] = refine_focal
+    return free
 
 
 def _normal_equations(r, xc, z, proj, f, Rc, tc, w, cam, p_of, n_pts, cams, slot, prior, fc, f0):

@@ -30,45 +30,19 @@ from animrecon.reports.calibrate import layout_png, print_table
 
 
 def board_intrinsics(folder: Path, cfg, cameras: list[str]) -> dict:
-    """Intrinsics of each camera from its board images: ``folder/<cam>/`` or ``folder/<cam>.<video>``."""
-    from animrecon.core.boards import BoardSpec, calibrate_intrinsics, detect
-    from animrecon.io.images import VIDEO_SUFFIXES, gray_frames
+    """Intrinsics of each camera from its board images (:func:`io.boards.board_intrinsics`),
+    the board from ``calibrate.board_*``."""
+    from animrecon.core.boards import BoardSpec
+    from animrecon.io.boards import board_intrinsics as from_images
 
     if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
         raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
     spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
                      cfg.board_dictionary)
-    out = {"K": [], "dist": [], "image_size": [], "rms_px": []}
-    for cam in cameras:
-        sources = [folder / cam] + [folder / f"{cam}{s}" for s in sorted(VIDEO_SUFFIXES)]
-        source = next((s for s in sources if s.exists()), None)
-        if source is None:
-            raise AnimreconError(f"{folder}: no board images for {cam} (expected {cam}/ or {cam}.mp4)")
-        views, size = [], None
-        for img in gray_frames(source, cfg.board_max_frames):
-            size = (img.shape[1], img.shape[0])
-            try:
-                det = detect(img, spec)
-            except (ValueError, cv2_error()) as exc:
-                raise AnimreconError(f"{source}: board detection failed: {exc}") from None
-            if det is not None:
-                views.append(det)
-        try:
-            res = calibrate_intrinsics(views, size)
-        except ValueError as exc:
-            raise AnimreconError(f"{source}: {exc} (board {spec.kind} {spec.squares[0]}x{spec.squares[1]})") from None
-        note(f"{cam}: intrinsics from {res['views']} board views, RMS {res['rms_px']:.3f} px")
-        out["K"].append(res["K"])
-        out["dist"].append(res["dist"])
-        out["image_size"].append(size)
-        out["rms_px"].append(res["rms_px"])
-    return {k: np.asarray(v) for k, v in out.items()}
-
-
-def cv2_error():
-    import cv2
-
-    return cv2.error
+    out = from_images(folder, spec, cameras, cfg.board_max_frames)
+    for cam, views, rms in zip(cameras, out["views"], out["rms_px"]):
+        note(f"{cam}: intrinsics from {views} board views, RMS {rms:.3f} px")
+    return out
 
 
 def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str]:

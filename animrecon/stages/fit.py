@@ -160,6 +160,22 @@ def fit_datasets(fitter: MultiViewFit, shape: Shape, poses: Poses, posed, state:
     }
 
 
+def input_paths(project: Project, template: Path, keypoints: Path, cameras: Path, masks: Path, frames: Path,
+                off: set[str]) -> dict[str, Path]:
+    """The fit's input files (no masks when both image terms are ``off``; RGB frames when
+    present and the colour term is on), each checked to exist, with where to get it said."""
+    paths = {"template": project.path(template), "keypoints": project.path(keypoints),
+             "cameras": project.path(cameras)}
+    if not {"mask", "rgb"} <= off:
+        paths["masks"] = project.path(masks)
+    if "rgb" not in off and project.path(frames).exists():
+        paths["frames"] = project.path(frames)
+    project.require(paths, {"masks": "make it with `animrecon segment-import`, or fit with --no-mask --no-rgb",
+                            "keypoints": "make it with `animrecon triangulate-bpst`",
+                            "cameras": "make it with `animrecon calibrate`"})
+    return paths
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), keypoints: Path = Path("points3d.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
@@ -175,16 +191,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     if unknown:
         raise AnimreconError(f"{project.config_file or 'fit'}: fit.ablate: cannot switch off '{sorted(unknown)[0]}' "
                              f"(one of {', '.join(ABLATIONS)})")
-    paths = {"template": project.path(template), "keypoints": project.path(keypoints),
-             "cameras": project.path(cameras)}
-    use_views = not {"mask", "rgb"} <= off
-    if use_views:
-        paths["masks"] = project.path(masks)
-    if "rgb" not in off and project.path(frames).exists():
-        paths["frames"] = project.path(frames)
-    project.require(paths, {"masks": "make it with `animrecon segment-import`, or fit with --no-mask --no-rgb",
-                            "keypoints": "make it with `animrecon triangulate-bpst`",
-                            "cameras": "make it with `animrecon calibrate`"})
+    paths = input_paths(project, template, keypoints, cameras, masks, frames, off)
     out = project.path(out)
     masks_out = out.with_name(f"{out.stem}_masks.h5")
     text = project.config_text(cfg) + f"# switched off: {sorted(off)}\n# frames: {frame_limit}\n"

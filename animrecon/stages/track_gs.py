@@ -152,16 +152,10 @@ def report(reports: Path, ref, rigged, rig, views: list[Views], q: torch.Tensor,
         overlay_png(reports / f"track_overlay_{t:04d}.png", s, views[t], t)
 
 
-@writes
-def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
-        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
-        out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
-        model: str | None = None) -> Path | None:
-    """Reads the ``template`` (or an MJCF ``model``), the initial pose ``init``, the
-    ``cameras``, ``masks``, RGB ``frames`` and optionally part masks ``parts``; writes
-    ``out`` (``animrecon.track``), an OpenSim ``.mot`` beside it and ``reports/track_*.png``.
-    ``frame_limit`` tracks the first N frames. None when up to date."""
-    cfg = project.config("track_gs")
+def input_paths(project: Project, template: Path, init: Path, cameras: Path, masks: Path, frames: Path,
+                parts: Path | None, model: str | None) -> dict[str, Path]:
+    """The stage's input files (the template's, or an MJCF file's when ``model`` is one), each
+    checked to exist, with where to get it said when not."""
     paths = {"init": project.path(init), "cameras": project.path(cameras),
              "masks": project.path(masks), "frames": project.path(frames)}
     if model is None:
@@ -177,6 +171,30 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
                             "cameras": "make it with `animrecon calibrate`",
                             "model": "an MJCF file, or a model named in myo-sim (myoarm ...)",
                             "parts": "part-label masks: `animrecon segment-import` with segment_import.part_map"})
+    return paths
+
+
+def splat_datasets(ref, rigged, part_of: np.ndarray) -> dict[str, np.ndarray]:
+    """The ``splats/*`` datasets of ``animrecon.track``: the reference splats (float64), their
+    bones, skinning weights and parts."""
+    ref = ref.to(device="cpu")
+    return {"splats/means": ref.means.numpy(), "splats/quats": ref.quats.numpy(), "splats/scales": ref.scales.numpy(),
+            "splats/opacities": ref.opacities.numpy(), "splats/colors": ref.colors.numpy(),
+            "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
+            "splats/parts": part_of}
+
+
+@writes
+def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
+        cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
+        out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
+        model: str | None = None) -> Path | None:
+    """Reads the ``template`` (or an MJCF ``model``), the initial pose ``init``, the
+    ``cameras``, ``masks``, RGB ``frames`` and optionally part masks ``parts``; writes
+    ``out`` (``animrecon.track``), an OpenSim ``.mot`` beside it and ``reports/track_*.png``.
+    ``frame_limit`` tracks the first N frames. None when up to date."""
+    cfg = project.config("track_gs")
+    paths = input_paths(project, template, init, cameras, masks, frames, parts, model)
     out = project.path(out)
     text = project.config_text(cfg) + f"# frames: {frame_limit}\n" + (f"# model: {model}\n" if model else "")
     key = project.start_stage("track-gs", text, paths, [out])
@@ -225,17 +243,12 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     q_deg = np.where(angular, np.degrees(qn), qn)
     mask = np.zeros(len(rig.dof_names), bool)
     mask[tracked.cpu().numpy()] = True
-    ref64 = ref64.to(device="cpu")
     common = dict(units=subject.units, config=text, inputs=paths, stage_key=key)
     write_artifact(out, "animrecon.track", {
         "q": qn, "q_deg": q_deg, "dof_names": np.array(rig.dof_names, dtype=object), "tracked": mask,
         "angular": angular, "frames": numbers, "loss": losses, "iterations": iters, "seconds": seconds,
         "reference_history": np.array(ref_history), **subject.pose_data(q),
-        "bone_names": np.array(rig.bone_names, dtype=object),
-        "splats/means": ref64.means.numpy(), "splats/quats": ref64.quats.numpy(), "splats/scales": ref64.scales.numpy(),
-        "splats/opacities": ref64.opacities.numpy(), "splats/colors": ref64.colors.numpy(),
-        "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
-        "splats/parts": part_of,
+        "bone_names": np.array(rig.bone_names, dtype=object), **splat_datasets(ref64, rigged, part_of),
     }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": r0, "rigging": cfg.rigging}, **common)
     mot = out.with_suffix(".mot")
     write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], subject.fps or cfg.fps)

@@ -127,6 +127,23 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
                          "noise_from": "a guess: too few views to measure it" if fallback else "the RANSAC inliers' residuals"}
 
 
+def keypoint_cameras(project: Project, cam_path: Path, kp) -> tuple:
+    """The cameras of ``cam_path`` and, for each camera of the keypoints ``kp``, the index of
+    its match (by name); an error for fewer than two cameras or a degenerate baseline."""
+    cams = project.cameras(cam_path)
+    kp_cams = kp.names("camera_names")
+    order, said = match_cameras(kp_cams, cams.names("names"), kp.path.name, str(cam_path))
+    if said:
+        note(f"cameras matched: {', '.join(said)}")
+    if len(kp_cams) < 2:
+        raise AnimreconError(f"{kp.path}: {len(kp_cams)} camera; triangulation needs at least 2")
+    try:
+        check_baseline(kp_cams, cams["R"][order], cams["t"][order])
+    except ShapeError as exc:
+        raise AnimreconError(f"{cam_path}: {exc}") from None
+    return cams, order
+
+
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
         out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
@@ -146,19 +163,9 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     if key is None:
         return None
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
-    cams = project.cameras(cam_path)
-    cam_names, kp_cams = cams.names("names"), kp.names("camera_names")
-    order, said = match_cameras(kp_cams, cam_names, kp_path.name, str(cam_path))
-    if said:
-        note(f"cameras matched: {', '.join(said)}")
-    if len(kp_cams) < 2:
-        raise AnimreconError(f"{kp_path}: {len(kp_cams)} camera; triangulation needs at least 2")
-    try:
-        check_baseline(kp_cams, cams["R"][order], cams["t"][order])
-    except ShapeError as exc:
-        raise AnimreconError(f"{cam_path}: {exc}") from None
     device = project.device()
     f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=device)  # noqa: E731
+    cams, order = keypoint_cameras(project, cam_path, kp)
     K, dist, R, t = (f64(cams[k][order]) for k in ("K", "dist", "R", "t"))
     xy, conf = f64(kp["keypoints"]), f64(kp["confidence"])
     conf = torch.where(conf >= cfg.min_confidence, conf, torch.zeros_like(conf))
