@@ -255,3 +255,31 @@ def lift_color_pixels(uv: np.ndarray, z: np.ndarray, K: np.ndarray, color: dict,
         keep = np.asarray(hits)[nearest_surface(pc[hits, 2], near)]
         out[i] = np.median(pts[keep], axis=0)
     return out
+
+
+VIEW_SUFFIXES = (".ply", ".pcd", ".png")
+
+
+def read_depth_views(folder: Path) -> tuple[dict, dict]:
+    """View name -> open3d cloud (camera frame), and view name -> 4x4 camera-to-world; views
+    are PLY/PCD clouds or PNG depth images (:mod:`animrecon.io.depth`)."""
+    import open3d as o3d
+
+    clouds = {}
+    for f in sorted(p for p in folder.iterdir() if p.suffix.lower() in VIEW_SUFFIXES):
+        if f.stem in clouds:
+            raise AnimreconError(f"{f}: a second file for view '{f.stem}'; keep one per view")
+        T = camera_to_world(folder, f.stem)
+        if f.suffix.lower() == ".png":
+            z, K = read_depth_png(f)
+            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(depth_to_points(z, K)))
+        else:
+            cloud = o3d.io.read_point_cloud(str(f))
+        if len(cloud.points) == 0:
+            raise AnimreconError(f"{f}: no points (not a readable depth view?)")
+        if not np.isfinite(np.asarray(cloud.points)).all():
+            cloud = cloud.remove_non_finite_points()
+        clouds[f.stem] = (cloud, T)
+    if not clouds:
+        raise AnimreconError(f"{folder}: no depth views (PLY, PCD or PNG)")
+    return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}

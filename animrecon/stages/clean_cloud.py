@@ -28,92 +28,15 @@ from pathlib import Path
 import numpy as np
 
 from animrecon.console import warn, wrote
+from animrecon.core.clouds import denoise, merge, register, with_normals
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
-from animrecon.io.depth import camera_to_world, depth_to_points, read_depth_png
+from animrecon.io.depth import read_depth_views
 from animrecon.io.mesh import write_point_cloud
 from animrecon.project import Project, writes
 from animrecon.reports.clean_cloud import report_png
 
 DEFAULT_DEPTH = Path("raw") / "depth"
-VIEW_SUFFIXES = (".ply", ".pcd", ".png")
-
-
-def read_views(folder: Path) -> tuple[dict, dict]:
-    """View name -> open3d cloud (camera frame), and view name -> 4x4 camera-to-world; views
-    are PLY/PCD clouds or PNG depth images (:mod:`animrecon.io.depth`)."""
-    import open3d as o3d
-
-    clouds = {}
-    for f in sorted(p for p in folder.iterdir() if p.suffix.lower() in VIEW_SUFFIXES):
-        if f.stem in clouds:
-            raise AnimreconError(f"{f}: a second file for view '{f.stem}'; keep one per view")
-        T = camera_to_world(folder, f.stem)
-        if f.suffix.lower() == ".png":
-            z, K = read_depth_png(f)
-            cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(depth_to_points(z, K)))
-        else:
-            cloud = o3d.io.read_point_cloud(str(f))
-        if len(cloud.points) == 0:
-            raise AnimreconError(f"{f}: no points (not a readable depth view?)")
-        if not np.isfinite(np.asarray(cloud.points)).all():
-            cloud = cloud.remove_non_finite_points()
-        clouds[f.stem] = (cloud, T)
-    if not clouds:
-        raise AnimreconError(f"{folder}: no depth views (PLY, PCD or PNG)")
-    return {k: c for k, (c, _) in clouds.items()}, {k: T for k, (_, T) in clouds.items()}
-
-
-def denoise(cloud, cfg):
-    """A world-frame view without its statistical outliers."""
-    if len(cloud.points) < max(cfg.statistical_neighbors, 3):
-        return cloud  # (nothing left in the crop box: said once the views are merged)
-    return cloud.remove_statistical_outlier(cfg.statistical_neighbors, cfg.statistical_std)[0]
-
-
-def with_normals(cloud, camera_centre: np.ndarray):
-    """The view with normals, oriented towards its camera (once the floor is gone: a third
-    of the points)."""
-    if len(cloud.points) >= 3:
-        cloud.estimate_normals()
-        cloud.orient_normals_towards_camera_location(camera_centre)
-    return cloud
-
-
-def register(views: dict, cfg) -> dict:
-    """Each view's refinement (4x4, applied on top of its given pose) by point-to-plane ICP
-    against the union of the other views."""
-    import open3d as o3d
-
-    fixes = {k: np.eye(4) for k in views}
-    if cfg.icp_distance <= 0 or len(views) < 2:
-        return fixes
-    reg = o3d.pipelines.registration
-    for k, c in views.items():
-        # on clouds thinned to a quarter of the correspondence distance: as exact, and fast
-        others = merge(o for j, o in views.items() if j != k).voxel_down_sample(cfg.icp_distance / 4)
-        if len(c.points) < 10 or len(others.points) < 10:
-            continue
-        loss = reg.TukeyLoss(k=cfg.icp_distance / 2)
-        # stopped once an iteration changes fitness and RMSE by under 1e-4 (with open3d's default
-        # 1e-6, on synth cattle's exact poses, the views drifted 6.0, 2.7 and 2.2 mm, against 4.7,
-        # 0.6 and 0.6 mm, in six times the time)
-        r = reg.registration_icp(c.voxel_down_sample(cfg.icp_distance / 4), others, cfg.icp_distance, np.eye(4),
-                                 reg.TransformationEstimationPointToPlane(loss),
-                                 reg.ICPConvergenceCriteria(relative_fitness=1e-4, relative_rmse=1e-4, max_iteration=30))
-        if r.fitness > 0.05:
-            fixes[k] = r.transformation
-            c.transform(r.transformation)
-    return fixes
-
-
-def merge(clouds):
-    import open3d as o3d
-
-    out = o3d.geometry.PointCloud()
-    for c in clouds:
-        out += c
-    return out
 
 
 def crop(cloud, box: list[float], source: str):
@@ -212,7 +135,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     key = project.start_stage("clean-cloud", text, inputs, [out], shown=out)
     if key is None:
         return None
-    raw, poses = read_views(folder)
+    raw, poses = read_depth_views(folder)
     steps = [("read", sum(len(c.points) for c in raw.values()))]
     world = {k: c.transform(poses[k]) for k, c in raw.items()}
     before = np.concatenate([np.array(c.points) for c in world.values()])
@@ -220,7 +143,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
     # would take most of the stage's time
     views = {k: crop(c, cfg.crop, str(project.config_file)) for k, c in world.items()}
     steps.append(("crop box", sum(len(c.points) for c in views.values())))
-    views = {k: denoise(c, cfg) for k, c in views.items()}
+    views = {k: denoise(c, cfg.statistical_neighbors, cfg.statistical_std) for k, c in views.items()}
     steps.append(("statistical outliers", sum(len(c.points) for c in views.values())))
     if cfg.background:
         bg = o3d.io.read_point_cloud(str(project.path(cfg.background)))
@@ -238,7 +161,7 @@ def run(project: Project, depth: Path | None = None, out: Path = Path("cloud.ply
                                                              > cfg.keep_above)), poses[k][:3, 3])
              for k, c in views.items()}
     steps.append(("floor", sum(len(c.points) for c in views.values())))
-    fixes = register(views, cfg)
+    fixes = register(views, cfg.icp_distance)
     cloud = merge(views.values())
     if cfg.radius > 0 and len(cloud.points):
         cloud, _ = cloud.remove_radius_outlier(cfg.radius_min_points, cfg.radius)
