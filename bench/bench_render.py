@@ -64,17 +64,20 @@ def timed(step, repeats: int, sync=lambda: None) -> tuple[float, float]:
 def worker_torch(args) -> dict:
     import torch
 
+    from animrecon.core.cameras import Cameras
     from animrecon.render.mesh import soft_silhouette
 
     t, cams = scene(args)
     dev = torch.device(args.device)
     f = lambda k: torch.as_tensor(cams[k], dtype=torch.float32, device=dev)  # noqa: E731
+    views = Cameras(f("K"), f("dist"), f("R"), f("t"), torch.tensor([[args.size, args.size]] * len(cams["K"])),
+                    [str(n) for n in cams["names"]])
     V = t.vertices.to(device=dev, dtype=torch.float32).requires_grad_()
     F = t.faces.to(dev)
     cover = []
 
     def step():
-        s = soft_silhouette(V, F, f("K"), f("dist"), f("R"), f("t"), (args.size, args.size), sigma=1.0)
+        s = soft_silhouette(V, F, views, sigma=1.0)
         s.sum().backward()
         V.grad = None
         cover.append(float((s > 0.5).float().mean()))

@@ -36,6 +36,7 @@ from common import cli  # noqa: E402  (bench/common.py, beside this script)
 def rasterizer() -> None:
     import roma
 
+    from animrecon.core.cameras import Cameras
     from animrecon.render.splats import Splats, render_splats
 
     print("1. 2DGS rasterizer, forward + backward, 128x128, float32 (median of 5)")
@@ -50,13 +51,14 @@ def rasterizer() -> None:
             K = torch.tensor([[150.0, 0, 63.5], [0, 150.0, 63.5], [0, 0, 1]]).expand(C, 3, 3)
             R = roma.rotvec_to_rotmat(torch.stack([torch.tensor([0.0, a, 0.0]) for a in torch.linspace(0, 2.5, C)]))
             t = torch.tensor([0.0, 0.0, 2.5]).expand(C, 3)
+            cams = Cameras(K, torch.zeros(C, 5), R, t, torch.tensor([[128, 128]] * C), [f"cam{i}" for i in range(C)])
             row = []
             for extras in (False, True):
                 times = []
                 for _ in range(5):
                     ps = [p.clone().requires_grad_() for p in params]
                     t0 = time.perf_counter()
-                    out = render_splats(Splats(*ps), K, R, t, (128, 128), extras=extras)
+                    out = render_splats(Splats(*ps), cams, extras=extras)
                     loss = out.rgb.sum() + out.alpha.sum()
                     if extras:
                         loss = loss + out.depth.sum() + out.normal.sum() + out.distortion.sum()

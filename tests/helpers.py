@@ -64,3 +64,14 @@ def shared_synth(tmp_path_factory, preset: str, *args) -> Path:
     out = tmp_path_factory.mktemp("synth") / preset
     shutil.copytree(made, out)
     return out
+
+
+def pinhole(K, R, t, size):
+    """Cameras without distortion from K (C, 3, 3), R (C, 3, 3), t (C, 3) at image size (W, H)."""
+    import torch
+
+    from animrecon.core.cameras import Cameras
+
+    C = len(K)
+    return Cameras(K, torch.zeros(C, 5, dtype=K.dtype, device=K.device), R, t, torch.tensor([list(size)] * C),
+                   [f"cam{i}" for i in range(C)])

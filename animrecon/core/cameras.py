@@ -123,8 +123,11 @@ def extrinsics_to_opencv(R: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor
 
 @dataclass
 class Cameras:
-    """C cameras. K (C, 3, 3), dist (C, 5), R (C, 3, 3), t (C, 3), image_size (C, 2) as
-    (width, height) in pixels, names (C)."""
+    """C OpenCV cameras (the module's conventions): K (C, 3, 3), dist (C, 5), R (C, 3, 3),
+    t (C, 3), image_size (C, 2) as (width, height) in pixels, names (C). What io reads
+    (:func:`animrecon.io.cameras.cameras_of`) and what the renderers and fitters take; the
+    cameras of resized, cropped or undistorted images come from :meth:`resized`,
+    :meth:`cropped` and :meth:`undistorted`."""
 
     K: torch.Tensor
     dist: torch.Tensor
@@ -135,6 +138,15 @@ class Cameras:
 
     def __len__(self) -> int:
         return len(self.names)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """The image size (W, H) every camera shares (a renderer draws one size); ValueError
+        when they differ."""
+        sizes = {(int(w), int(h)) for w, h in self.image_size.tolist()}
+        if len(sizes) != 1:
+            raise ValueError(f"the cameras' image sizes differ ({', '.join(f'{w}x{h}' for w, h in sorted(sizes))})")
+        return sizes.pop()
 
     @property
     def centers(self) -> torch.Tensor:
@@ -152,6 +164,39 @@ class Cameras:
         conv = lambda a: a.to(device=device, dtype=dtype)  # noqa: E731
         return Cameras(conv(self.K), conv(self.dist), conv(self.R), conv(self.t),
                        self.image_size.to(device=device), list(self.names))
+
+    def select(self, index) -> "Cameras":
+        """The cameras ``index`` (a list of positions), in that order."""
+        i = torch.as_tensor(index, dtype=torch.long, device=self.K.device)
+        return Cameras(self.K[i], self.dist[i], self.R[i], self.t[i], self.image_size[i.to(self.image_size.device)],
+                       [self.names[j] for j in i.tolist()])
+
+    def cropped(self, boxes, size: tuple[int, int]) -> "Cameras":
+        """The cameras of the pixels ``boxes`` (one (x0, y0, w, h) per camera; a box may leave
+        the image) resized to ``size`` (W, H): :func:`crop_intrinsics`."""
+        K = np.stack([crop_intrinsics(k, box, size) for k, box in zip(self.K.detach().cpu().numpy(), boxes)])
+        return Cameras(torch.as_tensor(K, dtype=self.K.dtype, device=self.K.device), self.dist, self.R, self.t,
+                       torch.tensor([list(size)] * len(self), device=self.image_size.device), list(self.names))
+
+    def resized(self, px: int) -> "Cameras":
+        """The cameras of their whole images resized to at most ``px`` pixels along the longer
+        side (never enlarged), the aspect kept."""
+        W, H = self.size
+        f = min(1.0, px / max(W, H))
+        return self.cropped([(0, 0, W, H)] * len(self), (max(1, round(W * f)), max(1, round(H * f))))
+
+    def undistorted(self) -> "Cameras":
+        """The cameras of images remapped by :meth:`undistort_maps`: the same K, no distortion."""
+        return Cameras(self.K, torch.zeros_like(self.dist), self.R, self.t, self.image_size, list(self.names))
+
+    def undistort_maps(self) -> list:
+        """Per camera, OpenCV's fixed-point maps (``cv2.remap``) that undistort its images
+        onto the same K (what ``cv2.undistort`` applies, made once per camera)."""
+        import cv2
+
+        K, dist = self.K.detach().cpu().double().numpy(), self.dist.detach().cpu().double().numpy()
+        return [cv2.initUndistortRectifyMap(K[c], dist[c], None, K[c], tuple(int(v) for v in self.image_size[c]),
+                                            cv2.CV_16SC2) for c in range(len(self))]
 
 
 def crop_box(mask: np.ndarray, aspect: float, margin: float, min_side: int = 16) -> tuple[int, int, int, int] | None:

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import torch
 
 from animrecon.core import losses as L
+from animrecon.core.cameras import Cameras
 from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.core.sampling import frame_batches
@@ -41,19 +42,15 @@ TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp")
 class FitData:
     """What the template is fitted to, in template keypoint order.
 
-    keypoints (T, K, 3) world (NaN missing), kp_weight (T, K); cameras K, dist, R, t (C, ...)
-    at the render resolution ``size`` (W, H); masks (C, T, H, W) in 0..1 and images
+    keypoints (T, K, 3) world (NaN missing), kp_weight (T, K); the cameras at the render
+    resolution (:meth:`Cameras.resized`); masks (C, T, H, W) in 0..1 and images
     (C, T, H, W, 3) in 0..1 or None; view_weight (C, T): 0 where a view has no mask;
     background (3,) colour behind the animal. The renders run in the cameras' dtype (float32
     is plenty for pixels and twice as fast), the kinematics in the template's."""
 
     keypoints: torch.Tensor
     kp_weight: torch.Tensor
-    K: torch.Tensor
-    dist: torch.Tensor
-    R: torch.Tensor
-    t: torch.Tensor
-    size: tuple[int, int]
+    cameras: Cameras
     masks: torch.Tensor | None = None
     images: torch.Tensor | None = None
     view_weight: torch.Tensor | None = None
@@ -164,8 +161,8 @@ class MultiViewFit:
                 vw = d.view_weight[:, f]
                 if not (vw > 0).any():
                     continue
-                r = render_mesh(out.vertices[i].to(d.K.dtype), t.faces, d.K, d.dist, d.R, d.t, d.size,
-                                colors=None if colors is None else colors.to(d.K.dtype),
+                dtype = d.cameras.K.dtype
+                r = render_mesh(out.vertices[i].to(dtype), t.faces, d.cameras, colors=None if colors is None else colors.to(dtype),
                                 sigma=self.s.sigma, gamma=self.s.gamma, background=d.background, buffers=False)
                 mask_terms.append(L.silhouette_l2(r.silhouette, d.masks[:, f], vw[:, None, None]))
                 if colors is not None:

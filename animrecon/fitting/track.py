@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from animrecon.core import losses as L
+from animrecon.core.cameras import Cameras
 from animrecon.core.sampling import frame_batches
 from animrecon.errors import AnimreconError
 from animrecon.fitting.adam import adam
@@ -37,14 +38,11 @@ from animrecon.render.splats import Splats, render_splats
 
 @dataclass
 class Views:
-    """One frame's views at the render size: K, R, t (C, ...), size (W, H), images (C, H, W, 3)
-    masked onto ``background``, masks (C, H, W) in 0..1, and optionally part labels (C, H, W)
-    long (0: background, -1: unknown)."""
+    """One frame's views at the render size: the cameras of the (undistorted, cropped) images,
+    images (C, H, W, 3) masked onto ``background``, masks (C, H, W) in 0..1, and optionally
+    part labels (C, H, W) long (0: background, -1: unknown)."""
 
-    K: torch.Tensor
-    R: torch.Tensor
-    t: torch.Tensor
-    size: tuple[int, int]
+    cameras: Cameras
     images: torch.Tensor
     masks: torch.Tensor
     background: torch.Tensor
@@ -110,7 +108,7 @@ def normal_consistency(render, views: Views) -> torch.Tensor:
     depth (finite differences in the camera frame), where the splats cover the pixel."""
     D, N, A = render.depth, render.normal, render.alpha
     C, H, W = D.shape
-    K = views.K
+    K = views.cameras.K
     ys, xs = torch.meshgrid(torch.arange(H, dtype=D.dtype, device=D.device), torch.arange(W, dtype=D.dtype, device=D.device),
                             indexing="ij")
     X = (xs[None] - K[:, 0, 2, None, None]) / K[:, 0, 0, None, None] * D
@@ -178,7 +176,7 @@ def fit_reference(init: Splats, views: Views, body: float, s: TrackSettings, lab
             if use_parts:
                 sp = Splats(sp.means, sp.quats, sp.scales, sp.opacities,
                             torch.cat([sp.colors, torch.softmax(p.part_logits, -1)], 1))
-            r = render_splats(sp, views.K, views.R, views.t, views.size, background if use_parts else views.background,
+            r = render_splats(sp, views.cameras, background if use_parts else views.background,
                               extras=extras)
             if use_parts:
                 probs = r.rgb[..., 3:]
@@ -235,7 +233,7 @@ def track_frames(rigged: RiggedSplats, rig, init: torch.Tensor, base: torch.Tens
         total = 0.0
         for f in range(F):
             posed = rigged.posed(frames[f]).to(dtype=views[f].images.dtype)
-            r = render_splats(posed, views[f].K, views[f].R, views[f].t, views[f].size, views[f].background,
+            r = render_splats(posed, views[f].cameras, views[f].background,
                               extras=False)
             total = total + photometric(r, views[f], s.w_mask, s.pyramid) / F
         total = total + s.w_limits * L.limit_hinge(v, lo, hi).sum() / F  # GHOST eq. 4

@@ -197,3 +197,15 @@ def load_cameras(path: Path, units: str | None = None):
     check_dims(schema, data, str(path))
     return Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}", "world": "given"},
                     data)
+
+
+def cameras_of(art, dtype=None, device=None):
+    """The :class:`~animrecon.core.cameras.Cameras` of a cameras artifact (:func:`load_cameras`),
+    float64 unless ``dtype``, on ``device``."""
+    import torch
+
+    from animrecon.core.cameras import Cameras
+
+    f = lambda k: torch.as_tensor(np.asarray(art[k]), dtype=dtype or torch.float64, device=device)  # noqa: E731
+    return Cameras(f("K"), f("dist"), f("R"), f("t"), torch.as_tensor(np.asarray(art["image_size"]), dtype=torch.long),
+                   list(art.names("names")))

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon.core.cameras import Cameras
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact
 
@@ -100,19 +101,20 @@ def fit_views(cam, masks_path: Path, frames_path: Path | None, numbers: np.ndarr
     return torch.as_tensor(masks, dtype=torch.float64), torch.as_tensor(weight), images, background, overlay
 
 
-def track_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray,
+def track_views(cameras: Cameras, masks_path: Path, frames_path: Path, size: tuple[int, int], frames: np.ndarray,
                 crop: float = 0.0, parts_path: Path | None = None, num_parts: int = 0) -> tuple:
     """For ``track-gs``: undistorted views of ``frames`` at the render size (W, H): images
-    (T, C, H, W, 3) masked onto white, masks (T, C, H, W), their intrinsics (T, C, 3, 3), and
-    with ``parts_path`` part labels (T, C, H, W) (else None). With ``crop`` > 0 each view is
-    the box around its mask grown by that share (so the animal, not the room, fills the
-    render, however far it walks), else the whole frame. Raises if a frame has no mask or
-    image in some camera, or a label is not one of the ``num_parts`` parts."""
+    (T, C, H, W, 3) masked onto white, masks (T, C, H, W), each frame's cameras of them (T
+    :class:`Cameras`, undistorted and cropped), and with ``parts_path`` part labels
+    (T, C, H, W) (else None). With ``crop`` > 0 each view is the box around its mask grown by
+    that share (so the animal, not the room, fills the render, however far it walks), else
+    the whole frame. Raises if a frame has no mask or image in some camera, or a label is not
+    one of the ``num_parts`` parts."""
     import cv2
 
-    from animrecon.core.cameras import crop_box, crop_intrinsics
+    from animrecon.core.cameras import crop_box
 
-    names = cam.names("names")
+    names = cameras.names
     out = {}
     sources = [("masks", masks_path, "masks", "animrecon.masks"), ("frames", frames_path, "frames", "animrecon.frames")]
     if parts_path is not None:
@@ -131,13 +133,13 @@ def track_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int],
     C, T = out["masks"].shape[:2]
     ims = np.zeros((T, C, size[1], size[0], 3), np.float32)
     ms = np.zeros((T, C, size[1], size[0]), np.float32)
-    Ks = np.zeros((T, C, 3, 3))
+    boxes = np.zeros((T, C, 4), np.int64)
     labels = np.zeros((T, C, size[1], size[0]), np.int64) if parts_path is not None else None
     H, W = out["masks"].shape[2:4]
-    for c in range(C):
-        K, dist = cam["K"][c], cam["dist"][c]
-        # cv2.undistort's own maps (fixed point, so the same pixels), made once per camera, not per image
-        mx, my = cv2.initUndistortRectifyMap(K, dist, None, K, (W, H), cv2.CV_16SC2)
+    wrong = [n for n, s in zip(names, cameras.image_size.tolist()) if tuple(s) != (W, H)]
+    if wrong:
+        raise AnimreconError(f"{masks_path}: masks are {W}x{H} px, the cameras' image_size of {', '.join(wrong)} is not")
+    for c, (mx, my) in enumerate(cameras.undistort_maps()):  # cv2.undistort's own maps, once per camera
         for t in range(T):
             m = cv2.remap((out["masks"][c, t] > 0).astype(np.float32), mx, my, cv2.INTER_LINEAR)
             im = cv2.remap(out["frames"][c, t], mx, my, cv2.INTER_LINEAR).astype(np.float32) / 255.0
@@ -145,10 +147,11 @@ def track_views(cam, masks_path: Path, frames_path: Path, size: tuple[int, int],
             box = box or (0, 0, W, H)
             ms[t, c] = crop_resized(m, box, size, 0.0)
             ims[t, c] = crop_resized(im, box, size, 1.0)
-            Ks[t, c] = crop_intrinsics(K, box, size)
+            boxes[t, c] = box
             if labels is not None:
                 lab = cv2.remap(out["parts"][c, t].astype(np.float32), mx, my, cv2.INTER_NEAREST)
                 labels[t, c] = crop_resized(lab, box, size, 0.0, labels=True).round()
     ims = ims * ms[..., None] + (1 - ms[..., None])
-    return torch.as_tensor(ims), torch.as_tensor(ms), torch.as_tensor(Ks), \
+    flat = cameras.undistorted()
+    return torch.as_tensor(ims), torch.as_tensor(ms), [flat.cropped(b.tolist(), size) for b in boxes], \
         None if labels is None else torch.as_tensor(labels)

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from animrecon.core.cameras import project, world_to_camera
+from animrecon.core.cameras import Cameras, project, world_to_camera
 
 
 @dataclass
@@ -178,18 +178,19 @@ def _soft_rgb(tri: torch.Tensor, zfaces: torch.Tensor, fcolors: torch.Tensor, fa
     return ((num + w_bg[:, None] * bg) / den[:, None]).reshape(H, W, 3)
 
 
-def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
-                t: torch.Tensor, size: tuple[int, int], *, colors: torch.Tensor | None = None, sigma: float = 1.0,
-                gamma: float = 1e-4, background=(1.0, 1.0, 1.0), eps: float = 1e-4, buffers: bool = True) -> Rendered:
-    """Render a mesh in C cameras (see the module doc).
+def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, *, colors: torch.Tensor | None = None,
+                sigma: float = 1.0, gamma: float = 1e-4, background=(1.0, 1.0, 1.0), eps: float = 1e-4,
+                buffers: bool = True) -> Rendered:
+    """Render a mesh in C cameras (see the module doc), at their image size.
 
-    vertices (N, 3) world; faces (F, 3) long, counter-clockwise seen from outside; K (C, 3, 3),
-    dist (C, 5), R (C, 3, 3), t (C, 3) OpenCV cameras; size (W, H); colors (N, 3) in 0..1 for
-    RGB; sigma in pixels^2; gamma, the soft z-buffer's temperature. Differentiable with respect
-    to vertices, colours and cameras (silhouette, RGB, depth). ``buffers=False`` skips the
-    hard depth / face / barycentric buffers (a silhouette-only fit needs none of them).
+    vertices (N, 3) world; faces (F, 3) long, counter-clockwise seen from outside; colors
+    (N, 3) in 0..1 for RGB; sigma in pixels^2; gamma, the soft z-buffer's temperature.
+    Differentiable with respect to vertices, colours and cameras (silhouette, RGB, depth).
+    ``buffers=False`` skips the hard depth / face / barycentric buffers (a silhouette-only fit
+    needs none of them).
     """
-    W, H = size
+    W, H = cameras.size
+    K, dist, R, t = cameras.K, cameras.dist, cameras.R, cameras.t
     radius = math.sqrt(sigma * math.log(1 / eps))
     dtype, device = vertices.dtype, vertices.device
     bg = torch.as_tensor(background, dtype=dtype, device=device)
@@ -229,6 +230,6 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, K: torch.Tensor, di
                     stack(fidx), stack(barys))
 
 
-def soft_silhouette(vertices, faces, K, dist, R, t, size, sigma: float = 1.0, eps: float = 1e-4) -> torch.Tensor:
+def soft_silhouette(vertices, faces, cameras: Cameras, sigma: float = 1.0, eps: float = 1e-4) -> torch.Tensor:
     """Soft silhouettes (C, H, W); see :func:`render_mesh`."""
-    return render_mesh(vertices, faces, K, dist, R, t, size, sigma=sigma, eps=eps, buffers=False).silhouette
+    return render_mesh(vertices, faces, cameras, sigma=sigma, eps=eps, buffers=False).silhouette

@@ -32,6 +32,7 @@ from functools import partial
 
 import torch
 
+from animrecon.core.cameras import Cameras
 from animrecon.core.rotations import quat_wxyz_to_matrix
 
 ALPHA_MIN = 1.0 / 255.0
@@ -181,13 +182,15 @@ def _accumulate(vals: torch.Tensor, pix: torch.Tensor, pixels: int) -> torch.Ten
     return torch.zeros((pixels,) + vals.shape[1:], dtype=vals.dtype, device=vals.device).index_add(0, pix, vals)
 
 
-def render_splats(splats: Splats, K: torch.Tensor, R: torch.Tensor, t: torch.Tensor, size: tuple[int, int],
-                  background: tuple[float, float, float] | torch.Tensor = (0.0, 0.0, 0.0), near: float = 1e-3,
-                  max_side: int | None = None, extras: bool = True, backend: str = "auto") -> SplatImage:
-    """Render splats into C cameras: K (C, 3, 3), R (C, 3, 3), t (C, 3), size (W, H).
+def render_splats(splats: Splats, cameras: Cameras, background: tuple[float, float, float] | torch.Tensor = (0.0, 0.0, 0.0),
+                  near: float = 1e-3, max_side: int | None = None, extras: bool = True,
+                  backend: str = "auto") -> SplatImage:
+    """Render splats into C pinhole cameras at their image size (their distortion is not
+    applied: give the cameras of undistorted images, :meth:`Cameras.undistorted`).
     ``extras`` False skips depth, normals and distortion (None then): colour and alpha only.
     ``backend``: "torch" (this module), "gsplat" (``gsplat.rasterization_2dgs``, CUDA only),
     or "auto": gsplat for splats on a CUDA device when it is installed, else torch."""
+    K, R, t, size = cameras.K, cameras.R, cameras.t, cameras.size
     if backend == "gsplat" or (backend == "auto" and splats.means.is_cuda and _have_gsplat()):
         return _render_gsplat(splats, K, R, t, size, background, near, extras)
     W, H = size

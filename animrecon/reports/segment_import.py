@@ -3,6 +3,7 @@ whose masks were imported, so its outline can be laid over the masks."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Pat
     """The silhouettes (C, H, W) of ``pose``'s mesh at ``frame``, rendered in ``cams``."""
     import torch
 
+    from animrecon.io.cameras import cameras_of
     from animrecon.io.template import read_template
     from animrecon.render.mesh import soft_silhouette
 
@@ -31,6 +33,6 @@ def rendered_outlines(project: Project, pose: Path, cameras: Path, template: Pat
     T = p["vertices"].shape[0]
     if not 0 <= frame < T:
         raise AnimreconError(f"{project.path(pose)}: no frame {frame} (it has {T})")
-    f = lambda k: torch.as_tensor(cam[k][idx])  # noqa: E731
+    views = replace(cameras_of(cam).select(idx), image_size=torch.tensor([list(size)] * len(idx)))  # the masks' size
     V = torch.as_tensor(p["vertices"][frame])
-    return soft_silhouette(V, faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05).numpy()
+    return soft_silhouette(V, faces, views, sigma=0.05).numpy()

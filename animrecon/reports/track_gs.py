@@ -14,7 +14,7 @@ from animrecon.render.splats import Splats, render_splats
 def _render(s: Splats, v: Views):
     s = s.to(dtype=torch.float32)
     with torch.no_grad():
-        return render_splats(s, v.K, v.R, v.t, v.size, v.background, extras=False)
+        return render_splats(s, v.cameras, v.background, extras=False)
 
 
 def reference_png(path: Path, ref: Splats, v: Views) -> None:
@@ -22,7 +22,7 @@ def reference_png(path: Path, ref: Splats, v: Views) -> None:
 
     r = _render(ref, v)
     plt = _pyplot()
-    C = len(v.K)
+    C = len(v.cameras)
     fig, axes = plt.subplots(3, C, figsize=(2.6 * C, 6.2), squeeze=False)
     for c in range(C):
         for row, (img, title) in enumerate(((v.images[c], "view (masked)"), (r.rgb[c], "splats"),
@@ -40,7 +40,7 @@ def overlay_png(path: Path, s: Splats, v: Views, t: int) -> None:
 
     r = _render(s, v)
     plt = _pyplot()
-    C = len(v.K)
+    C = len(v.cameras)
     fig, axes = plt.subplots(1, C, figsize=(3 * C, 3), squeeze=False)
     for c in range(C):
         blend = 0.5 * v.images[c] + 0.5 * r.rgb[c]

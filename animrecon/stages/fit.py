@@ -25,12 +25,12 @@ import torch
 
 from animrecon.config import settings_for
 from animrecon.console import note, out as stdout, progress, wrote
-from animrecon.core.cameras import crop_intrinsics
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
 from animrecon.fitting.resume import load_resume, save_resume
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
+from animrecon.io.cameras import cameras_of
 from animrecon.io.template import read_template
 from animrecon.io.views import fit_views
 from animrecon.project import Project, writes
@@ -68,17 +68,6 @@ def target_keypoints(art, template, filled_weight: float) -> tuple[torch.Tensor,
     return torch.as_tensor(target), torch.as_tensor(weight)
 
 
-def render_cameras(cam, size_px: int) -> tuple[dict, tuple[int, int]]:
-    """The cameras at the render resolution: (K, dist, R, t as float64 tensors), (W, H)."""
-    W, H = (int(v) for v in cam["image_size"][0])
-    f = min(1.0, size_px / max(W, H))  # never upsampled
-    w, h = max(1, round(W * f)), max(1, round(H * f))
-    K = np.stack([crop_intrinsics(k, (0, 0, W, H), (w, h)) for k in cam["K"]])  # the whole image, resized
-    return ({"K": torch.as_tensor(K), "dist": torch.as_tensor(cam["dist"], dtype=torch.float64),
-             "R": torch.as_tensor(cam["R"], dtype=torch.float64), "t": torch.as_tensor(cam["t"], dtype=torch.float64)},
-            (w, h))
-
-
 def settings_from(cfg, off: set[str]) -> FitSettings:
     """The config's settings, the ``--no-*`` ablations' terms weighted 0."""
     s = settings_for(FitSettings, cfg, TERMS)
@@ -86,16 +75,16 @@ def settings_from(cfg, off: set[str]) -> FitSettings:
     return s
 
 
-def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam, size: tuple[int, int]) -> np.ndarray:
+def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam) -> np.ndarray:
     """Hard silhouettes (C, T, H, W) uint8 of the fitted meshes at the cameras' full size."""
     from animrecon.render.mesh import soft_silhouette
 
-    f = lambda k: torch.as_tensor(cam[k], dtype=torch.float64)  # noqa: E731
-    out = np.zeros((len(cam["K"]), len(vertices), size[1], size[0]), np.uint8)
+    cameras = cameras_of(cam)
+    W, H = cameras.size
+    out = np.zeros((len(cameras), len(vertices), H, W), np.uint8)
     faces = fitter.template.faces.cpu()
     for t in range(len(vertices)):
-        s = soft_silhouette(vertices[t], faces, f("K"), f("dist"), f("R"), f("t"), size, sigma=0.05)
-        out[:, t] = (s > 0.5).numpy()
+        out[:, t] = (soft_silhouette(vertices[t], faces, cameras, sigma=0.05) > 0.5).numpy()
     return out
 
 
@@ -114,10 +103,11 @@ def prepare(project: Project, cfg, paths: dict, off: set[str], frames: Path, fra
     T = target.shape[0]
     numbers = np.asarray(kp_art["frames"], dtype=np.int64)[:T] if "frames" in kp_art else np.arange(T)
     cam = project.cameras(paths["cameras"])  # cameras.h5, or a calibration.toml / OpenCV file as it is
-    sizes = {tuple(int(v) for v in s) for s in cam["image_size"]}
-    if len(sizes) > 1:
-        raise AnimreconError(f"{paths['cameras']}: image_size differs between cameras; fit needs one size")
-    rc, size = render_cameras(cam, cfg.render_px)
+    try:
+        rc = cameras_of(cam).resized(cfg.render_px)  # the whole images, at the render size
+    except ValueError as exc:
+        raise AnimreconError(f"{paths['cameras']}: image_size: {exc}; fit needs one size") from None
+    size = rc.size
     shown = evenly_spaced(T, max(1, cfg.overlay_frames)).tolist()
     if use_views:
         rgb = frames if "rgb" not in off else None
@@ -129,8 +119,8 @@ def prepare(project: Project, cfg, paths: dict, off: set[str], frames: Path, fra
         mk = vw = images = None
         background, overlay = (1.0, 1.0, 1.0), {}
     dev = lambda x, dtype=torch.float32: None if x is None else x.to(device=device, dtype=dtype)  # noqa: E731
-    data = FitData(dev(target, torch.float64), dev(weight, torch.float64), *(dev(rc[k]) for k in ("K", "dist", "R", "t")),
-                   size, masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
+    data = FitData(dev(target, torch.float64), dev(weight, torch.float64), rc.to(device, torch.float32),
+                   masks=dev(mk), images=dev(images), view_weight=dev(vw), background=background)
     return MultiViewFit(tmpl, data, settings_from(cfg, off)), cam, numbers, overlay, shown
 
 
@@ -234,7 +224,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         posed = fitter.posed(shape, poses)
     weights = fitter.s.weights
     vertices = posed.vertices.cpu()
-    rendered = fit_masks(fitter, vertices, cam, full)
+    rendered = fit_masks(fitter, vertices, cam)
     inputs = dict(paths)
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(cam.names("names"), dtype=object),

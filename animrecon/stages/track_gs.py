@@ -31,6 +31,7 @@ from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.track import TrackSettings, Views, fit_reference, initial_splats, rig_reference, track_sequence, tracked_index
 from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.cameras import cameras_of
 from animrecon.io.opensim import write_mot
 from animrecon.io.template import read_template
 from animrecon.io.views import track_views
@@ -128,12 +129,11 @@ def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg,
     W, H = (int(v) for v in cam["image_size"][0])
     size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
         (max(1, round(cfg.render_px * W / H)), cfg.render_px)
-    images, mks, Ks, labels = track_views(cam, paths["masks"], paths["frames"], size, numbers, cfg.crop,
-                                          paths.get("parts"), parts)
+    images, mks, cams, labels = track_views(cameras_of(cam), paths["masks"], paths["frames"], size, numbers, cfg.crop,
+                                            paths.get("parts"), parts)
     white = torch.ones(3, device=device)
     dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
-    R, t = dev(cam["R"]), dev(cam["t"])
-    views = [Views(dev(Ks[i]), R, t, size, dev(images[i]), dev(mks[i]), white) for i in range(len(numbers))]
+    views = [Views(cams[i].to(device, torch.float32), dev(images[i]), dev(mks[i]), white) for i in range(len(numbers))]
     if labels is not None:
         views[r0].parts = labels[r0].to(device)
     return views

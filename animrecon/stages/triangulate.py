@@ -18,7 +18,7 @@ from animrecon.core import triangulation as tri
 from animrecon.core.checks import check_baseline
 from animrecon.errors import AnimreconError, ShapeError
 from animrecon.io.artifact import read_artifact, write_artifact
-from animrecon.io.cameras import match_cameras
+from animrecon.io.cameras import cameras_of, match_cameras
 from animrecon.io.opensim import write_trc
 from animrecon.project import Project, writes
 from animrecon.reports.triangulate import report_png
@@ -128,8 +128,9 @@ def robust_settings(Rt, focal, xn, cf, cfg, frames: np.ndarray, image_size: np.n
 
 
 def keypoint_cameras(project: Project, cam_path: Path, kp) -> tuple:
-    """The cameras of ``cam_path`` and, for each camera of the keypoints ``kp``, the index of
-    its match (by name); an error for fewer than two cameras or a degenerate baseline."""
+    """The cameras of ``cam_path`` matched to the cameras of the keypoints ``kp`` by name, in
+    the keypoints' order (:class:`Cameras`), and their length unit; an error for fewer than
+    two cameras or a degenerate baseline."""
     cams = project.cameras(cam_path)
     kp_cams = kp.names("camera_names")
     order, said = match_cameras(kp_cams, cams.names("names"), kp.path.name, str(cam_path))
@@ -141,7 +142,7 @@ def keypoint_cameras(project: Project, cam_path: Path, kp) -> tuple:
         check_baseline(kp_cams, cams["R"][order], cams["t"][order])
     except ShapeError as exc:
         raise AnimreconError(f"{cam_path}: {exc}") from None
-    return cams, order
+    return cameras_of(cams).select(order), cams.units or "m"
 
 
 @writes
@@ -165,8 +166,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     kp = read_artifact(kp_path, "animrecon.keypoints2d")
     device = project.device()
     f64 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64, device=device)  # noqa: E731
-    cams, order = keypoint_cameras(project, cam_path, kp)
-    K, dist, R, t = (f64(cams[k][order]) for k in ("K", "dist", "R", "t"))
+    cams, units = keypoint_cameras(project, cam_path, kp)
+    K, dist, R, t = (getattr(cams.to(device), k) for k in ("K", "dist", "R", "t"))
     xy, conf = f64(kp["keypoints"]), f64(kp["confidence"])
     conf = torch.where(conf >= cfg.min_confidence, conf, torch.zeros_like(conf))
     names = kp.names("keypoint_names")
@@ -182,7 +183,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     focal = (K[:, 0, 0] + K[:, 1, 1]) / 2
     xn = tri.normalized_observations(xy, K, dist).permute(1, 2, 0, 3)  # (T, K, C, 2)
     cf = conf.permute(1, 2, 0)
-    X0, inliers, robust = robust_settings(Rt, focal, xn, cf, cfg, frames, image_size=cams["image_size"][order])
+    X0, inliers, robust = robust_settings(Rt, focal, xn, cf, cfg, frames, image_size=cams.image_size.numpy())
     segs, seg_source = resolve_segments(project, cfg.segments, names, template_path, cfg.skeleton, cfg.rigid)
     S = torch.as_tensor(segs, dtype=torch.long, device=device).reshape(-1, 2)
     lengths = torch.nanmedian(tri.segment_lengths(X0, S), dim=0).values if len(S) else None
@@ -200,7 +201,6 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     reproj = torch.nanmedian(err_in, dim=-1).values
     views = inliers.sum(-1)
     flags = (views < 2).to(torch.uint8) * FILLED + (~torch.isfinite(points).all(-1)).to(torch.uint8) * NEVER_SEEN
-    units = cams.units or "m"
     P = points.cpu().numpy()
     summary = quality(points, flags, err, cf, inliers)
     write_artifact(out, "animrecon.points3d", {

@@ -127,3 +127,48 @@ def test_shape_errors_name_the_argument():
         C.project(points_in_front(3), K, dist[:4], rotvec_to_matrix(rvec), tvec)
     with pytest.raises(ShapeError, match="X: expected shape"):
         C.project(points_in_front(3)[:, :2], K, dist, rotvec_to_matrix(rvec), tvec)
+
+
+def two_cameras(size=(640, 480)):
+    K, dist, rvec, tvec = random_camera()
+    R = rotvec_to_matrix(torch.stack([rvec, -rvec]))
+    return C.Cameras(K.expand(2, 3, 3).clone(), dist.expand(2, 5).clone(), R, tvec.expand(2, 3).clone(),
+                     torch.tensor([list(size)] * 2), ["cam1", "cam2"])
+
+
+def test_resized_and_cropped_cameras_see_the_same_points_in_the_new_pixels():
+    cams = two_cameras((640, 480))
+    X = points_in_front(5)
+    uv = cams.project(X)
+    small = cams.resized(160)
+    assert small.size == (160, 120)
+    # pixel centres at integers: x' = (x + 0.5) * 160 / 640 - 0.5
+    torch.testing.assert_close(small.project(X), (uv + 0.5) * 0.25 - 0.5)
+    assert cams.resized(1000).size == (640, 480)  # never enlarged
+    boxes = [(100, 50, 200, 100), (-20, 10, 400, 200)]
+    crop = cams.cropped(boxes, (100, 50))
+    for c, (x0, y0, w, h) in enumerate(boxes):
+        scale = torch.tensor([100 / w, 50 / h], dtype=torch.float64)
+        torch.testing.assert_close(crop.project(X)[c], (uv[c] - torch.tensor([x0, y0]) + 0.5) * scale - 0.5)
+    assert crop.size == (100, 50) and crop.names == cams.names
+
+
+def test_undistort_maps_are_opencvs_undistort():
+    import cv2
+
+    cams = two_cameras((64, 48))
+    img = (np.random.default_rng(0).random((48, 64, 3)) * 255).astype(np.uint8)
+    (mx, my), _ = cams.undistort_maps()
+    K, dist = cams.K[0].numpy(), cams.dist[0].numpy()
+    np.testing.assert_array_equal(cv2.remap(img, mx, my, cv2.INTER_LINEAR), cv2.undistort(img, K, dist))
+    flat = cams.undistorted()
+    assert (flat.dist == 0).all() and torch.equal(flat.K, cams.K)
+
+
+def test_select_and_one_size():
+    cams = two_cameras()
+    one = cams.select([1])
+    assert one.names == ["cam2"] and torch.equal(one.R[0], cams.R[1]) and len(one) == 1
+    cams.image_size[1] = torch.tensor([320, 240])
+    with pytest.raises(ValueError, match="image sizes differ"):
+        cams.size

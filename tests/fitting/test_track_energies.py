@@ -7,6 +7,7 @@ import torch
 from torch.autograd import gradcheck
 
 from animrecon.fitting.track import Views, normal_consistency, part_cross_entropy, photometric
+from tests.helpers import pinhole
 
 f64 = dict(dtype=torch.float64)
 
@@ -14,8 +15,8 @@ f64 = dict(dtype=torch.float64)
 def views(images, masks, K=None):
     C = len(images)
     K = torch.eye(3, **f64).expand(C, 3, 3) if K is None else K
-    return Views(K, torch.eye(3, **f64).expand(C, 3, 3), torch.zeros(C, 3, **f64), (images.shape[2], images.shape[1]),
-                 images, masks, torch.ones(3, **f64))
+    cams = pinhole(K, torch.eye(3, **f64).expand(C, 3, 3), torch.zeros(C, 3, **f64), (images.shape[2], images.shape[1]))
+    return Views(cams, images, masks, torch.ones(3, **f64))
 
 
 def test_photometric_by_hand():

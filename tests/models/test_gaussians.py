@@ -11,6 +11,7 @@ from animrecon.models.rig import TemplateRig
 from animrecon.models.template import PoseParams
 from animrecon.render.splats import Splats
 from animrecon.synth.bee import build_bee
+from tests.helpers import pinhole
 
 f64 = dict(dtype=torch.float64)
 
@@ -123,13 +124,13 @@ def test_part_cross_entropy_relabels_splats_from_part_masks():
     R, t = torch.eye(3)[None], torch.tensor([[0.0, 0, 2]])
     truth = (torch.arange(G) >= G // 2).long() + 1
     onehot = torch.nn.functional.one_hot(truth, 3).float()
-    r = render_splats(Splats(s.means, s.quats, s.scales, s.opacities, torch.cat([s.colors, onehot], 1)), K, R, t,
-                      (48, 48), torch.tensor([1.0, 1, 1, 1, 0, 0]), extras=False)
+    r = render_splats(Splats(s.means, s.quats, s.scales, s.opacities, torch.cat([s.colors, onehot], 1)),
+                      pinhole(K, R, t, (48, 48)), torch.tensor([1.0, 1, 1, 1, 0, 0]), extras=False)
     labels = torch.where(r.alpha > 0.3, r.rgb[..., 3:].argmax(-1), torch.zeros_like(r.alpha, dtype=torch.long))
-    views = Views(K, R, t, (48, 48), r.rgb[..., :3], r.alpha, torch.ones(3), parts=labels)
+    views = Views(pinhole(K, R, t, (48, 48)), r.rgb[..., :3], r.alpha, torch.ones(3), parts=labels)
     fitted = fit_reference(s, views, 1.0, track_settings(ref_iters=60, w_normal=0.0, w_parts=1.0),
                            torch.ones(G, dtype=torch.long), 3)
     assert (fitted.labels == truth).float().mean() > 0.95
-    without = fit_reference(s, Views(K, R, t, (48, 48), r.rgb[..., :3], r.alpha, torch.ones(3)), 1.0,
+    without = fit_reference(s, Views(pinhole(K, R, t, (48, 48)), r.rgb[..., :3], r.alpha, torch.ones(3)), 1.0,
                             track_settings(ref_iters=5, w_normal=0.0), torch.ones(G, dtype=torch.long), 3)
     assert (without.labels == 1).all()  # no part masks: the model's labels stand

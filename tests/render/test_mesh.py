@@ -2,8 +2,16 @@ import numpy as np
 import pytest
 import torch
 
+from animrecon.core.cameras import Cameras
 from animrecon.render.mesh import soft_silhouette
 from tests.core.test_metrics import ring_cameras
+
+
+def views(c, size):
+    """The cameras of a dict of K, dist, R, t arrays, at a square image ``size``."""
+    f = lambda k: torch.as_tensor(c[k])  # noqa: E731
+    n = len(c["K"])
+    return Cameras(f("K"), f("dist"), f("R"), f("t"), torch.tensor([[size, size]] * n), [f"cam{i}" for i in range(n)])
 
 
 def cams(n=3, size=64, f=120.0):
@@ -28,8 +36,7 @@ def test_small_sigma_matches_the_hard_ray_cast_silhouette():
     t = build_bee()
     c = ring_rig(6, (128, 128), np.random.default_rng(0), target=(0.0, 0.0, -2.0))
     hard = RayRenderer(c, t.faces.numpy(), t.vertex_colors.numpy(), t.part_labels.numpy()).render(t.vertices.numpy()).mask
-    f = lambda k: torch.as_tensor(c[k])  # noqa: E731
-    soft = soft_silhouette(t.vertices, t.faces, f("K"), f("dist"), f("R"), f("t"), (128, 128), sigma=1e-3)
+    soft = soft_silhouette(t.vertices, t.faces, views(c, 128), sigma=1e-3)
     S = soft.numpy() > 0.5
     assert (S & hard).sum() / (S | hard).sum() >= 0.99
 
@@ -37,9 +44,9 @@ def test_small_sigma_matches_the_hard_ray_cast_silhouette():
 def test_views_batched_equal_single_views():
     V, F = box()
     c = cams(3)
-    all_views = soft_silhouette(V, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), sigma=2.0)
+    all_views = soft_silhouette(V, F, views(c, 64), sigma=2.0)
     for i in range(3):
-        one = soft_silhouette(V, F, c["K"][i:i + 1], c["dist"][i:i + 1], c["R"][i:i + 1], c["t"][i:i + 1], (64, 64), sigma=2.0)
+        one = soft_silhouette(V, F, views(c, 64).select([i]), sigma=2.0)
         torch.testing.assert_close(one[0], all_views[i])
     assert all_views.max() > 0.99 and all_views.min() < 1e-3
 
@@ -50,7 +57,7 @@ def test_gradcheck_float64():
     c = cams(1, size=16, f=30.0)
 
     def f(v):
-        return soft_silhouette(v, F, c["K"], c["dist"], c["R"], c["t"], (16, 16), sigma=4.0)
+        return soft_silhouette(v, F, views(c, 16), sigma=4.0)
 
     assert torch.autograd.gradcheck(f, (V.clone().requires_grad_(),), eps=1e-6, atol=1e-5)
 
@@ -58,19 +65,18 @@ def test_gradcheck_float64():
 def test_gradient_descent_pulls_the_mesh_onto_a_target_mask():
     V, F = box()
     c = cams(3)
-    target = soft_silhouette(V + torch.tensor([0.25, -0.15, 0.1], dtype=torch.float64), F, c["K"], c["dist"],
-                             c["R"], c["t"], (64, 64), sigma=1e-3).detach() > 0.5
+    target = soft_silhouette(V + torch.tensor([0.25, -0.15, 0.1], dtype=torch.float64), F, views(c, 64), sigma=1e-3).detach() > 0.5
     shift = torch.zeros(3, dtype=torch.float64, requires_grad=True)
     opt = torch.optim.Adam([shift], lr=0.02)
 
     def iou():
-        s = soft_silhouette(V + shift, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), sigma=1e-3) > 0.5
+        s = soft_silhouette(V + shift, F, views(c, 64), sigma=1e-3) > 0.5
         return float((s & target).sum() / (s | target).sum())
 
     before = iou()
     for _ in range(60):
         opt.zero_grad()
-        s = soft_silhouette(V + shift, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), sigma=2.0)
+        s = soft_silhouette(V + shift, F, views(c, 64), sigma=2.0)
         ((s - target.double()) ** 2).mean().backward()
         opt.step()
     after = iou()
@@ -81,9 +87,9 @@ def test_nothing_in_view_is_empty():
     V, F = box()
     c = cams(1)
     far = V + torch.tensor([0.0, 0.0, 100.0], dtype=torch.float64)  # behind camera 0? far away: tiny
-    s = soft_silhouette(V * 0 + torch.tensor([50.0, 50.0, 50.0], dtype=torch.float64), F, c["K"], c["dist"], c["R"], c["t"], (64, 64))
+    s = soft_silhouette(V * 0 + torch.tensor([50.0, 50.0, 50.0], dtype=torch.float64), F, views(c, 64))
     assert s.shape == (1, 64, 64) and float(s.max()) < 1e-3
-    assert torch.isfinite(soft_silhouette(far, F, c["K"], c["dist"], c["R"], c["t"], (64, 64))).all()
+    assert torch.isfinite(soft_silhouette(far, F, views(c, 64))).all()
 
 
 def test_flat_colour_inside_the_silhouette_and_background_outside():
@@ -92,7 +98,7 @@ def test_flat_colour_inside_the_silhouette_and_background_outside():
     V, F = box()
     c = cams(2)
     colors = torch.tensor([0.2, 0.6, 0.9], dtype=torch.float64).expand(len(V), 3)
-    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), colors=colors, sigma=0.1,
+    out = render_mesh(V, F, views(c, 64), colors=colors, sigma=0.1,
                       background=(1.0, 0.0, 0.0))
     inside = out.silhouette > 0.99
     outside = out.silhouette < 1e-4
@@ -110,7 +116,7 @@ def test_depth_and_face_index_match_the_ray_caster():
 
     V, F = box()
     c = cams(2)
-    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (64, 64), sigma=1e-3)
+    out = render_mesh(V, F, views(c, 64), sigma=1e-3)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(V.numpy().astype(np.float32)), o3d.core.Tensor(F.numpy().astype(np.uint32)))
     cn = {k: v.numpy() for k, v in c.items()} | {"image_size": np.tile([64, 64], (2, 1))}
@@ -136,7 +142,7 @@ def test_rgb_gradients_reach_the_colours():
     V, F = box()
     c = cams(1)
     colors = torch.full((len(V), 3), 0.5, dtype=torch.float64, requires_grad=True)
-    out = render_mesh(V, F, c["K"], c["dist"], c["R"], c["t"], (32, 32), colors=colors, sigma=1.0)
+    out = render_mesh(V, F, views(c, 32), colors=colors, sigma=1.0)
     out.rgb[..., 0].sum().backward()
     assert colors.grad[:, 0].abs().sum() > 0 and colors.grad[:, 1:].abs().sum() == 0
 

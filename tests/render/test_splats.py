@@ -11,6 +11,7 @@ from torch.autograd import gradcheck
 
 from animrecon.core.rotations import quat_wxyz_to_matrix
 from animrecon.render.splats import ALPHA_MAX, ALPHA_MIN, LOWPASS_SIGMA, Splats, render_splats
+from tests.helpers import pinhole
 
 f64 = dict(dtype=torch.float64)
 
@@ -64,7 +65,7 @@ def direct(splats, K, R, t, size, bg):
 
 def test_alpha_and_colour_match_a_direct_evaluation():
     splats, K, R, t, size = scene()
-    out = render_splats(splats, K, R, t, size, background=(0.2, 0.3, 0.4))
+    out = render_splats(splats, pinhole(K, R, t, size), background=(0.2, 0.3, 0.4))
     rgb, alpha = direct(splats, K, R, t, size, (0.2, 0.3, 0.4))
     assert out.pairs > 0
     # culling drops only pairs below 1/255 (their compositing changes a pixel by less than that)
@@ -79,11 +80,11 @@ def test_any_number_of_channels_composites_like_colour():
     extra = torch.rand(len(splats.means), 4, generator=g, **f64)
     wide = Splats(splats.means, splats.quats, splats.scales, splats.opacities, torch.cat([splats.colors, extra], 1))
     bg = torch.tensor([0.2, 0.3, 0.4, 1.0, 0.0, 0.0, 0.5], **f64)
-    out = render_splats(wide, K, R, t, size, background=bg, extras=False)
+    out = render_splats(wide, pinhole(K, R, t, size), background=bg, extras=False)
     assert out.rgb.shape == (1, size[1], size[0], 7)
     for cols in (slice(0, 3), slice(3, 6), slice(4, 7)):
         one = render_splats(Splats(splats.means, splats.quats, splats.scales, splats.opacities, wide.colors[:, cols]),
-                            K, R, t, size, background=bg[cols], extras=False)
+                            pinhole(K, R, t, size), background=bg[cols], extras=False)
         torch.testing.assert_close(out.rgb[..., cols], one.rgb)
 
 
@@ -94,7 +95,7 @@ def test_gradients_of_a_few_splats():
     K[0, :2] *= 0.5
 
     def f(means, scales, op, col):
-        out = render_splats(Splats(means, splats.quats, scales, op, col), K, R, t, size, extras=False)
+        out = render_splats(Splats(means, splats.quats, scales, op, col), pinhole(K, R, t, size), extras=False)
         return out.rgb.sum(-1) + out.alpha
 
     args = tuple(x.clone().requires_grad_() for x in (splats.means, splats.scales, splats.opacities, splats.colors))
@@ -108,7 +109,7 @@ def test_a_splat_seen_edge_on_has_finite_gradients():
     scales = torch.tensor([[0.1, 0.1]], **f64, requires_grad=True)
     splats = Splats(means, quats, scales, torch.tensor([0.9], **f64), torch.ones(1, 3, **f64))
     K = torch.tensor([[[40.0, 0, 15.5], [0, 40.0, 15.5], [0, 0, 1]]], **f64)
-    out = render_splats(splats, K, torch.eye(3, **f64)[None], torch.tensor([[0.0, 0, 2]], **f64), (32, 32))
+    out = render_splats(splats, pinhole(K, torch.eye(3, **f64)[None], torch.tensor([[0.0, 0, 2]], **f64), (32, 32)))
     assert out.alpha.max() > 0.5  # the low-pass keeps it visible
     (out.rgb.sum() + out.depth.sum() + out.normal.sum() + out.distortion.sum()).backward()
     for x in (means, quats, scales):
@@ -121,9 +122,9 @@ def test_gsplat_agrees_with_the_torch_path():
     splats, K, R, t, size = scene(G=200, seed=4)
     cuda = Splats(*(x.float().cuda() for x in (splats.means, splats.quats, splats.scales, splats.opacities,
                                                   splats.colors)))
-    args = (K.float().cuda(), R.float().cuda(), t.float().cuda(), size)
-    ours = render_splats(cuda, *args, background=(1.0, 1.0, 1.0), backend="torch")
-    theirs = render_splats(cuda, *args, background=(1.0, 1.0, 1.0), backend="gsplat")
+    cams = pinhole(K.float().cuda(), R.float().cuda(), t.float().cuda(), size)
+    ours = render_splats(cuda, cams, background=(1.0, 1.0, 1.0), backend="torch")
+    theirs = render_splats(cuda, cams, background=(1.0, 1.0, 1.0), backend="gsplat")
     # the two low-pass filters differ a little at splat rims: compare on average, and where solid
     assert float((ours.alpha - theirs.alpha).abs().mean()) < 0.02
     assert float((ours.rgb - theirs.rgb).abs().mean()) < 0.02
