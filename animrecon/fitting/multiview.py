@@ -32,7 +32,7 @@ from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.core.sampling import frame_batches
 from animrecon.fitting.adam import adam
-from animrecon.models.template import PoseParams, Template
+from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh
 
 TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp")
@@ -85,21 +85,6 @@ class Shape:
 
 
 @dataclass
-class Poses:
-    """theta (F, B, 3), rotation (F, 3), translation (F, 3) for F frames."""
-
-    theta: torch.Tensor
-    rotation: torch.Tensor
-    translation: torch.Tensor
-
-    def frame(self, i: int) -> "Poses":
-        return Poses(self.theta[i:i + 1], self.rotation[i:i + 1], self.translation[i:i + 1])
-
-    def detach(self) -> "Poses":
-        return Poses(*(x.detach().clone() for x in (self.theta, self.rotation, self.translation)))
-
-
-@dataclass
 class StageResult:
     poses: Poses
     history: list[float]             # total loss per iteration
@@ -146,8 +131,8 @@ class MultiViewFit:
                render: bool, temporal: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The weighted total and each term for ``frames`` posed by ``poses``."""
         d, w, t = self.data, self.s.weights, self.template
-        theta = poses.theta * self.free
-        out = t(PoseParams(theta, shape.beta, shape.scale, poses.rotation, poses.translation))
+        params = poses.params(shape.beta, shape.scale, self.free)
+        theta, out = params.theta, t(params)
         idx = torch.as_tensor(frames, device=theta.device)
         terms = {"kp": L.keypoint_l1(out.keypoints, d.keypoints[idx], d.kp_weight[idx], self.body)}
         terms["sym"] = L.symmetry(shape.beta, t.bone_pairs)
@@ -186,7 +171,7 @@ class MultiViewFit:
     def stage1(self, frames: list[int], shape: Shape, poses: Poses, on_iter=None) -> tuple[Shape, StageResult]:
         """Shape {beta, s, f} with the poses of ``frames``; poses (F,) for those frames."""
         shape = Shape(*(x.detach().clone().requires_grad_() for x in (shape.beta, shape.scale, shape.colors)))
-        p = Poses(*(x.detach().clone().requires_grad_() for x in (poses.theta, poses.rotation, poses.translation)))
+        p = poses.leaf()
         lr = self.s.lr
         shape_groups = [{"params": [shape.beta], "lr": lr / 4}, {"params": [shape.scale], "lr": lr / 4 * float(shape.scale.detach().mean())}]
         history, switch = [], 0
@@ -205,7 +190,7 @@ class MultiViewFit:
         """{theta, phi, gamma} of consecutive ``frames`` optimised together (init and result:
         Poses of len(frames)), shape fixed; ``previous`` (B, 3) is the theta of the frame
         before them, for E_temp. ``per_frame`` holds each frame's (loss, terms) at the end."""
-        p = Poses(*(x.detach().clone().requires_grad_() for x in (init.theta, init.rotation, init.translation)))
+        p = init.leaf()
         history, switch = [], 0
         for render, iters in ((False, self.s.stage2_kp_iters), (True, self.s.stage2_iters)):
             switch = len(history) if render else 0
@@ -233,7 +218,7 @@ class MultiViewFit:
             joined = t > 0 and numbers[t] - numbers[t - 1] <= gap
             prev = done[-1]["poses"] if done and joined else None
             start = init.frame(t) if prev is None else prev  # every frame of the batch starts there
-            start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in (start.theta, start.rotation, start.translation)))
+            start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in start.tensors()))
             t0 = time.perf_counter()
             r = self.stage2(frames, shape, start, None if prev is None else prev.theta[0])
             seconds = (time.perf_counter() - t0) / len(frames)
@@ -246,5 +231,4 @@ class MultiViewFit:
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""
-        return self.template(PoseParams(poses.theta * self.free, shape.beta, shape.scale, poses.rotation,
-                                        poses.translation))
+        return self.template(poses.params(shape.beta, shape.scale, self.free))

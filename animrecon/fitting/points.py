@@ -42,7 +42,7 @@ from animrecon.core.procrustes import umeyama
 from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.core.sampling import spread_points
 from animrecon.fitting.adam import adam
-from animrecon.models.template import PoseParams, Template, sparse_from_dense
+from animrecon.models.template import PoseParams, Poses, Template, sparse_from_dense
 
 TERMS = ("kp", "data", "pose", "shape", "rotate", "kine", "sym")
 
@@ -86,15 +86,21 @@ class PointsSettings:
 
 @dataclass
 class PointParams:
-    theta: torch.Tensor        # (B, 3)
-    shape: torch.Tensor        # (C,) whitened coefficients, or (B, 3) per-bone scales
-    scale: torch.Tensor        # (1,)
-    rotation: torch.Tensor     # (3,)
-    translation: torch.Tensor  # (3,)
+    """What the point fit optimises: one pose (theta (B, 3), rotation (3,), translation (3,)),
+    the shape (a shape model's whitened coefficients (C,), or per-bone scales (B, 3)) and the
+    global scale (1,)."""
+
+    pose: Poses
+    shape: torch.Tensor
+    scale: torch.Tensor
 
     def detach(self) -> "PointParams":
-        return PointParams(*(x.detach().clone() for x in (self.theta, self.shape, self.scale, self.rotation,
-                                                           self.translation)))
+        return PointParams(self.pose.detach(), self.shape.detach().clone(), self.scale.detach().clone())
+
+    def leaf(self) -> "PointParams":
+        """Detached copies that require grad: what the optimiser steps."""
+        return PointParams(self.pose.leaf(), self.shape.detach().clone().requires_grad_(),
+                           self.scale.detach().clone().requires_grad_())
 
 
 def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
@@ -154,17 +160,15 @@ class PointCloudFit:
         """The template's Output for parameters p; ``neutral``: theta = 0 and no global
         rotation or translation (the pose-normalised individual, in the model frame)."""
         t, beta = self.shaped(p.shape)
-        theta = torch.zeros_like(p.theta) if neutral else p.theta * self.free
         scale = p.scale.expand(3)
         if neutral:
-            return t(PoseParams(theta, beta, scale))
-        return t(PoseParams(theta, beta, scale, p.rotation, p.translation))
+            return t(PoseParams(torch.zeros_like(p.pose.theta), beta, scale))
+        return t(p.pose.params(beta, scale, self.free))
 
     def posed_rows(self, p: PointParams, which: str) -> torch.Tensor:
         """The posed vertices of ``self.rows[which]`` (R, 3) for parameters p."""
         t, beta = self.shaped(p.shape)
-        params = PoseParams(p.theta * self.free, beta, p.scale.expand(3), p.rotation, p.translation)
-        return t.forward_rows(params, self.rows[which], self.row_weights[which])
+        return t.forward_rows(p.pose.params(beta, p.scale.expand(3), self.free), self.rows[which], self.row_weights[which])
 
     # ----------------------------------------------------------------------------- set-up
     def initial(self) -> PointParams:
@@ -174,13 +178,13 @@ class PointCloudFit:
             shape = torch.ones(B, 3, **self.like)
         else:
             shape = torch.zeros(self.ssm.num_components, **self.like)
-        p = PointParams(torch.zeros(B, 3, **self.like), shape, torch.ones(1, **self.like),
-                        torch.zeros(3, **self.like), torch.zeros(3, **self.like))
+        p = PointParams(Poses(torch.zeros(B, 3, **self.like), torch.zeros(3, **self.like), torch.zeros(3, **self.like)),
+                        shape, torch.ones(1, **self.like))
         with torch.no_grad():
             rest = d.landmarks @ self.posed(p, neutral=True).vertices
         sim = umeyama(rest, d.keypoints, weights=d.kp_weight)
         p.scale = sim.scale.reshape(1).clone()
-        p.rotation, p.translation = matrix_to_rotvec(sim.R), sim.t.clone()
+        p.pose.rotation, p.pose.translation = matrix_to_rotvec(sim.R), sim.t.clone()
         return p
 
     # ----------------------------------------------------------------------------- energy
@@ -193,7 +197,7 @@ class PointCloudFit:
         V = self.posed_rows(p, which)
         terms = {"kp": L.keypoint_l1((self.row_landmarks[which] @ V)[None], d.keypoints[None], d.kp_weight[None],
                                      self.body)}
-        theta = (p.theta * self.free).reshape(-1)
+        theta = (p.pose.theta * self.free).reshape(-1)
         terms["pose"] = L.mahalanobis(theta[self.pose_keep], self.pose_mean[self.pose_keep],
                                       self.pose_precision[self.pose_keep][:, self.pose_keep])
         if self.ssm is None:
@@ -201,8 +205,8 @@ class PointCloudFit:
             terms["sym"] = L.symmetry(p.shape, self.template.bone_pairs)
         else:
             terms["shape"] = (p.shape ** 2).mean()
-        terms["rotate"] = L.axis_rotation(p.theta * self.free, self.rotate_axes)
-        terms["kine"] = L.joint_limits(p.theta * self.free, self.template.joint_limits)
+        terms["rotate"] = L.axis_rotation(p.pose.theta * self.free, self.rotate_axes)
+        terms["kine"] = L.joint_limits(p.pose.theta * self.free, self.template.joint_limits)
         if data:
             self._step += 1
             sigma = s.sigma if fresh else self.sigma_at(self._step)
@@ -255,11 +259,10 @@ class PointCloudFit:
     def fit(self, p: PointParams, on_iter=None) -> tuple[PointParams, list[float], int]:
         """Adam, keypoints first then every term; returns the result, the loss per iteration
         and the iteration at which the data term joined."""
-        p = PointParams(*(x.detach().clone().requires_grad_() for x in (p.theta, p.shape, p.scale, p.rotation,
-                                                                       p.translation)))
+        p = p.leaf()
         lr, s = self.s.lr, self.s
-        pose = [{"params": [p.theta], "lr": lr}, {"params": [p.rotation], "lr": lr / 2},
-                {"params": [p.translation], "lr": lr * self.body / 4},
+        pose = [{"params": [p.pose.theta], "lr": lr}, {"params": [p.pose.rotation], "lr": lr / 2},
+                {"params": [p.pose.translation], "lr": lr * self.body / 4},
                 {"params": [p.scale], "lr": lr / 4 * float(p.scale.detach())}]
         # per-bone scales step in proportion to how far their prior lets them go (shape_sd 0.05: lr / 4)
         shape = [{"params": [p.shape], "lr": lr * 2 if self.ssm is not None else lr * 5 * s.shape_sd}]

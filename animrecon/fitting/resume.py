@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.fitting.multiview import TERMS, Poses, Shape
+from animrecon.fitting.multiview import TERMS, Shape
 from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.models.template import Poses
 
 
 def save_resume(path: Path, state: dict, units: str) -> None:

@@ -41,6 +41,49 @@ class PoseParams:
 
 
 @dataclass
+class Poses:
+    """The pose a fitter optimises, for F frames or one: theta (..., B, 3) axis-angle per bone,
+    rotation (..., 3) and translation (..., 3) of the whole (the template's global
+    similarity, its scale aside). :meth:`params` adds an individual's shape for
+    :meth:`Template.forward`. The one pose container of the multi-view fit (frames
+    batched) and of the point fit (one)."""
+
+    theta: torch.Tensor
+    rotation: torch.Tensor
+    translation: torch.Tensor
+
+    def params(self, beta: torch.Tensor | None = None, scale: torch.Tensor | None = None,
+               free: torch.Tensor | None = None) -> PoseParams:
+        """The template's parameters of this pose with per-bone scales ``beta`` and global
+        ``scale``; theta masked by ``free`` (the template's free axes) when given."""
+        theta = self.theta if free is None else self.theta * free
+        return PoseParams(theta, beta, scale, self.rotation, self.translation)
+
+    def select(self, index) -> "Poses":
+        """Frames ``index`` (a list, or a slice) of a batched pose."""
+        return Poses(self.theta[index], self.rotation[index], self.translation[index])
+
+    def frame(self, i: int) -> "Poses":
+        """Frame ``i``, keeping a frame axis of length one."""
+        return self.select(slice(i, i + 1))
+
+    def detach(self) -> "Poses":
+        return Poses(*(x.detach().clone() for x in self.tensors()))
+
+    def leaf(self) -> "Poses":
+        """Detached copies that require grad: what an optimiser steps."""
+        return Poses(*(x.detach().clone().requires_grad_() for x in self.tensors()))
+
+    def tensors(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.theta, self.rotation, self.translation
+
+    @staticmethod
+    def cat(poses: list["Poses"]) -> "Poses":
+        """Batched poses joined along the frame axis."""
+        return Poses(*(torch.cat(parts) for parts in zip(*(p.tensors() for p in poses))))
+
+
+@dataclass
 class Output:
     """vertices (..., N, 3), joints (..., B, 3), keypoints (..., K, 3), bone_transforms
     (..., B, 4, 4) (before the global similarity)."""

@@ -27,12 +27,13 @@ from animrecon.config import settings_for
 from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Poses, Shape
+from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Shape
 from animrecon.fitting.resume import load_resume, save_resume
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.cameras import cameras_of
 from animrecon.io.template import read_template
 from animrecon.io.views import fit_views
+from animrecon.models.template import Poses
 from animrecon.project import Project, writes
 from animrecon.reports.fit import losses_png, report
 
@@ -202,7 +203,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         if "shape" not in state:
             scale, init = fitter.initial_poses()
             shape = fitter.initial_shape(scale)
-            sub = Poses(init.theta[s1_frames], init.rotation[s1_frames], init.translation[s1_frames])
+            sub = init.select(s1_frames)
             iters = cfg.stage1_kp_iters + cfg.stage1_iters
             task = bar.add_task(f"Stage I: shape on {len(s1_frames)} frames", total=iters)
             shape, s1 = fitter.stage1(s1_frames, shape, sub, on_iter=lambda: bar.advance(task))
@@ -219,7 +220,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         fitter.stage2_sequence(shape, init, numbers, state["frames"], saved)
 
     rs = state["frames"]
-    poses = Poses(*(torch.cat([getattr(r["poses"], k) for r in rs]) for k in ("theta", "rotation", "translation")))
+    poses = Poses.cat([r["poses"] for r in rs])
     with torch.no_grad():
         posed = fitter.posed(shape, poses)
     weights = fitter.s.weights

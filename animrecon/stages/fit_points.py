@@ -138,8 +138,8 @@ def fit_datasets(fitter: PointCloudFit, p, posed, total, terms: dict, history: l
     tmpl, cpu = fitter.template, lambda x: x.detach().double().cpu().numpy()  # noqa: E731
     B = tmpl.num_bones
     data_out = {
-        "theta": cpu(p.theta * fitter.free)[None], "beta": cpu(p.shape) if shape_model is None else np.ones((B, 3)),
-        "scale": cpu(p.scale.expand(3)), "rotation": cpu(p.rotation)[None], "translation": cpu(p.translation)[None],
+        "theta": cpu(p.pose.theta * fitter.free)[None], "beta": cpu(p.shape) if shape_model is None else np.ones((B, 3)),
+        "scale": cpu(p.scale.expand(3)), "rotation": cpu(p.pose.rotation)[None], "translation": cpu(p.pose.translation)[None],
         "vertices": cpu(posed.vertices)[None], "joints": cpu(posed.joints)[None], "keypoints": cpu(posed.keypoints)[None],
         "bone_names": np.array(tmpl.bone_names, dtype=object),
         "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
@@ -215,7 +215,7 @@ def run(project: Project, points: Path, template: Path = Path("template.h5"), ke
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     faces = tmpl.faces.cpu().numpy()
     quality = fit_quality(P, cpu(posed.vertices), faces, floor) | {"mirror_ratio": mirror}
-    quality["left_angle_deg"] = left_angle(cpu(p.rotation), left)
+    quality["left_angle_deg"] = left_angle(cpu(p.pose.rotation), left)
     if quality["left_angle_deg"] > 60:
         warn(f"the fitted animal's left is {quality['left_angle_deg']:.0f} deg from clean_cloud.left {left.round(2).tolist()}: "
              "it faces the other way than declared, or the keypoints' left and right names are swapped")
