@@ -197,16 +197,17 @@ class PointCloudFit:
         V = self.posed_rows(p, which)
         terms = {"kp": L.keypoint_l1((self.row_landmarks[which] @ V)[None], d.keypoints[None], d.kp_weight[None],
                                      self.body)}
-        theta = (p.pose.theta * self.free).reshape(-1)
-        terms["pose"] = L.mahalanobis(theta[self.pose_keep], self.pose_mean[self.pose_keep],
+        theta = p.pose.theta * self.free
+        flat = theta.reshape(-1)
+        terms["pose"] = L.mahalanobis(flat[self.pose_keep], self.pose_mean[self.pose_keep],
                                       self.pose_precision[self.pose_keep][:, self.pose_keep])
         if self.ssm is None:
             terms["shape"] = ((p.shape - 1) ** 2).mean() / s.shape_sd ** 2
             terms["sym"] = L.symmetry(p.shape, self.template.bone_pairs)
         else:
             terms["shape"] = (p.shape ** 2).mean()
-        terms["rotate"] = L.axis_rotation(p.pose.theta * self.free, self.rotate_axes)
-        terms["kine"] = L.joint_limits(p.pose.theta * self.free, self.template.joint_limits)
+        terms["rotate"] = L.axis_rotation(theta, self.rotate_axes)
+        terms["kine"] = L.joint_limits(theta, self.template.joint_limits)
         if data:
             self._step += 1
             sigma = s.sigma if fresh else self.sigma_at(self._step)

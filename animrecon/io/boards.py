@@ -13,9 +13,8 @@ from animrecon.io.images import VIDEO_SUFFIXES, gray_frames
 
 def board_intrinsics(folder: Path, spec: BoardSpec, cameras: list[str], max_frames: int = 0) -> dict:
     """K (C, 3, 3), dist (C, 5), image_size (C, 2), RMS (C,) px and board views used (C,) of
-    each camera in ``cameras``
-    from its board images: ``folder/<cam>/`` or ``folder/<cam>.<video>`` (at most
-    ``max_frames`` of them; 0: all)."""
+    each camera in ``cameras`` from its board images: ``folder/<cam>/`` or
+    ``folder/<cam>.<video>`` (at most ``max_frames`` of them; 0: all)."""
     import cv2
 
     out = {"K": [], "dist": [], "image_size": [], "rms_px": [], "views": []}
