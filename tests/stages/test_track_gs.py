@@ -71,6 +71,13 @@ def test_track_gs_errors(project, tiny, capsys):  # noqa: F811
                    "has no frame 3", "masks for every tracked frame")
     one_line_error(capsys, ["-p", project, "track-gs", "--init", "nowhere.h5", "-o", "x.h5"],
                    "nowhere.h5: file not found", "animrecon fit")
+    cams = read_artifact(project / "cameras.h5", "animrecon.cameras")
+    data = dict(cams.data) | {"names": np.array(cams.names("names"), dtype=object)}
+    data["image_size"] = data["image_size"].copy()
+    data["image_size"][1] *= 2  # the second camera claims twice the masks' size
+    write_artifact(project / "cameras.h5", "animrecon.cameras", data, units=cams.units)
+    one_line_error(capsys, ["-p", project, "track-gs", "--init", "init.h5", "--max-frames", "3", "-o", "x.h5"],
+                   "masks.h5: masks are", f"image_size of {cams.names('names')[1]} is not")
     assert not (project / "x.h5").exists()
 
 
