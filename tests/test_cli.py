@@ -12,6 +12,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
+from tests.helpers import project_copy
 
 ANGLES = """keyframes:
   - {}
@@ -31,16 +32,22 @@ def snapshot(folder: Path) -> dict:
             for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
-@pytest.fixture
-def project(tmp_path, pig_h5, capsys, monkeypatch):
-    folder = tmp_path / "proj"
-    assert run(capsys, "init", folder)[0] == 0
+@pytest.fixture(scope="module")
+def posed(tmp_path_factory, pig_h5):
+    """A project with the PIG template and a 5-frame pose of it, made once for the module."""
+    folder = tmp_path_factory.mktemp("cli") / "proj"
+    assert main(["init", str(folder)]) == 0
     shutil.copy(pig_h5, folder / "template.h5")
     (folder / "angles.yaml").write_text(ANGLES)
-    rc, _, err = run(capsys, "-p", folder, "pose", "template.h5", "--angles", "angles.yaml", "--frames", 5)
-    assert rc == 0, err
-    monkeypatch.chdir(folder)  # paths given on the command line are the current directory's
+    assert main(["-p", str(folder), "pose", "template.h5", "--angles", "angles.yaml", "--frames", "5"]) == 0
     return folder
+
+
+@pytest.fixture
+def project(posed, tmp_path, monkeypatch):
+    """A copy of ``posed``, made the current directory (paths given on the command line are
+    the current directory's)."""
+    return project_copy(posed, tmp_path / "proj", monkeypatch)
 
 
 def test_help_lists_commands(capsys):

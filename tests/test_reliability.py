@@ -12,6 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import atomic_path, read_artifact, sha256_file, transaction
@@ -165,6 +166,9 @@ def test_concurrent_writers_take_turns_and_record_what_they_read(project, capsys
     """triangulate-bpst --force and calibrate --force at once: one waits for the other, and
     points3d.h5 records the cameras.h5 it read, in its stage key as in its inputs."""
     old_cameras = sha256_file(project / "cameras.h5")
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["triangulate"]["lambda_t"] = 0.5  # a fixed weight: the choice of one is not what this tests
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     run = "import sys; from animrecon.cli import main; sys.exit(main({args!r}))"
     procs = [subprocess.Popen([sys.executable, "-c", run.format(args=["-p", str(project), "--force", *cmd])],
                               stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)

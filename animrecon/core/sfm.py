@@ -227,10 +227,9 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     ``R <- exp([w]x) R``. With ``refine_focal`` each camera's focal length is refined too (the
     observations stay the pixels they were: ``focal * normalised``), with a prior that costs as
     much as a 1-px error on every observation of the camera for a 10% change: with a narrow
-    field of view, focal length and depth are nearly interchangeable. Returns refined
-    (Rs, ts, X), the final per-observation pixel errors (N,) (NaN where the point is unknown),
-    and with ``refine_focal`` the focal lengths (C,) as a fifth item.
-    """
+    field of view, focal length and depth are nearly interchangeable. Returns the refined
+    cameras and points, the per-observation pixel errors (NaN where the point is unknown) and
+    the focal lengths (:class:`Adjusted`)."""
     import torch
 
     from animrecon.core.triangulation import robust_loss, robust_weights

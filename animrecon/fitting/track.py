@@ -22,6 +22,7 @@ Images are compared masked (the animal over the render's background) and undisto
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -344,7 +345,28 @@ def tracked_index(cfg_dofs: list[str], names: list[str], where: str) -> torch.Te
     return torch.tensor(sorted(chosen))
 
 
-def initial_splats(subject, n: int, seed: int, device) -> tuple:
+@dataclass
+class Subject:
+    """What track-gs tracks: a rig, its initial coordinates (T, D), its surface at the
+    reference pose (world vertices, faces, colours, the part of each vertex (0: background)
+    and the vertices' blend weights over the bones (N, B)), the number of parts, the unit of
+    length, and the pose datasets to write for coordinates q."""
+
+    rig: object
+    q_init: torch.Tensor
+    vertices: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray
+    vertex_parts: np.ndarray
+    vertex_weights: np.ndarray
+    parts: int
+    units: str
+    pose_data: Callable[[torch.Tensor], dict]
+    fps: float | None = None  # the frame rate --init records, if it does
+    frames: np.ndarray | None = None  # the frame numbers --init records, if it does (else 0 .. T-1)
+
+
+def initial_splats(subject: Subject, n: int, seed: int, device) -> tuple:
     """``n`` splats sampled on the subject's surface at the reference pose (its ``vertices``,
     ``faces``, ``colors`` and ``vertex_parts``), each labelled with
     the part of the face it was sampled on (where parts overlap, as two capsules at a joint

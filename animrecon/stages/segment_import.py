@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from animrecon.console import note, warn, wrote
+from animrecon.core.masks import to_masks
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.keypoints2d import by_camera, natural_key
@@ -51,24 +52,6 @@ def per_camera(sources: list[Path], regex: str, fmt: str) -> dict[str, Path]:
                 continue
         entries.append(s)
     return by_camera(entries, regex, "segment_import.cam_regex")
-
-
-def clean(mask: np.ndarray, cfg) -> np.ndarray:
-    """Clean-up of one binary mask (H, W) bool."""
-    from scipy import ndimage
-
-    if cfg.open_px > 0:
-        mask = ndimage.binary_opening(mask, iterations=cfg.open_px)
-    if cfg.close_px > 0:
-        mask = ndimage.binary_closing(mask, iterations=cfg.close_px)
-    if cfg.fill_holes:
-        mask = ndimage.binary_fill_holes(mask)
-    if cfg.largest_component and mask.any():
-        lab, n = ndimage.label(mask)
-        sizes = np.bincount(lab.ravel())
-        sizes[0] = 0
-        mask = lab == sizes.argmax()
-    return mask
 
 
 def part_lookup(cfg, template_path: Path, source: str) -> np.ndarray | None:
@@ -153,23 +136,6 @@ def load_frames(frame_src: dict[str, Path], cams: list[str], where: str) -> tupl
     if rgb.ndim != 5:
         raise AnimreconError(f"{where}: frames are not RGB images")
     return f_index, rgb
-
-
-def to_masks(stack: np.ndarray, cfg, table: np.ndarray | None) -> np.ndarray:
-    """A loaded mask stack (T, H, W[, channels]) as binary or label uint8, cleaned as configured."""
-    if stack.ndim == 4:
-        stack = stack.max(axis=-1)
-    if cfg.labels:
-        stack = np.clip(stack, 0, 255).astype(np.uint8)
-        if table is not None:
-            stack = table[stack]
-    else:
-        stack = (stack > cfg.threshold if stack.max() > 1 else stack > 0).astype(np.uint8)
-    if any((cfg.largest_component, cfg.fill_holes, cfg.open_px, cfg.close_px)):
-        inside = stack > 0
-        cleaned = np.stack([clean(m, cfg) for m in inside])
-        stack = np.where(cleaned & inside, stack, np.where(cleaned, stack.max(initial=1), 0)).astype(np.uint8)
-    return stack
 
 
 @writes

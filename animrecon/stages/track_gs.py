@@ -18,8 +18,6 @@ pose's) and ``reports/track_overlay_XXXX.png``.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +27,7 @@ from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.track import TrackSettings, Views, fit_reference, initial_splats, rig_reference, track_sequence, tracked_index
+from animrecon.fitting.track import Subject, TrackSettings, Views, fit_reference, initial_splats, rig_reference, track_sequence, tracked_index
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.cameras import cameras_of
 from animrecon.io.opensim import write_mot
@@ -39,27 +37,6 @@ from animrecon.models.rig import TemplateRig
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
 from animrecon.reports.track_gs import angles_png, overlay_png, reference_png
-
-
-@dataclass
-class Subject:
-    """What track-gs tracks: a rig, its initial coordinates (T, D), its surface at the
-    reference pose (world vertices, faces, colours, the part of each vertex (0: background)
-    and the vertices' blend weights over the bones (N, B)), the number of parts, the unit of
-    length, and the pose datasets to write for coordinates q."""
-
-    rig: object
-    q_init: torch.Tensor
-    vertices: np.ndarray
-    faces: np.ndarray
-    colors: np.ndarray
-    vertex_parts: np.ndarray
-    vertex_weights: np.ndarray
-    parts: int
-    units: str
-    pose_data: Callable[[torch.Tensor], dict]
-    fps: float | None = None  # the frame rate --init records, if it does
-    frames: np.ndarray | None = None  # the frame numbers --init records, if it does (else 0 .. T-1)
 
 
 def template_subject(template_path: Path, init_path: Path, frame_limit: int | None, ref: int, device) -> Subject:

@@ -81,18 +81,6 @@ def test_track_gs_errors(project, tiny, capsys):  # noqa: F811
     assert not (project / "x.h5").exists()
 
 
-def test_frames_tracked_in_batches(project):
-    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
-    cfg["track_gs"]["batch_frames"] = 2
-    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    assert main(["-p", str(project), "track-gs", "--init", "init.h5", "--max-frames", "5"]) == 0
-    tr = read_artifact(project / "track.h5", "animrecon.track")
-    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
-    err = np.linalg.norm(tr["translation"][1:] - truth["translation"][1:5], axis=1)
-    assert tr["q"].shape[0] == 5 and err.max() < 0.6 * np.linalg.norm(SHIFT), err
-    assert tr["iterations"][1] == tr["iterations"][2]  # frames 1 and 2 were one batch
-
-
 def test_part_masks_label_the_splats(project, capsys):
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
     cfg["segment_import"] = {"labels": True, "part_map": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"]}
@@ -133,9 +121,13 @@ def test_dofs_by_name_or_pattern():
         tracked_index(["*_femur_y"], names, "cfg")
 
 
-def test_a_gap_in_the_frame_numbers_starts_afresh(project, capsys):
-    """--init records frames 0, 1, 2, 8, 9: frame 8 is not started from frame 2's result nor
-    tied to it, but from --init's pose, and still tracked back towards the truth."""
+def test_frames_tracked_in_batches_and_a_gap_starts_afresh(project, capsys):
+    """--init records frames 0, 1, 2, 8, 9 and track_gs.batch_frames is 2: frames 1 and 2 are
+    one batch; frame 8 is not started from frame 2's result nor tied to it, but from --init's
+    pose, and still tracked back towards the truth."""
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["track_gs"]["batch_frames"] = 2
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     init = read_artifact(project / "init.h5", "animrecon.pose")
     T = len(init["theta"])
     rows = np.array([0, 1, 2, 8, 9])
@@ -149,3 +141,4 @@ def test_a_gap_in_the_frame_numbers_starts_afresh(project, capsys):
     assert tr["frames"].tolist() == rows.tolist()
     err = np.linalg.norm(tr["translation"][1:] - truth["translation"][rows[1:]], axis=1)
     assert err.max() < 0.6 * np.linalg.norm(SHIFT), err
+    assert tr["iterations"][1] == tr["iterations"][2]  # frames 1 and 2 were one batch
