@@ -99,3 +99,85 @@ def axis_rotation(theta: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
     """E_rotate: sum of squared theta components (..., B, 3) where ``axes`` (B, 3) is true:
     rotations about those local axes (a spine's roll, a leg's abduction) cost."""
     return (theta ** 2 * axes.to(theta.dtype)).sum((-1, -2)).mean()
+
+
+# --- 4D-Animal's dense 2D cues (monocular fit). Image points are pixels (..., 2), x right and
+# y down; ``scale`` (pixels) makes a term unitless, e.g. half the longer image side (the
+# reference works in NDC, where that half is 1).
+
+
+def chamfer_2d(points: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None,
+               target_valid: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+    """L_obj for one view: the two-way Chamfer distance of projected surface points (N, 2) and
+    mask pixels (M, 2), squared distances / scale^2. The point side is a ``weight`` (N,)
+    -weighted mean (4D-Animal: 1 for a visible point, 0.05 for a hidden one), the mask side a
+    plain mean over ``target_valid`` (M,) (padding off). 0 when either side is empty."""
+    w = torch.ones(points.shape[:-1], dtype=points.dtype, device=points.device) if weight is None else weight.to(points.dtype)
+    ok = torch.ones(target.shape[:-1], dtype=torch.bool, device=target.device) if target_valid is None else target_valid
+    if not bool(ok.any()) or points.shape[-2] == 0 or float(w.sum()) <= 0:
+        return points.sum() * 0
+    tgt = target[ok]
+    d2 = torch.cdist(points / scale, tgt.to(points.dtype) / scale) ** 2  # (N, M')
+    to_mask = (w * d2.min(1).values).sum() / w.sum()
+    to_points = d2.min(0).values.mean()
+    return to_mask + to_points
+
+
+def part_chamfer(points: torch.Tensor, point_part: torch.Tensor, target: torch.Tensor, target_part: torch.Tensor,
+                 weight: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+    """L_part for one view: :func:`chamfer_2d` per part, between the projected vertices of a
+    template region (``point_part`` (N,) labels) and the pixels sampled from that part's mask
+    (``target_part`` (M,) labels; label 0 is background and ignored), averaged over the parts
+    the masks show. A part the template lacks contributes nothing."""
+    terms = []
+    for p in torch.unique(target_part).tolist():
+        sel = point_part == p
+        if p == 0 or not bool(sel.any()):
+            continue
+        w = None if weight is None else weight[sel]
+        terms.append(chamfer_2d(points[sel], target[target_part == p], w, scale=scale))
+    return torch.stack(terms).mean() if terms else points.sum() * 0
+
+
+def correspondence_l2(points: torch.Tensor, target: torch.Tensor, confidence: torch.Tensor, threshold: float = 0.5,
+                      weight: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+    """L_pix: mean distance / scale between each corresponding vertex's projection (N, 2) and
+    its pixel (N, 2), over correspondences with ``confidence`` (N,) above ``threshold``
+    (optionally ``weight``-ed (N,), e.g. 0 for a hidden vertex)."""
+    w = (confidence > threshold).to(points.dtype)
+    if weight is not None:
+        w = w * weight.to(points.dtype)
+    if float(w.sum()) <= 0:
+        return points.sum() * 0
+    d = torch.linalg.vector_norm((points - torch.nan_to_num(target.to(points.dtype))) / scale, dim=-1)
+    return (w * d).sum() / w.sum()
+
+
+def track_l2(proj_a: torch.Tensor, proj_b: torch.Tensor, visible_a: torch.Tensor, track_a: torch.Tensor,
+             track_b: torch.Tensor, track_valid: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    """L_time for one pair of frames a -> b: each track point at frame a (``track_a`` (N, 2))
+    picks the visible vertex whose projection at a (``proj_a`` (V, 2), ``visible_a`` (V,)) is
+    nearest; that vertex projected at b (``proj_b`` (V, 2)) is compared with the track at b
+    (``track_b`` (N, 2)): mean distance / scale over ``track_valid`` (N,) (seen at both
+    frames). The choice of vertex carries no gradient; the projection at b does."""
+    ok = track_valid & visible_a.any()
+    if not bool(ok.any()):
+        return proj_b.sum() * 0
+    with torch.no_grad():
+        d = torch.cdist(track_a[ok].to(proj_a.dtype), proj_a)
+        d = torch.where(visible_a[None], d, torch.full_like(d, torch.inf))
+        nearest = d.argmin(1)
+    return (torch.linalg.vector_norm(proj_b[nearest] - track_b[ok].to(proj_b.dtype), dim=-1) / scale).mean()
+
+
+def laplacian(offsets: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
+    """Laplacian smoothness of per-vertex offsets (V, 3) over a mesh's undirected ``edges``
+    (E, 2): mean over vertices with neighbours of |d_i - mean_{j~i} d_j|^2 (0 for a rigid
+    shift of all vertices)."""
+    V = offsets.shape[0]
+    i = torch.cat([edges[:, 0], edges[:, 1]])
+    j = torch.cat([edges[:, 1], edges[:, 0]])
+    deg = torch.zeros(V, dtype=offsets.dtype, device=offsets.device).index_add(0, i, torch.ones_like(i, dtype=offsets.dtype))
+    mean = torch.zeros_like(offsets).index_add(0, i, offsets[j]) / deg.clamp(min=1)[:, None]
+    has = deg > 0
+    return ((offsets - mean)[has] ** 2).sum(-1).mean() if bool(has.any()) else offsets.sum() * 0

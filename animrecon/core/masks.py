@@ -45,3 +45,14 @@ def to_masks(stack: np.ndarray, cfg, table: np.ndarray | None) -> np.ndarray:
         cleaned = np.stack([clean(m, cfg) for m in inside])
         stack = np.where(cleaned & inside, stack, np.where(cleaned, stack.max(initial=1), 0)).astype(np.uint8)
     return stack
+
+
+def mask_points(labels: np.ndarray, n: int | None, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of a binary or label mask (H, W) as points: (P, 2) float (x, y: column, row)
+    and their labels (P,). With ``n``, at most ``n`` drawn without replacement uniformly over
+    the foreground, so each part gets points in proportion to its area (4D-Animal's N_s)."""
+    rows, cols = np.nonzero(labels)
+    if n is not None and len(rows) > n:
+        pick = np.sort(rng.choice(len(rows), size=n, replace=False))
+        rows, cols = rows[pick], cols[pick]
+    return np.stack([cols, rows], axis=1).astype(np.float64), labels[rows, cols]

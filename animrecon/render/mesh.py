@@ -233,3 +233,15 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, *
 def soft_silhouette(vertices, faces, cameras: Cameras, sigma: float = 1.0, eps: float = 1e-4) -> torch.Tensor:
     """Soft silhouettes (C, H, W); see :func:`render_mesh`."""
     return render_mesh(vertices, faces, cameras, sigma=sigma, eps=eps, buffers=False).silhouette
+
+
+def visible_vertices(face_index: torch.Tensor, faces: torch.Tensor, n_vertices: int) -> torch.Tensor:
+    """Per camera, which vertices are seen: those of a face that is the nearest at some
+    pixel of the face buffer (``Rendered.face_index`` (C, H, W), -1 where empty). (C, N) bool."""
+    C = face_index.shape[0]
+    seen = torch.zeros(C, n_vertices, dtype=torch.bool, device=face_index.device)
+    for c in range(C):
+        f = torch.unique(face_index[c])
+        f = f[f >= 0]
+        seen[c, faces[f].reshape(-1)] = True
+    return seen

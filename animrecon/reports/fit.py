@@ -31,7 +31,7 @@ def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict]
             axes[2].plot(weights[k] * terms[:, i], label=k, lw=1)
     axes[2].set(title="Stage II: weighted terms at the end", xlabel="frame", yscale="log")
     axes[2].legend(fontsize=7)
-    _save(fig, path, "fit: loss curves")
+    _save(fig, path, "fit: loss curves", margins=dict(left=0.045, right=0.99, bottom=0.14, top=0.83, wspace=0.2))
 
 
 def report(project, fitter, cam, vertices, shape, overlay: dict,

@@ -105,3 +105,76 @@ def test_mahalanobis_and_axis_rotation():
     axes = torch.tensor([[True, False, False], [False, False, True]])
     assert torch.isclose(L.axis_rotation(theta, axes), torch.tensor(0.01 + 0.36, **f64))
     assert gradcheck(lambda t: L.axis_rotation(t, axes), (theta.clone().requires_grad_(),))
+
+
+# --- the monocular fit's dense 2D cues (4D-Animal)
+
+
+def t64(x):
+    return torch.tensor(x, **f64)
+
+
+def test_chamfer_2d_by_hand_with_a_hidden_point_down_weighted():
+    pts, mask = t64([[0.0, 0], [2, 0]]), t64([[0.0, 1]])
+    # points -> mask: 1 and 5; mask -> points: 1
+    assert torch.isclose(L.chamfer_2d(pts, mask), t64(3.0 + 1.0))
+    w = t64([1.0, 0.05])  # the second point hidden
+    assert torch.isclose(L.chamfer_2d(pts, mask, w), t64((1 + 0.05 * 5) / 1.05 + 1))
+    assert torch.isclose(L.chamfer_2d(pts, mask, scale=2.0), t64(4.0 / 4))
+    padded = torch.cat([mask, t64([[100.0, 100]])])  # padding is not a mask pixel
+    assert torch.isclose(L.chamfer_2d(pts, padded, target_valid=torch.tensor([True, False])), t64(4.0))
+    assert L.chamfer_2d(pts, mask[:0]) == 0
+    g = torch.rand(5, 2, **f64).requires_grad_()
+    target, w = torch.rand(7, 2, **f64) * 3, torch.rand(5, **f64)
+    assert gradcheck(lambda p: L.chamfer_2d(p, target, w, scale=1.5), (g,))
+
+
+def test_part_chamfer_averages_the_parts_the_masks_show():
+    pts = t64([[0.0, 0], [2, 0], [10, 0]])
+    part = torch.tensor([1, 1, 2])
+    target = t64([[0.0, 1], [10, 2], [5, 5], [50, 50]])
+    labels = torch.tensor([1, 2, 0, 3])  # background, and a part the template lacks: ignored
+    # part 1: 3 + 1 (as above); part 2: 4 + 4
+    assert torch.isclose(L.part_chamfer(pts, part, target, labels), t64((4.0 + 8.0) / 2))
+    assert L.part_chamfer(pts, part, target[2:], labels[2:]) == 0
+    g = torch.rand(6, 2, **f64).requires_grad_()
+    tgt, lab = torch.rand(8, 2, **f64), torch.tensor([1, 2, 1, 2, 1, 2, 0, 1])
+    assert gradcheck(lambda p: L.part_chamfer(p, torch.tensor([1, 1, 1, 2, 2, 2]), tgt, lab), (g,))
+
+
+def test_correspondence_l2_keeps_the_confident_ones():
+    pts, target = t64([[0.0, 0], [0, 0], [5, 5]]), t64([[3.0, 4], [6, 8], [0, 0]])
+    conf = t64([0.9, 0.4, 0.6])
+    assert torch.isclose(L.correspondence_l2(pts, target, conf), t64((5 + math.sqrt(50)) / 2))
+    assert torch.isclose(L.correspondence_l2(pts, target, conf, weight=t64([1.0, 1, 0]), scale=5.0), t64(1.0))
+    assert L.correspondence_l2(pts, target, conf * 0) == 0
+    g = torch.rand(4, 2, **f64).requires_grad_()
+    target = torch.rand(4, 2, **f64) + 2
+    assert gradcheck(lambda p: L.correspondence_l2(p, target, t64([0.9, 0.8, 0.7, 0.1])), (g,))
+
+
+def test_track_l2_follows_the_nearest_visible_vertex():
+    proj_a = t64([[0.0, 0], [10, 0], [1, 0]])
+    visible = torch.tensor([True, True, False])  # vertex 2 is nearer the first track but hidden
+    proj_b = t64([[1.0, 1], [10, 5], [100, 100]])
+    track_a, track_b = t64([[0.9, 0], [9, 0], [1, 0]]), t64([[1.0, 2], [13, 9], [0, 0]])
+    valid = torch.tensor([True, True, False])
+    assert torch.isclose(L.track_l2(proj_a, proj_b, visible, track_a, track_b, valid), t64((1 + 5) / 2))
+    assert torch.isclose(L.track_l2(proj_a, proj_b, visible, track_a, track_b, valid, scale=2.0), t64(1.5))
+    assert L.track_l2(proj_a, proj_b, visible, track_a, track_b, valid & False) == 0
+    g = (torch.rand(6, 2, **f64) * 10).requires_grad_()
+    pa, ta, tb = torch.rand(6, 2, **f64) * 10, torch.rand(4, 2, **f64) * 10, torch.rand(4, 2, **f64) * 10
+    assert gradcheck(lambda pb: L.track_l2(pa, pb, torch.ones(6, dtype=torch.bool), ta, tb,
+                                           torch.ones(4, dtype=torch.bool)), (g,))
+
+
+def test_laplacian_is_zero_for_a_shift_and_one_for_a_bump_on_a_path():
+    edges = torch.tensor([[0, 1], [1, 2]])
+    bump = t64([[0.0, 0, 0], [1, 0, 0], [0, 0, 0]])
+    # vertex 0: |0 - 1|^2, vertex 1: |1 - 0|^2, vertex 2: |0 - 1|^2
+    assert torch.isclose(L.laplacian(bump, edges), t64(1.0))
+    assert torch.isclose(L.laplacian(t64([[0.3, -1, 2]]).expand(3, 3), edges), t64(0.0))
+    lonely = torch.cat([bump, t64([[5.0, 5, 5]])])  # a vertex without edges is not counted
+    assert torch.isclose(L.laplacian(lonely, edges), t64(1.0))
+    g = torch.rand(4, 3, **f64).requires_grad_()
+    assert gradcheck(lambda d: L.laplacian(d, torch.tensor([[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]])), (g,))

@@ -53,3 +53,17 @@ def test_to_masks_maps_labels_through_the_table_and_keeps_0_and_1_masks():
     np.testing.assert_array_equal(to_masks(labels, cfg(labels=True), table), [[[0, 2, 3, 0]]])
     binary = np.array([[[0, 1, 1, 0]]], np.uint8)  # max 1: any non-zero is inside
     np.testing.assert_array_equal(to_masks(binary, cfg(), None), binary)
+
+
+def test_mask_points_are_column_row_and_in_proportion_to_the_part_areas():
+    from animrecon.core.masks import mask_points
+
+    labels = np.zeros((10, 20), np.uint8)
+    labels[0:2, 0:10] = 1  # 20 pixels
+    labels[5:10, 5:17] = 2  # 60 pixels
+    pts, lab = mask_points(labels, None, np.random.default_rng(0))
+    assert len(pts) == 80 and (labels[pts[:, 1].astype(int), pts[:, 0].astype(int)] == lab).all()
+    pts, lab = mask_points(labels, 40, np.random.default_rng(0))
+    assert len(pts) == 40 and len(np.unique(pts, axis=0)) == 40  # drawn without replacement
+    assert 5 <= (lab == 1).sum() <= 15  # a quarter of the area, about a quarter of the points
+    assert len(mask_points(np.zeros((4, 4), np.uint8), 10, np.random.default_rng(0))[0]) == 0

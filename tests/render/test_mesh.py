@@ -176,3 +176,18 @@ def test_near_pairs_match_a_brute_force_loop_and_do_not_depend_on_the_chunk():
         assert len(face) == len(expect)  # no pair twice
     with pytest.raises(MemoryError, match="blur radius"):
         near_pairs(tri, keep, radius, W, H, chunk=50, max_pairs=10)
+
+
+def test_visible_vertices_are_the_front_half_of_a_sphere():
+    """The face buffer's vertices against geometry: on a convex sphere a vertex is seen when
+    its normal faces the camera (well inside the rim) and hidden when it faces away."""
+    from animrecon.core.cameras import camera_centers
+    from animrecon.render.mesh import render_mesh, visible_vertices
+
+    V, F = box()
+    c = cams(3, size=96)
+    seen = visible_vertices(render_mesh(V, F, views(c, 96)).face_index, F, len(V))
+    centres = camera_centers(c["R"], c["t"])
+    for k in range(3):
+        toward = ((V / V.norm(dim=1, keepdim=True)) * (centres[k] - V) / (centres[k] - V).norm(dim=1, keepdim=True)).sum(1)
+        assert seen[k][toward > 0.3].all() and not seen[k][toward < -0.3].any()
