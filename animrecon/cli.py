@@ -166,6 +166,21 @@ def calibrate(
     stage.run(G.open(), keypoints, out, init=init, intrinsics=intrinsics)
 
 
+@app.command("import-tracks")
+def import_tracks(
+    source: Path = typer.Argument(..., help="a point tracker's output: CoTracker or TAPIR / BootsTAP tracks (.npz, .h5)"),
+    out: Path = typer.Option(Path("tracks.h5"), "--out", "-o", help="artifact to write"),
+    camera: Optional[str] = typer.Option(None, "--camera", help="camera the tracks were made in (default: the project's only one)"),
+    layout: str = typer.Option("auto", "--layout", help="auto, NT (points first: tapnet) or TN (frames first: CoTracker)"),
+    coords: str = typer.Option("px", "--coords", help="px, or normalized (0..1 of width and height)"),
+    size: Optional[str] = typer.Option(None, "--size", help="WIDTHxHEIGHT of the frames the tracker ran on, when not the camera's"),
+):
+    """Import 2D point tracks (CoTracker, TAPIR / BootsTAP) of one camera into tracks.h5, in its pixels and frame numbers."""
+    from animrecon.stages import import_tracks as stage
+
+    stage.run(G.open(), source, out, camera=camera, layout=layout, coords=coords, size=_size(size))
+
+
 @app.command("import-calibration")
 def import_calibration(
     source: Path = typer.Argument(..., help="anipose / Pose2Sim calibration.toml, or OpenCV / ROS YAML/XML per camera (a file or a folder)"),

@@ -5,9 +5,11 @@ import hashlib
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
 from tests.helpers import project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
@@ -34,6 +36,8 @@ CASES = [
     (["track-gs", "--init", "truth/pose.h5"], "frames.h5", "masks.h5", False),
     (["build-ssm", "meshes/a.ply", "meshes/b.ply"], "meshes/a.ply", "template.h5", False),
     (["evaluate", "cameras.h5", "truth/cameras.h5"], "cameras.h5", "template.h5", False),
+    (["import-tracks", "tracks.npz", "--camera", "cam1"], "tracks.npz", "template.h5", False),
+    (["import-tracks", "tracks.npz", "--camera", "cam1"], "masks.h5", "cameras.h5", True),
     (["inspect", "template.h5"], "template.h5", "raw/calibration.toml", False),
     (["inspect", "template.ply"], "template.ply", "template.h5", False),
 ]
@@ -49,6 +53,8 @@ def base(tiny, tmp_path_factory):  # noqa: F811
     for args in (["import-keypoints"], ["segment-import"], ["export-skeleton"]):
         assert main(["-p", str(root), *args]) == 0
     (root / "angles.yaml").write_text("keyframes:\n  - {}\n")
+    T = len(read_artifact(root / "masks.h5", "animrecon.masks")["frames"])
+    np.savez(root / "tracks.npz", tracks=np.full((4, T, 2), 10.0), occluded=np.zeros((4, T), bool))
     (root / "meshes").mkdir(exist_ok=True)
     for name in ("a.ply", "b.ply"):
         shutil.copy(root / "template.ply", root / "meshes" / name)

@@ -185,6 +185,17 @@ MASKS = register(Schema(
     },
 ))
 
+TRACKS = register(Schema(
+    "animrecon.tracks", (1, 0),
+    "2D point tracks of one camera (CoTracker, TAPIR / BootsTAP), in the camera's pixels.",
+    {
+        "tracks": D("N T 2", "position of each point in each frame (x right, y down), NaN where unknown", "px"),
+        "visible": D("N T", "whether the tracker saw the point in the frame"),
+        "frames": D("T", "frame number of each column (those of masks.h5 when present)"),
+        "camera_names": D("1", "the camera the tracks were made in"),
+    },
+))
+
 MESHES = register(Schema(
     "animrecon.meshes", (1, 0),
     "Registered meshes with one topology (a shape or pose population) and their parameters.",
