@@ -181,6 +181,22 @@ def import_tracks(
     stage.run(G.open(), source, out, camera=camera, layout=layout, coords=coords, size=_size(size))
 
 
+@app.command("import-correspondences")
+def import_correspondences(
+    source: Path = typer.Argument(..., help="per-pixel template-vertex maps, or CSE pixel embeddings (.npz, .h5)"),
+    out: Path = typer.Option(Path("correspondences.h5"), "--out", "-o", help="artifact to write"),
+    camera: Optional[str] = typer.Option(None, "--camera", help="camera the maps were made in (default: the project's only one)"),
+    vertex_embedding: Optional[Path] = typer.Option(None, "--vertex-embedding", help="the template's per-vertex embedding (V, D), if not in SOURCE"),
+    max_points: int = typer.Option(2000, "--max-points", help="correspondences kept per frame (drawn uniformly on the mask)"),
+    template: Path = typer.Option(Path("template.h5"), "--template", "-t", help="template whose vertices the maps index"),
+):
+    """Import dense pixel-to-vertex correspondences (vertex maps or CSE embeddings) of one camera into correspondences.h5."""
+    from animrecon.stages import import_correspondences as stage
+
+    stage.run(G.open(), source, out, camera=camera, vertex_embedding=vertex_embedding, max_points=max_points,
+              template=template)
+
+
 @app.command("import-calibration")
 def import_calibration(
     source: Path = typer.Argument(..., help="anipose / Pose2Sim calibration.toml, or OpenCV / ROS YAML/XML per camera (a file or a folder)"),

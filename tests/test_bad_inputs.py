@@ -38,6 +38,8 @@ CASES = [
     (["evaluate", "cameras.h5", "truth/cameras.h5"], "cameras.h5", "template.h5", False),
     (["import-tracks", "tracks.npz", "--camera", "cam1"], "tracks.npz", "template.h5", False),
     (["import-tracks", "tracks.npz", "--camera", "cam1"], "masks.h5", "cameras.h5", True),
+    (["import-correspondences", "cse.npz", "--camera", "cam1"], "cse.npz", "template.h5", False),
+    (["import-correspondences", "cse.npz", "--camera", "cam1"], "template.h5", "cameras.h5", False),
     (["inspect", "template.h5"], "template.h5", "raw/calibration.toml", False),
     (["inspect", "template.ply"], "template.ply", "template.h5", False),
 ]
@@ -55,6 +57,8 @@ def base(tiny, tmp_path_factory):  # noqa: F811
     (root / "angles.yaml").write_text("keyframes:\n  - {}\n")
     T = len(read_artifact(root / "masks.h5", "animrecon.masks")["frames"])
     np.savez(root / "tracks.npz", tracks=np.full((4, T, 2), 10.0), occluded=np.zeros((4, T), bool))
+    H, W = read_artifact(root / "masks.h5", "animrecon.masks")["masks"].shape[-2:]
+    np.savez(root / "cse.npz", vertex=np.zeros((T, H, W), np.int32))
     (root / "meshes").mkdir(exist_ok=True)
     for name in ("a.ply", "b.ply"):
         shutil.copy(root / "template.ply", root / "meshes" / name)

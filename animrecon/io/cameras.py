@@ -209,3 +209,29 @@ def cameras_of(art, dtype=None, device=None):
     f = lambda k: torch.as_tensor(np.asarray(art[k]), dtype=dtype or torch.float64, device=device)  # noqa: E731
     return Cameras(f("K"), f("dist"), f("R"), f("t"), torch.as_tensor(np.asarray(art["image_size"]), dtype=torch.long),
                    list(art.names("names")))
+
+
+def one_camera(camera: str | None, cameras: Path, masks: Path, what: str) -> tuple[str, tuple[int, int], dict]:
+    """The camera ``what`` (e.g. "the tracks") were made in: its name (``camera``, else the
+    only one of ``cameras``, else of ``masks``) and image size (W, H), and the files read."""
+    from animrecon.io.artifact import read_artifact
+
+    if cameras.exists():
+        art, used = read_artifact(cameras, "animrecon.cameras"), {"cameras": cameras}
+        known = {n: (int(w), int(h)) for n, (w, h) in zip(art.names("names"), art["image_size"])}
+    elif masks.exists():
+        art, used = read_artifact(masks, "animrecon.masks"), {"masks": masks}
+        H, W = art["masks"].shape[-2:]
+        known = {n: (int(W), int(H)) for n in art.names("camera_names")}
+    else:
+        raise AnimreconError(f"{cameras}: file not found (the camera's image size, for {what}: `animrecon calibrate` "
+                             "or `import-calibration`; or masks.h5 from `animrecon segment-import`)")
+    source = next(iter(used.values())).name
+    if camera is None:
+        if len(known) != 1:
+            raise AnimreconError(f"{source}: {len(known)} cameras ({', '.join(known)}); say which one {what} were "
+                                 "made in with --camera")
+        camera = next(iter(known))
+    if camera not in known:
+        raise AnimreconError(f"--camera {camera}: not a camera of {source} ({', '.join(known)})")
+    return camera, known[camera], used

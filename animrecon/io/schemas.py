@@ -196,6 +196,18 @@ TRACKS = register(Schema(
     },
 ))
 
+CORRESPONDENCES = register(Schema(
+    "animrecon.correspondences", (1, 0),
+    "Pixel-to-template-vertex correspondences of one camera (CSE-style), up to P per frame.",
+    {
+        "pixels": D("T P 2", "the pixel (x, y), NaN in padding", "px"),
+        "vertex": D("T P", "the template vertex it shows, -1 in padding"),
+        "confidence": D("T P", "the model's confidence in 0..1 (1 when it gave none; 0 in padding)"),
+        "frames": D("T", "frame number of each row (those of masks.h5)"),
+        "camera_names": D("1", "the camera the maps were made in"),
+    },
+))
+
 MESHES = register(Schema(
     "animrecon.meshes", (1, 0),
     "Registered meshes with one topology (a shape or pose population) and their parameters.",

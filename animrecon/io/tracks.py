@@ -17,13 +17,13 @@ Files are read with ``allow_pickle=False``: an object array is refused, never un
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from animrecon.errors import AnimreconError
+from animrecon.io.arrays import read_arrays
 
 POSITION_KEYS = ("pred_tracks", "tracks", "points", "coords")
 VISIBLE_KEYS = ("pred_visibility", "visibility", "visibles", "visible")
@@ -40,24 +40,6 @@ class Tracks:
     visible: np.ndarray
 
 
-def _arrays(path: Path) -> dict[str, np.ndarray]:
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        if suffix in (".h5", ".hdf5"):
-            import h5py
-
-            with h5py.File(path, "r") as f:
-                return {k: f[k][()] for k in f.keys() if isinstance(f[k], h5py.Dataset)}
-    except ValueError as e:  # an object array: it would need pickle
-        raise AnimreconError(f"{path}: {e} (point tracks are numeric arrays; object arrays are never unpickled)") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as e:
-        raise AnimreconError(f"{path}: not a readable {suffix[1:].upper()} file ({e or 'empty'})") from None
-    raise AnimreconError(f"{path}: point tracks are read from .npz or .h5 files, not {suffix or 'a file without a suffix'}")
-
-
 def _pick(arrays: dict, keys: tuple[str, ...]) -> tuple[str, np.ndarray] | None:
     for k in keys:
         if k in arrays:
@@ -69,7 +51,7 @@ def read_tracks(path: Path, image_size: tuple[int, int], *, frames: int | None =
                 coords: str = "px", size: tuple[int, int] | None = None) -> Tracks:
     """The tracks of ``path`` in the pixels of a camera whose images are ``image_size`` (W, H);
     ``frames``, the recording's frame count, tells the axes apart when the keys do not."""
-    arrays = _arrays(path)
+    arrays = read_arrays(path)
     found = _pick(arrays, POSITION_KEYS)
     if found is None:
         raise AnimreconError(f"{path}: no point positions (expected one of {', '.join(POSITION_KEYS)}; "

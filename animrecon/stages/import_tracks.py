@@ -15,35 +15,9 @@ import numpy as np
 from animrecon.console import wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.cameras import one_camera
 from animrecon.io.tracks import read_tracks
 from animrecon.project import Project, writes
-
-
-def camera_of(project: Project, camera: str | None, cameras: Path, masks: Path) -> tuple[str, tuple[int, int], dict]:
-    """The camera's name and image size (W, H), and the project files they came from."""
-    known: dict[str, tuple[int, int]] = {}
-    used: dict[str, Path] = {}
-    if cameras.exists():
-        art = read_artifact(cameras, "animrecon.cameras")
-        known = {n: (int(w), int(h)) for n, (w, h) in zip(art.names("names"), art["image_size"])}
-        used["cameras"] = cameras
-    elif masks.exists():
-        art = read_artifact(masks, "animrecon.masks")
-        H, W = art["masks"].shape[-2:]
-        known = {n: (int(W), int(H)) for n in art.names("camera_names")}
-        used["masks"] = masks
-    else:
-        raise AnimreconError(f"{cameras}: file not found (import-tracks needs the camera's image size: "
-                             "`animrecon calibrate` / `import-calibration`, or masks.h5 from `animrecon segment-import`)")
-    source = next(iter(used.values())).name
-    if camera is None:
-        if len(known) != 1:
-            raise AnimreconError(f"{source}: {len(known)} cameras ({', '.join(known)}); say which one the tracks "
-                                 "were made in with --camera")
-        camera = next(iter(known))
-    if camera not in known:
-        raise AnimreconError(f"--camera {camera}: not a camera of {source} ({', '.join(known)})")
-    return camera, known[camera], used
 
 
 @writes
@@ -56,7 +30,7 @@ def run(project: Project, source: Path, out: Path = Path("tracks.h5"), *, camera
     source, out = project.path(source), project.path(out)
     project.require({"tracks": source})
     cameras, masks = project.path(cameras), project.path(masks)
-    name, image_size, inputs = camera_of(project, camera, cameras, masks)
+    name, image_size, inputs = one_camera(camera, cameras, masks, "the tracks")
     if masks.exists():
         inputs["masks"] = masks
     inputs["tracks"] = source

@@ -69,7 +69,7 @@ def test_bad_track_files_get_one_line_errors(tmp_path):
     with pytest.raises(AnimreconError, match="never unpickled"):
         read_tracks(tmp_path / "object.npz", (W, H))
     (tmp_path / "t.txt").write_text("1 2")
-    with pytest.raises(AnimreconError, match="from .npz or .h5 files"):
+    with pytest.raises(AnimreconError, match="read from .npz or .h5 files"):
         read_tracks(tmp_path / "t.txt", (W, H))
 
 
