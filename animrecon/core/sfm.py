@@ -431,3 +431,35 @@ def scaled(cal: Calibration, s: float) -> Calibration:
     """The calibration ``cal`` with its world scaled by ``s`` (camera centres and points; the
     rotations and the errors stay)."""
     return replace(cal, t={c: v * s for c, v in cal.t.items()}, points=cal.points * s)
+
+
+def focal_guess(image_size: tuple[int, int]) -> float:
+    """A focal length (px) for a camera nobody calibrated: 1.2 times the longer image side
+    (COLMAP's prior; about a 45-degree field of view across the longer side)."""
+    return 1.2 * float(max(image_size))
+
+
+def pose_from_correspondences(pixels: np.ndarray, points: np.ndarray, K: np.ndarray, threshold_px: float = 4.0,
+                              min_inliers: int = 6, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A camera's pose (R, t: world to camera) from 2D-3D correspondences, pixels (P, 2) of
+    undistorted images to points (P, 3) (e.g. template vertices a CSE map names, or the
+    centroids of the template's parts against those of the part masks), by RANSAC-PnP and
+    refinement (pycolmap) with the intrinsics ``K``; the inlier mask (P,). None when fewer
+    than ``min_inliers`` agree."""
+    import pycolmap
+
+    ok = np.isfinite(pixels).all(1) & np.isfinite(points).all(1)
+    if ok.sum() < max(4, min_inliers):
+        return None
+    xy = (pixels[ok] - K[:2, 2]) / np.array([K[0, 0], K[1, 1]])  # normalised, then in units of one focal
+    f = float(np.sqrt(K[0, 0] * K[1, 1]))
+    opts = pycolmap.AbsolutePoseEstimationOptions()
+    opts.ransac.max_error = threshold_px
+    opts.ransac.random_seed = seed
+    est = pycolmap.estimate_and_refine_absolute_pose(xy * f, points[ok].astype(np.float64), _camera(f), opts)
+    if est is None or int(est["num_inliers"]) < min_inliers:
+        return None
+    pose = est["cam_from_world"]
+    inliers = np.zeros(len(pixels), bool)
+    inliers[np.flatnonzero(ok)] = np.asarray(est["inlier_mask"], bool)
+    return np.asarray(pose.rotation.matrix()), np.asarray(pose.translation).ravel(), inliers
