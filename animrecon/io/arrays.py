@@ -30,3 +30,18 @@ def read_arrays(path: Path) -> dict[str, np.ndarray]:
     except (OSError, EOFError, zipfile.BadZipFile) as e:
         raise AnimreconError(f"{path}: not a readable {suffix[1:].upper()} file ({e or 'empty'})") from None
     raise AnimreconError(f"{path}: cues are read from .npz or .h5 files, not {suffix or 'a file without a suffix'}")
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """An NPZ that ``np.load`` reads, compressed and byte-identical for the same arrays (NumPy's
+    own ``savez`` stamps each entry with the time of writing), written atomically."""
+    from animrecon.io.artifact import atomic_path
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as z:
+            for name, a in arrays.items():
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                with z.open(info, "w", force_zip64=True) as f:
+                    np.lib.format.write_array(f, np.asanyarray(a), allow_pickle=False)

@@ -50,6 +50,54 @@ def _names(x) -> np.ndarray:
     return np.array(list(x), dtype=object)
 
 
+class CueRecorder:
+    """The dense cues a monocular fit uses, made from the renders as they come (``synth`` with a
+    preset that has ``cues``): per camera the true vertex maps and, for 128 vertices seen in the
+    first frame, their projections and visibility; :meth:`write` turns them into what a CSE
+    model and a point tracker would report (:mod:`animrecon.synth.observe`), in
+    ``raw/cse/CAM.npz`` (vertex + confidence maps) and ``raw/tracks/CAM.npz`` (CoTracker
+    layout), with the truth in ``truth/tracks/CAM.npz``."""
+
+    def __init__(self, C: int, T: int, rng: np.random.Generator, points: int = 128):
+        self.rng, self.points = rng, points
+        self.maps: list[list[np.ndarray]] = [[] for _ in range(C)]
+        self.chosen: list[np.ndarray] | None = None
+        self.uv, self.vis = np.zeros((C, T, points, 2)), np.zeros((C, T, points), bool)
+
+    def add(self, t: int, views, V: np.ndarray, cams: dict) -> None:
+        from animrecon.synth.render import keypoint_visibility
+
+        if self.chosen is None:
+            self.chosen = [self.rng.choice(np.unique(m[m >= 0]), self.points, replace=len(np.unique(m[m >= 0])) < self.points)
+                           for m in views.vertex]
+        for c, m in enumerate(views.vertex):
+            self.maps[c].append(m)
+        ids = np.concatenate(self.chosen)
+        uv, vis = keypoint_visibility(V[ids], cams, views.depth, np.zeros(len(ids)))
+        P = self.points
+        for c in range(len(self.chosen)):
+            self.uv[c, t], self.vis[c, t] = uv[c, c * P:(c + 1) * P], vis[c, c * P:(c + 1) * P]
+
+    def write(self, root: Path, names: list[str], template: Template) -> None:
+        from scipy.spatial import cKDTree
+
+        from animrecon.io.arrays import write_npz
+        from animrecon.synth.observe import observe_correspondences, observe_tracks
+
+        rest = template.vertices.numpy()
+        neighbours = cKDTree(rest).query(rest, k=12)[1][:, 1:]
+        mirror = template.mirror.numpy()
+        for c, cam in enumerate(names):
+            vertex, conf = observe_correspondences(np.stack(self.maps[c]), mirror, neighbours, self.rng)
+            xy, vis = observe_tracks(self.uv[c], self.vis[c], self.rng)
+            for path, arrays in ((root / "raw" / "cse" / f"{cam}.npz", {"vertex": vertex, "confidence": conf}),
+                                 (root / "raw" / "tracks" / f"{cam}.npz",
+                                  {"pred_tracks": xy[None].astype(np.float32), "pred_visibility": vis[None]}),
+                                 (root / "truth" / "tracks" / f"{cam}.npz",
+                                  {"vertex": self.chosen[c], "tracks": self.uv[c], "visible": self.vis[c]})):
+                write_npz(path, arrays)
+
+
 def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.synth.bee import build_bee
     from animrecon.synth.ct import BUILD_ISO_LEVEL, BUILD_MAX_LEVEL, ISO_LEVEL, ct_scan
@@ -59,8 +107,8 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     from animrecon.synth.rig import ring_rig
 
     root, stamp = project.root, created_stamp()
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(5)]
-    rng_motion, rng_cams, rng_obs, rng_img, rng_ct = streams
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]  # the first 5 as before
+    rng_motion, rng_cams, rng_obs, rng_img, rng_ct, rng_cues = streams
     template = build_bee()
     write_template(root / "template.h5", template, config=text, stage_key=key, created=stamp)
     motion = bee_motion(template, preset.frames, preset.fps, rng_motion)
@@ -91,6 +139,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     uv_all = np.zeros((C, T, len(tol), 2))
     vis_all = np.zeros((C, T, len(tol)), dtype=bool)
     first = None
+    cues = CueRecorder(C, T, rng_cues) if preset.cues else None
     with progress() as bar:
         task = bar.add_task(f"rendering {C} views x {T} frames", total=T)
         for t in range(T):
@@ -106,6 +155,8 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
                 write_png(truth / "depth" / cam / name, np.clip(np.round(dep), 0, 65535).astype(np.uint16))
             if t == 0:
                 first = views
+            if cues is not None:
+                cues.add(t, views, V[t], cams)
             bar.advance(task)
     write_artifact(truth / "keypoints2d.h5", "animrecon.keypoints2d", {
         "keypoints": uv_all, "confidence": vis_all.astype(np.float64), "camera_names": _names(cams["names"]),
@@ -116,6 +167,8 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
         write_dlc_h5(root / "raw" / "dlc" / f"{cam}{DLC_SCORER}.h5", obs["xy"][c], obs["likelihood"][c],
                      template.keypoint_names, DLC_SCORER)
 
+    if cues is not None:
+        cues.write(root, cams["names"], template)
     from animrecon.plots import contact_sheet_png
 
     contact_sheet_png(root / "reports" / "contact_sheet.png", first.rgb, first.mask, obs["xy"][:, 0], vis_all[:, 0],

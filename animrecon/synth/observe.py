@@ -42,3 +42,43 @@ def observe_keypoints(uv: np.ndarray, visible: np.ndarray, image_size: np.ndarra
     conf = np.where(outlier, rng.uniform(0.05, 0.6, err.shape), conf)
     xy = np.clip(xy, 0, size - 1)
     return {"xy": xy, "likelihood": np.clip(conf, 0, 1), "outlier": outlier, "swapped": swap}
+
+
+def observe_correspondences(vertex: np.ndarray, mirror: np.ndarray, neighbours: np.ndarray, rng: np.random.Generator,
+                            wrong_rate: float = 0.15, mirror_rate: float = 0.05, drop_rate: float = 0.1
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """What a CSE model reports for true vertex maps (..., H, W) (-1: background): a share of
+    pixels dropped, a share given a nearby vertex (one of ``neighbours`` (N, k) of the true
+    one), a share its left/right twin (``mirror`` (N,)), the usual CSE confusion; confidences
+    lower for the wrong ones, though not all below 0.5. Returns (vertex int32, confidence
+    float16)."""
+    on = vertex >= 0
+    u = rng.random(vertex.shape)
+    v = np.where(on, vertex, 0)
+    near = neighbours[v, rng.integers(0, neighbours.shape[1], vertex.shape)]
+    out = np.where(u < wrong_rate, near, v)
+    out = np.where((u >= wrong_rate) & (u < wrong_rate + mirror_rate), mirror[v], out)
+    drop = rng.random(vertex.shape) < drop_rate
+    out = np.where(on & ~drop, out, -1).astype(np.int32)
+    conf = np.where(u < wrong_rate + mirror_rate, rng.uniform(0.1, 0.8, vertex.shape), rng.uniform(0.5, 1.0, vertex.shape))
+    return out, np.where(out >= 0, conf, 0).astype(np.float16)
+
+
+def observe_tracks(uv: np.ndarray, visible: np.ndarray, rng: np.random.Generator, drift_px: float = 0.25,
+                   noise_px: float = 0.5, slip_rate: float = 0.05, flip_rate: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
+    """What a point tracker reports for true tracks uv (T, P, 2) and visibility (T, P): a
+    random-walk drift (``drift_px`` a frame) and jitter, a share of tracks that slip 5-15 px
+    onto another surface from some frame on, and a share of visibility flags wrong."""
+    T, P, _ = uv.shape
+    drift = np.cumsum(drift_px * rng.standard_normal((T, P, 2)), axis=0)
+    xy = uv + drift + noise_px * rng.standard_normal(uv.shape)
+    slips = rng.random(P) < slip_rate
+    start = rng.integers(1, max(T, 2), P)
+    offset = rng.uniform(5, 15, P)[:, None] * _unit(rng.standard_normal((P, 2)))
+    xy = xy + (slips[None, :, None] & (np.arange(T)[:, None, None] >= start[None, :, None])) * offset[None]
+    vis = visible ^ (rng.random((T, P)) < flip_rate)
+    return xy, vis
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)

@@ -3,7 +3,7 @@
 Each pixel's ray goes through its centre, undistorted with the camera's lens model, so the
 renders agree with :func:`animrecon.core.cameras.project`. Outputs per camera: RGB (vertex
 colours, Lambert shading on a background), silhouette, part labels, depth (z in the camera
-frame, NaN where nothing is hit).
+frame, NaN where nothing is hit) and the vertex each pixel shows (a CSE map's truth).
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ class Views:
     mask: np.ndarray   # (C, H, W) bool
     parts: np.ndarray  # (C, H, W) uint8, 0 = background
     depth: np.ndarray  # (C, H, W) float32, NaN = background
+    vertex: np.ndarray  # (C, H, W) int32, the hit face's vertex nearest the hit (-1 = background)
 
 
 def ray_array(origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
@@ -63,7 +64,7 @@ class RayRenderer:
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),
                             o3d.core.Tensor(self.faces))
-        rgbs, masks, parts, depths = [], [], [], []
+        rgbs, masks, parts, depths, verts = [], [], [], [], []
         for R, (origin, dirs) in zip(self.cams["R"], self.rays):
             H, W = dirs.shape[:2]
             rays = ray_array(origin, dirs)
@@ -86,7 +87,9 @@ class RayRenderer:
             parts.append(np.where(mask, self.face_parts[prim], 0).astype(np.uint8))
             z_cam = (dirs @ R.T)[..., 2]
             depths.append(np.where(mask, t_hit * z_cam, np.nan).astype(np.float32))
-        return Views(np.stack(rgbs), np.stack(masks), np.stack(parts), np.stack(depths))
+            nearest = np.take_along_axis(f, bary[..., 0].argmax(-1)[..., None], -1)[..., 0]
+            verts.append(np.where(mask, nearest, -1).astype(np.int32))
+        return Views(np.stack(rgbs), np.stack(masks), np.stack(parts), np.stack(depths), np.stack(verts))
 
 
 def keypoint_visibility(keypoints: np.ndarray, cams: dict, depth: np.ndarray, tolerance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

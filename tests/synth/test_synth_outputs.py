@@ -210,3 +210,33 @@ def test_triangulate_errors(tiny, tmp_path, capsys):
     if (tmp_path / "keypoints2d.h5").exists():
         assert main(["-p", str(tmp_path), "triangulate-bpst"]) == 2
         assert "triangulate.segments[0]" in capsys.readouterr().err
+
+
+def test_dense_cues_agree_with_the_truth_as_a_cse_model_and_a_tracker_would(tiny):
+    """raw/cse: most confident pixels name a vertex that projects within a pixel or two, some are
+    wrong; raw/tracks (CoTracker's layout) drift from the true projections by about a pixel."""
+    from animrecon.core.cameras import project
+    from animrecon.io.correspondences import read_correspondences
+    from animrecon.io.tracks import read_tracks
+
+    pose = read_artifact(tiny / "truth" / "pose.h5", "animrecon.pose")
+    cams = read_artifact(tiny / "truth" / "cameras.h5", "animrecon.cameras")
+    W, H = (int(v) for v in cams["image_size"][0])
+    c = read_correspondences(tiny / "raw" / "cse" / "cam1.npz", (W, H), pose["vertices"].shape[1], max_points=10**6)
+    errs, confs = [], []
+    for t in range(len(pose["vertices"])):
+        ok = c.vertex[t] >= 0
+        X = torch.as_tensor(pose["vertices"][t][c.vertex[t, ok]])[None]
+        uv = project(X, *(torch.as_tensor(cams[k][:1]) for k in ("K", "dist", "R", "t"))).numpy()[0]
+        errs.append(np.linalg.norm(uv - c.xy[t, ok], axis=1))
+        confs.append(c.confidence[t, ok])
+    err, conf = np.concatenate(errs), np.concatenate(confs)
+    masks = np.stack([cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) > 0 for p in sorted((tiny / "raw" / "masks" / "cam1").glob("*.png"))])
+    assert 0.8 < len(err) / masks.sum() < 0.95  # about a tenth of the object's pixels dropped
+    assert np.median(err) < 1.0 and 0.01 < (err > 3).mean() < 0.2  # most right, some wrong
+    assert (err[conf > 0.5] > 3).mean() < (err[conf <= 0.5] > 3).mean()  # the wrong ones are less confident
+    tr = read_tracks(tiny / "raw" / "tracks" / "cam2.npz", (W, H))
+    truth = np.load(tiny / "truth" / "tracks" / "cam2.npz")
+    drift = np.linalg.norm(tr.xy - truth["tracks"].transpose(1, 0, 2), axis=-1)
+    assert tr.xy.shape[1] == len(pose["vertices"]) and 0.2 < np.median(drift) < 3
+    assert 0.9 < (tr.visible == truth["visible"].T).mean() < 1.0  # a few visibility flags wrong
