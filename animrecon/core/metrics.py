@@ -244,3 +244,44 @@ def leave_one_camera_out(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor
         seen = torch.isfinite(xy[..., c, :]).all(-1) & (conf[..., c] > 0) & torch.isfinite(X).all(-1)
         out.append(e[seen].cpu().numpy())
     return out
+
+
+# --- held-out frames of a monocular fit (4D-Animal's protocol)
+
+
+def held_out_blocks(n_frames: int, train: int = 15, test: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices split into contiguous blocks of ``train`` fitted frames followed by
+    ``test`` held-out ones, repeated over the sequence: (train indices, held-out indices)."""
+    if train < 1 or test < 0:
+        raise ValueError(f"train {train} and test {test}: expected train >= 1, test >= 0")
+    held = (np.arange(n_frames) % (train + test)) >= train
+    return np.flatnonzero(~held), np.flatnonzero(held)
+
+
+def image_scores(pred: np.ndarray, gt: np.ndarray, mask: np.ndarray | None = None) -> dict:
+    """PSNR (dB; inf for identical images) and SSIM (scikit-image's) of rendered against
+    observed RGB images (..., H, W, 3) in 0..1, per image and their means; with ``mask``
+    (..., H, W), PSNR over the mask's pixels only (SSIM stays whole-image: its windows need
+    the neighbourhood)."""
+    from skimage.metrics import structural_similarity
+
+    pred, gt = np.asarray(pred, np.float64).reshape(-1, *pred.shape[-3:]), np.asarray(gt, np.float64).reshape(-1, *gt.shape[-3:])
+    masks = np.ones(pred.shape[:3], bool) if mask is None else np.asarray(mask, bool).reshape(-1, *mask.shape[-2:])
+    psnr, ssim = [], []
+    for i in range(len(pred)):
+        mse = float(((pred[i] - gt[i])[masks[i]] ** 2).mean()) if masks[i].any() else math.nan
+        psnr.append(math.nan if math.isnan(mse) else math.inf if mse == 0 else 10 * math.log10(1.0 / mse))
+        ssim.append(float(structural_similarity(gt[i], pred[i], channel_axis=-1, data_range=1.0)))
+    return {"psnr": float(np.nanmean(psnr)), "ssim": float(np.mean(ssim)), "psnr_per_image": psnr, "ssim_per_image": ssim}
+
+
+def acceleration_error(pred, gt) -> float:
+    """Temporal jitter: the mean distance between predicted and true joint accelerations
+    (second differences over consecutive frames) of sequences (T, J, 3); NaN joints left out."""
+    p, g = _t(pred), _t(gt)
+    if p.shape != g.shape or p.ndim != 3:
+        raise ShapeError(f"acceleration_error: shapes {tuple(p.shape)} and {tuple(g.shape)}; expected equal (T, J, 3)")
+    if len(p) < 3:
+        return math.nan
+    acc = lambda x: x[2:] - 2 * x[1:-1] + x[:-2]  # noqa: E731
+    return nanmean(torch.linalg.vector_norm(acc(p) - acc(g), dim=-1))

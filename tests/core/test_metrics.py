@@ -144,3 +144,42 @@ def test_camera_errors_by_hand():
     assert two["mean_reprojection_px"] == pytest.approx(0, abs=1e-6)
     with pytest.raises(ShapeError, match="at least 2 cameras"):
         M.camera_errors({k: v[:1] for k, v in pred.items()}, {k: v[:1] for k, v in gt.items()})
+
+
+def test_held_out_blocks_follow_the_15_and_5_protocol():
+    from animrecon.core.metrics import held_out_blocks
+
+    train, test = held_out_blocks(45)
+    assert test.tolist() == [15, 16, 17, 18, 19, 35, 36, 37, 38, 39]
+    assert len(train) == 35 and set(train) | set(test) == set(range(45)) and not set(train) & set(test)
+    assert held_out_blocks(10, 2, 0)[1].size == 0
+
+
+def test_image_scores_psnr_by_hand_and_ssim_of_identical_images():
+    from animrecon.core.metrics import image_scores
+
+    rng = np.random.default_rng(0)
+    gt = rng.random((2, 16, 16, 3))
+    pred = gt.copy()
+    pred[1] = np.clip(gt[1] + 0.1, 0, 1)
+    s = image_scores(pred[:1], gt[:1])
+    assert s["psnr"] == np.inf and np.isclose(s["ssim"], 1.0)
+    mask = np.zeros((2, 16, 16), bool)
+    mask[1, 4:8, 4:8] = True
+    mse = ((pred[1] - gt[1])[mask[1]] ** 2).mean()
+    m = image_scores(pred[1:], gt[1:], mask[1:])
+    assert np.isclose(m["psnr"], 10 * np.log10(1 / mse)) and m["ssim"] < 1
+    from skimage.metrics import peak_signal_noise_ratio
+
+    assert np.isclose(image_scores(pred[1:], gt[1:])["psnr"], peak_signal_noise_ratio(gt[1], pred[1], data_range=1.0))
+
+
+def test_acceleration_error_is_zero_for_a_constant_velocity_offset_and_by_hand_for_a_jolt():
+    from animrecon.core.metrics import acceleration_error
+
+    T = np.arange(6, dtype=float)[:, None, None]
+    gt = np.concatenate([T * [1.0, 0, 0], T * [0, 2.0, 0]], axis=1)  # (6, 2, 3)
+    assert acceleration_error(gt + T * 0.5 + 3, gt) == 0  # drift at constant velocity is no jitter
+    jolt = gt.copy()
+    jolt[3, 0, 2] += 1.0  # one joint jumps 1 at frame 3: accelerations +1, -2, +1 at frames 2, 3, 4
+    assert np.isclose(acceleration_error(jolt, gt), (1 + 2 + 1) / (4 * 2))
