@@ -361,9 +361,32 @@ def fit(
     no_mask: bool = typer.Option(False, "--no-mask", help="ablation: no silhouette term"),
     no_rgb: bool = typer.Option(False, "--no-rgb", help="ablation: no colour term"),
     no_temp: bool = typer.Option(False, "--no-temp", help="ablation: no temporal term"),
+    monocular: bool = typer.Option(False, "--monocular", help="fit one camera's masks, correspondences and point tracks, no keypoints (4D-Animal)"),
+    camera: Optional[str] = typer.Option(None, "--camera", help="with --monocular: the camera to fit (default: the only one)"),
+    correspondences: Optional[Path] = typer.Option(None, "--correspondences", help="with --monocular: import-correspondences' artifact (default correspondences.h5 when present)"),
+    tracks: Optional[Path] = typer.Option(None, "--tracks", help="with --monocular: import-tracks' artifact (default tracks.h5 when present)"),
+    no_obj: bool = typer.Option(False, "--no-obj", help="ablation (--monocular): no mask Chamfer term"),
+    no_pix: bool = typer.Option(False, "--no-pix", help="ablation (--monocular): no correspondence term"),
+    no_time: bool = typer.Option(False, "--no-time", help="ablation (--monocular): no point-track term"),
 ):
-    """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages), or with
-    --points to a point cloud and scan keypoints (cattle SSM pipeline)."""
+    """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages), with
+    --points to a point cloud and scan keypoints (cattle SSM pipeline), or with --monocular to
+    one camera's dense cues (4D-Animal)."""
+    off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
+                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time)) if v)
+    if monocular:
+        from animrecon.errors import AnimreconError
+        from animrecon.stages import fit_monocular
+
+        if points is not None or keypoints is not None or ssm is not None:
+            raise AnimreconError("--monocular fits dense 2D cues: it takes no --points, --keypoints or --ssm")
+        fit_monocular.run(G.open(), template, cameras, masks, frames, correspondences, tracks, out, camera=camera,
+                          off=off, frame_limit=max_frames)
+        return
+    if camera is not None or correspondences is not None or tracks is not None or {"obj", "pix", "time"} & set(off):
+        from animrecon.errors import AnimreconError
+
+        raise AnimreconError("--camera, --correspondences, --tracks, --no-obj, --no-pix and --no-time go with --monocular")
     if points is not None:
         from animrecon.stages import fit_points
 
@@ -376,8 +399,6 @@ def fit(
     from animrecon.stages import fit as stage
 
     keypoints = keypoints or Path("points3d.h5")
-    off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
-                               ("temp", no_temp)) if v)
     stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames)
 
 

@@ -339,6 +339,41 @@ class FitConfig:
     write_meshes: bool = option(True, "also write one PLY mesh per frame under meshes/fit/")
 
 
+@section("fit_monocular")
+@dataclass
+class FitMonocularConfig:
+    """`animrecon fit --monocular`: the template fitted to one camera's dense cues (4D-Animal)."""
+
+    w_obj: float = option(100.0, "weight of L_obj, the two-way Chamfer of mask pixels and projected vertices "
+                          "(squared, in half image sides), at the end of the staged schedule")
+    w_pix: float = option(1.0, "weight of L_pix, correspondences' pixels against their vertices' projections "
+                          "(in image sides)")
+    w_time: float = option(1.0, "weight of L_time, point tracks against the vertices they start on (in image sides)")
+    w_mask: float = option(1.0, "weight of the L2 silhouette term through the soft renderer")
+    w_rgb: float = option(0.2, "weight of the silhouette-weighted L1 colour term (with frames.h5)")
+    w_sym: float = option(1.0, "weight of bilateral symmetry of the bone scales")
+    w_kine: float = option(1.0, "weight of the squared hinge on joint limits")
+    w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
+    ablate: list[str] = option([], "terms switched off (obj, pix, time, mask, rgb, sym, kine, temp)")
+    schedule: Literal["staged", "one-step"] = option("staged", "staged: global poses first, then joint angles and "
+                                                     "shape, then colours, L_obj rising and L_pix falling at the "
+                                                     "paper's milestones; one-step: everything from the start")
+    iters: int = option(300, "Adam steps over the whole sequence (the milestones scale with it)", min=1)
+    batch_frames: int = option(8, "frames per step (a mini-batch of the sequence)", min=1)
+    lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
+    patience: int = option(1000, "stop after this many steps without improvement", min=1)
+    tol: float = option(1e-4, "relative loss improvement that counts as one")
+    render_px: int = option(128, "longest image side (px) at which the cues are compared", min=8)
+    sigma: float = option(0.5, "soft silhouette sharpness at the render size (px^2)")
+    gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
+    fit_scale: bool = option(False, "fit the global scale too: one camera cannot tell a larger animal from a nearer "
+                             "one, so by default the template keeps its own size and the depth follows from it")
+    hidden_weight: float = option(0.05, "L_obj weight of a vertex the face buffer says is hidden (4D-Animal's)", min=0)
+    confidence: float = option(0.5, "correspondences at or below this confidence are left out of L_pix", min=0)
+    mask_points: int = option(2000, "mask pixels sampled per frame for L_obj", min=10)
+    overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
+
+
 @section("fit_points")
 @dataclass
 class FitPointsConfig:

@@ -38,6 +38,8 @@ CASES = [
     (["evaluate", "cameras.h5", "truth/cameras.h5"], "cameras.h5", "template.h5", False),
     (["import-tracks", "tracks.npz", "--camera", "cam1"], "tracks.npz", "template.h5", False),
     (["import-tracks", "tracks.npz", "--camera", "cam1"], "masks.h5", "cameras.h5", True),
+    (["fit", "--monocular", "--camera", "cam1"], "masks.h5", "cameras.h5", False),
+    (["fit", "--monocular", "--camera", "cam1"], "template.h5", "masks.h5", False),
     (["import-correspondences", "cse.npz", "--camera", "cam1"], "cse.npz", "template.h5", False),
     (["import-correspondences", "cse.npz", "--camera", "cam1"], "template.h5", "cameras.h5", False),
     (["inspect", "template.h5"], "template.h5", "raw/calibration.toml", False),

@@ -212,8 +212,9 @@ def cameras_of(art, dtype=None, device=None):
 
 
 def one_camera(camera: str | None, cameras: Path, masks: Path, what: str) -> tuple[str, tuple[int, int], dict]:
-    """The camera ``what`` (e.g. "the tracks") were made in: its name (``camera``, else the
-    only one of ``cameras``, else of ``masks``) and image size (W, H), and the files read."""
+    """The camera ``what`` says (e.g. "the tracks were made in", "to fit"): its name
+    (``camera``, else the only one of ``cameras``, else of ``masks``) and image size (W, H),
+    and the files read."""
     from animrecon.io.artifact import read_artifact
 
     if cameras.exists():
@@ -224,13 +225,13 @@ def one_camera(camera: str | None, cameras: Path, masks: Path, what: str) -> tup
         H, W = art["masks"].shape[-2:]
         known = {n: (int(W), int(H)) for n in art.names("camera_names")}
     else:
-        raise AnimreconError(f"{cameras}: file not found (the camera's image size, for {what}: `animrecon calibrate` "
+        raise AnimreconError(f"{cameras}: file not found (the camera's image size is needed: `animrecon calibrate` "
                              "or `import-calibration`; or masks.h5 from `animrecon segment-import`)")
     source = next(iter(used.values())).name
     if camera is None:
         if len(known) != 1:
-            raise AnimreconError(f"{source}: {len(known)} cameras ({', '.join(known)}); say which one {what} were "
-                                 "made in with --camera")
+            raise AnimreconError(f"{source}: {len(known)} cameras ({', '.join(known)}); say which one {what} "
+                                 "with --camera")
         camera = next(iter(known))
     if camera not in known:
         raise AnimreconError(f"--camera {camera}: not a camera of {source} ({', '.join(known)})")

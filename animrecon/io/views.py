@@ -155,3 +155,66 @@ def track_views(cameras: Cameras, masks_path: Path, frames_path: Path, size: tup
     flat = cameras.undistorted()
     return torch.as_tensor(ims), torch.as_tensor(ms), [flat.cropped(b.tolist(), size) for b in boxes], \
         None if labels is None else torch.as_tensor(labels)
+
+
+def _to_render(xy: np.ndarray, full: tuple[int, int], size: tuple[int, int]) -> np.ndarray:
+    """Pixels of the full image in the resized one (pixel centres at integers, as
+    :func:`animrecon.core.cameras.crop_intrinsics` maps them)."""
+    s = np.array([size[0] / full[0], size[1] / full[1]])
+    return (xy + 0.5) * s - 0.5
+
+
+def monocular_views(camera: str, full: tuple[int, int], masks_path: Path, frames_path: Path | None,
+                    corr_path: Path | None, tracks_path: Path | None, size: tuple[int, int],
+                    frame_limit: int | None = None) -> dict:
+    """For ``fit --monocular``, one camera's cues at the render ``size`` (W, H), by the masks'
+    frame numbers: ``numbers`` (T,), ``masks`` (T, h, w) in 0..1 and ``full_masks`` (T, H, W)
+    bool, ``images`` (T, h, w, 3) in 0..1 and ``full_rgb`` (T, H, W, 3) uint8 or None, the
+    ``background`` colour, ``corr`` (pixels (T, P, 2), vertices (T, P), confidences (T, P)) and
+    ``tracks`` (positions (N, T, 2), visibility (N, T)) or None. A cue file whose frames share
+    none with the masks is an error; frames it lacks have no cue there."""
+    art = read_artifact(masks_path, "animrecon.masks")
+    numbers = np.asarray(art["frames"], np.int64)[:frame_limit]
+    names = art.names("camera_names")
+    if camera not in names:
+        raise AnimreconError(f"{masks_path}: no masks of camera {camera} (it has {', '.join(names)})")
+    full_masks = art["masks"][names.index(camera), :len(numbers)] > 0
+    W, H = full
+    if full_masks.shape[-2:] != (H, W):
+        raise AnimreconError(f"{masks_path}: masks are {full_masks.shape[-1]}x{full_masks.shape[-2]}, the camera's "
+                             f"image_size {W}x{H}")
+    out = {"numbers": numbers, "full_masks": full_masks, "images": None, "full_rgb": None,
+           "background": (1.0, 1.0, 1.0), "corr": None, "tracks": None,
+           "masks": resize_stack(full_masks[None].astype(np.float32), size)[0]}
+    if frames_path is not None:
+        rgb, col = camera_stack(frames_path, "animrecon.frames", "frames", [camera], numbers)
+        if (col < 0).any():
+            raise AnimreconError(f"{frames_path}: no frame {numbers[np.argmax(col < 0)]} of {camera} (masks.h5 has it)")
+        rgb = rgb[0]
+        outside = rgb[~full_masks]
+        if len(outside):
+            out["background"] = tuple(float(v) for v in np.median(outside.reshape(-1, 3), 0) / 255.0)
+        out["full_rgb"], out["images"] = rgb, resize_stack(rgb[None], size)[0]
+    for key, path, schema in (("corr", corr_path, "animrecon.correspondences"), ("tracks", tracks_path, "animrecon.tracks")):
+        if path is None:
+            continue
+        cue = read_artifact(path, schema)
+        if cue.names("camera_names") != [camera]:
+            raise AnimreconError(f"{path}: made in camera {', '.join(cue.names('camera_names'))}, the fit is of {camera}")
+        col = by_frame(cue["frames"], numbers)
+        if (col < 0).all():
+            raise AnimreconError(f"{path}: no frames in common with {masks_path.name} (frames {cue['frames'][0]}.."
+                                 f"{cue['frames'][-1]} against {numbers[0]}..{numbers[-1]})")
+        have = col >= 0
+        if key == "corr":
+            P = cue["vertex"].shape[1]
+            xy, vid, conf = np.full((len(numbers), P, 2), np.nan), np.full((len(numbers), P), -1), np.zeros((len(numbers), P))
+            xy[have], vid[have], conf[have] = (_to_render(cue["pixels"][col[have]], full, size), cue["vertex"][col[have]],
+                                               cue["confidence"][col[have]])
+            out["corr"] = (xy, vid, conf)
+        else:
+            N = cue["tracks"].shape[0]
+            xy, vis = np.full((N, len(numbers), 2), np.nan), np.zeros((N, len(numbers)), bool)
+            xy[:, have], vis[:, have] = _to_render(cue["tracks"][:, col[have]], full, size), cue["visible"][:, col[have]]
+            out["tracks"] = (xy, vis)
+    return out

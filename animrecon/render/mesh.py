@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from animrecon.core.cameras import Cameras, project, world_to_camera
@@ -245,3 +246,15 @@ def visible_vertices(face_index: torch.Tensor, faces: torch.Tensor, n_vertices: 
         f = f[f >= 0]
         seen[c, faces[f].reshape(-1)] = True
     return seen
+
+
+def hard_silhouettes(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> np.ndarray:
+    """Silhouettes (C, T, H, W) uint8 (0 / 1) of meshes (T, N, 3) at the cameras' size: the
+    soft renderer at a sharpness of 0.05 px^2, thresholded at one half (what ``fit`` writes to
+    ``fit_masks.h5`` for ``evaluate``)."""
+    W, H = cameras.size
+    out = np.zeros((len(cameras), len(vertices), H, W), np.uint8)
+    with torch.no_grad():
+        for t in range(len(vertices)):
+            out[:, t] = (soft_silhouette(vertices[t], faces, cameras, sigma=0.05) > 0.5).cpu().numpy()
+    return out

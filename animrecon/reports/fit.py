@@ -54,3 +54,40 @@ def report(project, fitter, cam, vertices, shape, overlay: dict,
         outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
         written.append(p)
     return written
+
+
+def monocular_report(project, template, vertices, shape, views: dict, rendered: np.ndarray, camera: str,
+                     shown: list[int], history: list[float], terms: np.ndarray, weights: dict, out: Path) -> list[Path]:
+    """``fit --monocular``'s pictures: a PLY per frame under ``meshes/<out>/``, the fitted
+    outline over the camera's frame and mask for the frames ``shown`` (``rendered`` (T, H, W)
+    of that camera), and the loss curves; the overlay paths."""
+    from animrecon.fitting.monocular import MILESTONES, MONO_TERMS
+    from animrecon.io.mesh import write_mesh
+    from animrecon.plots import _pyplot, _save, outline_overlay_png
+
+    faces = template.faces.cpu().numpy()
+    colors = shape.colors.clamp(0, 1).cpu().numpy()
+    for t in range(len(vertices)):
+        write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
+    written = []
+    for t in shown:
+        p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
+        rgb = None if views["full_rgb"] is None else views["full_rgb"][t][None]
+        outline_overlay_png(p, rgb, views["full_masks"][t][None], [camera], rendered[t][None].astype(float),
+                            title=f"fit --monocular: frame {views['numbers'][t]}")
+        written.append(p)
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))
+    axes[0].plot(history, lw=0.8)
+    for m in MILESTONES:
+        axes[0].axvline(m * max(len(history), 1), color="gray", ls="--", lw=0.6)
+    axes[0].set(title="total loss per step (dashed: the schedule's milestones)", xlabel="step", yscale="log")
+    for i, k in enumerate(MONO_TERMS):
+        col = terms[:, i]
+        if weights.get(k, 0) > 0 and np.isfinite(col).any() and (col[np.isfinite(col)] > 0).any():
+            axes[1].plot(np.asarray(views["numbers"]), weights[k] * col, label=k, lw=1)
+    axes[1].set(title="weighted terms of each frame at the end", xlabel="frame", yscale="log")
+    axes[1].legend(fontsize=7)
+    _save(fig, project.path("reports") / f"{out.stem}_losses.png", "fit --monocular: loss curves",
+          margins=dict(left=0.06, right=0.99, bottom=0.14, top=0.83, wspace=0.2))
+    return written

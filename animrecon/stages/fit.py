@@ -35,6 +35,7 @@ from animrecon.io.template import read_template
 from animrecon.io.views import fit_views
 from animrecon.models.template import Poses
 from animrecon.project import Project, writes
+from animrecon.render.mesh import hard_silhouettes
 from animrecon.reports.fit import losses_png, report
 
 ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")
@@ -74,19 +75,6 @@ def settings_from(cfg, off: set[str]) -> FitSettings:
     s = settings_for(FitSettings, cfg, TERMS)
     s.weights.update({k: 0.0 for k in off})
     return s
-
-
-def fit_masks(fitter: MultiViewFit, vertices: torch.Tensor, cam) -> np.ndarray:
-    """Hard silhouettes (C, T, H, W) uint8 of the fitted meshes at the cameras' full size."""
-    from animrecon.render.mesh import soft_silhouette
-
-    cameras = cameras_of(cam)
-    W, H = cameras.size
-    out = np.zeros((len(cameras), len(vertices), H, W), np.uint8)
-    faces = fitter.template.faces.cpu()
-    for t in range(len(vertices)):
-        out[:, t] = (soft_silhouette(vertices[t], faces, cameras, sigma=0.05) > 0.5).numpy()
-    return out
 
 
 def prepare(project: Project, cfg, paths: dict, off: set[str], frames: Path, frame_limit: int | None) -> tuple:
@@ -225,7 +213,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
         posed = fitter.posed(shape, poses)
     weights = fitter.s.weights
     vertices = posed.vertices.cpu()
-    rendered = fit_masks(fitter, vertices, cam)
+    rendered = hard_silhouettes(vertices, fitter.template.faces.cpu(), cameras_of(cam))
     inputs = dict(paths)
     common = dict(units=tmpl.units, config=text, inputs=inputs, stage_key=key)
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(cam.names("names"), dtype=object),

@@ -34,7 +34,7 @@ def run(project: Project, source: Path, out: Path = Path("correspondences.h5"), 
         paths["vertex_embedding"] = project.path(vertex_embedding)
     project.require(paths, {"template": "make it with `animrecon import-template` or `build-template`",
                             "masks": "the object's masks: `animrecon segment-import`"})
-    name, image_size, used = one_camera(camera, project.path(cameras), masks, "the correspondences")
+    name, image_size, used = one_camera(camera, project.path(cameras), masks, "the maps were made in")
     inputs = paths | used
     if max_points < 1:
         raise AnimreconError(f"--max-points {max_points}: expected at least 1")

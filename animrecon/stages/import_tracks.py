@@ -30,7 +30,7 @@ def run(project: Project, source: Path, out: Path = Path("tracks.h5"), *, camera
     source, out = project.path(source), project.path(out)
     project.require({"tracks": source})
     cameras, masks = project.path(cameras), project.path(masks)
-    name, image_size, inputs = one_camera(camera, cameras, masks, "the tracks")
+    name, image_size, inputs = one_camera(camera, cameras, masks, "the tracks were made in")
     if masks.exists():
         inputs["masks"] = masks
     inputs["tracks"] = source

@@ -1,0 +1,256 @@
+"""4D-Animal: the template fitted to one camera's dense 2D cues, without keypoints, no files.
+
+Parameters as in :mod:`animrecon.fitting.multiview` (shared per-bone scales beta, global scale s
+and per-vertex colours f; per frame theta_t, phi_t, gamma_t), posed by the template's LBS and
+seen by one camera (static, its intrinsics at the render size).
+
+Energy (:mod:`animrecon.core.losses`, each optional with its cue): L_obj, the two-way Chamfer
+of the mask's pixels and the projected vertices (hidden vertices, by the renderer's face
+buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
+projections; L_time, point tracks against the vertex nearest where each starts; the soft
+silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness.
+Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time), so the
+weights carry no unit and do not change with the render size.
+
+Start: each frame's pose by RANSAC-PnP of its confident correspondences against the rest
+template (:func:`animrecon.core.sfm.pose_from_correspondences`); a frame without enough takes
+its nearest neighbour's; with no correspondences at all, the template is centred on the mask
+at the depth where it covers the mask's extent.
+
+One camera cannot tell a larger animal from a nearer one: the global scale stays the
+template's unless ``fit_scale`` (per-bone proportions beta are fitted either way).
+
+Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
+and scale alone, then joint angles and bone scales, then colours; L_obj's weight rises
+1 -> 100 -> 500 -> 800 (of 800), L_pix's falls 5 -> 0.1 -> 0.01 (of 5), L_time's rises from
+1 % to all of it at the first milestone. ``one-step``: every parameter and the final weights
+from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
+frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from animrecon.core import losses as L
+from animrecon.core.cameras import Cameras, project
+from animrecon.core.rotations import matrix_to_rotvec
+from animrecon.core.sfm import pose_from_correspondences
+from animrecon.fitting.adam import adam
+from animrecon.fitting.multiview import Shape
+from animrecon.models.template import Poses, Template
+from animrecon.render.mesh import render_mesh, visible_vertices
+
+MONO_TERMS = ("obj", "pix", "time", "mask", "rgb", "sym", "kine", "temp")
+MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
+
+
+@dataclass
+class MonoData:
+    """One camera's cues at the render size: the camera; masks (T, h, w) in 0..1 and their
+    sampled pixels (per frame (M, 2)); RGB (T, h, w, 3) or None; correspondences (pixels
+    (T, P, 2), vertices (T, P) long (-1: none), confidences (T, P)) or None; tracks
+    (positions (N, T, 2), visibility (N, T) bool) or None; the background colour."""
+
+    cameras: Cameras
+    masks: torch.Tensor
+    mask_points: list[torch.Tensor]
+    images: torch.Tensor | None = None
+    corr: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+    tracks: tuple[torch.Tensor, torch.Tensor] | None = None
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass
+class MonoSettings:
+    """The ``fit_monocular`` config section's values by name (``config.settings_for``)."""
+
+    weights: dict[str, float]
+    schedule: str
+    iters: int
+    batch_frames: int
+    lr: float
+    patience: int
+    tol: float
+    sigma: float
+    gamma: float
+    hidden_weight: float
+    confidence: float
+    fit_scale: bool  # one camera cannot tell size from depth: off, the template keeps its own size
+
+
+def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
+    """Each cue term's share of its weight at ``step`` of ``iters`` (see the module doc)."""
+    if not staged:
+        return {"obj": 1.0, "pix": 0.002, "time": 1.0}
+    m1, m2, m3, m4 = (round(m * iters) for m in MILESTONES)
+    obj = 1 / 800 if step < m1 else 100 / 800 if step < m2 else 500 / 800 if step < m4 else 1.0
+    pix = 1.0 if step < m2 else 0.02 if step < m3 else 0.002
+    return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0}
+
+
+class MonocularFit:
+    """The fit of one template to one camera's cues (see the module doc)."""
+
+    def __init__(self, template: Template, data: MonoData, settings: MonoSettings, seed: int = 0):
+        self.template, self.data, self.s = template, data, settings
+        self.like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
+        self.free = template.free_axes.to(**self.like)
+        self.rest = template(template.rest_params()).vertices.detach()
+        span = self.rest.amax(0) - self.rest.amin(0)
+        self.body = float(span.norm())
+        W, H = data.cameras.size
+        self.half, self.side = max(W, H) / 2, float(max(W, H))
+        self.T = data.masks.shape[0]
+        self.gen = torch.Generator().manual_seed(seed)
+        self.step = 0
+
+    # ----------------------------------------------------------------------------- start
+    def initial_poses(self) -> tuple[Poses, np.ndarray]:
+        """Each frame's global pose from PnP of its correspondences, with theta at rest, and
+        which frames PnP posed (the others copy their nearest posed frame, see the module doc)."""
+        cam = self.data.cameras
+        K, Rc, tc = (x[0].detach().cpu().double().numpy() for x in (cam.K, cam.R, cam.t))
+        rest = self.rest.cpu().numpy()
+        R = np.zeros((self.T, 3, 3))
+        t = np.zeros((self.T, 3))
+        posed = np.zeros(self.T, bool)
+        if self.data.corr is not None:
+            xy, vid, conf = (x.cpu().numpy() for x in self.data.corr)
+            for f in range(self.T):
+                ok = (vid[f] >= 0) & (conf[f] > self.s.confidence)
+                est = pose_from_correspondences(xy[f, ok], rest[vid[f, ok]], K, threshold_px=max(2.0, self.side / 60))
+                if est is not None:
+                    R[f], t[f] = Rc.T @ est[0], Rc.T @ (est[1] - tc)
+                    posed[f] = True
+        if posed.any():
+            have = np.flatnonzero(posed)
+            for f in np.flatnonzero(~posed):
+                g = have[np.abs(have - f).argmin()]
+                R[f], t[f] = R[g], t[g]
+        else:
+            for f in range(self.T):
+                R[f], t[f] = self._centred(f, K, Rc, tc, rest)
+        f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
+        B = self.template.num_bones
+        return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
+
+    def _centred(self, f: int, K, Rc, tc, rest) -> tuple[np.ndarray, np.ndarray]:
+        """The rest template facing the camera's axes, its centre on the mask's centroid, at
+        the depth where its size matches the mask's extent."""
+        pts = self.data.mask_points[f].cpu().numpy()
+        if len(pts) == 0:
+            pts = np.array([[K[0, 2], K[1, 2]]])
+        centre = pts.mean(0)
+        extent = max(float(np.linalg.norm(pts.max(0) - pts.min(0))), 1.0)
+        depth = K[0, 0] * self.body / extent
+        ray = np.linalg.solve(K, np.array([centre[0], centre[1], 1.0]))
+        t_cam = ray * depth - rest.mean(0)  # in the camera frame, the template's axes the camera's
+        return Rc.T, Rc.T @ (t_cam - tc)
+
+    def initial_shape(self) -> Shape:
+        B = self.template.num_bones
+        return Shape(torch.ones(B, 3, **self.like), torch.ones(3, **self.like),
+                     self.template.vertex_colors.to(**self.like).clone())
+
+    # ----------------------------------------------------------------------------- energy
+    def energy(self, frames: list[int], poses: Poses, shape: Shape, factors: dict[str, float],
+               colours: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The weighted total and each (unweighted) term over the consecutive ``frames``
+        (poses: theirs), the cue terms' weights scaled by ``factors``."""
+        d, s, t = self.data, self.s, self.template
+        w = s.weights
+        params = poses.params(shape.beta, shape.scale, self.free)
+        out = t(params)
+        cam = d.cameras
+        dtype = cam.K.dtype
+        terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "mask", "rgb", "time")}
+        previous = None
+        colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
+        for i, f in enumerate(frames):
+            V = out.vertices[i].to(dtype)
+            uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
+            r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
+            seen = visible_vertices(r.face_index, t.faces, len(V))[0]
+            if w.get("obj", 0) > 0:
+                wv = torch.where(seen, 1.0, s.hidden_weight).to(dtype)
+                terms["obj"].append(L.chamfer_2d(uv, d.mask_points[f].to(dtype), wv, scale=self.half))
+            if w.get("mask", 0) > 0:
+                terms["mask"].append(L.silhouette_l2(r.silhouette[0], d.masks[f]))
+            if colors is not None:
+                terms["rgb"].append(L.rgb_l1(r.rgb[0], d.images[f], r.silhouette[0]))
+            if d.corr is not None and w.get("pix", 0) > 0:
+                xy, vid, conf = (x[f] for x in d.corr)
+                ok = vid >= 0
+                terms["pix"].append(L.correspondence_l2(uv[vid[ok]], xy[ok], conf[ok], s.confidence, scale=self.side))
+            if d.tracks is not None and w.get("time", 0) > 0 and previous is not None:
+                g, uv_g, seen_g = previous  # the frame before, in this window
+                txy, tvis = d.tracks
+                terms["time"].append(L.track_l2(uv_g, uv, seen_g, txy[:, g], txy[:, f], tvis[:, g] & tvis[:, f],
+                                                scale=self.side))
+            previous = (f, uv.detach(), seen)
+        done = {k: torch.stack(v).mean() for k, v in terms.items() if v}
+        done["sym"] = L.symmetry(shape.beta, t.bone_pairs)
+        done["kine"] = L.joint_limits(params.theta, t.joint_limits)
+        done["temp"] = L.temporal(params.theta)
+        total = sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(out.vertices.dtype) for k, v in done.items())
+        return total, done
+
+    # ----------------------------------------------------------------------------- optimise
+    def _window(self) -> list[int]:
+        n = min(self.s.batch_frames, self.T)
+        start = int(torch.randint(0, self.T - n + 1, (1,), generator=self.gen))
+        return list(range(start, start + n))
+
+    def fit(self, poses: Poses, shape: Shape, on_iter=None) -> tuple[Poses, Shape, list[float]]:
+        """All frames' poses and the shared shape from ``poses`` / ``shape`` (the start); the
+        loss of each step."""
+        p = poses.leaf()
+        sh = Shape(*(x.detach().clone().requires_grad_() for x in (shape.beta, shape.scale, shape.colors)))
+        lr, n = self.s.lr, self.s.iters
+        staged = self.s.schedule == "staged"
+        m1, m2 = (round(m * n) for m in MILESTONES[:2])
+        globals_ = [{"params": [p.rotation], "lr": lr / 2}, {"params": [p.translation], "lr": lr * self.body / 4}]
+        if self.s.fit_scale:
+            globals_.append({"params": [sh.scale], "lr": lr / 4})
+        joints = [{"params": [p.theta], "lr": lr}, {"params": [sh.beta], "lr": lr / 4}]
+        colours = [{"params": [sh.colors], "lr": lr}]
+        phases = [(globals_, m1, False), (globals_ + joints, m2 - m1, False), (globals_ + joints + colours, n - m2, True)] \
+            if staged else [(globals_ + joints + colours, n, True)]
+        history: list[float] = []
+
+        def closure(with_colours: bool) -> torch.Tensor:
+            frames = self._window()
+            factors = schedule_factors(self.step, n, staged)
+            total, _ = self.energy(frames, p.select(frames), sh, factors, with_colours)
+            self.step += 1
+            return total
+
+        for groups, steps, with_colours in phases:
+            history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
+        return p.detach(), Shape(*(x.detach() for x in (sh.beta, sh.scale, sh.colors))), history
+
+    def frame_terms(self, poses: Poses, shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+        """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
+        where a term has no cue); a frame's L_time is that of the pair of frames ending there."""
+        losses, rows = np.zeros(self.T), np.full((self.T, len(MONO_TERMS)), np.nan)
+        final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
+        with torch.no_grad():
+            for f in range(self.T):
+                total, terms = self.energy([f], poses.select([f]), shape, final, True)
+                if f > 0 and self.data.tracks is not None and self.s.weights.get("time", 0) > 0:
+                    pair = self.energy([f - 1, f], poses.select([f - 1, f]), shape, final, True)[1]
+                    terms["time"] = pair["time"]
+                    total = total + self.s.weights["time"] * final["time"] * pair["time"]
+                losses[f] = float(total)
+                for j, k in enumerate(MONO_TERMS):
+                    if k in terms:
+                        rows[f, j] = float(terms[k])
+        return losses, rows
+
+    def posed(self, shape: Shape, poses: Poses):
+        """The template's Output for ``poses`` with ``shape``."""
+        return self.template(poses.params(shape.beta, shape.scale, self.free))

@@ -1,0 +1,148 @@
+"""``animrecon fit --monocular``: the template fitted to one camera's dense cues (4D-Animal).
+
+Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static),
+that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
+(import-correspondences: L_pix and the start by PnP) and ``tracks.h5`` (import-tracks: L_time),
+and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
+
+Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera and which
+frames PnP posed), ``fit_masks.h5`` (the fit's silhouettes in every camera of ``cameras.h5``:
+``evaluate`` scores them against ``masks.h5``, so cameras the fit never saw are novel views),
+a PLY per frame under ``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and
+``reports/fit_losses.png``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from animrecon.config import settings_for
+from animrecon.console import note, out as stdout, progress, wrote
+from animrecon.core.masks import mask_points
+from animrecon.core.sampling import evenly_spaced
+from animrecon.errors import AnimreconError
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings
+from animrecon.io.artifact import write_artifact
+from animrecon.io.cameras import cameras_of, one_camera
+from animrecon.io.template import read_template
+from animrecon.io.views import monocular_views
+from animrecon.project import Project, writes
+from animrecon.render.mesh import hard_silhouettes
+from animrecon.reports.fit import monocular_report
+
+CUES = {"frames": "rgb", "correspondences": "pix", "tracks": "time"}  # optional input -> the term it feeds
+
+
+def input_paths(project: Project, template: Path, cameras: Path, masks: Path, optional: dict[str, Path],
+                off: set[str]) -> dict[str, Path]:
+    """The required inputs, checked to exist, and the optional cues that exist and feed a
+    term that is on (a cue given by name that is missing is an error)."""
+    paths = {"template": project.path(template), "cameras": project.path(cameras), "masks": project.path(masks)}
+    project.require(paths, {"template": "`animrecon import-template` or `build-template`",
+                            "cameras": "one camera: `animrecon import-calibration`, or `calibrate`",
+                            "masks": "make it with `animrecon segment-import`"})
+    for role, (path, given) in optional.items():
+        p = project.path(path)
+        if CUES[role] in off:
+            continue
+        if p.exists():
+            paths[role] = p
+        elif given:
+            raise AnimreconError(f"{p}: file not found (--{role})")
+    return paths
+
+
+def data_of(views: dict, cameras, cfg, seed: int, device) -> MonoData:
+    """The fitter's data from :func:`animrecon.io.views.monocular_views`' arrays."""
+    rng = np.random.default_rng(seed)
+    f32 = lambda x: None if x is None else torch.as_tensor(np.asarray(x), dtype=torch.float32, device=device)  # noqa: E731
+    points = [f32(mask_points(m > 0.5, cfg.mask_points, rng)[0]) for m in views["masks"]]
+    corr = None if views["corr"] is None else (f32(views["corr"][0]), torch.as_tensor(views["corr"][1], device=device),
+                                               f32(views["corr"][2]))
+    tracks = None if views["tracks"] is None else (f32(views["tracks"][0]),
+                                                   torch.as_tensor(views["tracks"][1], device=device))
+    return MonoData(cameras.to(device, torch.float32), f32(views["masks"]), points, f32(views["images"]), corr,
+                    tracks, views["background"])
+
+
+@writes
+def run(project: Project, template: Path = Path("template.h5"), cameras: Path = Path("cameras.h5"),
+        masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
+        correspondences: Path | None = None, tracks: Path | None = None, out: Path = Path("fit.h5"),
+        camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
+    """Reads the ``template``, the ``cameras`` (one is fitted), the ``masks`` and the optional
+    cues (``frames``, ``correspondences``, ``tracks``: by default the project's files of those
+    names when present); writes ``out`` (``animrecon.fit``), ``fit_masks.h5``, PLYs and the
+    report PNGs. ``off`` switches terms off; ``frame_limit`` fits the first N frames. None
+    when up to date."""
+    cfg = project.config("fit_monocular")
+    off = set(off) | set(cfg.ablate)
+    unknown = off - set(MONO_TERMS)
+    if unknown:
+        raise AnimreconError(f"{project.config_file or 'fit_monocular'}: fit_monocular.ablate: cannot switch off "
+                             f"'{sorted(unknown)[0]}' (one of {', '.join(MONO_TERMS)})")
+    optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
+                correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None)}
+    paths = input_paths(project, template, cameras, masks, optional, off)
+    name, full, _ = one_camera(camera, paths["cameras"], paths["masks"], "to fit")
+    out = project.path(out)
+    masks_out = out.with_name(f"{out.stem}_masks.h5")
+    text = project.config_text(cfg) + f"# monocular, camera {name}\n# switched off: {sorted(off)}\n# frames: {frame_limit}\n"
+    key = project.start_stage("fit --monocular", text, paths, [out, masks_out])
+    if key is None:
+        return None
+    device = project.device()
+    tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
+    cam = project.cameras(paths["cameras"])
+    every = cameras_of(cam)
+    one = every.select([every.names.index(name)])
+    rc = one.resized(cfg.render_px)
+    views = monocular_views(name, full, paths["masks"], paths.get("frames"), paths.get("correspondences"),
+                            paths.get("tracks"), rc.size, frame_limit)
+    if "correspondences" in paths:
+        bad = views["corr"][1].max() >= len(tmpl.vertices)
+        if bad:
+            raise AnimreconError(f"{paths['correspondences']}: vertex {int(views['corr'][1].max())}, but "
+                                 f"{paths['template'].name} has {len(tmpl.vertices)} vertices")
+    seed = project.config("project").seed
+    weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
+    fitter = MonocularFit(tmpl, data_of(views, rc, cfg, seed, device), settings_for(MonoSettings, cfg, weights=weights),
+                          seed)
+    poses, pnp = fitter.initial_poses()
+    if "correspondences" in paths and not pnp.all():
+        note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from the correspondences; the others start from the "
+             "nearest posed frame")
+    with progress() as bar:
+        task = bar.add_task(f"monocular fit: {len(pnp)} frames of {name}", total=cfg.iters)
+        poses, shape, history = fitter.fit(poses, fitter.initial_shape(), on_iter=lambda: bar.advance(task))
+        bar.update(task, completed=cfg.iters)
+    losses, terms = fitter.frame_terms(poses, shape)
+    with torch.no_grad():
+        posed = fitter.posed(shape, poses)
+    vertices = posed.vertices.cpu()
+    rendered = hard_silhouettes(vertices, tmpl.faces.cpu(), every)
+    numbers = views["numbers"]
+    common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
+    W, H = full
+    write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(every.names, dtype=object),
+                   "frames": numbers}, chunks={"masks": (1, 1, H, W)}, **{**common, "units": "px"})
+    write_artifact(out, "animrecon.fit", {
+        "theta": (poses.theta * fitter.free).cpu(), "beta": shape.beta.cpu(), "scale": shape.scale.cpu(),
+        "rotation": poses.rotation.cpu(), "translation": poses.translation.cpu(), "vertices": vertices,
+        "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
+        "bone_names": np.array(tmpl.bone_names, dtype=object), "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
+        "colors": shape.colors.clamp(0, 1).cpu(), "loss": losses, "terms": terms,
+        "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([weights[k] for k in MONO_TERMS]),
+        "history": np.array(history), "frames": numbers}, compress=True,
+        attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule}, **common)
+    shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
+    written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,
+                               history, terms, weights, out)
+    wrote(f"{out}, {masks_out.name}: {len(numbers)} frames of {name} (monocular, {cfg.schedule} schedule, "
+          f"{len(history)} steps); meshes in meshes/{out.stem}/, reports/{out.stem}_losses.png")
+    for p in written:
+        stdout.print(f"overlay: {p}")
+    return out

@@ -1,0 +1,104 @@
+"""animrecon fit --monocular on one camera of the tiny synth bee: its dense cues imported, the fit
+and its outputs, the schedule, the start without correspondences, and the error paths."""
+
+import numpy as np
+import pytest
+import yaml
+
+from animrecon.cli import main
+from animrecon.io.artifact import read_artifact
+from tests.helpers import imported_copy, one_line_error, project_copy
+from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
+
+QUICK = {"iters": 30, "batch_frames": 2, "render_px": 64, "mask_points": 300, "overlay_frames": 1}
+
+
+@pytest.fixture(scope="module")
+def base(tiny, tmp_path_factory):  # noqa: F811
+    """The tiny project with masks and frames imported, the true cameras, and cam1's CSE maps
+    and point tracks imported."""
+    root = imported_copy(tiny, tmp_path_factory.mktemp("mono") / "proj", "fit_monocular", QUICK)
+    assert main(["-p", str(root), "import-correspondences", "raw/cse/cam1.npz", "--camera", "cam1"]) == 0
+    assert main(["-p", str(root), "import-tracks", "raw/tracks/cam1.npz", "--camera", "cam1"]) == 0
+    return root
+
+
+@pytest.fixture
+def project(base, tmp_path, monkeypatch):
+    return project_copy(base, tmp_path / "proj", monkeypatch)
+
+
+def iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+def test_fit_monocular_on_one_camera(project, capsys):
+    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    assert f.attrs["mode"] == "monocular" and f.attrs["camera"] == "cam1" and f.attrs["pnp_frames"] == len(truth["theta"])
+    assert f["vertices"].shape == truth["vertices"].shape and f.names("term_names")[:3] == ["obj", "pix", "time"]
+    assert np.isfinite(f["terms"][1:, :4]).all() and np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
+    assert np.allclose(f["scale"], 1.0)  # one camera: the template keeps its size
+    fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
+    masks = read_artifact(project / "masks.h5", "animrecon.masks")
+    assert fitted.names("camera_names") == ["cam1", "cam2", "cam3"]  # novel views too, for evaluate
+    assert iou(fitted["masks"][0] > 0, masks["masks"][0] > 0) > 0.6
+    out = capsys.readouterr()
+    assert "overlay:" in out.out and "monocular, staged schedule" in out.err
+    assert (project / "reports" / "fit_losses.png").exists() and len(list((project / "meshes" / "fit").glob("*.ply"))) == 10
+
+
+def test_the_schedule_follows_the_papers_milestones():
+    from animrecon.fitting.monocular import schedule_factors
+
+    at = lambda step: schedule_factors(step, 10_000, True)  # noqa: E731
+    assert at(0) == {"obj": 1 / 800, "pix": 1.0, "time": 0.01}
+    assert at(300)["obj"] == 100 / 800 and at(300)["time"] == 1.0 and at(999)["pix"] == 1.0
+    assert at(1000) == {"obj": 500 / 800, "pix": 0.02, "time": 1.0}
+    assert at(2000)["pix"] == 0.002 and at(6000)["obj"] == 1.0
+    assert schedule_factors(0, 10_000, False) == at(10_000)  # one-step: the final weights throughout
+
+
+def test_without_correspondences_the_start_is_centred_on_the_mask(project):
+    """No CSE maps: each frame starts with the rest template centred on its mask's centroid."""
+    import torch
+
+    from animrecon.config import settings_for
+    from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoSettings
+    from animrecon.io.cameras import cameras_of
+    from animrecon.io.template import read_template
+    from animrecon.io.views import monocular_views
+    from animrecon.project import Project
+    from animrecon.stages.fit_monocular import data_of
+
+    pr = Project(project)
+    cfg = pr.config("fit_monocular")
+    cams = cameras_of(read_artifact(project / "cameras.h5", "animrecon.cameras")).select([0]).resized(64)
+    views = monocular_views("cam1", (128, 96), project / "masks.h5", None, None, None, cams.size)
+    fit = MonocularFit(read_template(project / "template.h5", dtype=torch.float64), data_of(views, cams, cfg, 0, "cpu"),
+                       settings_for(MonoSettings, cfg, weights={k: 1.0 for k in MONO_TERMS}))
+    poses, pnp = fit.initial_poses()
+    assert not pnp.any()
+    centre = fit.posed(fit.initial_shape(), poses).vertices.mean(1)  # (T, 3)
+    uv = cams.project(centre)[0].numpy()
+    for t in range(len(uv)):
+        mask_centre = fit.data.mask_points[t].numpy().mean(0)
+        assert np.linalg.norm(uv[t] - mask_centre) < 0.1 * 64
+
+
+def test_fit_monocular_errors(project, capsys):
+    one_line_error(capsys, ["-p", project, "fit", "--monocular"], "cameras.h5: 3 cameras", "--camera")
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam9"], "--camera cam9")
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam2"], "correspondences.h5",
+                   "made in camera cam1")
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1", "--keypoints", "points3d.h5"],
+                   "--monocular", "no --points, --keypoints")
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1", "--tracks", "nowhere.h5"],
+                   "nowhere.h5: file not found")
+    one_line_error(capsys, ["-p", project, "fit", "--no-pix"], "go with --monocular")
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["fit_monocular"]["ablate"] = ["kp"]
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1"], "fit_monocular.ablate", "'kp'")
+    assert not (project / "fit.h5").exists()
