@@ -96,22 +96,22 @@ POSE = register(Schema(
 
 FIT = register(Schema(
     "animrecon.fit", (1, 2),
-    "A template fitted to a recording (`animrecon fit`) or to a point cloud (`fit --points`): the pose "
+    "A template fitted to a recording (`animrecon fit`, `fit --monocular`) or to a point cloud (`fit --points`): the pose "
     "datasets plus losses; each mode adds its own.",
     {
         **POSE.datasets,
         "loss": D("T", "weighted total energy of each frame at the end of the fit"),
         "terms": D("T E", "each energy term (unweighted) of each frame at the end of the fit"),
         "term_names": D("E", "names of the energy terms (multi-view: kp, mask, rgb, sym, kine, temp; "
-                             "points: kp, data, pose, shape, rotate, kine, sym)"),
-        "weights": D("E", "the weight of each term"),
+                             "points: kp, data, pose, shape, rotate, kine, sym; monocular: obj, pix, time, mask, rgb, sym, kine, temp)"),
+        "weights": D("E", "the weight of each term (monocular: at the schedule's last step)"),
         "colors": D("N 3", "multi-view: fitted per-vertex RGB f in 0..1", required=False),
         "stage1_frames": D("S", "multi-view: frames Stage I fitted the shape on", required=False),
         "stage1_history": D("I", "multi-view: Stage I total loss per iteration", required=False),
         "stage2_history": D("T J", "multi-view: Stage II total loss per iteration of each frame (NaN after it "
                                    "stopped)", required=False),
         "stage2_seconds": D("T", "multi-view: Stage II wall-clock time of each frame", "s", required=False),
-        "history": D("I", "points: total loss per iteration (attribute data_from: where E_data joined)",
+        "history": D("I", "points and monocular: total loss per iteration (points: attribute data_from, where E_data joined)",
                      required=False),
         "shape_coeffs": D("C", "points with a shape model: whitened PCA coefficients z", required=False),
         "landmarks": D("T L 3", "points: the template's landmarks on the fitted mesh", "world", required=False),

@@ -24,7 +24,7 @@ from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, schedule_factors
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import cameras_of, one_camera
 from animrecon.io.template import read_template
@@ -120,6 +120,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         poses, shape, history = fitter.fit(poses, fitter.initial_shape(), on_iter=lambda: bar.advance(task))
         bar.update(task, completed=cfg.iters)
     losses, terms = fitter.frame_terms(poses, shape)
+    final = schedule_factors(cfg.iters, cfg.iters, cfg.schedule == "staged")
+    effective = {k: w * final.get(k, 1.0) for k, w in weights.items()}  # the weights at the last step
     with torch.no_grad():
         posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
@@ -135,12 +137,12 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
         "bone_names": np.array(tmpl.bone_names, dtype=object), "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
         "colors": shape.colors.clamp(0, 1).cpu(), "loss": losses, "terms": terms,
-        "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([weights[k] for k in MONO_TERMS]),
+        "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule}, **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
     written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,
-                               history, terms, weights, out)
+                               history, terms, effective, out)
     wrote(f"{out}, {masks_out.name}: {len(numbers)} frames of {name} (monocular, {cfg.schedule} schedule, "
           f"{len(history)} steps); meshes in meshes/{out.stem}/, reports/{out.stem}_losses.png")
     for p in written:
