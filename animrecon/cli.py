@@ -365,6 +365,8 @@ def fit(
     camera: Optional[str] = typer.Option(None, "--camera", help="with --monocular: the camera to fit (default: the only one)"),
     correspondences: Optional[Path] = typer.Option(None, "--correspondences", help="with --monocular: import-correspondences' artifact (default correspondences.h5 when present)"),
     tracks: Optional[Path] = typer.Option(None, "--tracks", help="with --monocular: import-tracks' artifact (default tracks.h5 when present)"),
+    parts: Optional[Path] = typer.Option(None, "--parts", help="with --monocular: part masks (segment-import with part_map; default parts.h5 when present)"),
+    no_part: bool = typer.Option(False, "--no-part", help="ablation (--monocular): no part-mask term"),
     no_obj: bool = typer.Option(False, "--no-obj", help="ablation (--monocular): no mask Chamfer term"),
     no_pix: bool = typer.Option(False, "--no-pix", help="ablation (--monocular): no correspondence term"),
     no_time: bool = typer.Option(False, "--no-time", help="ablation (--monocular): no point-track term"),
@@ -373,7 +375,7 @@ def fit(
     --points to a point cloud and scan keypoints (cattle SSM pipeline), or with --monocular to
     one camera's dense cues (4D-Animal)."""
     off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
-                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time)) if v)
+                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part)) if v)
     if monocular:
         from animrecon.errors import AnimreconError
         from animrecon.stages import fit_monocular
@@ -381,12 +383,13 @@ def fit(
         if points is not None or keypoints is not None or ssm is not None:
             raise AnimreconError("--monocular fits dense 2D cues: it takes no --points, --keypoints or --ssm")
         fit_monocular.run(G.open(), template, cameras, masks, frames, correspondences, tracks, out, camera=camera,
-                          off=off, frame_limit=max_frames)
+                          off=off, frame_limit=max_frames, parts=parts)
         return
-    if camera is not None or correspondences is not None or tracks is not None or {"obj", "pix", "time"} & set(off):
+    if camera is not None or correspondences is not None or tracks is not None or parts is not None \
+            or {"obj", "pix", "time", "part"} & set(off):
         from animrecon.errors import AnimreconError
 
-        raise AnimreconError("--camera, --correspondences, --tracks, --no-obj, --no-pix and --no-time go with --monocular")
+        raise AnimreconError("--camera, --correspondences, --tracks, --parts and --no-obj/pix/time/part go with --monocular")
     if points is not None:
         from animrecon.stages import fit_points
 

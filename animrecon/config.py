@@ -349,12 +349,19 @@ class FitMonocularConfig:
     w_pix: float = option(1.0, "weight of L_pix, correspondences' pixels against their vertices' projections "
                           "(in image sides)")
     w_time: float = option(1.0, "weight of L_time, point tracks against the vertices they start on (in image sides)")
+    w_part: float = option(1.0, "weight of L_part, per part the Chamfer of the part mask's pixels and the projected "
+                           "vertices of its template region, until the first milestone (then 1e-4 of it)")
     w_mask: float = option(1.0, "weight of the L2 silhouette term through the soft renderer")
     w_rgb: float = option(0.2, "weight of the silhouette-weighted L1 colour term (with frames.h5)")
     w_sym: float = option(1.0, "weight of bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
-    ablate: list[str] = option([], "terms switched off (obj, pix, time, mask, rgb, sym, kine, temp)")
+    ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp)")
+    regions: dict = option({}, "part-mask regions of several template parts, e.g. {leg: [L_F_LEG, R_F_LEG, L_B_LEG, "
+                           "R_B_LEG]}: a part mask labelled with any of them is matched to all their vertices; "
+                           "the other template parts are regions of their own")
+    part_points: int = option(200, "part-mask pixels sampled per frame for L_part, in proportion to each part's area",
+                              min=1)
     schedule: Literal["staged", "one-step"] = option("staged", "staged: global poses first, then joint angles and "
                                                      "shape, then colours, L_obj rising and L_pix falling at the "
                                                      "paper's milestones; one-step: everything from the start")

@@ -7,7 +7,8 @@ seen by one camera (static, its intrinsics at the render size).
 Energy (:mod:`animrecon.core.losses`, each optional with its cue): L_obj, the two-way Chamfer
 of the mask's pixels and the projected vertices (hidden vertices, by the renderer's face
 buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
-projections; L_time, point tracks against the vertex nearest where each starts; the soft
+projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
+part mask the Chamfer of its pixels and its template region's projected vertices; the soft
 silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness.
 Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time), so the
 weights carry no unit and do not change with the render size.
@@ -23,7 +24,7 @@ template's unless ``fit_scale`` (per-bone proportions beta are fitted either way
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
 and scale alone, then joint angles and bone scales, then colours; L_obj's weight rises
 1 -> 100 -> 500 -> 800 (of 800), L_pix's falls 5 -> 0.1 -> 0.01 (of 5), L_time's rises from
-1 % to all of it at the first milestone. ``one-step``: every parameter and the final weights
+1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
 frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`).
 """
@@ -44,7 +45,7 @@ from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh, visible_vertices
 
-MONO_TERMS = ("obj", "pix", "time", "mask", "rgb", "sym", "kine", "temp")
+MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
 
 
@@ -53,7 +54,8 @@ class MonoData:
     """One camera's cues at the render size: the camera; masks (T, h, w) in 0..1 and their
     sampled pixels (per frame (M, 2)); RGB (T, h, w, 3) or None; correspondences (pixels
     (T, P, 2), vertices (T, P) long (-1: none), confidences (T, P)) or None; tracks
-    (positions (N, T, 2), visibility (N, T) bool) or None; the background colour."""
+    (positions (N, T, 2), visibility (N, T) bool) or None; the background colour; part-mask
+    pixels with their regions, and each vertex's region, or None."""
 
     cameras: Cameras
     masks: torch.Tensor
@@ -62,6 +64,8 @@ class MonoData:
     corr: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
     tracks: tuple[torch.Tensor, torch.Tensor] | None = None
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    parts: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # per frame part pixels (M, 2), regions (M,)
+    vertex_region: torch.Tensor | None = None  # (N,) each vertex's region (:func:`part_regions`)
 
 
 @dataclass
@@ -85,11 +89,29 @@ class MonoSettings:
 def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
     """Each cue term's share of its weight at ``step`` of ``iters`` (see the module doc)."""
     if not staged:
-        return {"obj": 1.0, "pix": 0.002, "time": 1.0}
+        return {"obj": 1.0, "pix": 0.002, "time": 1.0, "part": 1e-4}
     m1, m2, m3, m4 = (round(m * iters) for m in MILESTONES)
     obj = 1 / 800 if step < m1 else 100 / 800 if step < m2 else 500 / 800 if step < m4 else 1.0
     pix = 1.0 if step < m2 else 0.02 if step < m3 else 0.002
-    return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0}
+    return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4}
+
+
+def part_regions(part_names: list[str], regions: dict[str, list[str]]) -> np.ndarray:
+    """Each template part's region (P,): the parts a region lists share its first part's
+    index, the others keep their own (0, the background, stays 0). ValueError for a part
+    name the template lacks or a part in two regions."""
+    out = np.arange(len(part_names))
+    seen: dict[str, str] = {}
+    for region, members in regions.items():
+        for m in members:
+            if m not in part_names:
+                raise ValueError(f"region {region}: '{m}' is not a part of the template ({', '.join(part_names)})")
+            if m in seen:
+                raise ValueError(f"'{m}' is in regions {seen[m]} and {region}")
+            seen[m] = region
+        idx = [part_names.index(m) for m in members]
+        out[idx] = min(idx) if idx else 0
+    return out
 
 
 class MonocularFit:
@@ -167,7 +189,7 @@ class MonocularFit:
         out = t(params)
         cam = d.cameras
         dtype = cam.K.dtype
-        terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "mask", "rgb", "time")}
+        terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
         previous = None
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):
@@ -175,9 +197,12 @@ class MonocularFit:
             uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
             r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
             seen = visible_vertices(r.face_index, t.faces, len(V))[0]
+            wv = torch.where(seen, 1.0, s.hidden_weight).to(dtype)
             if w.get("obj", 0) > 0:
-                wv = torch.where(seen, 1.0, s.hidden_weight).to(dtype)
                 terms["obj"].append(L.chamfer_2d(uv, d.mask_points[f].to(dtype), wv, scale=self.half))
+            if d.parts is not None and w.get("part", 0) > 0:
+                terms["part"].append(L.part_chamfer(uv, d.vertex_region, d.parts[0][f].to(dtype), d.parts[1][f], wv,
+                                                    scale=self.half))
             if w.get("mask", 0) > 0:
                 terms["mask"].append(L.silhouette_l2(r.silhouette[0], d.masks[f]))
             if colors is not None:

@@ -166,13 +166,15 @@ def _to_render(xy: np.ndarray, full: tuple[int, int], size: tuple[int, int]) -> 
 
 def monocular_views(camera: str, full: tuple[int, int], masks_path: Path, frames_path: Path | None,
                     corr_path: Path | None, tracks_path: Path | None, size: tuple[int, int],
-                    frame_limit: int | None = None) -> dict:
+                    frame_limit: int | None = None, parts_path: Path | None = None, num_parts: int = 0) -> dict:
     """For ``fit --monocular``, one camera's cues at the render ``size`` (W, H), by the masks'
     frame numbers: ``numbers`` (T,), ``masks`` (T, h, w) in 0..1 and ``full_masks`` (T, H, W)
     bool, ``images`` (T, h, w, 3) in 0..1 and ``full_rgb`` (T, H, W, 3) uint8 or None, the
     ``background`` colour, ``corr`` (pixels (T, P, 2), vertices (T, P), confidences (T, P)) and
-    ``tracks`` (positions (N, T, 2), visibility (N, T)) or None. A cue file whose frames share
-    none with the masks is an error; frames it lacks have no cue there."""
+    ``tracks`` (positions (N, T, 2), visibility (N, T)) or None, and ``parts`` (T, h, w) uint8
+    template part labels (segment-import's part_map; a frame without part masks takes the
+    frame before's, as 4D-Animal does) or None. A cue file whose frames share none with the
+    masks is an error; frames it lacks have no cue there."""
     art = read_artifact(masks_path, "animrecon.masks")
     numbers = np.asarray(art["frames"], np.int64)[:frame_limit]
     names = art.names("camera_names")
@@ -185,7 +187,22 @@ def monocular_views(camera: str, full: tuple[int, int], masks_path: Path, frames
                              f"image_size {W}x{H}")
     out = {"numbers": numbers, "full_masks": full_masks, "images": None, "full_rgb": None,
            "background": (1.0, 1.0, 1.0), "corr": None, "tracks": None,
-           "masks": resize_stack(full_masks[None].astype(np.float32), size)[0]}
+           "masks": resize_stack(full_masks[None].astype(np.float32), size)[0], "parts": None}
+    if parts_path is not None:
+        import cv2
+
+        lab, col = camera_stack(parts_path, "animrecon.masks", "masks", [camera], numbers)
+        if (col < 0).all():
+            raise AnimreconError(f"{parts_path}: no frames in common with {masks_path.name}")
+        if lab.shape[-2:] != (H, W):
+            raise AnimreconError(f"{parts_path}: part masks are {lab.shape[-1]}x{lab.shape[-2]}, the camera's {W}x{H}")
+        if lab.max(initial=0) >= num_parts:
+            raise AnimreconError(f"{parts_path}: part label {int(lab.max())}, but the template has {num_parts} parts "
+                                 "(segment-import's part_map names them)")
+        have = np.flatnonzero(col >= 0)
+        src = np.array([have[have <= t].max() if (have <= t).any() else have.min() for t in range(len(numbers))])
+        out["parts"] = np.stack([cv2.resize(lab[0, s].astype(np.uint8), size, interpolation=cv2.INTER_NEAREST)
+                                 for s in src])
     if frames_path is not None:
         rgb, col = camera_stack(frames_path, "animrecon.frames", "frames", [camera], numbers)
         if (col < 0).any():

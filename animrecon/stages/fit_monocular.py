@@ -2,7 +2,9 @@
 
 Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static),
 that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
-(import-correspondences: L_pix and the start by PnP) and ``tracks.h5`` (import-tracks: L_time),
+(import-correspondences: L_pix and the start by PnP), ``tracks.h5`` (import-tracks: L_time) and
+``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
+regions of ``fit_monocular.regions``),
 and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
 
 Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera and which
@@ -24,7 +26,7 @@ from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, schedule_factors
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, schedule_factors
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import cameras_of, one_camera
 from animrecon.io.template import read_template
@@ -33,7 +35,7 @@ from animrecon.project import Project, writes
 from animrecon.render.mesh import hard_silhouettes
 from animrecon.reports.fit import monocular_report
 
-CUES = {"frames": "rgb", "correspondences": "pix", "tracks": "time"}  # optional input -> the term it feeds
+CUES = {"frames": "rgb", "correspondences": "pix", "tracks": "time", "parts": "part"}  # optional input -> its term
 
 
 def input_paths(project: Project, template: Path, cameras: Path, masks: Path, optional: dict[str, Path],
@@ -55,24 +57,32 @@ def input_paths(project: Project, template: Path, cameras: Path, masks: Path, op
     return paths
 
 
-def data_of(views: dict, cameras, cfg, seed: int, device) -> MonoData:
-    """The fitter's data from :func:`animrecon.io.views.monocular_views`' arrays."""
+def data_of(views: dict, cameras, cfg, seed: int, device, regions: np.ndarray | None = None,
+            vertex_parts: np.ndarray | None = None) -> MonoData:
+    """The fitter's data from :func:`animrecon.io.views.monocular_views`' arrays; ``regions``
+    (P,) maps template parts to L_part's regions, ``vertex_parts`` (N,) are the template's."""
     rng = np.random.default_rng(seed)
     f32 = lambda x: None if x is None else torch.as_tensor(np.asarray(x), dtype=torch.float32, device=device)  # noqa: E731
     points = [f32(mask_points(m > 0.5, cfg.mask_points, rng)[0]) for m in views["masks"]]
+    parts = vertex_region = None
+    if views.get("parts") is not None and regions is not None:
+        drawn = [mask_points(lab, cfg.part_points, rng) for lab in views["parts"]]
+        parts = ([f32(xy) for xy, _ in drawn], [torch.as_tensor(regions[lab], device=device) for _, lab in drawn])
+        vertex_region = torch.as_tensor(regions[vertex_parts], device=device)
     corr = None if views["corr"] is None else (f32(views["corr"][0]), torch.as_tensor(views["corr"][1], device=device),
                                                f32(views["corr"][2]))
     tracks = None if views["tracks"] is None else (f32(views["tracks"][0]),
                                                    torch.as_tensor(views["tracks"][1], device=device))
     return MonoData(cameras.to(device, torch.float32), f32(views["masks"]), points, f32(views["images"]), corr,
-                    tracks, views["background"])
+                    tracks, views["background"], parts, vertex_region)
 
 
 @writes
 def run(project: Project, template: Path = Path("template.h5"), cameras: Path = Path("cameras.h5"),
         masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         correspondences: Path | None = None, tracks: Path | None = None, out: Path = Path("fit.h5"),
-        camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None) -> Path | None:
+        camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None,
+        parts: Path | None = None) -> Path | None:
     """Reads the ``template``, the ``cameras`` (one is fitted), the ``masks`` and the optional
     cues (``frames``, ``correspondences``, ``tracks``: by default the project's files of those
     names when present); writes ``out`` (``animrecon.fit``), ``fit_masks.h5``, PLYs and the
@@ -85,7 +95,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         raise AnimreconError(f"{project.config_file or 'fit_monocular'}: fit_monocular.ablate: cannot switch off "
                              f"'{sorted(unknown)[0]}' (one of {', '.join(MONO_TERMS)})")
     optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
-                correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None)}
+                correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None),
+                "parts": (parts or Path("parts.h5"), parts is not None)}
     paths = input_paths(project, template, cameras, masks, optional, off)
     name, full, _ = one_camera(camera, paths["cameras"], paths["masks"], "to fit")
     out = project.path(out)
@@ -101,7 +112,11 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     one = every.select([every.names.index(name)])
     rc = one.resized(cfg.render_px)
     views = monocular_views(name, full, paths["masks"], paths.get("frames"), paths.get("correspondences"),
-                            paths.get("tracks"), rc.size, frame_limit)
+                            paths.get("tracks"), rc.size, frame_limit, paths.get("parts"), len(tmpl.part_names))
+    try:
+        regions = part_regions(tmpl.part_names, cfg.regions)
+    except ValueError as exc:
+        raise AnimreconError(f"{project.config_file}: fit_monocular.regions: {exc}") from None
     if "correspondences" in paths:
         bad = views["corr"][1].max() >= len(tmpl.vertices)
         if bad:
@@ -109,8 +124,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
                                  f"{paths['template'].name} has {len(tmpl.vertices)} vertices")
     seed = project.config("project").seed
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
-    fitter = MonocularFit(tmpl, data_of(views, rc, cfg, seed, device), settings_for(MonoSettings, cfg, weights=weights),
-                          seed)
+    data = data_of(views, rc, cfg, seed, device, regions, tmpl.part_labels.cpu().numpy())
+    fitter = MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
     poses, pnp = fitter.initial_poses()
     if "correspondences" in paths and not pnp.all():
         note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from the correspondences; the others start from the "

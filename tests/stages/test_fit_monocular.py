@@ -15,11 +15,16 @@ QUICK = {"iters": 30, "batch_frames": 2, "render_px": 64, "mask_points": 300, "o
 
 @pytest.fixture(scope="module")
 def base(tiny, tmp_path_factory):  # noqa: F811
-    """The tiny project with masks and frames imported, the true cameras, and cam1's CSE maps
-    and point tracks imported."""
+    """The tiny project with masks and frames imported, the true cameras, and cam1's CSE maps,
+    point tracks and part masks imported."""
     root = imported_copy(tiny, tmp_path_factory.mktemp("mono") / "proj", "fit_monocular", QUICK)
     assert main(["-p", str(root), "import-correspondences", "raw/cse/cam1.npz", "--camera", "cam1"]) == 0
     assert main(["-p", str(root), "import-tracks", "raw/tracks/cam1.npz", "--camera", "cam1"]) == 0
+    cfg = yaml.safe_load((root / "animrecon.yaml").read_text())
+    cfg["segment_import"] = {"labels": True, "part_map": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"]}
+    (root / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["-p", str(root), "segment-import", str(root / "truth" / "parts"), "--out", str(root / "parts.h5"),
+                 "--frames-out", str(root / "f2.h5")]) == 0
     return root
 
 
@@ -38,7 +43,8 @@ def test_fit_monocular_on_one_camera(project, capsys):
     truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
     assert f.attrs["mode"] == "monocular" and f.attrs["camera"] == "cam1" and f.attrs["pnp_frames"] == len(truth["theta"])
     assert f["vertices"].shape == truth["vertices"].shape and f.names("term_names")[:3] == ["obj", "pix", "time"]
-    assert np.isfinite(f["terms"][1:, :4]).all() and np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
+    assert f.names("term_names")[3] == "part" and np.isfinite(f["terms"][1:, :4]).all()  # obj, pix, time, part
+    assert np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
     assert np.allclose(f["scale"], 1.0)  # one camera: the template keeps its size
     fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
     masks = read_artifact(project / "masks.h5", "animrecon.masks")
@@ -49,13 +55,27 @@ def test_fit_monocular_on_one_camera(project, capsys):
     assert (project / "reports" / "fit_losses.png").exists() and len(list((project / "meshes" / "fit").glob("*.ply"))) == 10
 
 
+def test_regions_join_template_parts():
+    from animrecon.fitting.monocular import part_regions
+
+    names = ["NOT_BODY", "MAIN_BODY", "HEAD", "L_EAR", "R_EAR", "L_F_LEG", "R_F_LEG"]
+    r = part_regions(names, {"head": ["HEAD", "L_EAR", "R_EAR"], "leg": ["L_F_LEG", "R_F_LEG"]})
+    assert r.tolist() == [0, 1, 2, 2, 2, 5, 5]
+    assert part_regions(names, {}).tolist() == list(range(7))
+    with pytest.raises(ValueError, match="'TAIL' is not a part"):
+        part_regions(names, {"tail": ["TAIL"]})
+    with pytest.raises(ValueError, match="in regions a and b"):
+        part_regions(names, {"a": ["HEAD"], "b": ["HEAD"]})
+
+
 def test_the_schedule_follows_the_papers_milestones():
     from animrecon.fitting.monocular import schedule_factors
 
     at = lambda step: schedule_factors(step, 10_000, True)  # noqa: E731
-    assert at(0) == {"obj": 1 / 800, "pix": 1.0, "time": 0.01}
+    assert at(0) == {"obj": 1 / 800, "pix": 1.0, "time": 0.01, "part": 1.0}
     assert at(300)["obj"] == 100 / 800 and at(300)["time"] == 1.0 and at(999)["pix"] == 1.0
-    assert at(1000) == {"obj": 500 / 800, "pix": 0.02, "time": 1.0}
+    assert at(300)["part"] == 1e-4
+    assert at(1000) == {"obj": 500 / 800, "pix": 0.02, "time": 1.0, "part": 1e-4}
     assert at(2000)["pix"] == 0.002 and at(6000)["obj"] == 1.0
     assert schedule_factors(0, 10_000, False) == at(10_000)  # one-step: the final weights throughout
 
@@ -98,6 +118,11 @@ def test_fit_monocular_errors(project, capsys):
                    "nowhere.h5: file not found")
     one_line_error(capsys, ["-p", project, "fit", "--no-pix"], "go with --monocular")
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    cfg["fit_monocular"]["regions"] = {"body": ["thorax", "gaster"]}
+    (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1"], "fit_monocular.regions",
+                   "'gaster' is not a part")
+    cfg["fit_monocular"]["regions"] = {}
     cfg["fit_monocular"]["ablate"] = ["kp"]
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1"], "fit_monocular.ablate", "'kp'")
