@@ -245,8 +245,9 @@ def sparse_from_dense(W, dtype=torch.float32, eps: float = 1e-6) -> torch.Tensor
 def rigid_keypoint_segments(template: Template, samples: int = 32, tolerance: float = 0.002,
                             seed: int = 0) -> list[tuple[int, int]]:
     """Keypoint pairs whose distance stays constant (within ``tolerance``, relative) over random
-    poses inside the joint limits, reduced to a spanning forest (shortest pairs first): the
-    segments whose lengths a triangulation may share across frames."""
+    poses inside the joint limits, reduced to a spanning forest (shortest pairs first; equal
+    lengths, as of a left/right pair, by index): the segments whose lengths a triangulation may
+    share across frames."""
     import numpy as np
     from scipy.sparse.csgraph import minimum_spanning_tree
 
@@ -260,5 +261,10 @@ def rigid_keypoint_segments(template: Template, samples: int = 32, tolerance: fl
     mean, spread = d.mean(0), d.std(0)
     rigid = (spread <= tolerance * mean) & (mean > 0)
     weights = torch.where(rigid, mean, torch.zeros_like(mean)).numpy()
+    # to 1e-9 of the longest: a left/right pair ties exactly, and the tie goes by index, not by
+    # the last bits of the forward kinematics (which change with the order of its products)
+    top = weights.max(initial=0.0)
+    if top > 0:
+        weights = np.round(weights / top, 9) * top
     tree = minimum_spanning_tree(np.triu(weights)).tocoo()
     return sorted((int(min(a, b)), int(max(a, b))) for a, b in zip(tree.row, tree.col))

@@ -114,3 +114,23 @@ def test_forward_rows_is_forward_at_those_rows(pig):
     rows = torch.tensor([0, 17, 400, pig.num_vertices - 1])
     sub = pig.forward_rows(p, rows, pig.row_weights(rows))
     torch.testing.assert_close(sub, pig(p).vertices[rows], atol=1e-12, rtol=0)
+
+
+def test_rigid_segments_do_not_depend_on_the_last_bits_of_the_kinematics():
+    """The bee's left and right antenna bases lie equally far from the head's front: which of
+    the two tied pairs the spanning forest keeps must not change with float noise of 1e-15 (a
+    different order of the forward kinematics' products gives such noise)."""
+    import dataclasses
+
+    import torch
+
+    from animrecon.models.template import rigid_keypoint_segments
+    from animrecon.synth.bee import build_bee
+
+    t = build_bee().to(dtype=torch.float64)
+    want = rigid_keypoint_segments(t)
+    for seed in range(4):
+        g = torch.Generator().manual_seed(seed)
+        noisy = dataclasses.replace(t, vertices=t.vertices * (1 + 1e-15 * torch.randn(t.vertices.shape, generator=g,
+                                                                                          dtype=torch.float64)))
+        assert rigid_keypoint_segments(noisy) == want
