@@ -97,8 +97,8 @@ def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
 
 
 def part_regions(part_names: list[str], regions: dict[str, list[str]]) -> np.ndarray:
-    """Each template part's region (P,): the parts a region lists share its first part's
-    index, the others keep their own (0, the background, stays 0). ValueError for a part
+    """Each template part's region (P,): the parts a region lists share the lowest of their
+    indices, the others keep their own (0, the background, stays 0). ValueError for a part
     name the template lacks or a part in two regions."""
     out = np.arange(len(part_names))
     seen: dict[str, str] = {}
@@ -237,6 +237,7 @@ class MonocularFit:
         sh = Shape(*(x.detach().clone().requires_grad_() for x in (shape.beta, shape.scale, shape.colors)))
         lr, n = self.s.lr, self.s.iters
         staged = self.s.schedule == "staged"
+        self.step = 0  # the schedule's clock
         m1, m2 = (round(m * n) for m in MILESTONES[:2])
         globals_ = [{"params": [p.rotation], "lr": lr / 2}, {"params": [p.translation], "lr": lr * self.body / 4}]
         if self.s.fit_scale:
