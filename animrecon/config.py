@@ -586,6 +586,18 @@ def read_config_file(path: Path) -> dict[str, dict]:
     return {k: (v or {}) for k, v in data.items()}
 
 
+def switched_off(cfg, section: str, given, allowed, where) -> set[str]:
+    """The terms a fitter leaves out: ``given`` (its --no-* flags) and ``cfg.ablate`` (the
+    section's list); a one-line error, naming ``where`` (the config file), for a term that is
+    not one of ``allowed``."""
+    off = set(given) | set(cfg.ablate)
+    unknown = off - set(allowed)
+    if unknown:
+        raise ConfigError(f"{where or section}: {section}.ablate: cannot switch off '{sorted(unknown)[0]}' "
+                          f"(one of {', '.join(allowed)})")
+    return off
+
+
 def settings_for(cls, cfg, terms: tuple[str, ...] = (), **given):
     """A fitter's settings dataclass (which has no defaults of its own) filled from its config
     section by field name, so the config is the one source of defaults; a ``weights`` field

@@ -24,6 +24,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from animrecon.core import losses as L
@@ -82,6 +83,18 @@ class Shape:
     beta: torch.Tensor
     scale: torch.Tensor
     colors: torch.Tensor
+
+
+def pose_datasets(template: Template, shape: Shape, poses: Poses, free: torch.Tensor, posed) -> dict:
+    """The datasets every image fit writes to ``animrecon.fit``: the shape and poses (theta
+    masked by the ``free`` axes), the ``posed`` meshes, joints and keypoints, names and colours."""
+    return {
+        "theta": (poses.theta * free).cpu(), "beta": shape.beta.cpu(), "scale": shape.scale.cpu(),
+        "rotation": poses.rotation.cpu(), "translation": poses.translation.cpu(), "vertices": posed.vertices.cpu(),
+        "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
+        "bone_names": np.array(template.bone_names, dtype=object),
+        "keypoint_names": np.array(template.keypoint_names, dtype=object), "colors": shape.colors.clamp(0, 1).cpu(),
+    }
 
 
 @dataclass

@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.config import settings_for
+from animrecon.config import settings_for, switched_off
 from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Shape
+from animrecon.fitting.multiview import TERMS, FitData, FitSettings, MultiViewFit, Shape, pose_datasets
 from animrecon.fitting.resume import load_resume, save_resume
 from animrecon.io.artifact import on_commit, read_artifact, write_artifact
 from animrecon.io.cameras import cameras_of
@@ -128,11 +128,8 @@ def fit_datasets(fitter: MultiViewFit, shape: Shape, poses: Poses, posed, state:
     for t, r in enumerate(rs):
         hist2[t, :len(r["history"])] = r["history"]
     return {
-        "theta": (poses.theta * fitter.free).cpu(), "beta": shape.beta.cpu(), "scale": shape.scale.cpu(),
-        "rotation": poses.rotation.cpu(), "translation": poses.translation.cpu(), "vertices": posed.vertices.cpu(),
-        "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
-        "bone_names": np.array(tmpl.bone_names, dtype=object), "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
-        "colors": shape.colors.clamp(0, 1).cpu(), "loss": np.array([r["loss"] for r in rs]), "terms": frame_terms(rs),
+        **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": np.array([r["loss"] for r in rs]),
+        "terms": frame_terms(rs),
         "term_names": np.array(TERMS, dtype=object), "weights": np.array([fitter.s.weights[k] for k in TERMS]),
         "stage1_frames": np.array(s1_frames), "stage1_history": np.array(state["stage1_history"] or [np.nan]),
         "stage2_history": hist2, "stage2_seconds": np.array([r["seconds"] for r in rs]), "frames": numbers,
@@ -165,11 +162,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     curves; resumes a killed run. ``frame_limit`` fits the first N frames. None when up to
     date."""
     cfg = project.config("fit")
-    off = set(off) | set(cfg.ablate)  # the --no-* flags, and fit.ablate in animrecon.yaml
-    unknown = off - set(ABLATIONS)
-    if unknown:
-        raise AnimreconError(f"{project.config_file or 'fit'}: fit.ablate: cannot switch off '{sorted(unknown)[0]}' "
-                             f"(one of {', '.join(ABLATIONS)})")
+    off = switched_off(cfg, "fit", off, ABLATIONS, project.config_file)  # --no-* flags and fit.ablate
     paths = input_paths(project, template, keypoints, cameras, masks, frames, off)
     out = project.path(out)
     masks_out = out.with_name(f"{out.stem}_masks.h5")

@@ -21,12 +21,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from animrecon.config import settings_for
+from animrecon.config import settings_for, switched_off
 from animrecon.console import note, out as stdout, progress, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, schedule_factors
+from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import cameras_of, one_camera
 from animrecon.io.template import read_template
@@ -89,11 +90,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     report PNGs. ``off`` switches terms off; ``frame_limit`` fits the first N frames. None
     when up to date."""
     cfg = project.config("fit_monocular")
-    off = set(off) | set(cfg.ablate)
-    unknown = off - set(MONO_TERMS)
-    if unknown:
-        raise AnimreconError(f"{project.config_file or 'fit_monocular'}: fit_monocular.ablate: cannot switch off "
-                             f"'{sorted(unknown)[0]}' (one of {', '.join(MONO_TERMS)})")
+    off = switched_off(cfg, "fit_monocular", off, MONO_TERMS, project.config_file)
     optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
                 correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None),
                 "parts": (parts or Path("parts.h5"), parts is not None)}
@@ -147,11 +144,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(every.names, dtype=object),
                    "frames": numbers}, chunks={"masks": (1, 1, H, W)}, **{**common, "units": "px"})
     write_artifact(out, "animrecon.fit", {
-        "theta": (poses.theta * fitter.free).cpu(), "beta": shape.beta.cpu(), "scale": shape.scale.cpu(),
-        "rotation": poses.rotation.cpu(), "translation": poses.translation.cpu(), "vertices": vertices,
-        "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
-        "bone_names": np.array(tmpl.bone_names, dtype=object), "keypoint_names": np.array(tmpl.keypoint_names, dtype=object),
-        "colors": shape.colors.clamp(0, 1).cpu(), "loss": losses, "terms": terms,
+        **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": losses, "terms": terms,
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule}, **common)

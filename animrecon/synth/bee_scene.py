@@ -68,8 +68,8 @@ class CueRecorder:
         from animrecon.synth.render import keypoint_visibility
 
         if self.chosen is None:
-            self.chosen = [self.rng.choice(np.unique(m[m >= 0]), self.points, replace=len(np.unique(m[m >= 0])) < self.points)
-                           for m in views.vertex]
+            seen = [np.unique(m[m >= 0]) for m in views.vertex]
+            self.chosen = [self.rng.choice(s, self.points, replace=len(s) < self.points) for s in seen]
         for c, m in enumerate(views.vertex):
             self.maps[c].append(m)
         ids = np.concatenate(self.chosen)
