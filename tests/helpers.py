@@ -26,6 +26,16 @@ def project_copy(src, dst, monkeypatch, ignore=None):
     return dst
 
 
+def set_config(root, section: str, **values) -> None:
+    """Set ``section.key = value`` in ``root/animrecon.yaml``, keeping its other keys."""
+    import yaml
+
+    path = Path(root) / "animrecon.yaml"
+    cfg = (yaml.safe_load(path.read_text()) if path.exists() else None) or {}
+    cfg.setdefault(section, {}).update(values)
+    path.write_text(yaml.safe_dump(cfg))
+
+
 def imported_copy(src, dst, section: str, values: dict):
     """A copy of a synth project with its true cameras as cameras.h5, masks and frames imported
     (segment-import), and config ``section`` set to ``values``."""

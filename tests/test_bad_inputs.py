@@ -10,7 +10,7 @@ import pytest
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
-from tests.helpers import project_copy
+from tests.helpers import project_copy, set_config
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 # (command line after `-p PROJECT`, the input to break, a file of another schema to put there,
@@ -57,6 +57,7 @@ def base(tiny, tmp_path_factory):  # noqa: F811
     for args in (["import-keypoints"], ["segment-import"], ["export-skeleton"]):
         assert main(["-p", str(root), *args]) == 0
     (root / "angles.yaml").write_text("keyframes:\n  - {}\n")
+    set_config(root, "triangulate", lambda_t=0.5)  # not the cross-validated choice: quick
     T = len(read_artifact(root / "masks.h5", "animrecon.masks")["frames"])
     np.savez(root / "tracks.npz", tracks=np.full((4, T, 2), 10.0), occluded=np.zeros((4, T), bool))
     H, W = read_artifact(root / "masks.h5", "animrecon.masks")["masks"].shape[-2:]

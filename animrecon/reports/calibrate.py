@@ -1,4 +1,4 @@
-"""calibrate's picture: the cameras' layout around the triangulated points."""
+"""calibrate's picture (the cameras' layout around the triangulated points), table and summary."""
 
 from __future__ import annotations
 
@@ -69,3 +69,15 @@ def print_table(title: str, cam_err: dict) -> None:
                       f"{e['inlier_share']:.0%}", f"{e['angle_deg']:.1f}",
                       "ok" if e["consistent"] else "[bold red]INCONSISTENT[/]")
     stdout.print(table)
+
+
+def summary_text(used: int, frames: int, max_frames: int, thresholds: dict, gate: dict) -> str:
+    """One paragraph: how much of the recording was calibrated, the thresholds, and what the
+    quality gate measured (``gate`` as :func:`stages.calibrate.check` returns it)."""
+    text = (f"{used} of {frames} frames calibrated ({used / frames:.0%} of the recording, calibrate.max_frames = "
+            f"{max_frames}); RANSAC threshold {thresholds['threshold_px']:.2f} px, bundle adjustment "
+            f"{thresholds['ba_threshold_px']:.2f} px; the quality gate triangulated {gate['frames']} frames' "
+            f"detections, noise from {gate['noise_from']}; ")
+    return text + (f"limb lengths vary by {gate['segment_spread']:.0%} over the frames (median of {gate['segments']} "
+                   f"segments, {gate['segments_from']})" if gate["segments"] else
+                   "no segments to check limb lengths on (set triangulate.skeleton or triangulate.segments)")

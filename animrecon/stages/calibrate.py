@@ -26,32 +26,28 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
 from animrecon.project import Project, writes
-from animrecon.reports.calibrate import layout_png, print_table
-
-
-def board_intrinsics(folder: Path, cfg, cameras: list[str]) -> dict:
-    """Intrinsics of each camera from its board images (:func:`io.boards.board_intrinsics`),
-    the board from ``calibrate.board_*``."""
-    from animrecon.core.boards import BoardSpec
-    from animrecon.io.boards import board_intrinsics as from_images
-
-    if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
-        raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
-    spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
-                     cfg.board_dictionary)
-    out = from_images(folder, spec, cameras, cfg.board_max_frames)
-    for cam, views, rms in zip(cameras, out["views"], out["rms_px"]):
-        note(f"{cam}: intrinsics from {views} board views, RMS {rms:.3f} px")
-    return out
+from animrecon.reports.calibrate import layout_png, print_table, summary_text
 
 
 def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str]:
-    """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from."""
+    """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from: board
+    images (:func:`io.boards.board_intrinsics`, the board from ``calibrate.board_*``), a
+    calibration file, or a focal-length guess."""
     if cfg.boards:
         folder = project.path(cfg.boards)
         if not folder.is_dir():
             raise AnimreconError(f"{folder}: calibrate.boards is not a folder")
-        return board_intrinsics(folder, cfg, cameras), f"{cfg.board_kind} board images in {folder}"
+        from animrecon.core.boards import BoardSpec
+        from animrecon.io.boards import board_intrinsics
+
+        if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
+            raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
+        spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
+                         cfg.board_dictionary)
+        out = board_intrinsics(folder, spec, cameras, cfg.board_max_frames)
+        for cam, views, rms in zip(cameras, out["views"], out["rms_px"]):
+            note(f"{cam}: intrinsics from {views} board views, RMS {rms:.3f} px")
+        return out, f"{cfg.board_kind} board images in {folder}"
     path = project.path(cfg.intrinsics) if cfg.intrinsics else None
     if path is not None and path.exists():
         from animrecon.io.cameras import match_cameras, read_calibration
@@ -102,17 +98,25 @@ def solve(project: Project, cfg, inputs: dict, kp_path: Path, names: list[str], 
     return sol, f"from keypoints (initial pair {names[a]}-{names[b]}, best of {len(sol.tried)} starts)"
 
 
-def metric_scale(project: Project, cfg, sol: sfm.Calibration, kp, kp_path: Path, intr: dict) -> tuple[sfm.Calibration, str]:
-    """The calibration in ``calibrate.units`` when two keypoints' distance is known
-    (``calibrate.scale_keypoints``, ``scale_length``: the median over the frames both are
-    triangulated in); else as it is, in baselines."""
+def scale_pair(project: Project, cfg, kp_names: list[str], kp_path: Path) -> tuple[int, int] | None:
+    """The indices of ``calibrate.scale_keypoints`` in the keypoints (None when unset)."""
     if not cfg.scale_keypoints:
-        return sol, "baseline"
-    kp_names, xy, conf = kp.names("keypoint_names"), kp["keypoints"], kp["confidence"]
+        return None
     if len(cfg.scale_keypoints) != 2 or any(k not in kp_names for k in cfg.scale_keypoints) or cfg.scale_length <= 0:
         raise AnimreconError(f"{project.config_file}: calibrate.scale_keypoints must name two keypoints of "
                              f"{kp_path.name} and calibrate.scale_length be positive")
     a, b = (kp_names.index(k) for k in cfg.scale_keypoints)
+    return a, b
+
+
+def metric_scale(project: Project, cfg, sol: sfm.Calibration, kp, kp_path: Path, intr: dict) -> tuple[sfm.Calibration, str]:
+    """The calibration in ``calibrate.units`` when two keypoints' distance is known
+    (``calibrate.scale_keypoints``, ``scale_length``: the median over the frames both are
+    triangulated in); else as it is, in baselines."""
+    pair = scale_pair(project, cfg, kp.names("keypoint_names"), kp_path)
+    if pair is None:
+        return sol, "baseline"
+    (a, b), xy, conf = pair, kp["keypoints"], kp["confidence"]
     T, reg = xy.shape[1], sorted(sol.R)
     rows = sfm.observations(xy[:, :, [a, b]], conf[:, :, [a, b]], intr["K"], intr["dist"], np.arange(T), cfg.min_confidence)
     Xab = sfm.triangulate(sol.R, sol.t, rows[np.isin(rows[:, 0], reg)], 2 * T)
@@ -198,6 +202,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     C, T, Kp, _ = xy.shape
     if C < 2:
         raise AnimreconError(f"{kp_path}: {C} camera; calibration needs at least 2")
+    scale_pair(project, cfg, kp.names("keypoint_names"), kp_path)  # a typo fails before the solve
     intr, intr_source = intrinsics_for(project, cfg, names)
     focal = (intr["K"][:, 0, 0] + intr["K"][:, 1, 1]) / 2
     frames = evenly_spaced(T, cfg.max_frames)
@@ -218,13 +223,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
         intr["K"], usable = sfm.with_focal(intr["K"], usable, focal, sol.focal)
     sol, units = metric_scale(project, cfg, sol, kp, kp_path, intr)
     cam_err, gate = check(project, cfg, sol, kp, kp_path, intr, noise, usable, counts, failed)
-    summary = (f"{len(frames)} of {T} frames calibrated ({len(frames) / T:.0%} of the recording, calibrate.max_frames = "
-               f"{cfg.max_frames}); RANSAC threshold {thresholds['threshold_px']:.2f} px, bundle adjustment "
-               f"{thresholds['ba_threshold_px']:.2f} px; the quality gate triangulated {gate['frames']} frames' "
-               f"detections, noise from {gate['noise_from']}; ")
-    summary += (f"limb lengths vary by {gate['segment_spread']:.0%} over the frames (median of {gate['segments']} "
-                f"segments, {gate['segments_from']})" if gate["segments"] else
-                "no segments to check limb lengths on (set triangulate.skeleton or triangulate.segments)")
+    summary = summary_text(len(frames), T, cfg.max_frames, thresholds, gate)
     reg = sorted(sol.R)
     sel = [names[c] for c in reg]
     Rm, tm = np.stack([sol.R[c] for c in reg]), np.stack([sol.t[c] for c in reg])

@@ -6,6 +6,8 @@ from animrecon.io.artifact import write_artifact
 from animrecon.project import Project
 from animrecon.stages.evaluate import evaluate, summary_rows
 from tests.core.test_metrics import ring_cameras
+from tests.helpers import set_config
+from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 
 def names(*n):
@@ -94,7 +96,7 @@ def test_incomparable_schemas(tmp_path):
         evaluate(Project(tmp_path), "x.h5", "k.h5")
 
 
-def test_leave_one_camera_out_needs_no_truth(tmp_path):
+def test_leave_one_camera_out_needs_no_truth(tiny, tmp_path):  # noqa: F811
     """cameras vs keypoints2d: each camera predicted from the others. On noisy synthetic
     detections (outliers, swaps) BPST predicts them better than plain DLT, and a wrong
     camera shows: its own score and its neighbours' grow."""
@@ -103,11 +105,12 @@ def test_leave_one_camera_out_needs_no_truth(tmp_path):
     from animrecon.cli import main
 
     root = tmp_path / "p"
-    assert main(["synth", "tiny", "--out", str(root), "--cameras", "4", "--frames", "12", "--seed", "5"]) == 0
+    shutil.copytree(tiny, root)
     assert main(["-p", str(root), "import-keypoints"]) == 0
     shutil.copy(root / "truth" / "cameras.h5", root / "cameras.h5")
+    set_config(root, "triangulate", lambda_t=0.5)  # the choice of it is tested elsewhere
     res = evaluate(Project(root), "cameras.h5", "keypoints2d.h5")["leave_one_camera_out"]
-    assert set(res["bpst"]["per_camera"]) == {"cam1", "cam2", "cam3", "cam4"}
+    assert set(res["bpst"]["per_camera"]) == {"cam1", "cam2", "cam3"}
     assert res["bpst"]["median_px"] < res["dlt"]["median_px"]
     assert all(v["detections"] > 0 for v in res["dlt"]["per_camera"].values())
     import h5py
