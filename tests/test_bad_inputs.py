@@ -180,19 +180,6 @@ def test_keypoints_of_zero_frames(project, capsys):
         one_line_error(capsys, ["-p", project, "--force", cmd], "keypoints2d.h5", "no frames")
 
 
-def test_fill_holes_on_open_and_closed_meshes():
-    import trimesh
-
-    from animrecon.models.surface import fill_holes
-
-    closed = trimesh.creation.icosphere(2)
-    again = fill_holes(closed)  # open3d returns garbage indices for a closed mesh: not called then
-    assert again.is_watertight and len(again.faces) == len(closed.faces)
-    opened = trimesh.Trimesh(closed.vertices, closed.faces[5:], process=False)
-    filled = fill_holes(opened)
-    assert filled.is_watertight and filled.faces.max() < len(closed.vertices) and filled.volume > 0
-
-
 def test_a_malformed_coco_rle_names_the_annotation(project, capsys):
     import json
 

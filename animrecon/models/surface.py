@@ -94,7 +94,28 @@ def clean(vertices: np.ndarray, faces: np.ndarray, min_island: float = 0.01):
     if len(parts) > 1:  # a model made of several closed parts (a bee's antennae, legs) keeps them all
         kept = [p for p in parts if len(p.faces) >= min_island * len(m.faces)]
         m = trimesh.util.concatenate(kept) if len(kept) > 1 else max(parts, key=lambda p: len(p.faces))
-    trimesh.repair.fix_normals(m)
+    return outward(m)
+
+
+def outward(m):
+    """``m`` consistently wound (each face flipped where open3d's ``orient_triangles`` flips it;
+    trimesh's ``fix_winding`` does the same walking the faces in Python, 30 times slower) and
+    outward (trimesh's ``fix_inversion``)."""
+    import open3d as o3d
+    import trimesh
+
+    if not m.is_winding_consistent:
+        F = np.asarray(m.faces, np.int64)
+        legacy = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(m.vertices, np.float64)),
+                                           o3d.utility.Vector3iVector(F.astype(np.int32)))
+        if legacy.orient_triangles():
+            G = np.asarray(legacy.triangles, np.int64)  # each face, rotated and maybe flipped
+            k = (G == F[:, :1]).argmax(1)  # where the face's first vertex went
+            same = G[np.arange(len(F)), (k + 1) % 3] == F[:, 1]
+            m.faces = np.where(same[:, None], F, F[:, ::-1])
+        else:  # not orientable as one manifold: trimesh does what it can, and check_closed says so
+            trimesh.repair.fix_winding(m)
+    trimesh.repair.fix_inversion(m)
     return m
 
 
@@ -124,10 +145,7 @@ def fill_holes(mesh):
         if len(faces) == 0 or faces.min() < 0 or faces.max() >= len(V):
             raise AnimreconError("filling the mesh's holes failed (open3d returned invalid triangles); close the "
                                  "holes in a mesh editor (e.g. MeshLab's Close Holes) and build again")
-    m = trimesh.Trimesh(V, faces, process=False)
-    trimesh.repair.fix_winding(m)
-    trimesh.repair.fix_normals(m)
-    return m
+    return outward(trimesh.Trimesh(V, faces, process=False))
 
 
 def open_edges(mesh) -> int:
