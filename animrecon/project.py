@@ -132,12 +132,13 @@ class Project:
         p = Path(p)
         return p if p.is_absolute() else self.root / p
 
-    def cameras(self, path: Path):
+    def cameras(self, path: Path, moving: bool = False):
         """Cameras from ``path``: a cameras.h5, or a calibration file read as it is (its unit
-        from the file, else ``project.units``)."""
+        from the file, else ``project.units``). Moving cameras (a pose per frame) are an
+        error unless ``moving`` (the stage uses each frame's pose)."""
         from animrecon.io.cameras import load_cameras
 
-        return load_cameras(path, self.config("project").units or None)
+        return load_cameras(path, self.config("project").units or None, moving)
 
     def device(self):
         """The torch device from ``--device`` or ``project.device``; 'cuda' without CUDA errs."""

@@ -2,7 +2,7 @@
 
 Parameters as in :mod:`animrecon.fitting.multiview` (shared per-bone scales beta, global scale s
 and per-vertex colours f; per frame theta_t, phi_t, gamma_t), posed by the template's LBS and
-seen by one camera (static, its intrinsics at the render size).
+seen by one camera (static, or moving: a pose per frame), its intrinsics at the render size.
 
 Energy (:mod:`animrecon.core.losses`, each optional with its cue): L_obj, the two-way Chamfer
 of the mask's pixels and the projected vertices (hidden vertices, by the renderer's face
@@ -51,7 +51,8 @@ MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 60
 
 @dataclass
 class MonoData:
-    """One camera's cues at the render size: the camera; masks (T, h, w) in 0..1 and their
+    """One camera's cues at the render size: the camera (one entry, or one per frame for a
+    moving camera); masks (T, h, w) in 0..1 and their
     sampled pixels (per frame (M, 2)); RGB (T, h, w, 3) or None; correspondences (pixels
     (T, P, 2), vertices (T, P) long (-1: none), confidences (T, P)) or None; tracks
     (positions (N, T, 2), visibility (N, T) bool) or None; the background colour; part-mask
@@ -135,7 +136,8 @@ class MonocularFit:
         """Each frame's global pose from PnP of its correspondences, with theta at rest, and
         which frames PnP posed (the others copy their nearest posed frame, see the module doc)."""
         cam = self.data.cameras
-        K, Rc, tc = (x[0].detach().cpu().double().numpy() for x in (cam.K, cam.R, cam.t))
+        Ks, Rcs, tcs = (x.detach().cpu().double().numpy() for x in (cam.K, cam.R, cam.t))
+        at = lambda f: 0 if len(cam) == 1 else f  # noqa: E731  (a static camera, or each frame's)
         rest = self.rest.cpu().numpy()
         R = np.zeros((self.T, 3, 3))
         t = np.zeros((self.T, 3))
@@ -143,6 +145,7 @@ class MonocularFit:
         if self.data.corr is not None:
             xy, vid, conf = (x.cpu().numpy() for x in self.data.corr)
             for f in range(self.T):
+                K, Rc, tc = Ks[at(f)], Rcs[at(f)], tcs[at(f)]
                 ok = (vid[f] >= 0) & (conf[f] > self.s.confidence)
                 est = pose_from_correspondences(xy[f, ok], rest[vid[f, ok]], K, threshold_px=max(2.0, self.side / 60))
                 if est is not None:
@@ -155,7 +158,7 @@ class MonocularFit:
                 R[f], t[f] = R[g], t[g]
         else:
             for f in range(self.T):
-                R[f], t[f] = self._centred(f, K, Rc, tc, rest)
+                R[f], t[f] = self._centred(f, Ks[at(f)], Rcs[at(f)], tcs[at(f)], rest)
         f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
@@ -187,13 +190,13 @@ class MonocularFit:
         w = s.weights
         params = poses.params(shape.beta, shape.scale, self.free)
         out = t(params)
-        cam = d.cameras
-        dtype = cam.K.dtype
+        dtype = d.cameras.K.dtype
         terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
         previous = None
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):
             V = out.vertices[i].to(dtype)
+            cam = d.cameras if len(d.cameras) == 1 else d.cameras.select([f])
             uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
             r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
             seen = visible_vertices(r.face_index, t.faces, len(V))[0]

@@ -11,9 +11,12 @@ Formats (:data:`CALIBRATION_FORMATS`), each loaded into the camera dict of
   matrices, as ROS writes them), one file per camera (camera = file stem): ``camera_matrix`` /
   ``K`` / ``cameraMatrix``, ``distortion_coefficients``
   / ``dist_coeffs`` / ``D``, ``image_width`` and ``image_height``, and the extrinsics as ``R`` or
-  ``rvec`` with ``T`` / ``tvec`` (world to camera); a folder of such files is one calibration.
+  ``rvec`` with ``T`` / ``tvec`` (world to camera); a folder of such files is one calibration;
+- ``npz``: moving cameras (a phone walking round the animal; structure from motion run on the
+  video): one NPZ per camera with a pose per frame (:func:`load_moving`), written to
+  ``cameras.h5``'s time axis (``frame_numbers``, ``frame_R``, ``frame_t``, ``frame_K``).
 
-Nothing here unpickles: TOML, YAML (safe), and OpenCV's own parser.
+Nothing here unpickles: TOML, YAML (safe), OpenCV's own parser, NPZ without pickle.
 """
 
 from __future__ import annotations
@@ -168,6 +171,79 @@ def load_opencv(path: Path) -> tuple[dict, str | None]:
     return _check({k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, path), None
 
 
+def _npz_files(path: Path) -> list[Path]:
+    if path.is_dir():
+        return sorted(p for p in path.iterdir() if p.suffix.lower() == ".npz")
+    return [path] if path.suffix.lower() == ".npz" else []
+
+
+@CALIBRATION_FORMATS.register("npz", "moving cameras: one NPZ per camera (or a folder of them) with a pose per frame",
+                              lambda p: bool(_npz_files(p)))
+def load_moving(path: Path) -> tuple[dict, str | None]:
+    """Moving cameras, one NPZ per camera (camera = file stem): ``R`` (T, 3, 3) or ``rvec``
+    (T, 3) and ``t`` / ``tvec`` (T, 3) world to camera (OpenCV), ``K`` (3, 3) or (T, 3, 3),
+    ``image_size`` (width, height), optional ``dist`` (up to 5), ``frames`` (T,) (default
+    0 .. T-1) and ``units`` (a string). NaN in a frame's pose: no pose there."""
+    import cv2
+
+    from animrecon.io.arrays import read_arrays
+
+    files = _npz_files(path)
+    if not files:
+        raise AnimreconError(f"{path}: no .npz camera files")
+    per, units = {}, set()
+    for f in files:
+        a = read_arrays(f)
+        if "R" in a:
+            R = np.asarray(a["R"], np.float64)
+        elif "rvec" in a:
+            rv = np.asarray(a["rvec"], np.float64).reshape(-1, 3)
+            R = np.stack([cv2.Rodrigues(r)[0] if np.isfinite(r).all() else np.full((3, 3), np.nan) for r in rv])
+        else:
+            raise AnimreconError(f"{f}: no rotation (R (T, 3, 3) or rvec (T, 3))")
+        t = np.asarray(a.get("t", a.get("tvec", np.zeros((0, 3)))), np.float64)
+        if R.ndim != 3 or R.shape[1:] != (3, 3) or t.shape != (len(R), 3):
+            raise AnimreconError(f"{f}: R {R.shape} and t {t.shape}: expected (T, 3, 3) and (T, 3), one per frame")
+        frames = np.asarray(a.get("frames", np.arange(len(R))))
+        if frames.shape != (len(R),) or not np.issubdtype(frames.dtype, np.integer) or len(np.unique(frames)) != len(R):
+            raise AnimreconError(f"{f}: frames {frames.shape} {frames.dtype}: expected {len(R)} distinct frame numbers")
+        K = np.asarray(a.get("K", np.zeros(0)), np.float64)
+        if K.shape not in ((3, 3), (len(R), 3, 3)):
+            raise AnimreconError(f"{f}: K {K.shape}: expected (3, 3) or ({len(R)}, 3, 3)")
+        size = np.asarray(a.get("image_size", np.zeros(0))).reshape(-1)
+        if size.shape != (2,):
+            raise AnimreconError(f"{f}: image_size: expected (width, height)")
+        posed = np.isfinite(R).all((1, 2)) & np.isfinite(t).all(1)
+        if not posed.any():
+            raise AnimreconError(f"{f}: no frame has a pose (every R or t is NaN)")
+        bad = posed & (np.abs(np.linalg.det(np.where(posed[:, None, None], R, np.eye(3))) - 1) > 1e-3)
+        if bad.any():
+            raise AnimreconError(f"{f}: R at frame {frames[np.argmax(bad)]} is not a rotation")
+        dist = np.zeros(5)
+        d = np.asarray(a.get("dist", np.zeros(0)), np.float64).reshape(-1)[:5]
+        dist[:len(d)] = d
+        if "units" in a:
+            units.add(str(a["units"]))
+        per[f.stem] = (frames.astype(np.int64), R, t, np.broadcast_to(K, (len(R), 3, 3)), size, dist, posed)
+    if len(units) > 1:
+        raise AnimreconError(f"{path}: the camera files give different units ({', '.join(sorted(units))})")
+    numbers = np.unique(np.concatenate([v[0] for v in per.values()]))
+    T, C = len(numbers), len(per)
+    fR, ft, fK = np.full((T, C, 3, 3), np.nan), np.full((T, C, 3), np.nan), np.full((T, C, 3, 3), np.nan)
+    cams = {"names": list(per), "image_size": [], "K": [], "dist": [], "R": [], "t": []}
+    for c, (frames, R, t, K, size, dist, posed) in enumerate(per.values()):
+        col = np.searchsorted(numbers, frames)
+        fR[col, c], ft[col, c], fK[col, c] = R, t, K
+        ft[col[~posed], c] = np.nan
+        fR[col[~posed], c] = np.nan
+        first = int(np.argmax(posed))
+        for key, value in zip(("image_size", "K", "dist", "R", "t"), (size, K[first], dist, R[first], t[first])):
+            cams[key].append(value)
+    cams = _check({k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, path)
+    return {**cams, "frame_numbers": numbers, "frame_R": fR, "frame_t": ft, "frame_K": fK}, \
+        (units.pop() if units else None)
+
+
 def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) -> tuple[dict, str]:
     """A known calibration in any format above: (cameras, length unit). ``units`` overrides
     (or supplies) the unit; a file that names none needs it."""
@@ -181,22 +257,30 @@ def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) ->
     return cams, unit  # each loader checked its cameras (read_calibration_toml does for TOML)
 
 
-def load_cameras(path: Path, units: str | None = None):
+def load_cameras(path: Path, units: str | None = None, moving: bool = False):
     """Cameras for a stage: a ``cameras.h5`` artifact, or a calibration file in a format above
-    read as one (an :class:`~animrecon.io.artifact.Artifact` in memory)."""
+    read as one (an :class:`~animrecon.io.artifact.Artifact` in memory). Moving cameras are an
+    error unless ``moving``: a stage that takes one pose per camera would use the first frame's."""
     from animrecon.io.artifact import Artifact, check_dims, read_artifact
     from animrecon.io.schemas import SCHEMAS
 
     path = Path(path)
     if path.suffix.lower() in (".h5", ".hdf5"):
-        return read_artifact(path, "animrecon.cameras")
-    cams, unit = read_calibration(path, units=units)
-    data = {"names": np.array(cams["names"], dtype=object), "image_size": np.asarray(cams["image_size"]),
-            **{k: np.asarray(cams[k], dtype=np.float64) for k in ("K", "dist", "R", "t")}}
-    schema = SCHEMAS["animrecon.cameras"]
-    check_dims(schema, data, str(path))
-    return Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}", "world": "given"},
-                    data)
+        art = read_artifact(path, "animrecon.cameras")
+    else:
+        cams, unit = read_calibration(path, units=units)
+        data = {"names": np.array(cams["names"], dtype=object), "image_size": np.asarray(cams["image_size"]),
+                **{k: np.asarray(cams[k], dtype=np.float64) for k in ("K", "dist", "R", "t")},
+                **{k: np.asarray(cams[k]) for k in ("frame_numbers", "frame_R", "frame_t", "frame_K") if k in cams}}
+        schema = SCHEMAS["animrecon.cameras"]
+        check_dims(schema, data, str(path))
+        art = Artifact(path, schema, schema.version_str, {"units": unit, "method": f"imported from {path.name}",
+                                                          "world": "given"}, data)
+    if not moving and ("frame_R" in art or "frame_t" in art):
+        raise AnimreconError(f"{path}: moving cameras (a pose per frame, frame_R / frame_t): this stage takes one "
+                             "pose per camera; only `fit --monocular` follows a moving camera")
+    return art
+
 
 
 def cameras_of(art, dtype=None, device=None):
@@ -209,6 +293,31 @@ def cameras_of(art, dtype=None, device=None):
     f = lambda k: torch.as_tensor(np.asarray(art[k]), dtype=dtype or torch.float64, device=device)  # noqa: E731
     return Cameras(f("K"), f("dist"), f("R"), f("t"), torch.as_tensor(np.asarray(art["image_size"]), dtype=torch.long),
                    list(art.names("names")))
+
+
+def frame_poses(art, name: str):
+    """Camera ``name`` of a cameras artifact with moving cameras (``frame_R``, ``frame_t`` and
+    maybe ``frame_K`` by ``frame_numbers``): the frame numbers it has a pose at (T,) and a
+    :class:`~animrecon.core.cameras.Cameras` of T entries, one per frame, all named ``name``;
+    None when the artifact's cameras are static."""
+    import torch
+
+    from animrecon.core.cameras import Cameras
+
+    if "frame_R" not in art and "frame_t" not in art:
+        return None
+    if not all(k in art for k in ("frame_R", "frame_t", "frame_numbers")):
+        raise AnimreconError(f"{art.path}: moving cameras need frame_numbers, frame_R and frame_t together")
+    c = art.names("names").index(name)
+    numbers = np.asarray(art["frame_numbers"], np.int64)
+    R, t = np.asarray(art["frame_R"][:, c], np.float64), np.asarray(art["frame_t"][:, c], np.float64)
+    K = np.asarray(art["frame_K"][:, c], np.float64) if "frame_K" in art else np.repeat(art["K"][c][None], len(numbers), 0)
+    ok = np.isfinite(R).all((1, 2)) & np.isfinite(t).all(1) & np.isfinite(K).all((1, 2))
+    n = int(ok.sum())
+    f64 = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float64)  # noqa: E731
+    return numbers[ok], Cameras(f64(K[ok]), f64(np.repeat(art["dist"][c][None], n, 0)), f64(R[ok]), f64(t[ok]),
+                                torch.as_tensor(np.repeat(art["image_size"][c][None], n, 0), dtype=torch.long),
+                                [name] * n)
 
 
 def one_camera(camera: str | None, cameras: Path, masks: Path, what: str) -> tuple[str, tuple[int, int], dict]:

@@ -160,11 +160,14 @@ POINTS3D = register(Schema(
 ))
 
 CAMERAS = register(Schema(
-    "animrecon.cameras", (1, 0),
+    "animrecon.cameras", (1, 1),
     "Calibrated OpenCV pinhole cameras: x_cam = R X + t, distortion [k1, k2, p1, p2, k3]. File "
     "attributes: `method` (how they were made) and `world`: `keypoints` when calibrated from keypoints "
     "alone (an arbitrary world frame: evaluate leads with similarity-aligned figures), `given` when "
-    "imported or refined from a calibration file.",
+    "imported or refined from a calibration file. Moving cameras (a phone walking round the animal, "
+    "structure from motion per frame) add a time axis: `frame_numbers` with `frame_R` and `frame_t` "
+    "(NaN where a camera has no pose at a frame), and `frame_K` when the intrinsics change too; "
+    "`K`, `R` and `t` then hold each camera's first posed frame.",
     {
         "names": D("C", "camera names, in natural order"),
         "image_size": D("C 2", "image (width, height)", "px"),
@@ -172,6 +175,10 @@ CAMERAS = register(Schema(
         "dist": D("C 5", "distortion coefficients k1, k2, p1, p2, k3"),
         "R": D("C 3 3", "world-to-camera rotation"),
         "t": D("C 3", "world-to-camera translation", "world"),
+        "frame_numbers": D("T", "moving cameras: the frame number of each pose below", required=False),
+        "frame_R": D("T C 3 3", "moving cameras: world-to-camera rotation at each frame", required=False),
+        "frame_t": D("T C 3", "moving cameras: world-to-camera translation at each frame", "world", required=False),
+        "frame_K": D("T C 3 3", "zooming cameras: the intrinsic matrix at each frame", "px", required=False),
     },
 ))
 

@@ -166,26 +166,35 @@ def _to_render(xy: np.ndarray, full: tuple[int, int], size: tuple[int, int]) -> 
 
 def monocular_views(camera: str, full: tuple[int, int], masks_path: Path, frames_path: Path | None,
                     corr_path: Path | None, tracks_path: Path | None, size: tuple[int, int],
-                    frame_limit: int | None = None, parts_path: Path | None = None, num_parts: int = 0) -> dict:
+                    frame_limit: int | None = None, parts_path: Path | None = None, num_parts: int = 0,
+                    only: np.ndarray | None = None) -> dict:
     """For ``fit --monocular``, one camera's cues at the render ``size`` (W, H), by the masks'
     frame numbers: ``numbers`` (T,), ``masks`` (T, h, w) in 0..1 and ``full_masks`` (T, H, W)
     bool, ``images`` (T, h, w, 3) in 0..1 and ``full_rgb`` (T, H, W, 3) uint8 or None, the
     ``background`` colour, ``corr`` (pixels (T, P, 2), vertices (T, P), confidences (T, P)) and
     ``tracks`` (positions (N, T, 2), visibility (N, T)) or None, and ``parts`` (T, h, w) uint8
     template part labels (segment-import's part_map; a frame without part masks takes the
-    frame before's, as 4D-Animal does) or None. A cue file whose frames share none with the
-    masks is an error; frames it lacks have no cue there."""
+    frame before's, as 4D-Animal does) or None; ``unposed``, how many frames ``only`` left out.
+    A cue file whose frames share none with the masks is an error; frames it lacks have no cue
+    there. ``only``: the frame numbers to keep (a moving camera's posed frames), then the first
+    ``frame_limit`` of them."""
     art = read_artifact(masks_path, "animrecon.masks")
-    numbers = np.asarray(art["frames"], np.int64)[:frame_limit]
+    numbers = np.asarray(art["frames"], np.int64)
+    rows = np.arange(len(numbers)) if only is None else np.flatnonzero(np.isin(numbers, only))
+    if len(rows) == 0:
+        raise AnimreconError(f"{masks_path}: none of its frames has a pose of camera {camera} in the cameras")
+    unposed = len(numbers) - len(rows)
+    rows = rows[:frame_limit]
+    numbers = numbers[rows]
     names = art.names("camera_names")
     if camera not in names:
         raise AnimreconError(f"{masks_path}: no masks of camera {camera} (it has {', '.join(names)})")
-    full_masks = art["masks"][names.index(camera), :len(numbers)] > 0
+    full_masks = np.asarray(art["masks"][names.index(camera)])[rows] > 0
     W, H = full
     if full_masks.shape[-2:] != (H, W):
         raise AnimreconError(f"{masks_path}: masks are {full_masks.shape[-1]}x{full_masks.shape[-2]}, the camera's "
                              f"image_size {W}x{H}")
-    out = {"numbers": numbers, "full_masks": full_masks, "images": None, "full_rgb": None,
+    out = {"numbers": numbers, "unposed": unposed, "full_masks": full_masks, "images": None, "full_rgb": None,
            "background": (1.0, 1.0, 1.0), "corr": None, "tracks": None,
            "masks": resize_stack(full_masks[None].astype(np.float32), size)[0], "parts": None}
     if parts_path is not None:

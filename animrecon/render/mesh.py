@@ -248,13 +248,15 @@ def visible_vertices(face_index: torch.Tensor, faces: torch.Tensor, n_vertices: 
     return seen
 
 
-def hard_silhouettes(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras) -> np.ndarray:
+def hard_silhouettes(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, moving: bool = False) -> np.ndarray:
     """Silhouettes (C, T, H, W) uint8 (0 / 1) of meshes (T, N, 3) at the cameras' size: the
     soft renderer at a sharpness of 0.05 px^2, thresholded at one half (what ``fit`` writes to
-    ``fit_masks.h5`` for ``evaluate``)."""
+    ``fit_masks.h5`` for ``evaluate``). ``moving``: ``cameras`` are one camera's pose at each
+    frame (T entries), and the result is (1, T, H, W)."""
     W, H = cameras.size
-    out = np.zeros((len(cameras), len(vertices), H, W), np.uint8)
+    out = np.zeros((1 if moving else len(cameras), len(vertices), H, W), np.uint8)
     with torch.no_grad():
         for t in range(len(vertices)):
-            out[:, t] = (soft_silhouette(vertices[t], faces, cameras, sigma=0.05) > 0.5).cpu().numpy()
+            cams = cameras.select([t]) if moving else cameras
+            out[:, t] = (soft_silhouette(vertices[t], faces, cams, sigma=0.05) > 0.5).cpu().numpy()
     return out

@@ -1,6 +1,7 @@
 """``animrecon fit --monocular``: the template fitted to one camera's dense cues (4D-Animal).
 
-Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static),
+Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static, or
+moving: a pose per frame, and the frames without one are left out),
 that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
 (import-correspondences: L_pix and the start by PnP), ``tracks.h5`` (import-tracks: L_time) and
 ``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
@@ -29,9 +30,9 @@ from animrecon.errors import AnimreconError
 from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, schedule_factors
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
-from animrecon.io.cameras import cameras_of, one_camera
+from animrecon.io.cameras import cameras_of, frame_poses, one_camera
 from animrecon.io.template import read_template
-from animrecon.io.views import monocular_views
+from animrecon.io.views import by_frame, monocular_views
 from animrecon.project import Project, writes
 from animrecon.render.mesh import hard_silhouettes
 from animrecon.reports.fit import monocular_report
@@ -78,6 +79,22 @@ def data_of(views: dict, cameras, cfg, seed: int, device, regions: np.ndarray | 
                     tracks, views["background"], parts, vertex_region)
 
 
+def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numbers: np.ndarray) -> np.ndarray:
+    """The fit's silhouettes (C, T, H, W) in every camera of the cameras artifact: moving ones
+    at each frame's pose (nothing where a camera has no pose at a frame)."""
+    if frame_poses(cam_art, every.names[0]) is None:
+        return hard_silhouettes(vertices, faces, every)
+    W, H = every.size
+    out = np.zeros((len(every), len(numbers), H, W), np.uint8)
+    for c, name in enumerate(every.names):
+        have, cams = frame_poses(cam_art, name)
+        col = by_frame(have, numbers)
+        keep = np.flatnonzero(col >= 0)
+        if len(keep):
+            out[c, keep] = hard_silhouettes(vertices[keep], faces, cams.select(col[keep].tolist()), moving=True)[0]
+    return out
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), cameras: Path = Path("cameras.h5"),
         masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
@@ -104,12 +121,19 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         return None
     device = project.device()
     tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    cam = project.cameras(paths["cameras"])
+    cam = project.cameras(paths["cameras"], moving=True)
     every = cameras_of(cam)
-    one = every.select([every.names.index(name)])
-    rc = one.resized(cfg.render_px)
+    moving = frame_poses(cam, name)
+    size = every.select([every.names.index(name)]).resized(cfg.render_px).size
     views = monocular_views(name, full, paths["masks"], paths.get("frames"), paths.get("correspondences"),
-                            paths.get("tracks"), rc.size, frame_limit, paths.get("parts"), len(tmpl.part_names))
+                            paths.get("tracks"), size, frame_limit, paths.get("parts"), len(tmpl.part_names),
+                            None if moving is None else moving[0])
+    one = every.select([every.names.index(name)]) if moving is None else \
+        moving[1].select(by_frame(moving[0], views["numbers"]).tolist())
+    rc = one.resized(cfg.render_px)
+    if views["unposed"]:
+        note(f"{views['unposed']} frames of {paths['masks'].name} have no pose of {name} in {paths['cameras'].name}: "
+             "left out")
     try:
         regions = part_regions(tmpl.part_names, cfg.regions)
     except ValueError as exc:
@@ -137,8 +161,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     with torch.no_grad():
         posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
-    rendered = hard_silhouettes(vertices, tmpl.faces.cpu(), every)
     numbers = views["numbers"]
+    rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     W, H = full
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(every.names, dtype=object),

@@ -127,3 +127,75 @@ def test_fit_monocular_errors(project, capsys):
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1"], "fit_monocular.ablate", "'kp'")
     assert not (project / "fit.h5").exists()
+
+
+def turning(Rc, tc, centre, T, deg=6.0):
+    """Per frame f, the world turned by f * deg about the vertical through ``centre`` (Q_f), and
+    the pose of the static camera (Rc, tc) that sees the turned world as it saw the still one:
+    R_f = Rc Q_f^T, t_f = tc + Rc c - Rc Q_f^T c."""
+    from scipy.spatial.transform import Rotation
+
+    Q = Rotation.from_euler("z", (np.arange(T) * deg)[:, None], degrees=True).as_matrix()
+    R = Rc @ Q.transpose(0, 2, 1)
+    t = tc + Rc @ centre - np.einsum("fij,j->fi", R, centre)
+    return Q, R, t
+
+
+def test_a_moving_camera_follows_the_turning_world(project, capsys):
+    """The same images, the world turning under the camera (a pose per frame, imported from
+    NPZ with one frame unposed): the fit follows the turned animal, in the turned world, and
+    leaves the unposed frame out; a stage that takes one pose per camera refuses the file."""
+    from animrecon.io.arrays import write_npz
+
+    cams = read_artifact(project / "truth" / "cameras.h5", "animrecon.cameras")
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    T = len(truth["theta"])
+    centre = truth["vertices"].reshape(-1, 3).mean(0)
+    Q, R, t = turning(cams["R"][0], cams["t"][0], centre, T)
+    t[4] = np.nan  # the structure from motion lost frame 4
+    write_npz(project / "cam1.npz", {"R": R, "t": t, "K": cams["K"][0], "image_size": cams["image_size"][0],
+                                     "dist": cams["dist"][0], "frames": np.arange(T), "units": np.array(cams.units)})
+    assert main(["-p", str(project), "import-calibration", "cam1.npz", "-o", str(project / "moving.h5")]) == 0
+    moved = read_artifact(project / "moving.h5", "animrecon.cameras")
+    assert moved["frame_R"].shape == (T, 1, 3, 3) and np.isnan(moved["frame_t"][4]).all()
+    kept = [i for i in range(T) if i != 4]
+    np.testing.assert_allclose(moved["frame_R"][kept, 0], R[kept])
+    assert not (project / "moving.toml").exists()  # a calibration.toml cannot hold a moving camera
+    capsys.readouterr()
+    assert main(["-p", str(project), "fit", "--monocular", "--cameras", str(project / "moving.h5")]) == 0
+    assert "1 frames of masks.h5 have no pose of cam1 in moving.h5: left out" in capsys.readouterr().err
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    np.testing.assert_array_equal(f["frames"], kept)
+    # each frame's fitted mesh against the true one: the rotation between them is the world's turn
+    angle = lambda A: np.degrees(np.arccos(np.clip((np.trace(A) - 1) / 2, -1, 1)))  # noqa: E731
+    off, turned = [], []
+    for f_, (fit_v, true_v) in zip(kept, zip(f["vertices"], truth["vertices"][kept])):
+        a, b = true_v - true_v.mean(0), fit_v - fit_v.mean(0)
+        U, _, Vt = np.linalg.svd(b.T @ a)
+        Rf = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt  # Kabsch: b = Rf a
+        off.append(angle(Rf @ Q[f_].T))
+        turned.append(angle(Rf))
+    # this short fit's meshes are turned off the truth by 4-10 degrees (as with the camera still);
+    # the world turned by up to 54 degrees, and so did they
+    assert np.median(off) < 10 and max(off) < 20, off
+    assert turned[-1] > 40, turned
+    fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
+    masks = read_artifact(project / "masks.h5", "animrecon.masks")
+    assert iou(fitted["masks"][0] > 0, masks["masks"][0][kept] > 0) > 0.6
+    assert main(["-p", str(project), "import-keypoints"]) == 0
+    one_line_error(capsys, ["-p", project, "triangulate-bpst", "--cameras", "moving.h5"], "moving.h5",
+                   "only `fit --monocular` follows a moving camera")
+
+
+def test_moving_camera_files_that_are_wrong(project, capsys):
+    from animrecon.io.arrays import write_npz
+
+    good = {"R": np.tile(np.eye(3), (3, 1, 1)), "t": np.zeros((3, 3)), "K": np.eye(3), "image_size": np.array([64, 48])}
+    for change, needle in (({"t": np.zeros((2, 3))}, "expected (T, 3, 3) and (T, 3)"),
+                           ({"R": np.tile(2 * np.eye(3), (3, 1, 1))}, "is not a rotation"),
+                           ({"frames": np.array([0, 0, 1])}, "3 distinct frame numbers"),
+                           ({"K": np.eye(2)}, "K (2, 2)"), ({"t": np.full((3, 3), np.nan)}, "no frame has a pose")):
+        write_npz(project / "bad.npz", {**good, **change})
+        one_line_error(capsys, ["-p", project, "import-calibration", "bad.npz", "--units", "mm", "-o", "x.h5"],
+                       "bad.npz", needle)
+    assert not (project / "x.h5").exists()
