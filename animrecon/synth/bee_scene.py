@@ -104,7 +104,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     from animrecon.synth.motion import bee_motion
     from animrecon.synth.observe import mirror_index, observe_keypoints
     from animrecon.synth.render import RayRenderer, keypoint_visibility
-    from animrecon.synth.rig import ring_rig
+    from animrecon.synth.rig import orbit, ring_rig
 
     root, stamp = project.root, created_stamp()
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]  # the first 5 as before
@@ -122,8 +122,22 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     C, (W, H) = len(cams["names"]), preset.size
     common = dict(units="mm", config=text, stage_key=key, created=stamp)
     truth = root / "truth"
-    write_artifact(truth / "cameras.h5", "animrecon.cameras", {**cams, "names": _names(cams["names"])}, **common)
-    write_calibration_toml(root / "raw" / "calibration.toml", cams, {"units": "mm", "source": f"animrecon synth {preset.name} --seed {seed}"})
+    moving = {}
+    if preset.orbit:  # the rig flies round the animal: a pose per frame, as structure from motion would give
+        fR, ft = orbit(cams, T, preset.orbit, (0.0, 0.0, -2.0))
+        moving = {"frame_numbers": np.arange(T), "frame_R": fR, "frame_t": ft}
+        from animrecon.io.arrays import write_npz
+
+        for c, cam in enumerate(cams["names"]):
+            write_npz(root / "raw" / "cameras" / f"{cam}.npz", {
+                "R": fR[:, c], "t": ft[:, c], "K": cams["K"][c], "dist": cams["dist"][c],
+                "image_size": cams["image_size"][c], "frames": np.arange(T), "units": np.array("mm")})
+    else:
+        write_calibration_toml(root / "raw" / "calibration.toml", cams,
+                               {"units": "mm", "source": f"animrecon synth {preset.name} --seed {seed}"})
+    write_artifact(truth / "cameras.h5", "animrecon.cameras", {**cams, **moving, "names": _names(cams["names"])},
+                   **common)
+    at = lambda t: {**cams, "R": moving["frame_R"][t], "t": moving["frame_t"][t]} if moving else cams  # noqa: E731
     write_artifact(truth / "pose.h5", "animrecon.pose", {
         "theta": motion.theta, "beta": motion.beta, "scale": motion.scale, "rotation": motion.rotation,
         "translation": motion.translation, "vertices": V, "joints": J, "keypoints": KP,
@@ -132,7 +146,8 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     write_artifact(truth / "keypoints3d.h5", "animrecon.keypoints3d",
                    {"keypoints": KP, "keypoint_names": _names(template.keypoint_names)}, **common)
 
-    renderer = RayRenderer(cams, template.faces.numpy(), template.vertex_colors.numpy(), template.part_labels.numpy())
+    parts = (template.faces.numpy(), template.vertex_colors.numpy(), template.part_labels.numpy())
+    renderer = RayRenderer(cams, *parts)
     tol = keypoint_tolerance(template) * float(motion.scale.max() * motion.beta.max())
     max_depth = float(np.linalg.norm(cams["t"], axis=1).max() * 1.2)
     depth_scale = 10.0 ** np.ceil(np.log10(max_depth / 60000.0))
@@ -143,8 +158,10 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     with progress() as bar:
         task = bar.add_task(f"rendering {C} views x {T} frames", total=T)
         for t in range(T):
+            if moving:  # the rays of this frame's camera poses
+                renderer = RayRenderer(at(t), *parts)
             views = renderer.render(V[t], rng_img, noise=cfg.image_noise)
-            uv, vis = keypoint_visibility(KP[t], cams, views.depth, tol)
+            uv, vis = keypoint_visibility(KP[t], at(t), views.depth, tol)
             uv_all[:, t], vis_all[:, t] = uv, vis
             for c, cam in enumerate(cams["names"]):
                 name = f"frame_{t:04d}.png"
@@ -156,7 +173,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
             if t == 0:
                 first = views
             if cues is not None:
-                cues.add(t, views, V[t], cams)
+                cues.add(t, views, V[t], at(t))
             bar.advance(task)
     write_artifact(truth / "keypoints2d.h5", "animrecon.keypoints2d", {
         "keypoints": uv_all, "confidence": vis_all.astype(np.float64), "camera_names": _names(cams["names"]),
@@ -186,6 +203,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": "mm"}},
                 "units": "mm", "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),
+                "moving_cameras": f"{preset.orbit:g} degrees a frame round the animal" if moving else "no",
                 "visible_fraction": float(vis_all.mean()), "outliers": int(obs["outlier"].sum()),
                 "swapped": int(obs["swapped"].sum()), "dlc_scorer": DLC_SCORER}
     if preset.ct_voxel > 0:

@@ -29,6 +29,7 @@ class Preset:
     depth: bool = False      # depth point clouds
     species: str = ""        # pig presets: "cattle" re-proportions the PIG and films it as a Kinect rig gives it
     cues: bool = False       # bee presets: dense CSE maps and point tracks per camera (raw/cse, raw/tracks)
+    orbit: float = 0.0       # bee presets: degrees a frame the rig flies round the animal (moving cameras)
 
     def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None) -> "Preset":
         changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
@@ -41,6 +42,9 @@ PRESETS = {p.name: p for p in (
            "bee", cameras=3, frames=10, size=(128, 96), fps=100.0, ct_voxel=0.25, cues=True),
     Preset("small", "demo data: a bee, 4 cameras, 30 frames at 320x240, CT at 0.1 mm; under 60 s",
            "bee", cameras=4, frames=30, size=(320, 240), fps=100.0, ct_voxel=0.1, cues=True),
+    Preset("fly-around", "one video round a bee: 3 cameras on one rig flying round it, 3 degrees a frame (fit one, "
+           "score the others as novel views), 60 frames at 128x96, dense cues, a pose per frame in raw/cameras/",
+           "bee", cameras=3, frames=60, size=(128, 96), fps=100.0, ct_voxel=0.0, cues=True, orbit=3.0),
     Preset("bee-dbs", "BioMTBee-like: a bee, 6 cameras, 200 frames at 1000x800 and 200 FPS, CT at 0.05 mm",
            "bee", cameras=6, frames=200, size=(1000, 800), fps=200.0, ct_voxel=0.05),
     Preset("human", "real-recording conditions: a walking person with fast kicks and punches and a bystander, "

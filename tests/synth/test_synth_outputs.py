@@ -151,6 +151,35 @@ def test_two_runs_with_one_seed_are_byte_identical(tmp_path):
     assert a["truth/pose.h5"] != c["truth/pose.h5"]
 
 
+def test_the_fly_around_rig_moves_and_its_masks_follow(tmp_path):
+    """fly-around: a pose per frame in truth/cameras.h5 and raw/cameras/; the true mesh
+    projected through frame 4's pose (core.cameras.project, not the ray caster that drew the
+    masks) lands in frame 4's masks, and through frame 0's it does not."""
+    import cv2
+    import torch
+
+    from animrecon.core.cameras import project
+
+    out = tmp_path / "fa"
+    assert main(["synth", "fly-around", "--out", str(out), "--frames", "5", "--seed", "1"]) == 0
+    cams = read_artifact(out / "truth" / "cameras.h5", "animrecon.cameras")
+    V = read_artifact(out / "truth" / "pose.h5", "animrecon.pose")["vertices"][4]
+    assert cams["frame_R"].shape == (5, 3, 3, 3) and not (out / "raw" / "calibration.toml").exists()
+    inside = {}
+    for f in (0, 4):
+        for c, name in enumerate(cams.names("names")):
+            uv = project(*(torch.as_tensor(x) for x in (V, cams["K"][c], cams["dist"][c], cams["frame_R"][f, c],
+                                                        cams["frame_t"][f, c]))).numpy()
+            mask = cv2.imread(str(out / "raw" / "masks" / name / "frame_0004.png"), cv2.IMREAD_GRAYSCALE) > 0
+            px = np.round(uv).astype(int)
+            ok = (px[:, 0] >= 0) & (px[:, 0] < mask.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < mask.shape[0])
+            inside[f, c] = np.mean(ok & mask[px[:, 1].clip(0, mask.shape[0] - 1), px[:, 0].clip(0, mask.shape[1] - 1)])
+    # legs and antennae under a pixel wide leave about 15% of the vertices outside at the right pose
+    assert all(inside[4, c] > 0.78 and inside[4, c] > inside[0, c] + 0.08 for c in range(3)), inside
+    assert main(["-p", str(out), "import-calibration", "raw/cameras"]) == 0
+    np.testing.assert_allclose(read_artifact(out / "cameras.h5")["frame_t"], cams["frame_t"])
+
+
 def test_synth_skips_when_up_to_date(tiny, capsys):
     before = (tiny / "truth" / "pose.h5").read_bytes()
     assert main(["synth", "tiny", "--out", str(tiny), "--seed", "7"]) == 0
