@@ -379,6 +379,8 @@ class FitMonocularConfig:
     confidence: float = option(0.5, "correspondences at or below this confidence are left out of L_pix", min=0)
     mask_points: int = option(2000, "mask pixels sampled per frame for L_obj", min=10)
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
+    held_out: list[int] = option([], "4D-Animal's protocol, e.g. [15, 5]: blocks of 15 fitted frames, then 5 held "
+                                 "out (their poses interpolated; evaluate scores them apart); []: fit every frame")
 
 
 @section("fit_points")

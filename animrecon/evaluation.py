@@ -95,7 +95,25 @@ def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[floa
                                                   "per_joint": dict(zip(bones, rates[i].tolist()))}
                                     for i, m in enumerate(margins_deg)}
         result["bilateral"] = M.bilateral_discrepancy(pred["joints"], template.bone_pairs, template.parents)
+    if "joints" in pred and "joints" in gt and pred["joints"].shape[1:] == gt["joints"].shape[1:]:
+        rows = _rows_of(pred, gt)
+        pj, gj = pred["joints"], gt["joints"][rows]
+        # the template's joints after one similarity for the sequence, and their jitter (4D-Animal's)
+        result["joints"] = {"mpjpe_sequence_aligned": M.mpjpe(M.sequence_align(pj, gj), gj),
+                            "acceleration_error": M.acceleration_error(pj, gj)}
     return result
+
+
+def _rows_of(pred: Artifact, gt: Artifact) -> np.ndarray:
+    """The truth's rows for the prediction's frames: by frame number where both have them,
+    else the first T."""
+    T = len(pred["theta"])
+    if "frames" in pred and "frames" in gt:
+        pos = {int(f): i for i, f in enumerate(gt["frames"])}
+        return np.array([pos[int(f)] for f in pred["frames"] if int(f) in pos])
+    if "frames" in pred and len(gt["theta"]) > int(np.max(pred["frames"])):
+        return np.asarray(pred["frames"], np.int64)
+    return np.arange(T)
 
 
 def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> dict:
@@ -110,20 +128,65 @@ def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> 
     return res
 
 
-def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
-    """Mask IoU over the cameras (by name) and frames (by number) the two artifacts share."""
-    cams_p, cams_g = pred.names("camera_names"), gt.names("camera_names")
-    cams = [c for c in cams_g if c in cams_p]
-    fp, fg = pred["frames"].tolist(), gt["frames"].tolist()
-    frames = [f for f in fg if f in set(fp)]
+def _shared(pred: Artifact, gt: Artifact, frames_key: str) -> tuple[list[str], list[int]]:
+    """The cameras (by name) and frames (by number) two per-camera image artifacts share."""
+    cams = [c for c in gt.names("camera_names") if c in pred.names("camera_names")]
+    fp = set(pred[frames_key].tolist())
+    frames = [f for f in gt[frames_key].tolist() if f in fp]
     if not cams or not frames:
         raise AnimreconError(f"{pred.path}: no {'cameras' if not cams else 'frames'} in common with {gt.path}")
+    return cams, frames
+
+
+def _take(art: Artifact, key: str, frames_key: str, cams: list[str], frames: list[int]) -> np.ndarray:
+    names, fr = art.names("camera_names"), art[frames_key].tolist()
+    return np.asarray(art[key])[[names.index(c) for c in cams]][:, [fr.index(f) for f in frames]]
+
+
+def _split(pred: Artifact, frames: list[int], score) -> dict:
+    """``score(rows)`` over all ``frames``, and, when the prediction held frames out of its
+    fit (attribute ``held_out_frames``), over those and over the fitted ones apart."""
+    out = {**score(list(range(len(frames))))}
+    held = set(int(f) for f in pred.json_attr("held_out_frames", []))
+    if held:
+        rows = [i for i, f in enumerate(frames) if f in held]
+        out["held_out"] = {**score(rows), "frames": len(rows)} if rows else {"frames": 0}
+        rest = [i for i, f in enumerate(frames) if f not in held]
+        out["fitted"] = {**score(rest), "frames": len(rest)} if rest else {"frames": 0}
+    return out
+
+
+def mask_metrics(pred: Artifact, gt: Artifact) -> dict:
+    """Mask IoU over the cameras (by name) and frames (by number) the two artifacts share;
+    held-out and fitted frames apart too (:func:`_split`)."""
+    cams, frames = _shared(pred, gt, "frames")
     if pred["masks"].shape[-2:] != gt["masks"].shape[-2:]:
         raise AnimreconError(f"{pred.path}: masks are {pred['masks'].shape[-1]}x{pred['masks'].shape[-2]}, "
                              f"{gt.path}'s {gt['masks'].shape[-1]}x{gt['masks'].shape[-2]}")
-    take = lambda a, names, fr: a["masks"][[names.index(c) for c in cams]][:, [fr.index(f) for f in frames]]  # noqa: E731
-    res = M.mask_iou(take(pred, cams_p, fp), take(gt, cams_g, fg))
+    p, g = _take(pred, "masks", "frames", cams, frames), _take(gt, "masks", "frames", cams, frames)
+    res = _split(pred, frames, lambda rows: M.mask_iou(p[:, rows], g[:, rows]))
     return {**res, "cameras": cams, "frames": len(frames)}
+
+
+def frame_metrics(pred: Artifact, gt: Artifact) -> dict:
+    """PSNR and SSIM of rendered against recorded frames over the cameras and frames they
+    share, the recorded ones resized to the rendered size (area averaging); held-out and fitted
+    frames apart too (:func:`_split`)."""
+    import cv2
+
+    cams, frames = _shared(pred, gt, "frame_index")
+    p = _take(pred, "frames", "frame_index", cams, frames).astype(np.float64) / 255
+    g = _take(gt, "frames", "frame_index", cams, frames)
+    h, w = p.shape[2:4]
+    if g.shape[2:4] != (h, w):
+        g = np.stack([[cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA) for im in cam] for cam in g])
+    g = g.astype(np.float64) / 255
+
+    def score(rows):
+        s = M.image_scores(p[:, rows], g[:, rows])
+        return {"psnr": s["psnr"], "ssim": s["ssim"]}
+
+    return {**_split(pred, frames, score), "cameras": cams, "frames": len(frames), "size": [w, h]}
 
 
 def coordinates_of(art: Artifact) -> tuple[list[str], np.ndarray, np.ndarray]:

@@ -27,6 +27,10 @@ and scale alone, then joint angles and bone scales, then colours; L_obj's weight
 1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
 frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`).
+
+Held out (``held_out`` [15, 5], 4D-Animal's protocol): blocks of fitted frames, then frames
+whose cues are never read; their poses come between the fitted ones around them
+(:func:`interpolated`), so rendering them tests what the fit predicts.
 """
 
 from __future__ import annotations
@@ -85,6 +89,7 @@ class MonoSettings:
     hidden_weight: float
     confidence: float
     fit_scale: bool  # one camera cannot tell size from depth: off, the template keeps its own size
+    held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
 
 
 def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
@@ -115,6 +120,51 @@ def part_regions(part_names: list[str], regions: dict[str, list[str]]) -> np.nda
     return out
 
 
+def held_out_split(T: int, held_out: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(fitted, held-out) frame indices: :func:`animrecon.core.metrics.held_out_blocks` for
+    ``held_out`` = [train, test], every frame fitted for []."""
+    from animrecon.core.metrics import held_out_blocks
+
+    if not held_out:
+        return np.arange(T), np.zeros(0, np.int64)
+    if len(held_out) != 2:
+        raise ValueError(f"held_out {held_out}: expected [fitted, held out], e.g. [15, 5]")
+    train, held = held_out_blocks(T, *held_out)
+    if len(train) == 0:
+        raise ValueError(f"held_out {held_out}: no frame of {T} is fitted")
+    return train, held
+
+
+def interpolated(poses: Poses, fitted: np.ndarray) -> Poses:
+    """``poses`` with the frames that were not fitted in between the nearest fitted ones
+    before and after: rotations along the geodesic (the root's and each joint's), translations
+    on the line; before the first (after the last) fitted frame, its pose."""
+    from animrecon.core.rotations import rotvec_to_matrix
+
+    T = len(poses.translation)
+    if len(fitted) == T:
+        return poses
+    idx = torch.arange(T, dtype=torch.float64)
+    f = torch.as_tensor(fitted, dtype=torch.float64)
+    hi = torch.searchsorted(f, idx).clamp(1, len(fitted) - 1) if len(fitted) > 1 else torch.zeros(T, dtype=torch.long)
+    lo = (hi - 1).clamp(min=0)
+    a, b = torch.as_tensor(fitted)[lo], torch.as_tensor(fitted)[hi]
+    w = ((idx - f[lo]) / (f[hi] - f[lo]).clamp(min=1)).clamp(0, 1).to(poses.translation.dtype)
+
+    def slerp(rv: torch.Tensor) -> torch.Tensor:  # rotation vectors (T, ..., 3)
+        Ra, Rb = rotvec_to_matrix(rv[a]), rotvec_to_matrix(rv[b])
+        step = matrix_to_rotvec(Ra.transpose(-1, -2) @ Rb)
+        ww = w.reshape(-1, *([1] * (rv.dim() - 1)))
+        return matrix_to_rotvec(Ra @ rotvec_to_matrix(ww * step))
+
+    keep = torch.zeros(T, dtype=torch.bool)
+    keep[torch.as_tensor(fitted)] = True
+    pick = lambda x, y: torch.where(keep.reshape(-1, *([1] * (x.dim() - 1))), x, y)  # noqa: E731
+    ww = w[:, None]
+    return Poses(pick(poses.theta, slerp(poses.theta)), pick(poses.rotation, slerp(poses.rotation)),
+                 pick(poses.translation, (1 - ww) * poses.translation[a] + ww * poses.translation[b]))
+
+
 class MonocularFit:
     """The fit of one template to one camera's cues (see the module doc)."""
 
@@ -128,13 +178,15 @@ class MonocularFit:
         W, H = data.cameras.size
         self.half, self.side = max(W, H) / 2, float(max(W, H))
         self.T = data.masks.shape[0]
+        self.train, self.held = held_out_split(self.T, settings.held_out)
         self.gen = torch.Generator().manual_seed(seed)
         self.step = 0
 
     # ----------------------------------------------------------------------------- start
     def initial_poses(self) -> tuple[Poses, np.ndarray]:
         """Each frame's global pose from PnP of its correspondences, with theta at rest, and
-        which frames PnP posed (the others copy their nearest posed frame, see the module doc)."""
+        which frames PnP posed (the others, held-out frames too, copy their nearest posed
+        frame, see the module doc)."""
         cam = self.data.cameras
         Ks, Rcs, tcs = (x.detach().cpu().double().numpy() for x in (cam.K, cam.R, cam.t))
         at = lambda f: 0 if len(cam) == 1 else f  # noqa: E731  (a static camera, or each frame's)
@@ -144,7 +196,7 @@ class MonocularFit:
         posed = np.zeros(self.T, bool)
         if self.data.corr is not None:
             xy, vid, conf = (x.cpu().numpy() for x in self.data.corr)
-            for f in range(self.T):
+            for f in self.train:  # a held-out frame's cues are never read
                 K, Rc, tc = Ks[at(f)], Rcs[at(f)], tcs[at(f)]
                 ok = (vid[f] >= 0) & (conf[f] > self.s.confidence)
                 est = pose_from_correspondences(xy[f, ok], rest[vid[f, ok]], K, threshold_px=max(2.0, self.side / 60))
@@ -158,7 +210,8 @@ class MonocularFit:
                 R[f], t[f] = R[g], t[g]
         else:
             for f in range(self.T):
-                R[f], t[f] = self._centred(f, Ks[at(f)], Rcs[at(f)], tcs[at(f)], rest)
+                g = self.train[np.abs(self.train - f).argmin()]
+                R[f], t[f] = self._centred(g, Ks[at(g)], Rcs[at(g)], tcs[at(g)], rest)
         f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
@@ -229,9 +282,12 @@ class MonocularFit:
 
     # ----------------------------------------------------------------------------- optimise
     def _window(self) -> list[int]:
-        n = min(self.s.batch_frames, self.T)
-        start = int(torch.randint(0, self.T - n + 1, (1,), generator=self.gen))
-        return list(range(start, start + n))
+        """``batch_frames`` consecutive fitted frames (fewer where a block of them is shorter)."""
+        runs = np.split(self.train, np.flatnonzero(np.diff(self.train) > 1) + 1)
+        n = min(self.s.batch_frames, max(len(r) for r in runs))
+        starts = [(r, i) for r in runs for i in range(max(1, len(r) - n + 1))]
+        r, i = starts[int(torch.randint(0, len(starts), (1,), generator=self.gen))]
+        return r[i:i + n].tolist()
 
     def fit(self, poses: Poses, shape: Shape, on_iter=None) -> tuple[Poses, Shape, list[float]]:
         """All frames' poses and the shared shape from ``poses`` / ``shape`` (the start); the
@@ -260,7 +316,7 @@ class MonocularFit:
 
         for groups, steps, with_colours in phases:
             history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
-        return p.detach(), Shape(*(x.detach() for x in (sh.beta, sh.scale, sh.colors))), history
+        return interpolated(p.detach(), self.train), Shape(*(x.detach() for x in (sh.beta, sh.scale, sh.colors))), history
 
     def frame_terms(self, poses: Poses, shape: Shape) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN

@@ -324,6 +324,11 @@ class Artifact:
     def inputs(self) -> dict:
         return json.loads(self.attrs.get("inputs") or "{}")
 
+    def json_attr(self, key: str, default: Any = None) -> Any:
+        """A file attribute that :func:`write_artifact` stored as JSON (a list, a dict)."""
+        value = self.attrs.get(key)
+        return default if value is None else json.loads(value) if isinstance(value, str) else value
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[name]
 

@@ -8,9 +8,12 @@ Which metrics are computed follows from the two artifacts' schemas:
   when its cameras were calibrated from keypoints alone, its world frame is arbitrary (where,
   which way and, without ``calibrate.scale_keypoints``, how big), so the sequence-aligned
   figures lead and the raw ones are labelled as such. Pose vs pose also joint-angle violation
-  rates (needs the template's limits), Pearson correlation of joint-angle trajectories and
-  bilateral segment-length discrepancy;
-- masks vs masks: multi-view mask IoU;
+  rates (needs the template's limits), Pearson correlation of joint-angle trajectories,
+  bilateral segment-length discrepancy, and the template joints' sequence-aligned MPJPE and
+  acceleration error (jitter);
+- masks vs masks: multi-view mask IoU (and on a fit's held-out frames apart);
+- frames vs frames (a fit's colour renders against the recording): PSNR and SSIM (held-out
+  frames apart too);
 - measurements vs measurements (artifacts, or a CSV of manual measurements; see
   :mod:`animrecon.io.measurements`): MAE and MAPE per measurement over the subjects both name,
   and a bar chart ``reports/<pred>_mape.png``;
@@ -44,7 +47,7 @@ from animrecon.reports.evaluate import mape_png
 POSE_SCHEMAS = ("animrecon.pose", "animrecon.fit")  # posed templates: joint angles too
 POINT_SCHEMAS = POSE_SCHEMAS + ("animrecon.keypoints3d", "animrecon.points3d")
 SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.measurements", "animrecon.track",
-                           "animrecon.keypoints2d")
+                           "animrecon.keypoints2d", "animrecon.frames")
 
 
 def _find_template(project: Project, pred: Artifact, template: Path | None):
@@ -85,6 +88,8 @@ def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | 
                                                    cfg.violation_deg)
     elif ps == gs == "animrecon.masks":
         result["masks"] = E.mask_metrics(pred, gt)
+    elif ps == gs == "animrecon.frames":
+        result["frames"] = E.frame_metrics(pred, gt)
     elif ps == gs == "animrecon.measurements":
         result["measurements"] = E.measurement_metrics(pred.path, gt.path)
     elif ps == "animrecon.track" and gs in POSE_SCHEMAS + ("animrecon.track",):
@@ -169,6 +174,22 @@ def summary_rows(result: dict) -> list[tuple[str, str, str]]:
                      ("bilateral length discrepancy (rel.)", _fmt(100 * a["bilateral"]["rel"]), "%")]
     if "masks" in result:
         rows.append(("multi-view mask IoU", _fmt(result["masks"]["iou"]), ""))
+        for part in ("held_out", "fitted"):
+            if result["masks"].get(part, {}).get("frames"):
+                rows.append((f"  {part.replace('_', '-')} frames ({result['masks'][part]['frames']})",
+                             _fmt(result["masks"][part]["iou"]), ""))
+    if "frames" in result:
+        fr = result["frames"]
+        rows.append(("PSNR / SSIM (rendered against recorded frames)", f"{_fmt(fr['psnr'])} / {_fmt(fr['ssim'])}",
+                     "dB / "))
+        for part in ("held_out", "fitted"):
+            if fr.get(part, {}).get("frames"):
+                rows.append((f"  {part.replace('_', '-')} frames ({fr[part]['frames']})",
+                             f"{_fmt(fr[part]['psnr'])} / {_fmt(fr[part]['ssim'])}", "dB / "))
+    if "joint_angles" in result and "joints" in result["joint_angles"]:
+        jt = result["joint_angles"]["joints"]
+        rows += [("template joints MPJPE (one similarity for the sequence)", _fmt(jt["mpjpe_sequence_aligned"]), u),
+                 ("joint acceleration error (jitter)", _fmt(jt["acceleration_error"]), f"{u} / frame^2")]
     if "measurements" in result:
         m = result["measurements"]
         for name, v in m["per_measurement"].items():
@@ -199,6 +220,7 @@ DEFAULT_PAIRS = ((Path("cameras.h5"), Path("truth/cameras.h5")),
                  (Path("points3d.h5"), Path("truth/keypoints3d.h5")),
                  (Path("fit.h5"), Path("truth/pose.h5")),
                  (Path("fit_masks.h5"), Path("masks.h5")),
+                 (Path("fit_frames.h5"), Path("frames.h5")),
                  (Path("measurements.h5"), Path("truth/measurements.h5")))
 
 

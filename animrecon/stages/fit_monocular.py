@@ -9,8 +9,10 @@ regions of ``fit_monocular.regions``),
 and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
 
 Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera and which
-frames PnP posed), ``fit_masks.h5`` (the fit's silhouettes in every camera of ``cameras.h5``:
-``evaluate`` scores them against ``masks.h5``, so cameras the fit never saw are novel views),
+frames PnP posed; ``held_out_frames`` with ``fit_monocular.held_out``), ``fit_masks.h5`` (the
+fit's silhouettes in every camera of ``cameras.h5``: ``evaluate`` scores them against
+``masks.h5``, so cameras the fit never saw are novel views), ``fit_frames.h5`` (the fit in
+colour in its camera at the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM),
 a PLY per frame under ``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and
 ``reports/fit_losses.png``.
 """
@@ -79,6 +81,22 @@ def data_of(views: dict, cameras, cfg, seed: int, device, regions: np.ndarray | 
                     tracks, views["background"], parts, vertex_region)
 
 
+def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor, cameras, background) -> np.ndarray:
+    """The fit in colour (T, h, w, 3) uint8 in the fitted camera at the render size (``cameras``:
+    one, or one per frame), what ``evaluate`` scores against ``frames.h5`` (PSNR, SSIM)."""
+    from animrecon.render.mesh import render_mesh
+
+    W, H = cameras.size
+    out = np.zeros((len(vertices), H, W, 3), np.uint8)
+    with torch.no_grad():
+        for t in range(len(vertices)):
+            cam = cameras if len(cameras) == 1 else cameras.select([t])
+            r = render_mesh(vertices[t].double(), faces, cam, colors=colors.double().clamp(0, 1), sigma=0.05,
+                            background=background, buffers=False)
+            out[t] = (r.rgb[0].clamp(0, 1) * 255).round().byte().numpy()
+    return out
+
+
 def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numbers: np.ndarray) -> np.ndarray:
     """The fit's silhouettes (C, T, H, W) in every camera of the cameras artifact: moving ones
     at each frame's pose (nothing where a camera has no pose at a frame)."""
@@ -114,9 +132,9 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     paths = input_paths(project, template, cameras, masks, optional, off)
     name, full, _ = one_camera(camera, paths["cameras"], paths["masks"], "to fit")
     out = project.path(out)
-    masks_out = out.with_name(f"{out.stem}_masks.h5")
+    masks_out, frames_out = out.with_name(f"{out.stem}_masks.h5"), out.with_name(f"{out.stem}_frames.h5")
     text = project.config_text(cfg) + f"# monocular, camera {name}\n# switched off: {sorted(off)}\n# frames: {frame_limit}\n"
-    key = project.start_stage("fit --monocular", text, paths, [out, masks_out])
+    key = project.start_stage("fit --monocular", text, paths, [out, masks_out, frames_out])
     if key is None:
         return None
     device = project.device()
@@ -146,7 +164,10 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     seed = project.config("project").seed
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
     data = data_of(views, rc, cfg, seed, device, regions, tmpl.part_labels.cpu().numpy())
-    fitter = MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
+    try:
+        fitter = MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
+    except ValueError as exc:
+        raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
     poses, pnp = fitter.initial_poses()
     if "correspondences" in paths and not pnp.all():
         note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from the correspondences; the others start from the "
@@ -165,13 +186,18 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     W, H = full
+    held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(every.names, dtype=object),
-                   "frames": numbers}, chunks={"masks": (1, 1, H, W)}, **{**common, "units": "px"})
+                   "frames": numbers}, chunks={"masks": (1, 1, H, W)}, attrs=held, **{**common, "units": "px"})
+    write_artifact(frames_out, "animrecon.frames", {"frames": colour_renders(vertices, tmpl.faces.cpu(), shape.colors.cpu(),
+                   rc.to(dtype=torch.float64), views["background"])[None], "camera_names": np.array([name], dtype=object),
+                   "frame_index": numbers}, attrs=held, **{**common, "units": "px"})
     write_artifact(out, "animrecon.fit", {
         **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": losses, "terms": terms,
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers}, compress=True,
-        attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule}, **common)
+        attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule, **held},
+        **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
     written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,
                                history, terms, effective, out)
