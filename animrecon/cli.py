@@ -370,14 +370,12 @@ def fit(
     no_obj: bool = typer.Option(False, "--no-obj", help="ablation (--monocular): no mask Chamfer term"),
     no_pix: bool = typer.Option(False, "--no-pix", help="ablation (--monocular): no correspondence term"),
     no_time: bool = typer.Option(False, "--no-time", help="ablation (--monocular): no point-track term"),
-    no_path: bool = typer.Option(False, "--no-path", help="ablation (--monocular): no root-path smoothness term"),
 ):
     """Fit the template to 3D keypoints, silhouettes and colours (BioMTBee, two stages), with
     --points to a point cloud and scan keypoints (cattle SSM pipeline), or with --monocular to
     one camera's dense cues (4D-Animal)."""
     off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
-                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part),
-                               ("path", no_path)) if v)
+                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part)) if v)
     if monocular:
         from animrecon.errors import AnimreconError
         from animrecon.stages import fit_monocular
@@ -388,10 +386,10 @@ def fit(
                           off=off, frame_limit=max_frames, parts=parts)
         return
     if camera is not None or correspondences is not None or tracks is not None or parts is not None \
-            or {"obj", "pix", "time", "part", "path"} & set(off):
+            or {"obj", "pix", "time", "part"} & set(off):
         from animrecon.errors import AnimreconError
 
-        raise AnimreconError("--camera, --correspondences, --tracks, --parts and --no-obj/pix/time/part/path go with --monocular")
+        raise AnimreconError("--camera, --correspondences, --tracks, --parts and --no-obj/pix/time/part go with --monocular")
     if points is not None:
         from animrecon.stages import fit_points
 

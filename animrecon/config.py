@@ -356,9 +356,7 @@ class FitMonocularConfig:
     w_sym: float = option(1.0, "weight of bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
-    w_path: float = option(1.0, "weight of L_path, the root's acceleration over consecutive frames (in body lengths): "
-                           "with a moving camera it places the animal in depth")
-    ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp, path)")
+    ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp)")
     regions: dict = option({}, "part-mask regions of several template parts, e.g. {leg: [L_F_LEG, R_F_LEG, L_B_LEG, "
                            "R_B_LEG]}: a part mask labelled with any of them is matched to all their vertices; "
                            "the other template parts are regions of their own")

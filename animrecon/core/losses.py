@@ -68,14 +68,6 @@ def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch
     return ((seq[1:] - seq[:-1]) ** 2).sum() / (len(seq) - 1)
 
 
-def path_acceleration(x: torch.Tensor) -> torch.Tensor:
-    """Smoothness of a path x (T, D): the mean squared second difference (x[t+1] - 2 x[t] +
-    x[t-1]), zero for a constant velocity; zero for fewer than three points."""
-    if len(x) < 3:
-        return x.sum() * 0
-    return ((x[2:] - 2 * x[1:-1] + x[:-2]) ** 2).sum() / (len(x) - 2)
-
-
 def geman_mcclure(r2: torch.Tensor, sigma: float) -> torch.Tensor:
     """The Geman-McClure robust kernel of squared residuals: r2 / (r2 + sigma^2), in [0, 1)."""
     return r2 / (r2 + sigma ** 2)

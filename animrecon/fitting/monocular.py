@@ -9,10 +9,7 @@ of the mask's pixels and the projected vertices (hidden vertices, by the rendere
 buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
-silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness;
-L_path, the root's acceleration in body lengths: an animal does not jump from frame to frame,
-which is what lets a moving camera place it in depth (its parallax over the frames), where a
-still one cannot.
+silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness.
 Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time), so the
 weights carry no unit and do not change with the render size.
 
@@ -52,7 +49,7 @@ from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh, visible_vertices
 
-MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "path")
+MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
 
 
@@ -280,7 +277,6 @@ class MonocularFit:
         done["sym"] = L.symmetry(shape.beta, t.bone_pairs)
         done["kine"] = L.joint_limits(params.theta, t.joint_limits)
         done["temp"] = L.temporal(params.theta)
-        done["path"] = L.path_acceleration(poses.translation / self.body)  # the window's frames are consecutive
         total = sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(out.vertices.dtype) for k, v in done.items())
         return total, done
 

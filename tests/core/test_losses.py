@@ -2,7 +2,6 @@
 
 import math
 
-import pytest
 import torch
 from torch.autograd import gradcheck
 
@@ -179,11 +178,3 @@ def test_laplacian_is_zero_for_a_shift_and_one_for_a_bump_on_a_path():
     assert torch.isclose(L.laplacian(lonely, edges), t64(1.0))
     g = torch.rand(4, 3, **f64).requires_grad_()
     assert gradcheck(lambda d: L.laplacian(d, torch.tensor([[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]])), (g,))
-
-
-def test_path_acceleration():
-    x = torch.tensor([[0.0, 0], [1, 0], [2, 0], [4, 1]], **f64)  # constant velocity, then a kick of (1, 1)
-    assert float(L.path_acceleration(x[:3])) == 0.0
-    assert float(L.path_acceleration(x)) == pytest.approx((0 + 2) / 2)  # second differences (0, 0), (1, 1)
-    assert float(L.path_acceleration(x[:2])) == 0.0
-    assert gradcheck(L.path_acceleration, (torch.rand(5, 3, **f64).requires_grad_(),))
