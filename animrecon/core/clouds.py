@@ -6,6 +6,29 @@ from __future__ import annotations
 import numpy as np
 
 
+def refine_plane(points: np.ndarray, plane: np.ndarray, distance: float, iterations: int = 20
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """A RANSAC plane (a, b, c, d) made exact: least squares on its inliers (points within
+    ``distance``), the inliers again, until they stop changing. Planes that RANSAC's random
+    samples left slightly apart come out the same (open3d's parallel RANSAC is not repeatable
+    even when seeded). Returns the plane (unit normal) and the inliers' indices."""
+    P = np.asarray(points, np.float64)
+    plane = np.asarray(plane, np.float64) / np.linalg.norm(plane[:3])
+    idx = np.flatnonzero(np.abs(P @ plane[:3] + plane[3]) <= distance)
+    for _ in range(iterations):
+        if len(idx) < 3:
+            break
+        centre = P[idx].mean(0)
+        normal = np.linalg.svd(P[idx] - centre, full_matrices=False)[2][-1]
+        normal = normal if normal @ plane[:3] >= 0 else -normal
+        plane = np.append(normal, -normal @ centre)
+        new = np.flatnonzero(np.abs(P @ plane[:3] + plane[3]) <= distance)
+        if np.array_equal(new, idx):
+            break
+        idx = new
+    return plane, idx
+
+
 def denoise(cloud, neighbors: int, std: float):
     """The cloud without its statistical outliers (open3d: the mean distance to ``neighbors``
     neighbours more than ``std`` standard deviations above the cloud's)."""

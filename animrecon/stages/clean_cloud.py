@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from animrecon.console import warn, wrote
-from animrecon.core.clouds import denoise, merge, register, with_normals
+from animrecon.core.clouds import denoise, merge, refine_plane, register, with_normals
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path
 from animrecon.io.depth import read_depth_views
@@ -84,6 +84,7 @@ def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np
         if len(rest.points) < 3:
             break
         plane, idx = rest.segment_plane(cfg.floor_distance, 3, 1000)
+        plane, idx = refine_plane(np.asarray(rest.points), np.asarray(plane), cfg.floor_distance)
         n = np.asarray(plane[:3]) / np.linalg.norm(plane[:3])
         largest = n if largest is None else largest
         if len(idx) >= cfg.floor_min_share * total and abs(n @ up) >= np.cos(np.deg2rad(cfg.floor_max_tilt_deg)):
@@ -98,7 +99,7 @@ def find_floor(cloud, cfg, source: str, cameras: np.ndarray | None = None) -> np
                 warn(f"{source}: the floor plane is {tilt:.0f} deg from clean_cloud.up {list(cfg.up)} (a sloping "
                      "floor, or up is off): heights are measured from the floor plane found")
             return plane
-        rest = rest.select_by_index(idx, invert=True)
+        rest = rest.select_by_index(idx.tolist(), invert=True)
     hint = ""
     if largest is not None:  # the world's up is often another axis (a Kinect's frame is y-down)
         axis = int(np.argmax(np.abs(largest)))
