@@ -199,9 +199,9 @@ def import_correspondences(
 
 @app.command("import-calibration")
 def import_calibration(
-    source: Path = typer.Argument(..., help="anipose / Pose2Sim calibration.toml, OpenCV / ROS YAML/XML per camera, or NPZ per moving camera (a file or a folder)"),
+    source: Path = typer.Argument(..., help="anipose / Pose2Sim calibration.toml, OpenCV / ROS YAML/XML per camera, NPZ per moving camera, or a COLMAP model folder"),
     out: Path = typer.Option(Path("cameras.h5"), "--out", "-o", help="cameras to write (calibration.toml beside it)"),
-    format: str = typer.Option("auto", "--format", "-f", help="auto, toml, opencv, npz (moving cameras: a pose per frame)"),
+    format: str = typer.Option("auto", "--format", "-f", help="auto, toml, opencv, npz, colmap (npz, colmap: moving cameras, a pose per frame)"),
     units: Optional[str] = typer.Option(None, "--units", help="the file's length unit (m, cm, mm) when it does not say"),
     keypoints: Path = typer.Option(Path("keypoints2d.h5"), "--keypoints", "-k", help="2D keypoints whose camera names to match"),
 ):

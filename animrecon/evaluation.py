@@ -81,10 +81,11 @@ def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[floa
     bones = pred.names("bone_names")
     if bones != gt.names("bone_names"):
         raise AnimreconError(f"{pred.path}: bone names differ from those of {gt.path}")
-    if pred["theta"].shape[1:] != gt["theta"].shape[1:] or len(pred["theta"]) > len(gt["theta"]):
+    if pred["theta"].shape[1:] != gt["theta"].shape[1:]:
         raise AnimreconError(f"{pred.path}: dataset 'theta' has shape {pred['theta'].shape}, "
                              f"{gt.path} has {gt['theta'].shape}")
-    r = M.pearson(pred["theta"], gt["theta"][:len(pred["theta"])])  # (B, 3)
+    mine, theirs = _paired_rows(pred, gt)
+    r = M.pearson(pred["theta"][mine], gt["theta"][theirs])  # (B, 3)
     per_joint = {b: M.nanmean(r[i]) for i, b in enumerate(bones)}
     result = {"pearson_mean": M.nanmean(r), "per_joint_pearson": per_joint}
     if template is not None:
@@ -96,24 +97,31 @@ def angle_metrics(pred: Artifact, gt: Artifact, template, margins_deg: list[floa
                                     for i, m in enumerate(margins_deg)}
         result["bilateral"] = M.bilateral_discrepancy(pred["joints"], template.bone_pairs, template.parents)
     if "joints" in pred and "joints" in gt and pred["joints"].shape[1:] == gt["joints"].shape[1:]:
-        rows = _rows_of(pred, gt)
-        pj, gj = pred["joints"], gt["joints"][rows]
+        pj, gj = pred["joints"][mine], gt["joints"][theirs]
         # the template's joints after one similarity for the sequence, and their jitter (4D-Animal's)
         result["joints"] = {"mpjpe_sequence_aligned": M.mpjpe(M.sequence_align(pj, gj), gj),
                             "acceleration_error": M.acceleration_error(pj, gj)}
     return result
 
 
-def _rows_of(pred: Artifact, gt: Artifact) -> np.ndarray:
-    """The truth's rows for the prediction's frames: by frame number where both have them,
-    else the first T."""
-    T = len(pred["theta"])
+def _paired_rows(pred: Artifact, gt: Artifact) -> tuple[np.ndarray, np.ndarray]:
+    """(the prediction's rows, the truth's rows) of the frames both have: by frame number
+    where both record them, by the prediction's frame numbers as truth rows when only it
+    does, else the first T of each. An error when they share no frame."""
+    T, G = len(pred["theta"]), len(gt["theta"])
     if "frames" in pred and "frames" in gt:
         pos = {int(f): i for i, f in enumerate(gt["frames"])}
-        return np.array([pos[int(f)] for f in pred["frames"] if int(f) in pos])
-    if "frames" in pred and len(gt["theta"]) > int(np.max(pred["frames"])):
-        return np.asarray(pred["frames"], np.int64)
-    return np.arange(T)
+        pairs = [(i, pos[int(f)]) for i, f in enumerate(pred["frames"]) if int(f) in pos]
+    elif "frames" in pred:
+        pairs = [(i, int(f)) for i, f in enumerate(pred["frames"]) if 0 <= int(f) < G]
+    elif T <= G:
+        pairs = [(i, i) for i in range(T)]
+    else:
+        raise AnimreconError(f"{pred.path}: {T} frames, {gt.path} has {G} (and neither records frame numbers)")
+    if len(pairs) < 2:
+        raise AnimreconError(f"{pred.path}: {len(pairs)} of its {T} frames are in {gt.path} (need 2 to compare poses)")
+    mine, theirs = (np.array(c, np.int64) for c in zip(*pairs))
+    return mine, theirs
 
 
 def camera_metrics(pred: Artifact, gt: Artifact, n_points: int, points=None) -> dict:

@@ -171,6 +171,11 @@ class Cameras:
         return Cameras(self.K[i], self.dist[i], self.R[i], self.t[i], self.image_size[i.to(self.image_size.device)],
                        [self.names[j] for j in i.tolist()])
 
+    def at_frame(self, f: int) -> "Cameras":
+        """The one camera that saw frame ``f`` of a monocular sequence: a single (static)
+        camera sees every frame; a batch of T is one moving camera's pose per frame."""
+        return self if len(self) == 1 else self.select([f])
+
     def cropped(self, boxes, size: tuple[int, int]) -> "Cameras":
         """The cameras of the pixels ``boxes`` (one (x0, y0, w, h) per camera; a box may leave
         the image) resized to ``size`` (W, H): :func:`crop_intrinsics`."""

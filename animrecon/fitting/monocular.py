@@ -187,9 +187,9 @@ class MonocularFit:
         """Each frame's global pose from PnP of its correspondences, with theta at rest, and
         which frames PnP posed (the others, held-out frames too, copy their nearest posed
         frame, see the module doc)."""
-        cam = self.data.cameras
-        Ks, Rcs, tcs = (x.detach().cpu().double().numpy() for x in (cam.K, cam.R, cam.t))
-        at = lambda f: 0 if len(cam) == 1 else f  # noqa: E731  (a static camera, or each frame's)
+        def at(f: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            c = self.data.cameras.at_frame(f)
+            return tuple(x[0].detach().cpu().double().numpy() for x in (c.K, c.R, c.t))
         rest = self.rest.cpu().numpy()
         R = np.zeros((self.T, 3, 3))
         t = np.zeros((self.T, 3))
@@ -197,7 +197,7 @@ class MonocularFit:
         if self.data.corr is not None:
             xy, vid, conf = (x.cpu().numpy() for x in self.data.corr)
             for f in self.train:  # a held-out frame's cues are never read
-                K, Rc, tc = Ks[at(f)], Rcs[at(f)], tcs[at(f)]
+                K, Rc, tc = at(f)
                 ok = (vid[f] >= 0) & (conf[f] > self.s.confidence)
                 est = pose_from_correspondences(xy[f, ok], rest[vid[f, ok]], K, threshold_px=max(2.0, self.side / 60))
                 if est is not None:
@@ -211,7 +211,7 @@ class MonocularFit:
         else:
             for f in range(self.T):
                 g = self.train[np.abs(self.train - f).argmin()]
-                R[f], t[f] = self._centred(g, Ks[at(g)], Rcs[at(g)], tcs[at(g)], rest)
+                R[f], t[f] = self._centred(g, *at(g), rest)
         f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
@@ -249,7 +249,7 @@ class MonocularFit:
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):
             V = out.vertices[i].to(dtype)
-            cam = d.cameras if len(d.cameras) == 1 else d.cameras.select([f])
+            cam = d.cameras.at_frame(f)
             uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
             r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
             seen = visible_vertices(r.face_index, t.faces, len(V))[0]

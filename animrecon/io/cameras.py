@@ -14,9 +14,11 @@ Formats (:data:`CALIBRATION_FORMATS`), each loaded into the camera dict of
   ``rvec`` with ``T`` / ``tvec`` (world to camera); a folder of such files is one calibration;
 - ``npz``: moving cameras (a phone walking round the animal; structure from motion run on the
   video): one NPZ per camera with a pose per frame (:func:`load_moving`), written to
-  ``cameras.h5``'s time axis (``frame_numbers``, ``frame_R``, ``frame_t``, ``frame_K``).
+  ``cameras.h5``'s time axis (``frame_numbers``, ``frame_R``, ``frame_t``, ``frame_K``);
+- ``colmap``: a COLMAP model (``sparse/0``: cameras, images), the same time axis
+  (:func:`load_colmap`).
 
-Nothing here unpickles: TOML, YAML (safe), OpenCV's own parser, NPZ without pickle.
+Nothing here unpickles: TOML, YAML (safe), OpenCV's own parser, NPZ without pickle, COLMAP's reader.
 """
 
 from __future__ import annotations
@@ -227,6 +229,13 @@ def load_moving(path: Path) -> tuple[dict, str | None]:
         per[f.stem] = (frames.astype(np.int64), R, t, np.broadcast_to(K, (len(R), 3, 3)), size, dist, posed)
     if len(units) > 1:
         raise AnimreconError(f"{path}: the camera files give different units ({', '.join(sorted(units))})")
+    return _moving(per, path), (units.pop() if units else None)
+
+
+def _moving(per: dict, path: Path) -> dict:
+    """The camera dict (one pose per camera: its first posed frame's) and the time axis
+    (``frame_numbers``, ``frame_R``, ``frame_t``, ``frame_K``) of ``per``: camera -> (frame
+    numbers (T,), R (T, 3, 3), t (T, 3), K (T, 3, 3), image_size (2,), dist (5,), posed (T,))."""
     numbers = np.unique(np.concatenate([v[0] for v in per.values()]))
     T, C = len(numbers), len(per)
     fR, ft, fK = np.full((T, C, 3, 3), np.nan), np.full((T, C, 3), np.nan), np.full((T, C, 3, 3), np.nan)
@@ -240,8 +249,90 @@ def load_moving(path: Path) -> tuple[dict, str | None]:
         for key, value in zip(("image_size", "K", "dist", "R", "t"), (size, K[first], dist, R[first], t[first])):
             cams[key].append(value)
     cams = _check({k: (v if k == "names" else np.stack(v)) for k, v in cams.items()}, path)
-    return {**cams, "frame_numbers": numbers, "frame_R": fR, "frame_t": ft, "frame_K": fK}, \
-        (units.pop() if units else None)
+    return {**cams, "frame_numbers": numbers, "frame_R": fR, "frame_t": ft, "frame_K": fK}
+
+
+def _colmap_model(path: Path) -> Path | None:
+    """The folder of a COLMAP model (cameras + images, .bin or .txt) at ``path``, or in its
+    ``sparse/0``, ``0`` or ``sparse`` (where COLMAP's mapper writes it)."""
+    if not path.is_dir():
+        return None
+    for d in (path, path / "sparse" / "0", path / "0", path / "sparse"):
+        if any((d / f"cameras{e}").is_file() and (d / f"images{e}").is_file() for e in (".bin", ".txt")):
+            return d
+    return None
+
+
+# COLMAP camera models as OpenCV's K and dist (k1, k2, p1, p2, k3): the parameter names in order
+COLMAP_MODELS = {"SIMPLE_PINHOLE": ("f", "cx", "cy"), "PINHOLE": ("fx", "fy", "cx", "cy"),
+                 "SIMPLE_RADIAL": ("f", "cx", "cy", "k1"), "RADIAL": ("f", "cx", "cy", "k1", "k2"),
+                 "OPENCV": ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")}
+
+
+@CALIBRATION_FORMATS.register("colmap", "a COLMAP model (cameras, images: .bin or .txt; structure from motion on a "
+                              "video): a pose per frame", lambda p: _colmap_model(p) is not None)
+def load_colmap(path: Path) -> tuple[dict, str | None]:
+    """Moving cameras from a COLMAP model, read by pycolmap (COLMAP's own reader). An image
+    ``cam2/frame_000123.png`` is frame 123 of camera ``cam2`` (the last number in its name;
+    the folder it sits in names the camera, ``cam1`` when none). COLMAP puts the top-left
+    pixel's centre at (0.5, 0.5), OpenCV at (0, 0): the principal point moves by half a
+    pixel. Images without a pose are frames with none; the unit is whatever scaled the model
+    (none for structure from motion alone)."""
+    import pycolmap
+
+    from animrecon.io.masks import frame_number
+
+    model = _colmap_model(path)
+    if model is None:
+        raise AnimreconError(f"{path}: no COLMAP model (cameras.bin/.txt and images.bin/.txt) here or in sparse/0")
+    try:
+        rec = pycolmap.Reconstruction(str(model))
+    except Exception as exc:  # pycolmap raises its own error types for a corrupt model
+        raise AnimreconError(f"{model}: cannot read as a COLMAP model ({str(exc).splitlines()[0][:200]})") from None
+    rows: dict[str, list] = {}
+    for _, image in sorted(rec.images.items()):
+        n = frame_number(image.name)
+        if n is None:
+            raise AnimreconError(f"{model}: image {image.name!r} has no frame number in its name")
+        cam = rec.cameras[image.camera_id]
+        where = f"{model}: camera {image.camera_id} ({image.name})"
+        names = COLMAP_MODELS.get(cam.model.name)
+        if names is None:
+            raise AnimreconError(f"{where}: COLMAP model {cam.model.name}; readable are {', '.join(COLMAP_MODELS)} "
+                                 "(undistort first: colmap image_undistorter writes PINHOLE)")
+        p = dict(zip(names, np.asarray(cam.params, np.float64)))
+        fx, fy = p.get("fx", p.get("f")), p.get("fy", p.get("f"))
+        K = np.array([[fx, 0, p["cx"] - 0.5], [0, fy, p["cy"] - 0.5], [0, 0, 1]])
+        dist = np.array([p.get("k1", 0.0), p.get("k2", 0.0), p.get("p1", 0.0), p.get("p2", 0.0), 0.0])
+        R, t = np.full((3, 3), np.nan), np.full(3, np.nan)
+        if image.has_pose:
+            pose = image.cam_from_world
+            pose = pose() if callable(pose) else pose  # a method from pycolmap 3.12, a property before
+            R, t = np.asarray(pose.rotation.matrix(), np.float64), np.asarray(pose.translation, np.float64)
+        rows.setdefault(Path(image.name).parent.name or "cam1", []).append(
+            (n, R, t, K, (int(cam.width), int(cam.height)), dist, image.name))
+    if not rows:
+        raise AnimreconError(f"{model}: the COLMAP model has no images")
+    per = {}
+    for name, got in sorted(rows.items()):
+        got.sort(key=lambda r: r[0])
+        frames = np.array([r[0] for r in got], np.int64)
+        dup = frames[1:][np.diff(frames) == 0]
+        if len(dup):
+            raise AnimreconError(f"{model}: camera {name} has two images of frame {dup[0]}")
+        sizes, dists = {r[4] for r in got}, np.stack([r[5] for r in got])
+        if len(sizes) > 1:
+            raise AnimreconError(f"{model}: camera {name}'s images have sizes {sorted(sizes)}: one camera, one size")
+        if np.ptp(dists, axis=0).max() > 1e-9:
+            raise AnimreconError(f"{model}: camera {name}'s images have different distortion: reconstruct with one "
+                                 "camera per video (colmap feature_extractor --ImageReader.single_camera 1) or "
+                                 "undistort first (colmap image_undistorter)")
+        R, t = np.stack([r[1] for r in got]), np.stack([r[2] for r in got])
+        posed = np.isfinite(R).all((1, 2)) & np.isfinite(t).all(1)
+        if not posed.any():
+            raise AnimreconError(f"{model}: no image of camera {name} has a pose")
+        per[name] = (frames, R, t, np.stack([r[3] for r in got]), np.array(sizes.pop()), dists[0], posed)
+    return _moving(per, model), None
 
 
 def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) -> tuple[dict, str]:
@@ -253,7 +344,8 @@ def read_calibration(path: Path, fmt: str = "auto", units: str | None = None) ->
     if not unit:
         raise AnimreconError(f"{path}: the file does not say its length unit; give it (import-calibration --units, "
                              "or project.units in animrecon.yaml): Pose2Sim writes metres (m), anipose the unit of "
-                             "its board's square length (often mm)")
+                             "its board's square length (often mm), COLMAP that of what scaled the model (an "
+                             "unscaled one has none: fit it with fit_monocular.fit_scale: true)")
     return cams, unit  # each loader checked its cameras (read_calibration_toml does for TOML)
 
 

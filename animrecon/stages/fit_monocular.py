@@ -90,7 +90,7 @@ def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Te
     out = np.zeros((len(vertices), H, W, 3), np.uint8)
     with torch.no_grad():
         for t in range(len(vertices)):
-            cam = cameras if len(cameras) == 1 else cameras.select([t])
+            cam = cameras.at_frame(t)
             r = render_mesh(vertices[t].double(), faces, cam, colors=colors.double().clamp(0, 1), sigma=0.05,
                             background=background, buffers=False)
             out[t] = (r.rgb[0].clamp(0, 1) * 255).round().byte().numpy()

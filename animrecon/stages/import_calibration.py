@@ -1,11 +1,12 @@
 """``animrecon import-calibration FILE``: a known calibration (anipose / Pose2Sim TOML, OpenCV
-or ROS YAML/XML per camera, or moving cameras with a pose per frame as NPZ) as ``cameras.h5``,
+or ROS YAML/XML per camera, or moving cameras with a pose per frame: NPZ, a COLMAP model) as ``cameras.h5``,
 in the file's own length unit.
 
 Cameras are renamed to the names the 2D keypoints use (``keypoints2d.h5`` when present):
 ``cam01``, ``cam_01`` and ``cam1`` are one camera, and what was matched is said. A camera of
 the keypoints that the calibration lacks is an error; cameras the keypoints do not use are
-left out. Also writes ``calibration.toml`` beside the output (anipose / Pose2Sim layout, the
+left out. A monocular project (masks, no keypoints) gets the masks' spelling of the cameras
+they share, every camera kept (:func:`masks_names`). Also writes ``calibration.toml`` beside the output (anipose / Pose2Sim layout, the
 unit in its metadata; not for moving cameras, which it cannot hold) and
 ``reports/calibration.png`` (the camera layout; a moving camera's path).
 """
@@ -19,8 +20,19 @@ import numpy as np
 from animrecon.console import note, wrote
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.calibration_toml import write_calibration_toml
-from animrecon.io.cameras import UNITS, match_cameras, read_calibration
+from animrecon.io.cameras import UNITS, camera_key, match_cameras, read_calibration
 from animrecon.project import Project, writes
+
+
+def masks_names(masks: list[str], names: list[str]) -> tuple[list[str], list[str]]:
+    """The calibration's camera ``names`` spelt as the ``masks`` spell them (:func:`camera_key`;
+    a lone camera in each is the same camera), and a line per renaming. A camera the masks
+    lack is kept: a monocular fit needs only the one it fits."""
+    if len(masks) == len(names) == 1:
+        return list(masks), ([f"{masks[0]} = {names[0]} (the only camera of each)"] if masks != names else [])
+    spelt = {camera_key(m): m for m in masks}
+    out = [n if n in masks else spelt.get(camera_key(n), n) for n in names]
+    return out, [f"{o} = {n}" for o, n in zip(out, names) if o != n]
 
 
 @writes
@@ -32,9 +44,12 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
     from animrecon.errors import AnimreconError
 
     source, out, kp_path = project.path(source), project.path(out), project.path(keypoints)
+    role, kind = "keypoints", "animrecon.keypoints2d"
+    if not kp_path.exists():  # a monocular project: match the cameras of its masks
+        kp_path, role, kind = project.path("masks.h5"), "masks", "animrecon.masks"
     if units is not None and units not in UNITS:
         raise AnimreconError(f"--units: expected one of {', '.join(UNITS)}, got {units!r}")
-    inputs = {"calibration": source} | ({"keypoints": kp_path} if kp_path.exists() else {})
+    inputs = {"calibration": source} | ({role: kp_path} if kp_path.exists() else {})
     text = f"import_calibration:\n  format: {fmt}\n  units: {units}\n"
     key = project.start_stage("import-calibration", text, inputs, [out])
     if key is None:
@@ -42,8 +57,8 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
     cams, unit = read_calibration(source, fmt, units)
     names = list(cams["names"])
     order = list(range(len(names)))
-    if kp_path.exists():
-        wanted = read_artifact(kp_path, "animrecon.keypoints2d").names("camera_names")
+    if kp_path.exists() and role == "keypoints":
+        wanted = read_artifact(kp_path, kind).names("camera_names")
         order, said = match_cameras(wanted, names, kp_path.name, str(source))
         if said:
             note(f"cameras matched to {kp_path.name}: {', '.join(said)}")
@@ -51,6 +66,10 @@ def run(project: Project, source: Path, out: Path = Path("cameras.h5"), fmt: str
         if left:
             note(f"not in {kp_path.name}, left out: {', '.join(left)}")
         names = wanted
+    elif kp_path.exists():  # the masks' spelling of each camera they share; one camera each is the same one
+        names, said = masks_names(read_artifact(kp_path, kind).names("camera_names"), names)
+        if said:
+            note(f"cameras named as in {kp_path.name}: {', '.join(said)}")
     sel = {k: np.asarray(cams[k])[order] for k in ("image_size", "K", "dist", "R", "t")}
     moving = {k: np.asarray(cams[k])[:, order] for k in ("frame_R", "frame_t", "frame_K") if k in cams}
     if moving:

@@ -172,3 +172,6 @@ def test_select_and_one_size():
     cams.image_size[1] = torch.tensor([320, 240])
     with pytest.raises(ValueError, match="image sizes differ"):
         cams.size
+    # a monocular sequence's camera at a frame: the static one for every frame, or that frame's pose
+    assert one.at_frame(7) is one
+    assert torch.equal(cams.at_frame(1).t, cams.t[1:2])
