@@ -375,6 +375,8 @@ class FitMonocularConfig:
     gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
     fit_scale: bool = option(False, "fit the global scale too: one camera cannot tell a larger animal from a nearer "
                              "one, so by default the template keeps its own size and the depth follows from it")
+    focal_px: float = option(0.0, "with no cameras.h5: the assumed camera's focal length (px); 0: 1.2 times the "
+                             "longer image side (COLMAP's guess for an unknown lens)", min=0)
     hidden_weight: float = option(0.05, "L_obj weight of a vertex the face buffer says is hidden (4D-Animal's)", min=0)
     confidence: float = option(0.5, "correspondences at or below this confidence are left out of L_pix", min=0)
     mask_points: int = option(2000, "mask pixels sampled per frame for L_obj", min=10)

@@ -14,9 +14,10 @@ Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time),
 weights carry no unit and do not change with the render size.
 
 Start: each frame's pose by RANSAC-PnP of its confident correspondences against the rest
-template (:func:`animrecon.core.sfm.pose_from_correspondences`); a frame without enough takes
-its nearest neighbour's; with no correspondences at all, the template is centred on the mask
-at the depth where it covers the mask's extent.
+template (:func:`animrecon.core.sfm.pose_from_correspondences`), or without correspondences
+of its part masks' centroids against their template regions' (4 parts or more); a frame
+without enough takes its nearest neighbour's; with neither, the template is centred on the
+mask at the depth where it covers the mask's extent.
 
 One camera cannot tell a larger animal from a nearer one: the global scale stays the
 template's unless ``fit_scale`` (per-bone proportions beta are fitted either way).
@@ -194,15 +195,15 @@ class MonocularFit:
         R = np.zeros((self.T, 3, 3))
         t = np.zeros((self.T, 3))
         posed = np.zeros(self.T, bool)
-        if self.data.corr is not None:
-            xy, vid, conf = (x.cpu().numpy() for x in self.data.corr)
-            for f in self.train:  # a held-out frame's cues are never read
-                K, Rc, tc = at(f)
-                ok = (vid[f] >= 0) & (conf[f] > self.s.confidence)
-                est = pose_from_correspondences(xy[f, ok], rest[vid[f, ok]], K, threshold_px=max(2.0, self.side / 60))
-                if est is not None:
-                    R[f], t[f] = Rc.T @ est[0], Rc.T @ (est[1] - tc)
-                    posed[f] = True
+        for f in self.train:  # a held-out frame's cues are never read
+            cue = self._pnp_cues(f, rest)
+            if cue is None:
+                continue
+            K, Rc, tc = at(f)
+            est = pose_from_correspondences(cue[0], cue[1], K, threshold_px=cue[2], min_inliers=cue[3])
+            if est is not None:
+                R[f], t[f] = Rc.T @ est[0], Rc.T @ (est[1] - tc)
+                posed[f] = True
         if posed.any():
             have = np.flatnonzero(posed)
             for f in np.flatnonzero(~posed):
@@ -215,6 +216,33 @@ class MonocularFit:
         f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
+
+    def _pnp_cues(self, f: int, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int] | None:
+        """Frame ``f``'s 2D-3D matches for PnP, its inlier threshold (render px) and the
+        inliers it needs: the confident correspondences and their rest vertices; without
+        correspondences, the centroids of the frame's part masks and of their template
+        regions' rest vertices (4 or more regions; a centroid is rougher than a vertex, and
+        a far leg's mask is only its visible part: a loose threshold). Regions whose centroids
+        lie near a plane (the bee's head, thorax and abdomen in a row, its legs below) are not
+        used: centroids that rough would pose them either way up. None: nothing to pose by."""
+        d = self.data
+        if d.corr is not None:
+            xy, vid, conf = (x[f].cpu().numpy() for x in d.corr)
+            ok = (vid >= 0) & (conf > self.s.confidence)
+            return xy[ok], rest[vid[ok]], max(2.0, self.side / 60), 6
+        if d.parts is None or d.vertex_region is None:
+            return None
+        xy, lab = d.parts[0][f].cpu().numpy(), d.parts[1][f].cpu().numpy()
+        region = d.vertex_region.cpu().numpy()
+        regions = [r for r in np.unique(lab) if r >= 0 and (region == r).any()]
+        if len(regions) < 4:
+            return None
+        pixels = np.stack([xy[lab == r].mean(0) for r in regions])
+        points = np.stack([rest[region == r].mean(0) for r in regions])
+        spread = np.linalg.svd(points - points.mean(0), compute_uv=False)
+        if spread[2] < 0.1 * spread[0]:
+            return None
+        return pixels, points, self.side / 10, 4
 
     def _centred(self, f: int, K, Rc, tc, rest) -> tuple[np.ndarray, np.ndarray]:
         """The rest template facing the camera's axes, its centre on the mask's centroid, at

@@ -375,6 +375,24 @@ def load_cameras(path: Path, units: str | None = None, moving: bool = False):
 
 
 
+def assumed_camera(name: str, size: tuple[int, int], focal_px: float, units: str, source: Path):
+    """A cameras artifact (in memory) for a video whose camera nobody calibrated: camera
+    ``name`` at the world's origin looking down +z, the principal point at the image centre,
+    no distortion, focal ``focal_px`` (0: 1.2 times the longer side of ``size`` (W, H),
+    COLMAP's guess for an unknown lens)."""
+    from animrecon.io.artifact import Artifact
+    from animrecon.io.schemas import SCHEMAS
+
+    W, H = size
+    f = float(focal_px) or 1.2 * max(W, H)
+    K = np.array([[[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1]]])
+    schema = SCHEMAS["animrecon.cameras"]
+    data = {"names": np.array([name], dtype=object), "image_size": np.array([[W, H]]), "K": K,
+            "dist": np.zeros((1, 5)), "R": np.eye(3)[None], "t": np.zeros((1, 3))}
+    return Artifact(source, schema, schema.version_str, {"units": units, "world": "the camera's",
+                                                         "method": f"assumed: focal {f:.0f} px"}, data)
+
+
 def cameras_of(art, dtype=None, device=None):
     """The :class:`~animrecon.core.cameras.Cameras` of a cameras artifact (:func:`load_cameras`),
     float64 unless ``dtype``, on ``device``."""

@@ -95,7 +95,7 @@ POSE = register(Schema(
 ))
 
 FIT = register(Schema(
-    "animrecon.fit", (1, 2),
+    "animrecon.fit", (1, 3),
     "A template fitted to a recording (`animrecon fit`, `fit --monocular`) or to a point cloud (`fit --points`): the pose "
     "datasets plus losses; each mode adds its own.",
     {
@@ -116,6 +116,12 @@ FIT = register(Schema(
         "shape_coeffs": D("C", "points with a shape model: whitened PCA coefficients z", required=False),
         "landmarks": D("T L 3", "points: the template's landmarks on the fitted mesh", "world", required=False),
         "landmark_names": D("L", "points: landmark names", required=False),
+        "camera_K": D("T 3 3", "monocular: the fitted camera's intrinsics at each frame (its full-size images)", "px",
+                      required=False),
+        "camera_R": D("T 3 3", "monocular: the fitted camera's rotation at each frame (world to camera, OpenCV; "
+                               "the same each frame for a static camera)", required=False),
+        "camera_t": D("T 3", "monocular: the fitted camera's translation at each frame (world to camera)", "world",
+                      required=False),
     },
 ))
 

@@ -1,7 +1,9 @@
 """``animrecon fit --monocular``: the template fitted to one camera's dense cues (4D-Animal).
 
 Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static, or
-moving: a pose per frame, and the frames without one are left out),
+moving: a pose per frame, and the frames without one are left out; without the file, one
+camera is assumed: :func:`animrecon.io.cameras.assumed_camera`, the focal length
+``fit_monocular.focal_px``),
 that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
 (import-correspondences: L_pix and the start by PnP), ``tracks.h5`` (import-tracks: L_time) and
 ``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
@@ -25,14 +27,14 @@ import numpy as np
 import torch
 
 from animrecon.config import settings_for, switched_off
-from animrecon.console import note, out as stdout, progress, wrote
+from animrecon.console import note, out as stdout, progress, warn, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, schedule_factors
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
-from animrecon.io.cameras import cameras_of, frame_poses, one_camera
+from animrecon.io.cameras import assumed_camera, cameras_of, frame_poses, one_camera
 from animrecon.io.template import read_template
 from animrecon.io.views import by_frame, monocular_views
 from animrecon.project import Project, writes
@@ -45,8 +47,11 @@ CUES = {"frames": "rgb", "correspondences": "pix", "tracks": "time", "parts": "p
 def input_paths(project: Project, template: Path, cameras: Path, masks: Path, optional: dict[str, Path],
                 off: set[str]) -> dict[str, Path]:
     """The required inputs, checked to exist, and the optional cues that exist and feed a
-    term that is on (a cue given by name that is missing is an error)."""
+    term that is on (a cue given by name that is missing is an error). Without the default
+    ``cameras.h5`` the camera is assumed (no "cameras" in the result)."""
     paths = {"template": project.path(template), "cameras": project.path(cameras), "masks": project.path(masks)}
+    if Path(cameras) == Path("cameras.h5") and not paths["cameras"].exists():
+        del paths["cameras"]
     project.require(paths, {"template": "`animrecon import-template` or `build-template`",
                             "cameras": "one camera: `animrecon import-calibration`, or `calibrate`",
                             "masks": "make it with `animrecon segment-import`"})
@@ -97,6 +102,13 @@ def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Te
     return out
 
 
+def camera_datasets(one, T: int) -> dict[str, np.ndarray]:
+    """fit.h5's ``camera_K``, ``camera_R``, ``camera_t``: the fitted camera at each of the T
+    frames (``one``: a static camera, or one per frame), in the images' full-size pixels."""
+    idx = [0] * T if len(one) == 1 else list(range(T))
+    return {f"camera_{k}": getattr(one, k)[idx].detach().cpu().double().numpy() for k in ("K", "R", "t")}
+
+
 def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numbers: np.ndarray) -> np.ndarray:
     """The fit's silhouettes (C, T, H, W) in every camera of the cameras artifact: moving ones
     at each frame's pose (nothing where a camera has no pose at a frame)."""
@@ -130,7 +142,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
                 correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None),
                 "parts": (parts or Path("parts.h5"), parts is not None)}
     paths = input_paths(project, template, cameras, masks, optional, off)
-    name, full, _ = one_camera(camera, paths["cameras"], paths["masks"], "to fit")
+    name, full, _ = one_camera(camera, paths.get("cameras", project.path(cameras)), paths["masks"], "to fit")
     out = project.path(out)
     masks_out, frames_out = out.with_name(f"{out.stem}_masks.h5"), out.with_name(f"{out.stem}_frames.h5")
     text = project.config_text(cfg) + f"# monocular, camera {name}\n# switched off: {sorted(off)}\n# frames: {frame_limit}\n"
@@ -139,7 +151,13 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         return None
     device = project.device()
     tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    cam = project.cameras(paths["cameras"], moving=True)
+    if "cameras" in paths:
+        cam = project.cameras(paths["cameras"], moving=True)
+    else:
+        cam = assumed_camera(name, full, cfg.focal_px, tmpl.units, project.path(cameras))
+        how = "fit_monocular.focal_px" if cfg.focal_px else f"1.2 x {max(full)}, COLMAP's guess; fit_monocular.focal_px sets it"
+        warn(f"no {cameras}: camera {name} assumed at the world's origin, focal {cam['K'][0, 0, 0]:.0f} px ({how}); "
+             "the fit's depths follow from the template's size at that focal length")
     every = cameras_of(cam)
     moving = frame_poses(cam, name)
     size = every.select([every.names.index(name)]).resized(cfg.render_px).size
@@ -169,9 +187,11 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     except ValueError as exc:
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
     poses, pnp = fitter.initial_poses()
-    if "correspondences" in paths and not pnp.all():
-        note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from the correspondences; the others start from the "
-             "nearest posed frame")
+    by = "the correspondences" if "correspondences" in paths else "the part masks' centroids" \
+        if "parts" in paths else None
+    if by and not pnp.all():
+        note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from {by}; the others start from the nearest posed "
+             "frame" if pnp.any() else f"PnP posed no frame from {by}: each starts centred on its mask")
     with progress() as bar:
         task = bar.add_task(f"monocular fit: {len(pnp)} frames of {name}", total=cfg.iters)
         poses, shape, history = fitter.fit(poses, fitter.initial_shape(), on_iter=lambda: bar.advance(task))
@@ -195,7 +215,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     write_artifact(out, "animrecon.fit", {
         **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": losses, "terms": terms,
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
-        "history": np.array(history), "frames": numbers}, compress=True,
+        "history": np.array(history), "frames": numbers, **camera_datasets(one, len(numbers))}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule, **held},
         **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []

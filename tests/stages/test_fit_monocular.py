@@ -7,6 +7,7 @@ import yaml
 
 from animrecon.cli import main
 from animrecon.io.artifact import read_artifact
+from animrecon.project import Project
 from tests.helpers import imported_copy, one_line_error, project_copy
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
@@ -105,6 +106,65 @@ def test_without_correspondences_the_start_is_centred_on_the_mask(project):
     for t in range(len(uv)):
         mask_centre = fit.data.mask_points[t].numpy().mean(0)
         assert np.linalg.norm(uv[t] - mask_centre) < 0.1 * 64
+
+
+def test_without_correspondences_part_masks_pose_the_start(project):
+    """No CSE maps, part masks of regions spread in 3D (the rest template cut into six, moved
+    rigidly per frame and projected): PnP of the masks' centroids against the regions' poses
+    each frame within a few degrees. The bee's own parts lie near a plane: not used."""
+    import roma
+    import torch
+
+    from animrecon.config import settings_for
+    from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings
+    from animrecon.io.cameras import cameras_of
+    from animrecon.io.template import read_template
+
+    cfg = Project(project).config("fit_monocular")
+    tmpl = read_template(project / "template.h5", dtype=torch.float64)
+    cams = cameras_of(read_artifact(project / "cameras.h5", "animrecon.cameras")).select([0]).resized(64)
+    rest = tmpl.vertices.float()
+    centre = rest.mean(0)
+    axes = torch.linalg.svd(rest - centre).Vh  # cut along the three principal axes: six regions in 3D
+    coords = (rest - centre) @ axes.T / (rest - centre).abs().max(0).values.clamp(min=1e-9)
+    region = torch.argmax(torch.cat([coords, -coords], 1), 1)
+    g = torch.Generator().manual_seed(0)
+    T = 4
+    Q = roma.rotvec_to_rotmat(torch.randn(T, 3, generator=g) * 0.6).float()
+    moved = (rest - centre) @ Q.transpose(1, 2) + centre  # each frame turned about the template's centre
+    uv = cams.to(dtype=torch.float32).project(moved)[0]  # (T, N, 2)
+    data = MonoData(cams.to(dtype=torch.float32), torch.zeros(T, *cams.size[::-1]), [u for u in uv],
+                    parts=([u for u in uv], [region] * T), vertex_region=region)
+    settings = settings_for(MonoSettings, cfg, weights={k: 1.0 for k in MONO_TERMS})
+    poses, pnp = MonocularFit(tmpl, data, settings).initial_poses()
+    assert pnp.all()
+    R = roma.rotvec_to_rotmat(poses.rotation.float())
+    err = roma.rotmat_geodesic_distance(R, Q).rad2deg()
+    assert (err < 5).all(), err
+    # the bee's own parts (head, thorax, abdomen, antennae, legs): near a plane, not used
+    own = tmpl.part_labels
+    data = MonoData(cams.to(dtype=torch.float32), torch.zeros(T, *cams.size[::-1]), [u for u in uv],
+                    parts=([u for u in uv], [own] * T), vertex_region=own)
+    assert not MonocularFit(tmpl, data, settings).initial_poses()[1].any()
+
+
+def test_without_cameras_one_is_assumed(project, capsys):
+    """No cameras.h5: cam1 is assumed at the origin with COLMAP's focal guess, said aloud, and
+    fit.h5 records it; the fit still covers cam1's masks."""
+    (project / "cameras.h5").unlink()
+    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "--max-frames", "3"]) == 0
+    err = capsys.readouterr().err
+    assert "no cameras.h5: camera cam1 assumed at the world's origin, focal 154 px (1.2 x 128" in err
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    np.testing.assert_allclose(f["camera_R"], np.tile(np.eye(3), (3, 1, 1)))
+    np.testing.assert_allclose(f["camera_K"][:, 0, 2], 63.5) and np.testing.assert_allclose(f["camera_t"], 0)
+    assert f.attrs["pnp_frames"] == 3
+    fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
+    masks = read_artifact(project / "masks.h5", "animrecon.masks")
+    assert fitted.names("camera_names") == ["cam1"]
+    assert iou(fitted["masks"][0] > 0, masks["masks"][0][:3] > 0) > 0.5
+    one_line_error(capsys, ["-p", project, "fit", "--monocular", "--camera", "cam1", "--cameras", "rig.h5"],
+                   "rig.h5: file not found")
 
 
 def test_fit_monocular_errors(project, capsys):
