@@ -247,9 +247,11 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     fc = {c: float(focal[c]) for c in cams}
     uv_obs = o[:, 2:4] * focal[cam][:, None]  # the observed (ideal) pixels, fixed
 
+    at = np.array([slot[c] for c in cam], np.int64)  # each observation's camera, as a row of cams
+
     def residual(R, t, fc, P):
-        Rc, tc = np.stack([R[c] for c in cam]), np.stack([t[c] for c in cam])
-        f = np.array([fc[c] for c in cam])
+        Rc, tc = np.stack([R[c] for c in cams])[at], np.stack([t[c] for c in cams])[at]
+        f = np.array([fc[c] for c in cams])[at]
         xc = np.einsum("nij,nj->ni", Rc, P[p_of]) + tc
         z = xc[:, 2]
         proj = xc[:, :2] / z[:, None]
