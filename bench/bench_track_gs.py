@@ -15,8 +15,12 @@
    true cameras, then `fit --no-mask --no-rgb`): RMSE of the leg bones' rotation about their
    long axis (the coxae's x axes) and of all tracked leg angles, track-gs vs fit; and
    track-gs started from that fit instead of the truth (what a user runs).
+4. An MJCF model (the slow test tests/stages/test_track_gs_mjcf.py's scene, run as it runs):
+   the three-joint arm rendered by the ray caster at known angles, track-gs --model from an
+   OpenSim .mot 5 degrees off, and evaluate against the truth as a .mot; the test's bounds
+   (every angle after frame 0 within 3.5 degrees, RMSE under 3) beside the figures.
 
-    python bench/bench_track_gs.py [--frames 12] [--views 4] [--all] [--work DIR]
+    python bench/bench_track_gs.py [--frames 12] [--views 4] [--all] [--work DIR] [--only mjcf]
 """
 
 from __future__ import annotations
@@ -149,6 +153,29 @@ def versus_keypoints(p: Path, frames: int) -> None:
         print(f"| {label} | {g['long axis'][0]:.2f} ({g['long axis'][1]} angles) | {g['all'][0]:.2f} ({g['all'][1]}) |")
 
 
+def mjcf_arm(work: Path) -> None:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: the test's scene
+    from animrecon.io.artifact import read_artifact
+    from animrecon.io.opensim import write_mot
+    from tests.stages.test_track_gs_mjcf import ARM, arm_scene, truth_q
+
+    root = arm_scene(work / "arm")
+    seconds = cli("-p", root, "track-gs", "--model", ARM, "--init", "init.mot")
+    q = read_artifact(root / "track.h5", "animrecon.track")["q"]
+    err = np.degrees(np.abs(q[1:] - truth_q()[1:]))
+    write_mot(root / "truth.mot", np.degrees(truth_q()), ["shoulder", "elbow", "pronation"], 100.0)
+    cli("-p", root, "evaluate", "track.h5", "truth.mot", "-o", root / "m.json")
+    rmse = json.loads((root / "m.json").read_text())["track"]["rmse_deg_mean"]
+    print(f"\n4. MJCF arm ({len(q)} frames, 4 views at 160x120, from a .mot 5 degrees off)")
+    print("| worst angle error after frame 0 (deg) | per coordinate (shoulder, elbow, pronation) | "
+          "evaluate RMSE mean (deg) | track-gs (s) |")
+    print("|---|---|---|---|")
+    print(f"| {err.max():.2f} (test: < 3.5) | {', '.join(f'{e:.2f}' for e in err.max(0))} | {rmse:.2f} (test: < 3) | "
+          f"{seconds:.1f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=12)
@@ -156,14 +183,17 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--all", action="store_true", help="track every free coordinate, not the major DoF")
     ap.add_argument("--skip-tracking", action="store_true")
+    ap.add_argument("--only", choices=["mjcf"], default=None, help="run only part 4 (the MJCF arm)")
     args = ap.parse_args()
-    rasterizer()
-    if not args.skip_tracking:
-        work = args.work or Path(tempfile.mkdtemp(prefix="bench_track_gs_"))
-        work.mkdir(parents=True, exist_ok=True)
-        tracking(work, args.frames, args.views, args.all)
-        if 4 in args.views:
-            versus_keypoints(work / "bee_4views", args.frames)
+    work = args.work or Path(tempfile.mkdtemp(prefix="bench_track_gs_"))
+    work.mkdir(parents=True, exist_ok=True)
+    if args.only != "mjcf":
+        rasterizer()
+        if not args.skip_tracking:
+            tracking(work, args.frames, args.views, args.all)
+            if 4 in args.views:
+                versus_keypoints(work / "bee_4views", args.frames)
+    mjcf_arm(work)
 
 
 if __name__ == "__main__":

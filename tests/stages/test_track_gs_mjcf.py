@@ -11,7 +11,7 @@ import torch
 import yaml
 
 from animrecon.cli import main
-from animrecon.io.artifact import read_artifact, write_artifact
+from animrecon.io.artifact import read_artifact
 from animrecon.io.opensim import read_mot, write_mot
 from tests.helpers import one_line_error
 
@@ -24,41 +24,26 @@ def truth_q():
     return np.stack([0.3 + 0.05 * t, 0.6 + 0.08 * t, 0.1 + 0.08 * t], 1)  # shoulder, elbow, pronation (rad)
 
 
-@pytest.fixture(scope="module")
-def arm_project(tmp_path_factory):
-    from animrecon.io.mjcf import load_mjcf
-    from animrecon.models.rig import MJCFRig
+def arm_scene(root: Path) -> Path:
+    """The arm at truth_q() in 4 cameras (synth.mjcf_scene), init.mot 5 degrees off after
+    frame 0, and a short track-gs schedule: what the test and bench_track_gs's part 4 track."""
     from animrecon.project import init_project
-    from animrecon.synth.render import RayRenderer
-    from animrecon.synth.rig import ring_rig
+    from animrecon.synth.mjcf_scene import mjcf_views
 
-    root = tmp_path_factory.mktemp("arm") / "proj"
     init_project(root)
-    rig = MJCFRig(load_mjcf(ARM))
-    assert rig.dof_names == ["shoulder", "elbow", "pronation"]
     q = truth_q()
-    V0, F, bone, colors = rig.surface(torch.as_tensor(q[0]))
-    cams = ring_rig(4, (160, 120), np.random.default_rng(0), distance=2.0, mm_per_px_full=0.0012,
-                    target=V0.mean(0))
-    cams["dist"][:] = 0
-    renderer = RayRenderer(cams, F, colors, bone + 1)
-    rgb, masks = [], []
-    for t in range(T):
-        v = renderer.render(rig.surface(torch.as_tensor(q[t]))[0])
-        rgb.append(v.rgb)
-        masks.append(v.mask)
-    names = np.array(cams["names"], dtype=object)
-    write_artifact(root / "cameras.h5", "animrecon.cameras", {**cams, "names": names}, units="m")
-    write_artifact(root / "masks.h5", "animrecon.masks", {"masks": np.stack(masks, 1).astype(np.uint8),
-                   "camera_names": names, "frames": np.arange(T)}, units="px")
-    write_artifact(root / "frames.h5", "animrecon.frames", {"frames": np.stack(rgb, 1), "camera_names": names,
-                   "frame_index": np.arange(T)}, units="px")
+    mjcf_views(root, ARM, q)
     init = np.degrees(q) + np.where(np.arange(T)[:, None] > 0, 5.0, 0.0)  # off by 5 degrees after frame 0
     write_mot(root / "init.mot", init, ["shoulder", "elbow", "pronation"], 100.0)
     cfg = yaml.safe_load((root / "animrecon.yaml").read_text()) or {}
     cfg["track_gs"] = {"gaussians": 800, "ref_iters": 40, "track_iters": 30, "render_px": 80, "overlay_frames": 1}
     (root / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     return root
+
+
+@pytest.fixture(scope="module")
+def arm_project(tmp_path_factory):
+    return arm_scene(tmp_path_factory.mktemp("arm") / "proj")
 
 
 def test_mjcf_geoms_follow_mujoco(arm_project):
@@ -82,6 +67,7 @@ def test_mjcf_geoms_follow_mujoco(arm_project):
     assert not np.isclose(colors, 0).all(1).any()
 
 
+@pytest.mark.slow  # 20-60 s; bench_track_gs.py part 4 runs it and prints its errors
 def test_track_gs_follows_an_mjcf_arm(arm_project):
     root = arm_project
     assert main(["-p", str(root), "track-gs", "--model", str(ARM), "--init", "init.mot"]) == 0
