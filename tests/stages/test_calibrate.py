@@ -101,7 +101,8 @@ def test_intrinsics_from_board_images(project, kind, capsys):
     cfg = cfg.replace("boards: ''", "boards: raw/boards").replace("board_kind: charuco", f"board_kind: {kind}")
     cfg = cfg.replace("board_square_length: 1.0", "board_square_length: 2.0").replace("board_marker_length: 0.75", "board_marker_length: 1.5")
     (project / "animrecon.yaml").write_text(cfg)
-    assert main(["-p", str(project), "calibrate"]) == 0
+    # one start of the extrinsics' solve: the intrinsics from the boards are what this tests
+    assert main(["-p", str(project), "--set", "calibrate.starts=1", "calibrate"]) == 0
     assert "intrinsics from 12 board views" in capsys.readouterr().err
     K = read_artifact(project / "cameras.h5")["K"]
     # a 12-degree field of view at 320x240 pins the focal length to a few percent from 12 views
@@ -177,7 +178,7 @@ def test_segments_from_a_deeplabcut_skeleton_declared_rigid(project, capsys):
     edges = [[names[a], names[b]] for a, b in rigid_keypoint_segments(t)][:5]
     (project / "config.yaml").write_text(yaml.safe_dump({"Task": "bee", "bodyparts": list(names), "skeleton": edges}))
     shutil.copy(project / "truth" / "cameras.h5", project / "cameras.h5")
-    cfg = {"triangulate": {"skeleton": "config.yaml"}}
+    cfg = {"triangulate": {"skeleton": "config.yaml", "lambda_t": 0.5}}  # a fixed weight: not what this tests
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     one_line_error(capsys, ["-p", project, "-q", "triangulate-bpst"], "triangulate.rigid", "config.yaml's 5 edges",
                    "[all]")

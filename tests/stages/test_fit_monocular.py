@@ -152,7 +152,8 @@ def test_without_cameras_one_is_assumed(project, capsys):
     """No cameras.h5: cam1 is assumed at the origin with COLMAP's focal guess, said aloud, and
     fit.h5 records it; the fit still covers cam1's masks."""
     (project / "cameras.h5").unlink()
-    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "--max-frames", "3"]) == 0
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=15", "fit", "--monocular", "--camera", "cam1",
+                 "--max-frames", "3"]) == 0
     err = capsys.readouterr().err
     assert "no cameras.h5: camera cam1 assumed at the world's origin, focal 154 px (1.2 x 128" in err
     f = read_artifact(project / "fit.h5", "animrecon.fit")
@@ -302,6 +303,7 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
 
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
     cfg["fit_monocular"]["held_out"] = [3, 2]
+    cfg["fit_monocular"]["iters"] = 12  # which frames the steps see, not how well: a short fit
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     real, seen = MonocularFit._window, set()
     monkeypatch.setattr(MonocularFit, "_window", lambda self: seen.update(w := real(self)) or w)
