@@ -20,7 +20,9 @@ without enough takes its nearest neighbour's; with neither, the template is cent
 mask at the depth where it covers the mask's extent.
 
 One camera cannot tell a larger animal from a nearer one: the global scale stays the
-template's unless ``fit_scale`` (per-bone proportions beta are fitted either way).
+template's unless ``fit_scale``. The per-bone scales beta are fitted either way, as
+proportions: without ``fit_scale`` their geometric mean is held at 1, else they would carry
+the size the global scale does not.
 
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
 and scale alone, then joint angles and bone scales, then colours; L_obj's weight rises
@@ -269,7 +271,7 @@ class MonocularFit:
         (poses: theirs), the cue terms' weights scaled by ``factors``."""
         d, s, t = self.data, self.s, self.template
         w = s.weights
-        params = poses.params(shape.beta, shape.scale, self.free)
+        params = poses.params(self._proportions(shape.beta), shape.scale, self.free)
         out = t(params)
         dtype = d.cameras.K.dtype
         terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
@@ -344,7 +346,8 @@ class MonocularFit:
 
         for groups, steps, with_colours in phases:
             history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
-        return interpolated(p.detach(), self.train), Shape(*(x.detach() for x in (sh.beta, sh.scale, sh.colors))), history
+        beta = self._proportions(sh.beta.detach())
+        return interpolated(p.detach(), self.train), Shape(beta, sh.scale.detach(), sh.colors.detach()), history
 
     def frame_terms(self, poses: Poses, shape: Shape) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
@@ -366,4 +369,10 @@ class MonocularFit:
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""
-        return self.template(poses.params(shape.beta, shape.scale, self.free))
+        return self.template(poses.params(self._proportions(shape.beta), shape.scale, self.free))
+
+    def _proportions(self, beta: torch.Tensor) -> torch.Tensor:
+        """The bone scales with their geometric mean 1 unless ``fit_scale``: shrinking every
+        bone and moving the animal nearer draws the same images, so without this the fit
+        drifts along that valley (measured: 11% small and 3-7% near after 150 steps)."""
+        return beta if self.s.fit_scale else beta / beta.log().mean().exp()

@@ -46,7 +46,8 @@ def test_fit_monocular_on_one_camera(project, capsys):
     assert f["vertices"].shape == truth["vertices"].shape and f.names("term_names")[:3] == ["obj", "pix", "time"]
     assert f.names("term_names")[3] == "part" and np.isfinite(f["terms"][1:, :4]).all()  # obj, pix, time, part
     assert np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
-    assert np.allclose(f["scale"], 1.0)  # one camera: the template keeps its size
+    assert np.allclose(f["scale"], 1.0)  # one camera: the template keeps its size,
+    assert np.exp(np.log(f["beta"]).mean()) == pytest.approx(1.0)  # and the bone scales are proportions only
     fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
     masks = read_artifact(project / "masks.h5", "animrecon.masks")
     assert fitted.names("camera_names") == ["cam1", "cam2", "cam3"]  # novel views too, for evaluate
