@@ -166,7 +166,10 @@ class SegmentImportConfig:
     cam_regex: str = option(DEFAULT_CAM_REGEX, "regex whose group 'cam' (or first group) names a source's camera")
     labels: bool = option(False, "keep label values (part masks) instead of thresholding to 0/1")
     threshold: int = option(127, "binary masks: pixels above this are inside")
-    part_map: list[str] = option([], "label value to template part, as 'value:part' (e.g. '1:head')")
+    part_map: list[str] = option([], "label value (or COCO category name) to template part, as 'value:part' (e.g. "
+                                 "'1:head', 'torso:body'); empty: COCO categories named as template parts map to them")
+    min_score: float = option(0.0, "COCO annotations whose score (a segmenter's confidence) is below this are left out",
+                              min=0)
     largest_component: bool = option(False, "keep only the largest connected region of each mask")
     fill_holes: bool = option(False, "fill holes inside each mask")
     open_px: int = option(0, "morphological opening radius (pixels), removes specks", min=0)

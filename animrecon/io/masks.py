@@ -73,12 +73,35 @@ def _is_coco(path: Path) -> bool:
     return isinstance(head, dict) and "annotations" in head and "images" in head
 
 
-@MASK_FORMATS.register("coco-rle", "COCO JSON with RLE or polygon segmentations", _is_coco)
-def load_coco(path: Path, color: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def _read_coco(path: Path) -> dict:
     try:
         data = json.loads(path.read_text())
     except ValueError as exc:
         raise AnimreconError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise AnimreconError(f"{path}: not a COCO JSON object")
+    return data
+
+
+def coco_categories(path: Path) -> dict[str, int]:
+    """A COCO JSON's category names -> their ids (the label values :func:`load_coco` paints)."""
+    cats = _read_coco(path).get("categories") or []
+    out = {}
+    for i, c in enumerate(cats):
+        if not isinstance(c, dict) or not isinstance(c.get("id"), int) or not isinstance(c.get("name"), str):
+            raise AnimreconError(f"{path}: categories[{i}] needs an integer 'id' and a 'name'")
+        if not 0 < c["id"] < 256:
+            raise AnimreconError(f"{path}: category {c['name']!r} has id {c['id']}; label masks hold 1..255")
+        out[c["name"]] = c["id"]
+    return out
+
+
+@MASK_FORMATS.register("coco-rle", "COCO JSON with RLE or polygon segmentations", _is_coco)
+def load_coco(path: Path, color: bool = False, min_score: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Each image's annotations painted with their ``category_id`` (later ones on top); an
+    annotation whose ``score`` (a segmenter's confidence, in COCO's results layout) is below
+    ``min_score`` is left out."""
+    data = _read_coco(path)
     images = data.get("images")
     if not isinstance(images, list) or not images:
         raise AnimreconError(f"{path}: no images")
@@ -102,6 +125,11 @@ def load_coco(path: Path, color: bool = False) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(a, dict) or a.get("image_id") not in index:
             raise AnimreconError(f"{path}: {name} refers to unknown image "
                                  f"{a.get('image_id') if isinstance(a, dict) else None}")
+        score = a.get("score", 1.0)
+        if not isinstance(score, (int, float)):
+            raise AnimreconError(f"{path}: {name} has a score that is not a number")
+        if score < min_score:
+            continue
         m = _decode_segmentation(a.get("segmentation"), H, W, f"{path}: {name}")
         stack[index[a["image_id"]]][m > 0] = int(a.get("category_id", 1) or 1)
     frames = [frame_number(str(im.get("file_name", ""))) for im in images]

@@ -29,7 +29,7 @@ from animrecon.core.masks import to_masks
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.keypoints2d import by_camera, natural_key
-from animrecon.io.masks import MASK_FORMATS
+from animrecon.io.masks import MASK_FORMATS, coco_categories
 from animrecon.plots import outline_overlay_png
 from animrecon.project import Project, writes
 from animrecon.reports.segment_import import rendered_outlines
@@ -54,20 +54,43 @@ def per_camera(sources: list[Path], regex: str, fmt: str) -> dict[str, Path]:
     return by_camera(entries, regex, "segment_import.cam_regex")
 
 
-def part_lookup(cfg, template_path: Path, source: str) -> np.ndarray | None:
-    """Label value -> template part index (256,), from ``part_map`` entries 'value:part'."""
-    if not cfg.part_map:
+def _key(name: str) -> str:
+    return "".join(ch for ch in name.lower() if ch.isalnum())
+
+
+def part_lookup(cfg, template_path: Path, source: str, categories: dict[str, int] | None = None) -> np.ndarray | None:
+    """Label value -> template part index (256,), from ``part_map`` entries 'value:part',
+    the value a label or (COCO sources, ``categories``: name -> id) a category name; with no
+    ``part_map``, COCO categories named as template parts (case and separators aside) map
+    to them, said aloud. None: the labels are kept as they are."""
+    if not cfg.part_map and not (categories and template_path.exists()):
         return None
     from animrecon.io.template import read_template
 
     parts = read_template(template_path).part_names
     table = np.zeros(256, np.uint8)
+    by_name = {_key(n): i for n, i in (categories or {}).items()}
+    if not cfg.part_map:
+        named = {_key(p): j for j, p in enumerate(parts)}
+        pairs = [(n, i, parts[named[_key(n)]]) for n, i in categories.items() if _key(n) in named]
+        if not pairs:
+            return None
+        for _, i, part in pairs:
+            table[i] = parts.index(part)
+        left = [n for n in categories if _key(n) not in named]
+        note(f"part masks by COCO category name: {', '.join(f'{n} -> {part}' for n, _, part in pairs)}"
+             + (f"; not parts of {template_path.name}, left out: {', '.join(left)}" if left else ""))
+        return table
     for i, entry in enumerate(cfg.part_map):
-        value, _, part = str(entry).partition(":")
-        if not value.strip().isdigit() or part not in parts:
-            raise AnimreconError(f"{source}: segment_import.part_map[{i}] = {entry!r}: expected 'value:part' with a "
-                                 f"part of {template_path.name} ({', '.join(parts)})")
-        table[int(value)] = parts.index(part)
+        value, _, part = str(entry).rpartition(":")
+        value = value.strip()
+        label = int(value) if value.isdigit() else by_name.get(_key(value))
+        if part not in parts or label is None or not 0 <= label < 256:
+            what = f"no COCO category {value!r} ({', '.join(categories)})" if categories and not value.isdigit() \
+                else f"a part of {template_path.name} ({', '.join(parts)})"
+            raise AnimreconError(f"{source}: segment_import.part_map[{i}] = {entry!r}: expected 'value:part' (value a "
+                                 f"label, or a COCO category's name) with {what}")
+        table[label] = parts.index(part)
     return table
 
 
@@ -168,13 +191,19 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
         from animrecon.stages.import_keypoints import ensure_keypoints
 
         inputs |= {"sam": project.path(sam), "keypoints": ensure_keypoints(project, keypoints)}
-    if cfg.part_map:
+    if cfg.part_map or (cfg.labels and project.path(template).exists()):
         inputs["template"] = project.path(template)
     text = project.config_text(cfg)
     key = project.start_stage("segment-import", text, inputs, [out] + ([frames_out] if frame_src else []))
     if key is None:
         return None
-    table = part_lookup(cfg, project.path(template), str(project.config_file))
+    formats = {cam: MASK_FORMATS.resolve(src, cfg.format) for cam, src in mask_src.items()}
+    coco = [src for cam, src in mask_src.items() if formats[cam].name == "coco-rle"]
+    categories = coco_categories(coco[0]) if coco and cfg.labels and not sam else None
+    for other in coco[1:] if categories is not None else []:
+        if coco_categories(other) != categories:
+            raise AnimreconError(f"{other}: its COCO categories differ from those of {coco[0]}")
+    table = part_lookup(cfg, project.path(template), str(project.config_file), categories)
     where = str(project.path(frame_dirs[0])) if frame_dirs else ""
     rgb = f_index = None
     if sam:
@@ -185,7 +214,8 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
                         cfg, str(inputs["keypoints"]))
         source = str(project.path(sam))
     else:
-        raw = {cam: MASK_FORMATS.load(src, cfg.format) for cam, src in mask_src.items()}
+        raw = {cam: formats[cam].load(src, **({"min_score": cfg.min_score} if formats[cam].name == "coco-rle" else {}))
+               for cam, src in mask_src.items()}
         source = str(next(iter(mask_src.values())).parent)
     loaded = {cam: (np.asarray(f), to_masks(stack, cfg, table)) for cam, (f, stack) in raw.items()}
     index, M = stack_cameras(loaded, "masks")

@@ -111,6 +111,55 @@ def test_cleanup_and_part_labels(project):
 
 
 
+def coco_parts(project, folder, names: dict[int, str], score=None) -> None:
+    """The synth's part labels of each camera as a COCO JSON per camera (folder/camN.json), one
+    RLE annotation per part and frame, category ``names`` (synth label -> name); ``score``
+    (label -> score) as a segmenter's results carry it."""
+    from pycocotools import mask as rle
+
+    folder.mkdir()
+    for cam in ("cam1", "cam2", "cam3"):
+        files = sorted((project / "truth" / "parts" / cam).glob("*.png"))
+        coco = {"images": [], "annotations": [], "categories": [{"id": 10 + k, "name": n} for k, n in names.items()]}
+        for t, f in enumerate(files):
+            labels = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+            coco["images"].append({"id": t + 1, "file_name": f.name, "height": 96, "width": 128})
+            for k in names:
+                enc = rle.encode(np.asfortranarray((labels == k).astype(np.uint8)))
+                a = {"id": len(coco["annotations"]) + 1, "image_id": t + 1, "category_id": 10 + k,
+                     "segmentation": {"size": enc["size"], "counts": enc["counts"].decode()}}
+                coco["annotations"].append(a | ({"score": score[k]} if score else {}))
+        (folder / f"{cam}.json").write_text(json.dumps(coco))
+
+
+def test_coco_part_masks_by_category_name(project, capsys):
+    """Part masks as a part segmenter writes COCO: categories named as the template's parts map
+    to them by name (a category the template lacks is left out, said aloud); a part_map entry
+    may name a category; annotations below segment_import.min_score are dropped."""
+    names = {1: "Head", 2: "thorax", 3: "abdomen", 4: "antennae", 5: "LEGS", 6: "wing"}
+    coco_parts(project, project / "coco", names, score={k: 0.2 if k == 4 else 0.9 for k in names})
+    cfg = (project / "animrecon.yaml").read_text().replace("labels: false", "labels: true")
+    (project / "animrecon.yaml").write_text(cfg)
+    capsys.readouterr()
+    assert main(["-p", str(project), "segment-import", str(project / "coco"), "--out", "parts.h5",
+                 "--frames-out", "f2.h5"]) == 0
+    err = capsys.readouterr().err
+    assert "Head -> head" in err and "LEGS -> legs" in err and "left out: wing" in err
+    p = read_artifact(project / "parts.h5")["masks"]
+    raw = cv2.imread(str(project / "truth" / "parts" / "cam2" / "frame_0003.png"), cv2.IMREAD_UNCHANGED)
+    np.testing.assert_array_equal(p[1, 3], raw)  # by name, the synth's own labels come back
+    (project / "animrecon.yaml").write_text(cfg.replace("min_score: 0.0", "min_score: 0.5").replace(
+        "part_map: []", "part_map: ['Head:head', 'thorax:thorax', '13:abdomen', 'antennae:antennae', 'legs:legs']"))
+    assert main(["-p", str(project), "segment-import", str(project / "coco"), "--out", "parts.h5",
+                 "--frames-out", "f2.h5"]) == 0
+    p = read_artifact(project / "parts.h5")["masks"]
+    np.testing.assert_array_equal(p[1, 3], np.where(raw == 4, 0, raw))  # the antennae scored 0.2: dropped
+    (project / "animrecon.yaml").write_text(cfg.replace("part_map: []", "part_map: ['tail:thorax']"))
+    one_line_error(capsys, ["-p", str(project), "-q", "segment-import", str(project / "coco"), "--out", "x.h5"],
+                   "part_map[0]", "no COCO category 'tail'")
+    assert not (project / "x.h5").exists()
+
+
 def test_errors(project, capsys):
     shutil.copy(project / "truth" / "cameras.h5", project / "cameras.h5")
     with h5py.File(project / "cameras.h5", "a") as f:
