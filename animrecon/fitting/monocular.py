@@ -9,7 +9,10 @@ of the mask's pixels and the projected vertices (hidden vertices, by the rendere
 buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
-silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness.
+silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness;
+with ``offsets``, per-vertex offsets of the rest surface held by L_lap (their Laplacian) and
+L_offset (their size; in body lengths: a Laplacian alone lets a linear field of offsets, a
+uniform growth among them, cost nothing).
 Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time), so the
 weights carry no unit and do not change with the render size.
 
@@ -25,7 +28,7 @@ proportions: without ``fit_scale`` their geometric mean is held at 1, else they 
 the size the global scale does not.
 
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
-and scale alone, then joint angles and bone scales, then colours; L_obj's weight rises
+and scale alone, then joint angles and bone scales, then colours and vertex offsets; L_obj's weight rises
 1 -> 100 -> 500 -> 800 (of 800), L_pix's falls 5 -> 0.1 -> 0.01 (of 5), L_time's rises from
 1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
@@ -52,7 +55,7 @@ from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh, visible_vertices
 
-MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp")
+MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "lap", "offset")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
 
 
@@ -92,6 +95,7 @@ class MonoSettings:
     hidden_weight: float
     confidence: float
     fit_scale: bool  # one camera cannot tell size from depth: off, the template keeps its own size
+    offsets: bool  # per-vertex offsets of the rest surface, in the schedule's last phase
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
 
 
@@ -184,6 +188,9 @@ class MonocularFit:
         self.train, self.held = held_out_split(self.T, settings.held_out)
         self.gen = torch.Generator().manual_seed(seed)
         self.step = 0
+        f = template.faces
+        e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).sort(1).values
+        self.edges = torch.unique(e, dim=0)  # the mesh's undirected edges, for L_lap
 
     # ----------------------------------------------------------------------------- start
     def initial_poses(self) -> tuple[Poses, np.ndarray]:
@@ -271,7 +278,7 @@ class MonocularFit:
         (poses: theirs), the cue terms' weights scaled by ``factors``."""
         d, s, t = self.data, self.s, self.template
         w = s.weights
-        params = poses.params(self._proportions(shape.beta), shape.scale, self.free)
+        params = poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets)
         out = t(params)
         dtype = d.cameras.K.dtype
         terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
@@ -307,6 +314,9 @@ class MonocularFit:
         done["sym"] = L.symmetry(shape.beta, t.bone_pairs)
         done["kine"] = L.joint_limits(params.theta, t.joint_limits)
         done["temp"] = L.temporal(params.theta)
+        if shape.offsets is not None:  # in body lengths: the weights carry no unit
+            done["lap"] = L.laplacian(shape.offsets / self.body, self.edges)
+            done["offset"] = (shape.offsets / self.body).pow(2).sum(-1).mean()
         total = sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(out.vertices.dtype) for k, v in done.items())
         return total, done
 
@@ -323,7 +333,9 @@ class MonocularFit:
         """All frames' poses and the shared shape from ``poses`` / ``shape`` (the start); the
         loss of each step."""
         p = poses.leaf()
-        sh = Shape(*(x.detach().clone().requires_grad_() for x in (shape.beta, shape.scale, shape.colors)))
+        offsets = torch.zeros_like(self.rest) if self.s.offsets else None
+        sh = Shape(*(None if x is None else x.detach().clone().requires_grad_()
+                     for x in (shape.beta, shape.scale, shape.colors, offsets)))
         lr, n = self.s.lr, self.s.iters
         staged = self.s.schedule == "staged"
         self.step = 0  # the schedule's clock
@@ -333,6 +345,8 @@ class MonocularFit:
             globals_.append({"params": [sh.scale], "lr": lr / 4})
         joints = [{"params": [p.theta], "lr": lr}, {"params": [sh.beta], "lr": lr / 4}]
         colours = [{"params": [sh.colors], "lr": lr}]
+        if sh.offsets is not None:  # the surface's own detail comes last, once the pose holds (4D-Animal)
+            colours.append({"params": [sh.offsets], "lr": lr * self.body / 40})
         phases = [(globals_, m1, False), (globals_ + joints, m2 - m1, False), (globals_ + joints + colours, n - m2, True)] \
             if staged else [(globals_ + joints + colours, n, True)]
         history: list[float] = []
@@ -347,7 +361,8 @@ class MonocularFit:
         for groups, steps, with_colours in phases:
             history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
         beta = self._proportions(sh.beta.detach())
-        return interpolated(p.detach(), self.train), Shape(beta, sh.scale.detach(), sh.colors.detach()), history
+        offsets = None if sh.offsets is None else sh.offsets.detach()
+        return interpolated(p.detach(), self.train), Shape(beta, sh.scale.detach(), sh.colors.detach(), offsets), history
 
     def frame_terms(self, poses: Poses, shape: Shape) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
@@ -369,7 +384,7 @@ class MonocularFit:
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""
-        return self.template(poses.params(self._proportions(shape.beta), shape.scale, self.free))
+        return self.template(poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets))
 
     def _proportions(self, beta: torch.Tensor) -> torch.Tensor:
         """The bone scales with their geometric mean 1 unless ``fit_scale``: shrinking every

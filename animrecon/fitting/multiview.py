@@ -78,11 +78,13 @@ class FitSettings:
 
 @dataclass
 class Shape:
-    """Stage I's result, fixed in Stage II: beta (B, 3), scale (3), colors (N, 3)."""
+    """An individual's shape: beta (B, 3), scale (3), colors (N, 3) and (the monocular fit's)
+    vertex offsets (N, 3) of the rest surface or None; Stage I's result, fixed in Stage II."""
 
     beta: torch.Tensor
     scale: torch.Tensor
     colors: torch.Tensor
+    offsets: torch.Tensor | None = None
 
 
 def pose_datasets(template: Template, shape: Shape, poses: Poses, free: torch.Tensor, posed) -> dict:
@@ -94,6 +96,7 @@ def pose_datasets(template: Template, shape: Shape, poses: Poses, free: torch.Te
         "joints": posed.joints.cpu(), "keypoints": posed.keypoints.cpu(),
         "bone_names": np.array(template.bone_names, dtype=object),
         "keypoint_names": np.array(template.keypoint_names, dtype=object), "colors": shape.colors.clamp(0, 1).cpu(),
+        **({} if shape.offsets is None else {"offsets": shape.offsets.cpu()}),
     }
 
 

@@ -103,7 +103,8 @@ FIT = register(Schema(
         "loss": D("T", "weighted total energy of each frame at the end of the fit"),
         "terms": D("T E", "each energy term (unweighted) of each frame at the end of the fit"),
         "term_names": D("E", "names of the energy terms (multi-view: kp, mask, rgb, sym, kine, temp; "
-                             "points: kp, data, pose, shape, rotate, kine, sym; monocular: obj, pix, time, mask, rgb, sym, kine, temp)"),
+                             "points: kp, data, pose, shape, rotate, kine, sym; monocular: obj, pix, time, part, mask, rgb, sym, kine, "
+                             "temp, lap, offset)"),
         "weights": D("E", "the weight of each term (monocular: at the schedule's last step)"),
         "colors": D("N 3", "multi-view: fitted per-vertex RGB f in 0..1", required=False),
         "stage1_frames": D("S", "multi-view: frames Stage I fitted the shape on", required=False),
@@ -116,6 +117,8 @@ FIT = register(Schema(
         "shape_coeffs": D("C", "points with a shape model: whitened PCA coefficients z", required=False),
         "landmarks": D("T L 3", "points: the template's landmarks on the fitted mesh", "world", required=False),
         "landmark_names": D("L", "points: landmark names", required=False),
+        "offsets": D("N 3", "monocular: the fitted per-vertex offsets of the template's rest surface", "world",
+                     required=False),
         "camera_K": D("T 3 3", "monocular: the fitted camera's intrinsics at each frame (its full-size images)", "px",
                       required=False),
         "camera_R": D("T 3 3", "monocular: the fitted camera's rotation at each frame (world to camera, OpenCV; "

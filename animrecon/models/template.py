@@ -30,7 +30,8 @@ class PoseParams:
     """Template parameters; None means rest/identity.
 
     theta (..., B, 3) axis-angle per bone; beta (..., B, 3) per-bone scale; scale (..., 3)
-    global scale; rotation (..., 3) global axis-angle phi; translation (..., 3) gamma.
+    global scale; rotation (..., 3) global axis-angle phi; translation (..., 3) gamma;
+    offsets (N, 3) per-vertex displacements of the rest surface, skinned with it.
     """
 
     theta: torch.Tensor
@@ -38,6 +39,7 @@ class PoseParams:
     scale: torch.Tensor | None = None
     rotation: torch.Tensor | None = None
     translation: torch.Tensor | None = None
+    offsets: torch.Tensor | None = None
 
 
 @dataclass
@@ -53,11 +55,12 @@ class Poses:
     translation: torch.Tensor
 
     def params(self, beta: torch.Tensor | None = None, scale: torch.Tensor | None = None,
-               free: torch.Tensor | None = None) -> PoseParams:
-        """The template's parameters of this pose with per-bone scales ``beta`` and global
-        ``scale``; theta masked by ``free`` (the template's free axes) when given."""
+               free: torch.Tensor | None = None, offsets: torch.Tensor | None = None) -> PoseParams:
+        """The template's parameters of this pose with per-bone scales ``beta``, global
+        ``scale`` and vertex ``offsets``; theta masked by ``free`` (the template's free axes)
+        when given."""
         theta = self.theta if free is None else self.theta * free
-        return PoseParams(theta, beta, scale, self.rotation, self.translation)
+        return PoseParams(theta, beta, scale, self.rotation, self.translation, offsets)
 
     def select(self, index) -> "Poses":
         """Frames ``index`` (a list, or a slice) of a batched pose."""
@@ -186,7 +189,8 @@ class Template:
         T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
                                jumps=self._jumps)
         skin = skinning_matrices(T, self.rest_transforms)
-        v = linear_blend_skinning(self.vertices, self._skin, skin)
+        rest = self.vertices if params.offsets is None else self.vertices + params.offsets
+        v = linear_blend_skinning(rest, self._skin, skin)
         joints = T[..., :3, 3]
         v, joints = (apply_similarity(x, params.scale, params.rotation, params.translation)
                      for x in (v, joints))
@@ -205,7 +209,8 @@ class Template:
         that compares a few thousand vertices of a fine mesh need not skin all of them)."""
         T = forward_kinematics(params.theta, self.rest_transforms, self.parents, params.beta,
                                jumps=self._jumps)
-        v = linear_blend_skinning(self.vertices[rows], weights, skinning_matrices(T, self.rest_transforms))
+        rest = self.vertices[rows] if params.offsets is None else self.vertices[rows] + params.offsets[rows]
+        v = linear_blend_skinning(rest, weights, skinning_matrices(T, self.rest_transforms))
         return apply_similarity(v, params.scale, params.rotation, params.translation)
 
     def to(self, device=None, dtype=None) -> "Template":

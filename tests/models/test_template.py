@@ -114,6 +114,25 @@ def test_forward_rows_is_forward_at_those_rows(pig):
     rows = torch.tensor([0, 17, 400, pig.num_vertices - 1])
     sub = pig.forward_rows(p, rows, pig.row_weights(rows))
     torch.testing.assert_close(sub, pig(p).vertices[rows], atol=1e-12, rtol=0)
+    p.offsets = 0.01 * torch.randn(pig.num_vertices, 3, generator=g, dtype=torch.float64)
+    torch.testing.assert_close(pig.forward_rows(p, rows, pig.row_weights(rows)), pig(p).vertices[rows], atol=1e-12,
+                               rtol=0)
+
+
+def test_vertex_offsets_are_skinned_with_the_surface(pig):
+    """Offsets displace the rest surface: at rest the vertices are rest + offsets; posed, the
+    per-vertex loop LBS of the displaced surface."""
+    g = torch.Generator().manual_seed(3)
+    d = 0.02 * torch.randn(pig.num_vertices, 3, generator=g, dtype=torch.float64)
+    rest = pig.rest_params()
+    rest.offsets = d
+    np.testing.assert_allclose(pig(rest).vertices.numpy(), (pig.vertices + d).numpy(), atol=1e-12)
+    p = random_params(pig, scale=0.6, seed=5)
+    p.offsets = d
+    T = naive_fk(p.theta, pig.rest_transforms, pig.parents, np.ones((pig.num_bones, 3)))
+    S = T @ np.linalg.inv(pig.rest_transforms.numpy())
+    ref = lbs_reference((pig.vertices + d).numpy(), pig.weights.to_dense().numpy(), S)
+    assert np.abs(pig(p).vertices.numpy() - ref).max() < 1e-5
 
 
 def test_rigid_segments_do_not_depend_on_the_last_bits_of_the_kinematics():
