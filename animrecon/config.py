@@ -361,7 +361,8 @@ class FitMonocularConfig:
     w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
     w_lap: float = option(1000.0, "weight of L_lap, the Laplacian of the vertex offsets (in body lengths)")
     w_offset: float = option(10.0, "weight of L_offset, the offsets' mean squared length (in body lengths)")
-    offsets: bool = option(True, "fit per-vertex offsets of the rest surface (the schedule's last phase)")
+    offsets: bool = option(False, "fit per-vertex offsets of the rest surface (the schedule's last phase); off by "
+                           "default until a bench shows them helping (synth tiny's short fit: not yet)")
     ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp, lap, "
                                "offset)")
     regions: dict = option({}, "part-mask regions of several template parts, e.g. {leg: [L_F_LEG, R_F_LEG, L_B_LEG, "

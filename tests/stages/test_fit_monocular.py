@@ -153,14 +153,20 @@ def test_without_cameras_one_is_assumed(project, capsys):
     """No cameras.h5: cam1 is assumed at the origin with COLMAP's focal guess, said aloud, and
     fit.h5 records it; the fit still covers cam1's masks."""
     (project / "cameras.h5").unlink()
-    assert main(["-p", str(project), "--set", "fit_monocular.iters=15", "fit", "--monocular", "--camera", "cam1",
-                 "--max-frames", "3"]) == 0
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=15", "--set", "fit_monocular.offsets=true", "fit",
+                 "--monocular", "--camera", "cam1", "--max-frames", "3"]) == 0
     err = capsys.readouterr().err
     assert "no cameras.h5: camera cam1 assumed at the world's origin, focal 154 px (1.2 x 128" in err
     f = read_artifact(project / "fit.h5", "animrecon.fit")
     np.testing.assert_allclose(f["camera_R"], np.tile(np.eye(3), (3, 1, 1)))
     np.testing.assert_allclose(f["camera_K"][:, 0, 2], 63.5) and np.testing.assert_allclose(f["camera_t"], 0)
     assert f.attrs["pnp_frames"] == 3
+    # with fit_monocular.offsets, the rest surface's offsets: fitted, small, their terms recorded
+    body = np.linalg.norm(np.ptp(read_artifact(project / "template.h5")["vertices"], axis=0))
+    size = np.linalg.norm(f["offsets"], axis=1)
+    assert 0 < size.max() < 0.05 * body, (size.max(), body)
+    names = f.names("term_names")
+    assert np.isfinite(f["terms"][:, [names.index("lap"), names.index("offset")]]).all()
     fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
     masks = read_artifact(project / "masks.h5", "animrecon.masks")
     assert fitted.names("camera_names") == ["cam1"]
