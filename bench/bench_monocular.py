@@ -1,0 +1,126 @@
+"""fit --monocular (4D-Animal) on `animrecon synth fly-around`: the held-out protocol, the
+ablations and the speed.
+
+The bee walking, seen by cam1 of a rig that flies round it (a pose per frame, imported from
+raw/cameras/), with synth's cues: masks, RGB, part masks (truth/parts, as a part segmenter's
+labels), CSE-like correspondences and point tracks with their noise. 4D-Animal's protocol
+(fit_monocular.held_out [15, 5]): the fit never reads the cues of the held-out frames. For each
+run, on cam1's held-out frames: mask IoU (mean, and the worst frame's), PSNR and SSIM of the
+colour render; over all frames: the template joints' MPJPE after one similarity for the
+sequence, as a share of the body length, and the acceleration error (jitter); the fit's
+seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix (the paper's
+ablation directions: without L_part the worst frame's IoU drops, without L_time the jitter
+rises, without L_pix the joints' error rises, one-step does worse than staged). Targets (the
+issue's, for the PIG fly-around at 128 px; the bee's are printed against them): held-out IoU
+>= 0.90, PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes.
+
+    python bench/bench_monocular.py [--frames 200] [--iters 300] [--runs staged one-step ...] [--work DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+from common import cli  # bench/common.py, beside this script
+
+RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
+        "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"])}
+PARTS = ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"]  # synth's part labels
+
+
+def prepare(p: Path, frames: int, iters: int, seed: int) -> None:
+    cli("synth", "fly-around", "--out", p, "--frames", frames, "--seed", seed)
+    cli("-p", p, "import-calibration", "raw/cameras")
+    cli("-p", p, "segment-import")
+    cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
+    cfg["segment_import"] = {**cfg.get("segment_import", {}), "labels": True, "part_map": PARTS}
+    (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    cli("-p", p, "segment-import", "truth/parts", "--out", "parts.h5", "--frames-out", "parts_frames.h5")
+    cfg["segment_import"] = {k: v for k, v in cfg["segment_import"].items() if k not in ("labels", "part_map")}
+    cfg["fit_monocular"] = {**cfg.get("fit_monocular", {}), "held_out": [15, 5], "iters": iters}
+    (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
+    cli("-p", p, "import-correspondences", "raw/cse/cam1.npz", "--camera", "cam1")
+    cli("-p", p, "import-tracks", "raw/tracks/cam1.npz", "--camera", "cam1")
+
+
+def scores(p: Path, name: str, seconds: float) -> dict:
+    from animrecon.io.artifact import read_artifact
+
+    out = f"fit_{name}"
+    cli("-p", p, "evaluate", f"{out}_masks.h5", "masks.h5", "-o", f"reports/{out}_m.json")
+    cli("-p", p, "evaluate", f"{out}_frames.h5", "frames.h5", "-o", f"reports/{out}_f.json")
+    cli("-p", p, "evaluate", f"{out}.h5", "truth/pose.h5", "-o", f"reports/{out}_p.json")
+    m = json.loads((p / "reports" / f"{out}_m.json").read_text())["masks"]
+    f = json.loads((p / "reports" / f"{out}_f.json").read_text())["frames"]
+    j = json.loads((p / "reports" / f"{out}_p.json").read_text())["joint_angles"]["joints"]
+    c = m["cameras"].index("cam1")
+    fit = read_artifact(p / f"{out}_masks.h5", "animrecon.masks")
+    truth = read_artifact(p / "masks.h5", "animrecon.masks")
+    held = fit.json_attr("held_out_frames", [])
+    rows_f = [fit["frames"].tolist().index(x) for x in held]
+    rows_t = [truth["frames"].tolist().index(x) for x in held]
+    a, b = fit["masks"][fit.names("camera_names").index("cam1")][rows_f] > 0, truth["masks"][c][rows_t] > 0
+    per_frame = (a & b).sum((1, 2)) / np.maximum((a | b).sum((1, 2)), 1)
+    tmpl = read_artifact(p / "template.h5", "animrecon.template")["vertices"]
+    body = float(np.linalg.norm(np.ptp(tmpl, axis=0)))
+    return {"iou": m["held_out"]["per_view"][c], "worst": float(per_frame.min()), "psnr": f["held_out"]["psnr"],
+            "ssim": f["held_out"]["ssim"], "mpjpe": 100 * j["mpjpe_sequence_aligned"] / body,
+            "jitter": j["acceleration_error"], "novel": [v for i, v in enumerate(m["per_view"]) if i != c],
+            "seconds": seconds}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--iters", type=int, default=300)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
+    ap.add_argument("--work", type=Path, default=None)
+    args = ap.parse_args()
+    import torch
+
+    t0 = time.perf_counter()
+    work = args.work or Path(tempfile.mkdtemp(prefix="bench_monocular_"))
+    p = work / "fly"
+    if not (p / "tracks.h5").exists():
+        prepare(p, args.frames, args.iters, args.seed)
+    print(f"fit --monocular on synth fly-around: cam1, {args.frames} frames, {args.iters} steps, held out [15, 5]; "
+          f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
+    print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (mm/frame^2) | "
+          "other cameras' IoU | fit (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    rows = {}
+    for name in args.runs:
+        before, after = RUNS[name]
+        seconds = cli("-p", p, *before, "fit", "--monocular", "--camera", "cam1", "-o", f"fit_{name}.h5", *after)
+        r = rows[name] = scores(p, name, seconds)
+        print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
+              f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f} |", flush=True)
+    s = rows.get("staged")
+    if s is None:
+        return
+    checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
+              ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3),
+              (f"{args.frames} frames under 15 minutes (x {200 / args.frames:.1f} for 200)",
+               s["seconds"] * 200 / args.frames < 900)]
+    if "no-part" in rows:
+        checks.append(("no L_part: the worst frame's IoU drops", rows["no-part"]["worst"] < s["worst"]))
+    if "no-time" in rows:
+        checks.append(("no L_time: the jitter rises", rows["no-time"]["jitter"] > s["jitter"]))
+    if "no-pix" in rows:
+        checks.append(("no L_pix: the joints' error rises", rows["no-pix"]["mpjpe"] > s["mpjpe"]))
+    if "one-step" in rows:
+        checks.append(("one-step does worse than staged (held-out IoU)", rows["one-step"]["iou"] < s["iou"]))
+    for text, ok in checks:
+        print(f"  {'ok  ' if ok else 'MISS'} {text}")
+    print(f"total {time.perf_counter() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
