@@ -147,7 +147,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
                    {"keypoints": KP, "keypoint_names": _names(template.keypoint_names)}, **common)
 
     parts = (template.faces.numpy(), template.vertex_colors.numpy(), template.part_labels.numpy())
-    renderer = RayRenderer(cams, *parts)
+    renderer = None if moving else RayRenderer(cams, *parts)  # a moving rig's: made per frame, below
     tol = keypoint_tolerance(template) * float(motion.scale.max() * motion.beta.max())
     max_depth = float(np.linalg.norm(cams["t"], axis=1).max() * 1.2)
     depth_scale = 10.0 ** np.ceil(np.log10(max_depth / 60000.0))
