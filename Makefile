@@ -29,9 +29,11 @@ libusb:
 	  fi; \
 	fi
 
+# one pytest worker per core, each single-threaded (torch, OpenMP and BLAS): two threads per
+# worker on 2 cores ran the suite 12% slower (287 s against 253 s)
 test: setup
 	$(BIN)/ruff check animrecon tests bench examples
-	$(PY) -m pytest -q -n auto --dist loadfile --durations=10
+	OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -n auto --dist loadfile --durations=10
 
 # `make demo`: the quick tour (examples/tour/Makefile, about two minutes on 2 cores): a bee
 # calibrated, triangulated, fitted and tracked, and a pig measured from depth cameras, under
