@@ -4,7 +4,8 @@ import pytest
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import write_artifact
 from animrecon.project import Project
-from animrecon.stages.evaluate import evaluate, summary_rows
+from animrecon.reports.evaluate import summary_rows
+from animrecon.stages.evaluate import evaluate
 from tests.core.test_metrics import ring_cameras
 from tests.helpers import set_config
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
