@@ -82,3 +82,19 @@ def test_every_stage_run_says_what_it_reads_and_writes():
             if isinstance(node, ast.FunctionDef) and node.name == "run":
                 doc = ast.get_docstring(node) or ""
                 assert "read" in doc.lower() or "write" in doc.lower(), f"{p.name}: run has no docstring of its inputs and outputs"
+
+
+def test_stages_stay_thin_and_functions_short():
+    """A stage module is read -> compute -> write (at most 250 lines); no function outside
+    synth/ (scene scripts) runs over 80 lines."""
+    long = []
+    for name, path in modules().items():
+        src = path.read_text()
+        if room(name) == "stages" and src.count("\n") > 250:
+            long.append(f"{name}: {src.count(chr(10))} lines")
+        if room(name) == "synth":
+            continue
+        for node in ast.walk(ast.parse(src)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno >= 80:
+                long.append(f"{name}.{node.name}: {node.end_lineno - node.lineno + 1} lines")
+    assert not long, long

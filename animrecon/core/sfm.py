@@ -248,7 +248,6 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     uv_obs = o[:, 2:4] * focal[cam][:, None]  # the observed (ideal) pixels, fixed
 
     at = np.array([slot[c] for c in cam], np.int64)  # each observation's camera, as a row of cams
-
     def residual(R, t, fc, P):
         Rc, tc = np.stack([R[c] for c in cams])[at], np.stack([t[c] for c in cams])[at]
         f = np.array([fc[c] for c in cams])[at]
@@ -275,9 +274,7 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
         done = False
         while True:
             dcm, dp = _damped_step(*H, lam, mask_c)
-            R2 = {c: cv2.Rodrigues(dcm[slot[c], :3])[0] @ R[c] for c in cams}
-            t2 = {c: t[c] + dcm[slot[c], 3:6] for c in cams}
-            f2 = {c: fc[c] + dcm[slot[c], 6] for c in cams}
+            R2, t2, f2 = _stepped(R, t, fc, dcm, slot)
             P2 = P + dp
             out2 = residual(R2, t2, f2, P2)
             E2, w2 = cost(out2[0], out2[2], f2)
@@ -299,6 +296,13 @@ def bundle_adjust(Rs: dict, ts: dict, X: np.ndarray, obs: np.ndarray, focal: np.
     errors[np.nonzero(keep)[0]] = np.where(z > 0, np.linalg.norm(r, axis=1), np.inf)
     refined = np.array([fc.get(c, focal[c]) for c in range(len(focal))]) if refine_focal else np.asarray(focal)
     return Adjusted(R, t, Xout, errors, refined)
+
+
+def _stepped(R: dict, t: dict, fc: dict, dcm: np.ndarray, slot: dict) -> tuple[dict, dict, dict]:
+    """Each camera's rotation (updated on the left), translation and focal length moved by its
+    row of the step ``dcm`` (C, 7)."""
+    return ({c: cv2.Rodrigues(dcm[i, :3])[0] @ R[c] for c, i in slot.items()},
+            {c: t[c] + dcm[i, 3:6] for c, i in slot.items()}, {c: fc[c] + dcm[i, 6] for c, i in slot.items()})
 
 
 def _free_parameters(n_cams: int, world: int, scale: int, t_scale: np.ndarray, refine_focal: bool) -> np.ndarray:

@@ -247,3 +247,56 @@ def load_video(path: Path, color: bool = False) -> tuple[np.ndarray, np.ndarray]
     if not frames:
         raise AnimreconError(f"{path}: no frames could be decoded")
     return np.arange(len(frames)), np.stack(frames)
+
+
+def _key(name: str) -> str:
+    return "".join(ch for ch in name.lower() if ch.isalnum())
+
+
+def part_lookup(cfg, template_path: Path, source: str,
+                categories: dict[str, int] | None = None) -> tuple[np.ndarray | None, str | None]:
+    """Label value -> template part index (256,), from ``part_map`` entries 'value:part',
+    the value a label or (COCO sources, ``categories``: name -> id) a category name; with no
+    ``part_map``, COCO categories named as template parts (case and separators aside) map
+    to them, and a line saying how. A None table: the labels are kept as they are."""
+    if not cfg.part_map and not (categories and template_path.exists()):
+        return None, None
+    from animrecon.io.template import read_template
+
+    parts = read_template(template_path).part_names
+    table = np.zeros(256, np.uint8)
+    by_name = {_key(n): i for n, i in (categories or {}).items()}
+    if not cfg.part_map:
+        named = {_key(p): j for j, p in enumerate(parts)}
+        pairs = [(n, i, parts[named[_key(n)]]) for n, i in categories.items() if _key(n) in named]
+        if not pairs:
+            return None, None
+        for _, i, part in pairs:
+            table[i] = parts.index(part)
+        left = [n for n in categories if _key(n) not in named]
+        return table, (f"part masks by COCO category name: {', '.join(f'{n} -> {part}' for n, _, part in pairs)}"
+                       + (f"; not parts of {template_path.name}, left out: {', '.join(left)}" if left else ""))
+    for i, entry in enumerate(cfg.part_map):
+        value, _, part = str(entry).rpartition(":")
+        value = value.strip()
+        label = int(value) if value.isdigit() else by_name.get(_key(value))
+        if part not in parts or label is None or not 0 <= label < 256:
+            what = f"no COCO category {value!r} ({', '.join(categories)})" if categories and not value.isdigit() \
+                else f"a part of {template_path.name} ({', '.join(parts)})"
+            raise AnimreconError(f"{source}: segment_import.part_map[{i}] = {entry!r}: expected 'value:part' (value a "
+                                 f"label, or a COCO category's name) with {what}")
+        table[label] = parts.index(part)
+    return table, None
+
+
+def shared_categories(cfg, mask_src: dict[str, Path], formats: dict) -> dict[str, int] | None:
+    """The COCO categories (name -> id) of label masks from COCO sources, one set for every
+    camera (an error names a file whose set differs); None for other sources."""
+    coco = [src for cam, src in mask_src.items() if formats[cam].name == "coco-rle"]
+    if not (coco and cfg.labels):
+        return None
+    categories = coco_categories(coco[0])
+    for other in coco[1:]:
+        if coco_categories(other) != categories:
+            raise AnimreconError(f"{other}: its COCO categories differ from those of {coco[0]}")
+    return categories

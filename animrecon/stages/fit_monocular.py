@@ -125,6 +125,37 @@ def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numb
     return out
 
 
+def cameras_for(project: Project, paths: dict, cameras: Path, name: str, full: tuple[int, int], focal_px: float,
+                units: str):
+    """The cameras artifact: ``paths["cameras"]`` read, or without it one camera assumed
+    (:func:`animrecon.io.cameras.assumed_camera`), said aloud."""
+    if "cameras" in paths:
+        return project.cameras(paths["cameras"], moving=True)
+    cam = assumed_camera(name, full, focal_px, units, project.path(cameras))
+    how = "fit_monocular.focal_px" if focal_px else f"1.2 x {max(full)}, COLMAP's guess; fit_monocular.focal_px sets it"
+    warn(f"no {cameras}: camera {name} assumed at the world's origin, focal {cam['K'][0, 0, 0]:.0f} px ({how}); "
+         "the fit's depths follow from the template's size at that focal length")
+    return cam
+
+
+def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weights: dict, device) -> MonocularFit:
+    """The fitter of ``views`` in the render-size camera ``rc``, the config's regions and the
+    correspondences' vertices checked against the template (one-line errors naming them)."""
+    try:
+        regions = part_regions(tmpl.part_names, cfg.regions)
+    except ValueError as exc:
+        raise AnimreconError(f"{project.config_file}: fit_monocular.regions: {exc}") from None
+    if "correspondences" in paths and views["corr"][1].max() >= len(tmpl.vertices):
+        raise AnimreconError(f"{paths['correspondences']}: vertex {int(views['corr'][1].max())}, but "
+                             f"{paths['template'].name} has {len(tmpl.vertices)} vertices")
+    seed = project.config("project").seed
+    data = data_of(views, rc, cfg, seed, device, regions, tmpl.part_labels.cpu().numpy())
+    try:
+        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
+    except ValueError as exc:
+        raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), cameras: Path = Path("cameras.h5"),
         masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
@@ -151,13 +182,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         return None
     device = project.device()
     tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    if "cameras" in paths:
-        cam = project.cameras(paths["cameras"], moving=True)
-    else:
-        cam = assumed_camera(name, full, cfg.focal_px, tmpl.units, project.path(cameras))
-        how = "fit_monocular.focal_px" if cfg.focal_px else f"1.2 x {max(full)}, COLMAP's guess; fit_monocular.focal_px sets it"
-        warn(f"no {cameras}: camera {name} assumed at the world's origin, focal {cam['K'][0, 0, 0]:.0f} px ({how}); "
-             "the fit's depths follow from the template's size at that focal length")
+    cam = cameras_for(project, paths, cameras, name, full, cfg.focal_px, tmpl.units)
     every = cameras_of(cam)
     moving = frame_poses(cam, name)
     size = every.select([every.names.index(name)]).resized(cfg.render_px).size
@@ -170,22 +195,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     if views["unposed"]:
         note(f"{views['unposed']} frames of {paths['masks'].name} have no pose of {name} in {paths['cameras'].name}: "
              "left out")
-    try:
-        regions = part_regions(tmpl.part_names, cfg.regions)
-    except ValueError as exc:
-        raise AnimreconError(f"{project.config_file}: fit_monocular.regions: {exc}") from None
-    if "correspondences" in paths:
-        bad = views["corr"][1].max() >= len(tmpl.vertices)
-        if bad:
-            raise AnimreconError(f"{paths['correspondences']}: vertex {int(views['corr'][1].max())}, but "
-                                 f"{paths['template'].name} has {len(tmpl.vertices)} vertices")
-    seed = project.config("project").seed
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
-    data = data_of(views, rc, cfg, seed, device, regions, tmpl.part_labels.cpu().numpy())
-    try:
-        fitter = MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
-    except ValueError as exc:
-        raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
+    fitter = fitter_for(project, cfg, tmpl, views, rc, paths, weights, device)
     poses, pnp = fitter.initial_poses()
     by = "the correspondences" if "correspondences" in paths else "the part masks' centroids" \
         if "parts" in paths else None

@@ -29,7 +29,7 @@ from animrecon.core.masks import to_masks
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.keypoints2d import by_camera, natural_key
-from animrecon.io.masks import MASK_FORMATS, coco_categories
+from animrecon.io.masks import MASK_FORMATS, part_lookup, shared_categories
 from animrecon.plots import outline_overlay_png
 from animrecon.project import Project, writes
 from animrecon.reports.segment_import import rendered_outlines
@@ -52,46 +52,6 @@ def per_camera(sources: list[Path], regex: str, fmt: str) -> dict[str, Path]:
                 continue
         entries.append(s)
     return by_camera(entries, regex, "segment_import.cam_regex")
-
-
-def _key(name: str) -> str:
-    return "".join(ch for ch in name.lower() if ch.isalnum())
-
-
-def part_lookup(cfg, template_path: Path, source: str, categories: dict[str, int] | None = None) -> np.ndarray | None:
-    """Label value -> template part index (256,), from ``part_map`` entries 'value:part',
-    the value a label or (COCO sources, ``categories``: name -> id) a category name; with no
-    ``part_map``, COCO categories named as template parts (case and separators aside) map
-    to them, said aloud. None: the labels are kept as they are."""
-    if not cfg.part_map and not (categories and template_path.exists()):
-        return None
-    from animrecon.io.template import read_template
-
-    parts = read_template(template_path).part_names
-    table = np.zeros(256, np.uint8)
-    by_name = {_key(n): i for n, i in (categories or {}).items()}
-    if not cfg.part_map:
-        named = {_key(p): j for j, p in enumerate(parts)}
-        pairs = [(n, i, parts[named[_key(n)]]) for n, i in categories.items() if _key(n) in named]
-        if not pairs:
-            return None
-        for _, i, part in pairs:
-            table[i] = parts.index(part)
-        left = [n for n in categories if _key(n) not in named]
-        note(f"part masks by COCO category name: {', '.join(f'{n} -> {part}' for n, _, part in pairs)}"
-             + (f"; not parts of {template_path.name}, left out: {', '.join(left)}" if left else ""))
-        return table
-    for i, entry in enumerate(cfg.part_map):
-        value, _, part = str(entry).rpartition(":")
-        value = value.strip()
-        label = int(value) if value.isdigit() else by_name.get(_key(value))
-        if part not in parts or label is None or not 0 <= label < 256:
-            what = f"no COCO category {value!r} ({', '.join(categories)})" if categories and not value.isdigit() \
-                else f"a part of {template_path.name} ({', '.join(parts)})"
-            raise AnimreconError(f"{source}: segment_import.part_map[{i}] = {entry!r}: expected 'value:part' (value a "
-                                 f"label, or a COCO category's name) with {what}")
-        table[label] = parts.index(part)
-    return table
 
 
 def stack_cameras(loaded: dict[str, tuple[np.ndarray, np.ndarray]], what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -161,17 +121,10 @@ def load_frames(frame_src: dict[str, Path], cams: list[str], where: str) -> tupl
     return f_index, rgb
 
 
-@writes
-def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | None = None,
-        out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
-        template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5"),
-        sam: Path | None = None, keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
-    """Reads the ``masks`` (or makes them with ``sam``) and the RGB ``frames`` per camera,
-    checked against ``cameras`` and ``keypoints`` when present; writes ``out``
-    (``animrecon.masks``), ``frames_out`` (``animrecon.frames``) and
-    ``reports/segment_import.png`` (with ``pose``, its rendered silhouette too). None when up
-    to date."""
-    cfg = project.config("segment_import", format=fmt)
+def sources(project: Project, cfg, masks: list[Path] | None, frames: list[Path] | None, sam: Path | None):
+    """(mask source per camera, the frame folders given, frame source per camera), the
+    defaults (raw/masks, raw/frames) where none are given; one-line errors for what cannot go
+    together or is missing."""
     if sam is not None and masks:
         raise AnimreconError("segment-import: give mask sources or --sam, not both")
     if sam is None and not masks and not project.path(DEFAULT_MASKS).exists():
@@ -184,6 +137,21 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     if sam and not frame_src:
         raise AnimreconError(f"--sam: SAM segments the RGB frames, and {project.path(DEFAULT_FRAMES)} is not there "
                              "(give --frames)")
+    return mask_src, frame_dirs, frame_src
+
+
+@writes
+def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | None = None,
+        out: Path = Path("masks.h5"), frames_out: Path = Path("frames.h5"), fmt: str | None = None,
+        template: Path = Path("template.h5"), pose: Path | None = None, cameras: Path = Path("cameras.h5"),
+        sam: Path | None = None, keypoints: Path = Path("keypoints2d.h5")) -> Path | None:
+    """Reads the ``masks`` (or makes them with ``sam``) and the RGB ``frames`` per camera,
+    checked against ``cameras`` and ``keypoints`` when present; writes ``out``
+    (``animrecon.masks``), ``frames_out`` (``animrecon.frames``) and
+    ``reports/segment_import.png`` (with ``pose``, its rendered silhouette too). None when up
+    to date."""
+    cfg = project.config("segment_import", format=fmt)
+    mask_src, frame_dirs, frame_src = sources(project, cfg, masks, frames, sam)
     backend = sam_backend(project.path(sam), cfg.sam_model) if sam else None
     out, frames_out = project.path(out), project.path(frames_out)
     inputs = {f"masks/{c}": p for c, p in mask_src.items()} | {f"frames/{c}": p for c, p in frame_src.items()}
@@ -198,12 +166,10 @@ def run(project: Project, masks: list[Path] | None = None, frames: list[Path] | 
     if key is None:
         return None
     formats = {cam: MASK_FORMATS.resolve(src, cfg.format) for cam, src in mask_src.items()}
-    coco = [src for cam, src in mask_src.items() if formats[cam].name == "coco-rle"]
-    categories = coco_categories(coco[0]) if coco and cfg.labels and not sam else None
-    for other in coco[1:] if categories is not None else []:
-        if coco_categories(other) != categories:
-            raise AnimreconError(f"{other}: its COCO categories differ from those of {coco[0]}")
-    table = part_lookup(cfg, project.path(template), str(project.config_file), categories)
+    table, said = part_lookup(cfg, project.path(template), str(project.config_file),
+                              shared_categories(cfg, mask_src, formats))
+    if said:
+        note(said)
     where = str(project.path(frame_dirs[0])) if frame_dirs else ""
     rgb = f_index = None
     if sam:
