@@ -176,6 +176,11 @@ class Cameras:
         camera sees every frame; a batch of T is one moving camera's pose per frame."""
         return self if len(self) == 1 else self.select([f])
 
+    def at_frames(self, frames) -> "Cameras":
+        """:meth:`at_frame` of each of ``frames``, as one batch (a static camera repeated)."""
+        frames = list(frames)
+        return self.select([0] * len(frames) if len(self) == 1 else frames)
+
     def cropped(self, boxes, size: tuple[int, int]) -> "Cameras":
         """The cameras of the pixels ``boxes`` (one (x0, y0, w, h) per camera; a box may leave
         the image) resized to ``size`` (W, H): :func:`crop_intrinsics`."""

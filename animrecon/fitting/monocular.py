@@ -204,8 +204,12 @@ class MonocularFit:
         R = np.zeros((self.T, 3, 3))
         t = np.zeros((self.T, 3))
         posed = np.zeros(self.T, bool)
+        centres = None  # each template region's rest centroid, for the part-mask start
+        if self.data.corr is None and self.data.vertex_region is not None:
+            region = self.data.vertex_region.cpu().numpy()
+            centres = {int(r): rest[region == r].mean(0) for r in np.unique(region)}
         for f in self.train:  # a held-out frame's cues are never read
-            cue = self._pnp_cues(f, rest)
+            cue = self._pnp_cues(f, rest, centres)
             if cue is None:
                 continue
             K, Rc, tc = at(f)
@@ -226,11 +230,12 @@ class MonocularFit:
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
 
-    def _pnp_cues(self, f: int, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int] | None:
+    def _pnp_cues(self, f: int, rest: np.ndarray, centres: dict[int, np.ndarray] | None
+                  ) -> tuple[np.ndarray, np.ndarray, float, int] | None:
         """Frame ``f``'s 2D-3D matches for PnP, its inlier threshold (render px) and the
         inliers it needs: the confident correspondences and their rest vertices; without
         correspondences, the centroids of the frame's part masks and of their template
-        regions' rest vertices (4 or more regions; a centroid is rougher than a vertex, and
+        regions' rest vertices (``centres``; 4 or more regions; a centroid is rougher than a vertex, and
         a far leg's mask is only its visible part: a loose threshold). Regions whose centroids
         lie near a plane (the bee's head, thorax and abdomen in a row, its legs below) are not
         used: centroids that rough would pose them either way up. None: nothing to pose by."""
@@ -239,15 +244,14 @@ class MonocularFit:
             xy, vid, conf = (x[f].cpu().numpy() for x in d.corr)
             ok = (vid >= 0) & (conf > self.s.confidence)
             return xy[ok], rest[vid[ok]], max(2.0, self.side / 60), 6
-        if d.parts is None or d.vertex_region is None:
+        if d.parts is None or centres is None:
             return None
         xy, lab = d.parts[0][f].cpu().numpy(), d.parts[1][f].cpu().numpy()
-        region = d.vertex_region.cpu().numpy()
-        regions = [r for r in np.unique(lab) if r >= 0 and (region == r).any()]
+        regions = [int(r) for r in np.unique(lab) if int(r) in centres]
         if len(regions) < 4:
             return None
         pixels = np.stack([xy[lab == r].mean(0) for r in regions])
-        points = np.stack([rest[region == r].mean(0) for r in regions])
+        points = np.stack([centres[r] for r in regions])
         spread = np.linalg.svd(points - points.mean(0), compute_uv=False)
         if spread[2] < 0.1 * spread[0]:
             return None
@@ -278,7 +282,7 @@ class MonocularFit:
         (poses: theirs), the cue terms' weights scaled by ``factors``."""
         d, s, t = self.data, self.s, self.template
         w = s.weights
-        params = poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets)
+        params = self._params(shape, poses)
         out = t(params)
         dtype = d.cameras.K.dtype
         terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
@@ -384,7 +388,11 @@ class MonocularFit:
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape``."""
-        return self.template(poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets))
+        return self.template(self._params(shape, poses))
+
+    def _params(self, shape: Shape, poses: Poses):
+        """The template's parameters of ``poses`` with ``shape`` (beta as :meth:`_proportions`)."""
+        return poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets)
 
     def _proportions(self, beta: torch.Tensor) -> torch.Tensor:
         """The bone scales with their geometric mean 1 unless ``fit_scale``: shrinking every

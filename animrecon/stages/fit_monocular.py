@@ -105,8 +105,8 @@ def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Te
 def camera_datasets(one, T: int) -> dict[str, np.ndarray]:
     """fit.h5's ``camera_K``, ``camera_R``, ``camera_t``: the fitted camera at each of the T
     frames (``one``: a static camera, or one per frame), in the images' full-size pixels."""
-    idx = [0] * T if len(one) == 1 else list(range(T))
-    return {f"camera_{k}": getattr(one, k)[idx].detach().cpu().double().numpy() for k in ("K", "R", "t")}
+    each = one.at_frames(range(T))
+    return {f"camera_{k}": getattr(each, k).detach().cpu().double().numpy() for k in ("K", "R", "t")}
 
 
 def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numbers: np.ndarray) -> np.ndarray:

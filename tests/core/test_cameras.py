@@ -175,3 +175,5 @@ def test_select_and_one_size():
     # a monocular sequence's camera at a frame: the static one for every frame, or that frame's pose
     assert one.at_frame(7) is one
     assert torch.equal(cams.at_frame(1).t, cams.t[1:2])
+    assert torch.equal(one.at_frames(range(3)).R, one.R.expand(3, 3, 3))  # the static one, each frame
+    assert cams.at_frames([1, 0]).names == ["cam2", "cam1"]
