@@ -13,6 +13,7 @@ Every loader returns ``(frame indices (T,), stack (T, H, W) or (T, H, W, 3))`` f
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import zipfile
@@ -67,15 +68,28 @@ def _is_coco(path: Path) -> bool:
     if path.suffix.lower() != ".json" or not path.is_file():
         return False
     try:
-        head = json.loads(path.read_text())
+        head = _parsed_json(str(path), *_stamp(path))
     except (OSError, ValueError):
         return False
     return isinstance(head, dict) and "annotations" in head and "images" in head
 
 
+def _stamp(path: Path) -> tuple[int, int]:
+    st = path.stat()
+    return st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=2)
+def _parsed_json(path: str, mtime_ns: int, size: int):
+    """A JSON file parsed once for the format's detection, its categories and its masks (a
+    COCO file of a long video's RLE masks is large); a changed file is parsed again. Callers
+    only read the result."""
+    return json.loads(Path(path).read_text())
+
+
 def _read_coco(path: Path) -> dict:
     try:
-        data = json.loads(path.read_text())
+        data = _parsed_json(str(path), *_stamp(path))
     except ValueError as exc:
         raise AnimreconError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
