@@ -29,11 +29,11 @@ def make_data(frames: int, seed: int):
     from animrecon.core.cameras import project
     from animrecon.models.template import PoseParams, rigid_keypoint_segments
     from animrecon.synth.bee import build_bee
-    from animrecon.synth.bee_scene import keypoint_tolerance
     from animrecon.synth.motion import bee_motion
     from animrecon.synth.observe import mirror_index, observe_keypoints
     from animrecon.synth.render import keypoint_visibility_exact
     from animrecon.synth.rig import ring_rig
+    from animrecon.synth.video_scene import keypoint_tolerance
 
     rng = np.random.default_rng(seed)
     t = build_bee()

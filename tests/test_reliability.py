@@ -163,27 +163,44 @@ def test_a_second_writer_waits_or_fails_naming_the_holder(project, capsys):
 
 
 def test_concurrent_writers_take_turns_and_record_what_they_read(project, capsys):
-    """triangulate-bpst --force and calibrate --force at once: one waits for the other, and
-    points3d.h5 records the cameras.h5 it read, in its stage key as in its inputs."""
+    """import-calibration holds the lock (slowed inside it) while triangulate-bpst starts: the
+    second waits for the first, and points3d.h5 records the cameras.h5 it read, the new one,
+    in its stage key as in its inputs."""
+    from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
+
+    cams, meta = read_calibration_toml(project / "raw" / "calibration.toml")
+    cams["t"][0] = cams["t"][0] + 1.0  # another calibration than the one there
+    write_calibration_toml(project / "moved.toml", cams, meta)
     old_cameras = sha256_file(project / "cameras.h5")
     cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
     cfg["triangulate"]["lambda_t"] = 0.5  # a fixed weight: the choice of one is not what this tests
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    run = "import sys; from animrecon.cli import main; sys.exit(main({args!r}))"
-    procs = [subprocess.Popen([sys.executable, "-c", run.format(args=["-p", str(project), "--force", *cmd])],
-                              stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)
-             for cmd in (["--set", "calibrate.starts=2", "--set", "calibrate.max_frames=60", "calibrate"],
-                         ["triangulate-bpst"])]
-    errs = [p.communicate(timeout=600)[1] for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], errs
-    assert any("waiting for pid" in e for e in errs)
-    points = read_artifact(project / "points3d.h5", "animrecon.points3d")
-    used = points.inputs["cameras"]["sha256"]
-    now = sha256_file(project / "cameras.h5")
-    assert used in (old_cameras, now)
-    assert main(["-p", str(project), "triangulate-bpst"]) == 0
+    writer = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        import animrecon.stages.import_calibration as stage
+        from animrecon.cli import main
+        real = stage.read_calibration
+        def slow(*a, **k):
+            print("inside", flush=True)
+            time.sleep(3)
+            return real(*a, **k)
+        stage.read_calibration = slow
+        sys.exit(main(["-p", {str(project)!r}, "import-calibration", "moved.toml"]))
+    """)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert writer.stdout.readline().strip() == "inside"
+        assert main(["-p", str(project), "--force", "triangulate-bpst"]) == 0
+        assert writer.wait(timeout=300) == 0, writer.stderr.read()
+    finally:
+        writer.kill()
     err = capsys.readouterr().err
-    assert ("up to date" in err) == (used == now), (used == now, err)
+    assert "waiting for" in err, err
+    now = sha256_file(project / "cameras.h5")
+    assert now != old_cameras
+    points = read_artifact(project / "points3d.h5", "animrecon.points3d")
+    assert points.inputs["cameras"]["sha256"] == now
+    assert main(["-p", str(project), "triangulate-bpst"]) == 0
+    assert "up to date" in capsys.readouterr().err
 
 
 def test_an_input_replaced_while_a_stage_runs_aborts_it(project, capsys, monkeypatch):

@@ -1,6 +1,6 @@
 """``animrecon synth PRESET --out DIR``: a project folder of synthetic inputs with ground truth.
 
-Layout written (bee presets)::
+Layout written (filmed presets: the bee's; ``pig-fly-around`` the same without the CT, in metres)::
 
     DIR/template.h5, template.ply     the creature (canonical rest pose)
     DIR/raw/calibration.toml          cameras, anipose/Pose2Sim layout
@@ -11,6 +11,8 @@ Layout written (bee presets)::
     DIR/truth/cameras.h5, pose.h5, keypoints3d.h5, keypoints2d.h5
     DIR/truth/parts/<cam>/frame_XXXX.png  part-label images (template part index, 0 = background)
     DIR/truth/depth/<cam>/frame_XXXX.png  16-bit depth, ``depth_scale`` units per count (synth.json)
+    DIR/raw/cameras/<cam>.npz         a pose per frame, for presets whose rig flies round the animal
+    DIR/raw/cse/<cam>.npz, raw/tracks/<cam>.npz   CSE-like vertex maps and point tracks, with their noise
     DIR/reports/contact_sheet.png     every view at frame 0 with keypoints and silhouettes
     DIR/synth.json                    preset, seed, sizes, scales and counts
 
@@ -44,7 +46,7 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         raise AnimreconError(f"unknown preset '{preset_name}'{hint}; see `animrecon synth --list`")
     preset = PRESETS[preset_name].with_overrides(cameras=cameras, frames=frames, size=size,
                                                         population=population, fps=fps)
-    if preset.creature in ("bee", "human") and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
+    if (preset.filmed or preset.creature == "human") and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
         raise AnimreconError("--cameras and --frames must be at least 1 and --size at least 8x8")
     if not preset.fps > 0:
         raise AnimreconError(f"--fps must be positive, got {preset.fps}")
@@ -61,14 +63,15 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         if preset.creature == "pig" and cfg.ssm:
             inputs["ssm"] = project.path(cfg.ssm)
         manifest_path = out / "synth.json"
-        primary = out / "truth" / {"bee": "pose.h5", "human": "keypoints3d.h5"}.get(preset.creature, "measurements.h5")
+        primary = out / "truth" / ("pose.h5" if preset.filmed else
+                                   {"human": "keypoints3d.h5"}.get(preset.creature, "measurements.h5"))
         key = project.start_stage("synth", text, inputs, [primary, manifest_path], shown=out)
         if key is None:
             return None
-        if preset.creature == "bee":
-            from animrecon.synth.bee_scene import synth_bee
+        if preset.filmed:
+            from animrecon.synth.video_scene import synth_video
 
-            manifest = synth_bee(project, cfg, preset, seed, key, text)
+            manifest = synth_video(project, cfg, preset, seed, key, text)
         elif preset.creature == "human":
             from animrecon.synth.human_scene import synth_human
 

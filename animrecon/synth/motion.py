@@ -95,3 +95,40 @@ def bee_motion(template: Template, frames: int, fps: float, rng: np.random.Gener
     translation[:, 2] += 0.15 * np.sin(2 * w * t)  # bobbing
     beta, scale = individual_shape(template, rng)
     return Motion(theta, _yaw(heading), translation, beta, scale, fps)
+
+
+def pig_motion(template: Template, frames: int, fps: float, rng: np.random.Generator, stride_hz: float = 1.6,
+               speed: float = 0.1, radius: float = 0.15) -> Motion:
+    """A walking pig (metres, radians) for the PIG template (:func:`animrecon.io.pig.load_pig`):
+    a walk with diagonal legs in phase (left fore with right hind), knees and feet following,
+    the spine flexing with the stride, the head nodding and turning, tail and ears moving; the
+    animal walks round a circle of ``radius`` about the origin at ``speed``, bobbing."""
+    idx = {n: i for i, n in enumerate(template.bone_names)}
+    t = np.arange(frames) / fps
+    theta = np.zeros((frames, template.num_bones, 3))
+    w = 2 * np.pi * stride_hz
+    legs = {("LF_leg", "LF_knee", "LF_foot"): (0.0, 1.0), ("RF_leg", "RF_knee", "RF_foot"): (np.pi, 1.0),
+            ("R_leg", "R_knee", "R_foot"): (0.0, -1.0), ("L_leg", "L_knee", "L_foot"): (np.pi, -1.0)}
+    for (hip, knee, foot), (phase, fore) in legs.items():
+        psi = w * t + phase + 0.1 * rng.standard_normal()
+        theta[:, idx[hip], 1] = 0.35 * np.sin(psi)                              # swing fore and aft
+        theta[:, idx[knee], 1] = fore * 0.5 * np.clip(np.cos(psi), 0, None) ** 2  # the knee folds in the swing
+        theta[:, idx[foot], 1] = -fore * 0.25 * np.sin(psi + 1.0)
+        theta[:, idx[hip], 0] = 0.05 * np.sin(psi + 0.5)
+    for k, bone in enumerate(("spine1", "spine2", "spine3")):  # the back flexes sideways with the stride
+        theta[:, idx[bone], 2] = 0.04 * np.sin(w * t + 0.4 * k)
+    look = 2 * np.pi * rng.uniform(0.2, 0.4)
+    theta[:, idx["neck1"], 1] = 0.08 * np.sin(2 * w * t)                        # the head nods with the steps
+    theta[:, idx["neck2"], 2] = 0.35 * np.sin(look * t + rng.uniform(0, 2 * np.pi))  # and looks about
+    theta[:, idx["jaw"], 1] = 0.1 * np.clip(np.sin(2 * np.pi * 0.7 * t), 0, None)
+    wag = 2 * np.pi * rng.uniform(1.0, 2.0)
+    for k in range(1, 5):
+        theta[:, idx[f"tail{k}"], 2] = 0.3 * np.sin(wag * t - 0.5 * k)
+    for side in ("L", "R"):
+        theta[:, idx[f"{side}_ear"], 0] = 0.2 * np.sin(2 * np.pi * rng.uniform(0.3, 0.8) * t + rng.uniform(0, 6))
+    theta = squash_into_limits(theta, template.joint_limits.numpy())
+    heading = rng.uniform(-np.pi, np.pi) + speed / radius * t
+    translation = radius * np.stack([np.sin(heading), -np.cos(heading), np.zeros_like(heading)], 1)
+    translation[:, 2] += 0.008 * np.sin(2 * w * t)
+    beta, scale = individual_shape(template, rng, bone_sd=0.03, size_sd=0.06)
+    return Motion(theta, _yaw(heading), translation, beta, scale, fps)

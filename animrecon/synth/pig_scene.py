@@ -54,6 +54,26 @@ def random_pose(template: Template, rng: np.random.Generator, sd: float = 0.15) 
     return squash_into_limits(theta, template.joint_limits.numpy(), margin=0.5)
 
 
+def pig_coat(template: Template, rng: np.random.Generator, spots: int = 24) -> np.ndarray:
+    """A spotted coat for the PIG (N, 3) in 0..1, what the video presets film (the project's
+    template keeps the model's one colour: the fit has to find the coat): pink skin, dark
+    soft-edged spots, a darker snout tip, ear tips and hooves."""
+    V = template.vertices.numpy()
+    names, parts = template.part_names, template.part_labels.numpy()
+    N = len(V)
+    col = np.tile([0.88, 0.66, 0.60], (N, 1)) * (1 + 0.04 * rng.standard_normal((N, 1)))
+    for c, r in zip(V[rng.choice(N, spots, replace=False)], rng.uniform(0.02, 0.05, spots)):
+        a = np.exp(-(np.linalg.norm(V - c, axis=1) / r) ** 4)[:, None]
+        col = col * (1 - a) + a * np.array([0.33, 0.22, 0.18])
+    legs = np.isin(parts, [names.index(n) for n in names if n.endswith("_LEG")])
+    col[legs & (V[:, 2] < V[:, 2].min() + 0.03)] = [0.22, 0.2, 0.19]  # hooves
+    head = parts == names.index("HEAD")
+    col[head & (V[:, 0] > V[head, 0].max() - 0.025)] = [0.72, 0.42, 0.42]  # the snout's tip
+    ears = np.isin(parts, [names.index("L_EAR"), names.index("R_EAR")])
+    col[ears] *= 0.85
+    return np.clip(col, 0, 1)
+
+
 def scene_meshes(floor_z: float, rng: np.random.Generator, k: float = 1.0):
     """Floor, passage walls and clutter boxes as open3d meshes (metres), ``k`` times the
     pig pen's size."""

@@ -28,8 +28,13 @@ class Preset:
     population: int = 0      # individuals (and poses) of the shape population; 0 = none
     depth: bool = False      # depth point clouds
     species: str = ""        # pig presets: "cattle" re-proportions the PIG and films it as a Kinect rig gives it
-    cues: bool = False       # bee presets: dense CSE maps and point tracks per camera (raw/cse, raw/tracks)
-    orbit: float = 0.0       # bee presets: degrees a frame the rig flies round the animal (moving cameras)
+    cues: bool = False       # filmed presets: dense CSE maps and point tracks per camera (raw/cse, raw/tracks)
+    orbit: float = 0.0       # filmed presets: degrees a frame the rig flies round the animal (moving cameras)
+
+    @property
+    def filmed(self) -> bool:
+        """A video scene (:mod:`animrecon.synth.video_scene`): the bee, or a PIG on a fly-around."""
+        return self.creature == "bee" or (self.creature == "pig" and self.orbit > 0)
 
     def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None) -> "Preset":
         changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
@@ -45,6 +50,10 @@ PRESETS = {p.name: p for p in (
     Preset("fly-around", "one video round a bee: 3 cameras on one rig flying round it, 3 degrees a frame (fit one, "
            "score the others as novel views), 60 frames at 128x96, dense cues, a pose per frame in raw/cameras/",
            "bee", cameras=3, frames=60, size=(128, 96), fps=100.0, ct_voxel=0.0, cues=True, orbit=3.0),
+    Preset("pig-fly-around", "one video round a walking pig (the PIG model in a spotted coat the template lacks): "
+           "3 cameras on one rig flying round it, 1.8 degrees a frame, 200 frames at 128x96 and 30 FPS, dense cues, "
+           "a pose per frame in raw/cameras/; metres",
+           "pig", cameras=3, frames=200, size=(128, 96), fps=30.0, ct_voxel=0.0, cues=True, orbit=1.8),
     Preset("bee-dbs", "BioMTBee-like: a bee, 6 cameras, 200 frames at 1000x800 and 200 FPS, CT at 0.05 mm",
            "bee", cameras=6, frames=200, size=(1000, 800), fps=200.0, ct_voxel=0.05),
     Preset("human", "real-recording conditions: a walking person with fast kicks and punches and a bystander, "

@@ -71,24 +71,31 @@ class RayRenderer:
             hit = scene.cast_rays(o3d.core.Tensor(rays))
             t_hit = hit["t_hit"].numpy()
             mask = np.isfinite(t_hit)
-            prim = np.where(mask, hit["primitive_ids"].numpy(), 0).astype(np.int64)
-            uv = hit["primitive_uvs"].numpy()
-            normals = hit["primitive_normals"].numpy()
+            on = np.flatnonzero(mask)  # shading, parts and depth only where a ray hit the mesh
+            prim = hit["primitive_ids"].numpy().reshape(-1)[on].astype(np.int64)
+            uv = hit["primitive_uvs"].numpy().reshape(-1, 2)[on]
+            normals = hit["primitive_normals"].numpy().reshape(-1, 3)[on]
+            d = dirs.reshape(-1, 3)[on]
             f = self.faces[prim]
-            bary = np.stack([1 - uv[..., 0] - uv[..., 1], uv[..., 0], uv[..., 1]], -1)[..., None]
+            bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], -1)[..., None]
             color = (self.colors[f] * bary).sum(-2)
-            lambert = np.abs((normals * dirs).sum(-1, keepdims=True))
+            lambert = np.abs((normals * d).sum(-1, keepdims=True))
             shaded = color * (0.35 + 0.65 * lambert) + 0.08 * lambert ** 8  # a little sheen
-            img = np.where(mask[..., None], shaded, self.background)
+            img = np.empty((H * W, 3), np.float32)
+            img[:] = self.background
+            img[on] = shaded
+            img = img.reshape(H, W, 3)
             if noise > 0 and rng is not None:
                 img = img + noise * rng.standard_normal(img.shape)
             rgbs.append((np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8))
             masks.append(mask)
-            parts.append(np.where(mask, self.face_parts[prim], 0).astype(np.uint8))
-            z_cam = (dirs @ R.T)[..., 2]
-            depths.append(np.where(mask, t_hit * z_cam, np.nan).astype(np.float32))
-            nearest = np.take_along_axis(f, bary[..., 0].argmax(-1)[..., None], -1)[..., 0]
-            verts.append(np.where(mask, nearest, -1).astype(np.int32))
+            part, depth, vert = np.zeros(H * W, np.uint8), np.full(H * W, np.nan, np.float32), np.full(H * W, -1, np.int32)
+            part[on] = self.face_parts[prim]
+            depth[on] = t_hit.reshape(-1)[on] * (d @ R.T)[:, 2]
+            vert[on] = np.take_along_axis(f, bary[..., 0].argmax(-1)[:, None], -1)[:, 0]
+            parts.append(part.reshape(H, W))
+            depths.append(depth.reshape(H, W))
+            verts.append(vert.reshape(H, W))
         return Views(np.stack(rgbs), np.stack(masks), np.stack(parts), np.stack(depths), np.stack(verts))
 
 

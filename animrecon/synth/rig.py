@@ -45,17 +45,21 @@ def ring_rig(n: int, size: tuple[int, int], rng: np.random.Generator, distance: 
             "K": np.stack(Ks), "dist": np.stack(dists), "R": np.stack(Rs), "t": np.stack(ts)}
 
 
-def orbit(cams: dict, frames: int, deg_per_frame: float, target) -> tuple[np.ndarray, np.ndarray]:
+def orbit(cams: dict, frames: int, deg_per_frame: float, target, follow: np.ndarray | None = None
+          ) -> tuple[np.ndarray, np.ndarray]:
     """The rig ``cams`` flown round the vertical (z) axis through ``target``, ``deg_per_frame``
     a frame, each camera still looking the way it looked at the target: world-to-camera R
-    (T, C, 3, 3) and t (T, C, 3); frame 0 is the rig as it is."""
+    (T, C, 3, 3) and t (T, C, 3); frame 0 is the rig as it is. With ``follow`` (T, 3), the
+    rig is carried along with that point (from where it is at frame 0), as a camera operator
+    keeps a walking animal framed."""
     a = np.radians(deg_per_frame) * np.arange(frames)
     c, s = np.cos(a), np.sin(a)
     Q = np.zeros((frames, 3, 3))
     Q[:, 0, 0], Q[:, 0, 1], Q[:, 1, 0], Q[:, 1, 1], Q[:, 2, 2] = c, -s, s, c, 1.0
     target = np.asarray(target, dtype=float)
     centres = -np.einsum("cji,cj->ci", cams["R"], cams["t"])
-    moved = np.einsum("fij,cj->fci", Q, centres - target) + target
+    along = np.zeros((frames, 3)) if follow is None else np.asarray(follow, dtype=float) - follow[0]
+    moved = np.einsum("fij,cj->fci", Q, centres - target) + target + along[:, None]
     R = np.einsum("cij,fkj->fcik", cams["R"], Q)  # R Q^T
     return R, -np.einsum("fcij,fcj->fci", R, moved)
 

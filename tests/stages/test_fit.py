@@ -70,28 +70,28 @@ def test_a_killed_fit_resumes_from_the_last_finished_frame(project, base, tmp_pa
 
     reference = tmp_path / "reference"
     shutil.copytree(base, reference)
-    assert main(fit_args(reference, "--max-frames", "4")) == 0
+    assert main(fit_args(reference, "--max-frames", "3")) == 0
 
     real = MultiViewFit.stage2
     calls = []
 
-    def dies_at_frame_2(self, frames, *a, **k):
-        if 2 in frames:
+    def dies_at_frame_1(self, frames, *a, **k):
+        if 1 in frames:
             raise KeyboardInterrupt
         calls.extend(frames)
         return real(self, frames, *a, **k)
 
-    monkeypatch.setattr(MultiViewFit, "stage2", dies_at_frame_2)
-    assert main(fit_args(project, "--max-frames", "4")) == 130  # interrupted
-    assert calls == [0, 1] and not (project / "fit.h5").exists()
+    monkeypatch.setattr(MultiViewFit, "stage2", dies_at_frame_1)
+    assert main(fit_args(project, "--max-frames", "3")) == 130  # interrupted
+    assert calls == [0] and not (project / "fit.h5").exists()
     assert (project / ".fit.h5.resume.h5").exists()
 
     calls.clear()
     stage1 = []
     monkeypatch.setattr(MultiViewFit, "stage2", lambda self, frames, *a, **k: calls.extend(frames) or real(self, frames, *a, **k))
     monkeypatch.setattr(MultiViewFit, "stage1", lambda self, *a, **k: stage1.append(1))
-    assert main(fit_args(project, "--max-frames", "4")) == 0
-    assert calls == [2, 3] and not stage1  # Stage I and frames 0-1 came from the resume file
+    assert main(fit_args(project, "--max-frames", "3")) == 0
+    assert calls == [1, 2] and not stage1  # Stage I and frame 0 came from the resume file
     a = read_artifact(project / "fit.h5", "animrecon.fit")
     b = read_artifact(reference / "fit.h5", "animrecon.fit")
     np.testing.assert_allclose(a["theta"], b["theta"], atol=1e-9)

@@ -151,31 +151,42 @@ def test_two_runs_with_one_seed_are_byte_identical(tmp_path):
     assert a["truth/pose.h5"] != c["truth/pose.h5"]
 
 
-def test_the_fly_around_rig_moves_and_its_masks_follow(tmp_path):
-    """fly-around: a pose per frame in truth/cameras.h5 and raw/cameras/; the true mesh
-    projected through frame 4's pose (core.cameras.project, not the ray caster that drew the
-    masks) lands in frame 4's masks, and through frame 0's it does not."""
+@pytest.mark.parametrize("preset", ["fly-around", "pig-fly-around"])
+def test_the_fly_around_rig_moves_and_its_masks_follow(tmp_path, preset):
+    """fly-around (the bee) and pig-fly-around: a pose per frame in truth/cameras.h5 and
+    raw/cameras/; the true mesh projected through the last frame's pose (core.cameras.project,
+    not the ray caster that drew the masks) lands in that frame's masks, and through frame 0's
+    it does not. The PIG is filmed in a coat its template lacks (the fit has to find it)."""
     import cv2
     import torch
 
     from animrecon.core.cameras import project
 
-    out = tmp_path / "fa"
-    assert main(["synth", "fly-around", "--out", str(out), "--frames", "5", "--seed", "1"]) == 0
+    out, last = tmp_path / "fa", 4 if preset == "fly-around" else 6
+    assert main(["synth", preset, "--out", str(out), "--frames", str(last + 1), "--seed", "1"]) == 0
     cams = read_artifact(out / "truth" / "cameras.h5", "animrecon.cameras")
-    V = read_artifact(out / "truth" / "pose.h5", "animrecon.pose")["vertices"][4]
-    assert cams["frame_R"].shape == (5, 3, 3, 3) and not (out / "raw" / "calibration.toml").exists()
+    V = read_artifact(out / "truth" / "pose.h5", "animrecon.pose")["vertices"][last]
+    assert cams["frame_R"].shape == (last + 1, 3, 3, 3) and not (out / "raw" / "calibration.toml").exists()
+    assert cams.units == ("mm" if preset == "fly-around" else "m")
+    if preset == "pig-fly-around":
+        colours = read_artifact(out / "template.h5", "animrecon.template")["vertex_colors"]
+        assert np.ptp(colours, axis=0).max() == 0  # the template: the model's one colour
+        rgb = cv2.imread(str(out / "raw" / "frames" / "cam1" / "frame_0000.png"))
+        mask = cv2.imread(str(out / "raw" / "masks" / "cam1" / "frame_0000.png"), cv2.IMREAD_GRAYSCALE) > 0
+        assert rgb[mask].std(0).max() > 20  # the filmed pig: spots, snout and hooves
+        for name in cams.names("names"):
+            assert (out / "raw" / "cse" / f"{name}.npz").exists() and (out / "raw" / "tracks" / f"{name}.npz").exists()
     inside = {}
-    for f in (0, 4):
+    for f in (0, last):
         for c, name in enumerate(cams.names("names")):
             uv = project(*(torch.as_tensor(x) for x in (V, cams["K"][c], cams["dist"][c], cams["frame_R"][f, c],
                                                         cams["frame_t"][f, c]))).numpy()
-            mask = cv2.imread(str(out / "raw" / "masks" / name / "frame_0004.png"), cv2.IMREAD_GRAYSCALE) > 0
+            mask = cv2.imread(str(out / "raw" / "masks" / name / f"frame_{last:04d}.png"), cv2.IMREAD_GRAYSCALE) > 0
             px = np.round(uv).astype(int)
             ok = (px[:, 0] >= 0) & (px[:, 0] < mask.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < mask.shape[0])
             inside[f, c] = np.mean(ok & mask[px[:, 1].clip(0, mask.shape[0] - 1), px[:, 0].clip(0, mask.shape[1] - 1)])
     # legs and antennae under a pixel wide leave about 15% of the vertices outside at the right pose
-    assert all(inside[4, c] > 0.78 and inside[4, c] > inside[0, c] + 0.08 for c in range(3)), inside
+    assert all(inside[last, c] > 0.78 and inside[last, c] > inside[0, c] + 0.08 for c in range(3)), inside
     assert main(["-p", str(out), "import-calibration", "raw/cameras"]) == 0
     np.testing.assert_allclose(read_artifact(out / "cameras.h5")["frame_t"], cams["frame_t"])
 

@@ -1,10 +1,12 @@
-"""The bee scene of ``animrecon synth``: a bumblebee template, a CT scan of it, its walk before a
-ring of cameras, and what DeepLabCut, a segmenter and a CT scanner would give of it (see
+"""The filmed scenes of ``animrecon synth``: an animal walking before a ring of cameras (still,
+or flying round it), and what DeepLabCut, a segmenter, a CSE model and a point tracker would
+give of it; the bee with a CT scan of it, or the PIG in a spotted coat (see
 :mod:`animrecon.stages.synth` for the layout)."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -98,10 +100,42 @@ class CueRecorder:
                 write_npz(path, arrays)
 
 
-def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
-    from animrecon.synth.bee import build_bee
+@dataclass
+class Subject:
+    """What a filmed scene films: the animal as filmed, the template the project gets (the
+    PIG's: without the coat it is filmed in), its motion, the length unit, where the cameras
+    look (None: at the animal, followed as it walks), and :func:`animrecon.synth.rig.ring_rig`'s
+    distances."""
+
+    filmed: Template
+    template: Template
+    motion: object  # animrecon.synth.motion.Motion
+    units: str
+    target: tuple[float, float, float] | None
+    rig: dict
+
+
+def subject(preset: Preset, cfg, rng_motion: np.random.Generator, rng_coat: np.random.Generator) -> Subject:
+    from animrecon.synth.motion import bee_motion, pig_motion
+
+    if preset.creature == "bee":
+        from animrecon.synth.bee import build_bee
+
+        bee = build_bee()
+        return Subject(bee, bee, bee_motion(bee, preset.frames, preset.fps, rng_motion), "mm", (0.0, 0.0, -2.0), {})
+    from animrecon.io.bundled import model_dir
+    from animrecon.io.pig import load_pig
+    from animrecon.synth.pig_scene import pig_coat
+
+    pig = load_pig(model_dir(cfg.pig_model or "pig"))
+    coated = replace(pig, vertex_colors=torch.as_tensor(pig_coat(pig, rng_coat)))
+    # 2.5 m away, the pig (0.67 m) walking round a 0.15 m circle fills about half the frame's width
+    return Subject(coated, pig, pig_motion(pig, preset.frames, preset.fps, rng_motion), "m", None,
+                   {"distance": 2.5, "mm_per_px_full": 6.5e-4})
+
+
+def synth_video(project: Project, cfg, preset: Preset, seed: int, key: str, text: str) -> dict:
     from animrecon.synth.ct import BUILD_ISO_LEVEL, BUILD_MAX_LEVEL, ISO_LEVEL, ct_scan
-    from animrecon.synth.motion import bee_motion
     from animrecon.synth.observe import mirror_index, observe_keypoints
     from animrecon.synth.render import RayRenderer, keypoint_visibility
     from animrecon.synth.rig import orbit, ring_rig
@@ -109,32 +143,33 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     root, stamp = project.root, created_stamp()
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]  # the first 5 as before
     rng_motion, rng_cams, rng_obs, rng_img, rng_ct, rng_cues = streams
-    template = build_bee()
+    sub = subject(preset, cfg, rng_motion, rng_ct)  # a filmed PIG has no CT scan: its stream draws the coat
+    template, motion, units = sub.template, sub.motion, sub.units
     write_template(root / "template.h5", template, config=text, stage_key=key, created=stamp)
-    motion = bee_motion(template, preset.frames, preset.fps, rng_motion)
     T = preset.frames
     f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     params = PoseParams(theta=f64(motion.theta), beta=f64(motion.beta), scale=f64(motion.scale),
                         rotation=f64(motion.rotation), translation=f64(motion.translation))
     out = template(params)
     V, J, KP = out.vertices.numpy(), out.joints.numpy(), out.keypoints.numpy()
-    cams = ring_rig(preset.cameras, preset.size, rng_cams, target=(0.0, 0.0, -2.0))
+    target = V[0].mean(0) if sub.target is None else np.asarray(sub.target)
+    cams = ring_rig(preset.cameras, preset.size, rng_cams, target=target, **sub.rig)
     C, (W, H) = len(cams["names"]), preset.size
-    common = dict(units="mm", config=text, stage_key=key, created=stamp)
+    common = dict(units=units, config=text, stage_key=key, created=stamp)
     truth = root / "truth"
     moving = {}
     if preset.orbit:  # the rig flies round the animal: a pose per frame, as structure from motion would give
-        fR, ft = orbit(cams, T, preset.orbit, (0.0, 0.0, -2.0))
+        fR, ft = orbit(cams, T, preset.orbit, target, V.mean(1) if sub.target is None else None)
         moving = {"frame_numbers": np.arange(T), "frame_R": fR, "frame_t": ft}
         from animrecon.io.arrays import write_npz
 
         for c, cam in enumerate(cams["names"]):
             write_npz(root / "raw" / "cameras" / f"{cam}.npz", {
                 "R": fR[:, c], "t": ft[:, c], "K": cams["K"][c], "dist": cams["dist"][c],
-                "image_size": cams["image_size"][c], "frames": np.arange(T), "units": np.array("mm")})
+                "image_size": cams["image_size"][c], "frames": np.arange(T), "units": np.array(units)})
     else:
         write_calibration_toml(root / "raw" / "calibration.toml", cams,
-                               {"units": "mm", "source": f"animrecon synth {preset.name} --seed {seed}"})
+                               {"units": units, "source": f"animrecon synth {preset.name} --seed {seed}"})
     write_artifact(truth / "cameras.h5", "animrecon.cameras", {**cams, **moving, "names": _names(cams["names"])},
                    **common)
     at = lambda t: {**cams, "R": moving["frame_R"][t], "t": moving["frame_t"][t]} if moving else cams  # noqa: E731
@@ -146,7 +181,7 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     write_artifact(truth / "keypoints3d.h5", "animrecon.keypoints3d",
                    {"keypoints": KP, "keypoint_names": _names(template.keypoint_names)}, **common)
 
-    parts = (template.faces.numpy(), template.vertex_colors.numpy(), template.part_labels.numpy())
+    parts = (template.faces.numpy(), sub.filmed.vertex_colors.numpy(), template.part_labels.numpy())
     renderer = None if moving else RayRenderer(cams, *parts)  # a moving rig's: made per frame, below
     tol = keypoint_tolerance(template) * float(motion.scale.max() * motion.beta.max())
     max_depth = float(np.linalg.norm(cams["t"], axis=1).max() * 1.2)
@@ -200,8 +235,8 @@ def synth_bee(project: Project, cfg, preset: Preset, seed: int, key: str, text: 
     _, a, b = max(both)
     known = (names[a], names[b])
     length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
-    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": "mm"}},
-                "units": "mm", "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
+    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": units}},
+                "units": units, "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),
                 "moving_cameras": f"{preset.orbit:g} degrees a frame round the animal" if moving else "no",
                 "visible_fraction": float(vis_all.mean()), "outliers": int(obs["outlier"].sum()),
