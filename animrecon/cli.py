@@ -366,6 +366,7 @@ def fit(
     correspondences: Optional[Path] = typer.Option(None, "--correspondences", help="with --monocular: import-correspondences' artifact (default correspondences.h5 when present)"),
     tracks: Optional[Path] = typer.Option(None, "--tracks", help="with --monocular: import-tracks' artifact (default tracks.h5 when present)"),
     parts: Optional[Path] = typer.Option(None, "--parts", help="with --monocular: part masks (segment-import with part_map; default parts.h5 when present)"),
+    features: Optional[Path] = typer.Option(None, "--features", help="with --monocular: per-frame image features (T, D) (NPZ/HDF5, any backbone) for the feature network (fit_monocular.per_frame: network)"),
     no_part: bool = typer.Option(False, "--no-part", help="ablation (--monocular): no part-mask term"),
     no_obj: bool = typer.Option(False, "--no-obj", help="ablation (--monocular): no mask Chamfer term"),
     no_pix: bool = typer.Option(False, "--no-pix", help="ablation (--monocular): no correspondence term"),
@@ -383,13 +384,14 @@ def fit(
         if points is not None or keypoints is not None or ssm is not None:
             raise AnimreconError("--monocular fits dense 2D cues: it takes no --points, --keypoints or --ssm")
         fit_monocular.run(G.open(), template, cameras, masks, frames, correspondences, tracks, out, camera=camera,
-                          off=off, frame_limit=max_frames, parts=parts)
+                          off=off, frame_limit=max_frames, parts=parts, features=features)
         return
-    if camera is not None or correspondences is not None or tracks is not None or parts is not None \
+    if camera is not None or correspondences is not None or tracks is not None or parts is not None or features is not None \
             or {"obj", "pix", "time", "part"} & set(off):
         from animrecon.errors import AnimreconError
 
-        raise AnimreconError("--camera, --correspondences, --tracks, --parts and --no-obj/pix/time/part go with --monocular")
+        raise AnimreconError("--camera, --correspondences, --tracks, --parts, --features and --no-obj/pix/time/part go "
+                             "with --monocular")
     if points is not None:
         from animrecon.stages import fit_points
 

@@ -381,6 +381,10 @@ class FitMonocularConfig:
     render_px: int = option(128, "longest image side (px) at which the cues are compared", min=8)
     sigma: float = option(0.5, "soft silhouette sharpness at the render size (px^2)")
     gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
+    per_frame: Literal["free", "network"] = option("free", "each frame's pose: free (its own parameters), or from "
+                                                   "the feature network (4D-Animal: the frame's image features, "
+                                                   "--features, and a positional encoding of its index, through "
+                                                   "a small MLP, so neighbouring frames are tied)")
     fit_scale: bool = option(False, "fit the global scale too: one camera cannot tell a larger animal from a nearer "
                              "one, so by default the template keeps its own size and the depth follows from it")
     focal_px: float = option(0.0, "with no cameras.h5: the assumed camera's focal length (px); 0: 1.2 times the "
@@ -388,6 +392,9 @@ class FitMonocularConfig:
     hidden_weight: float = option(0.05, "L_obj weight of a vertex the face buffer says is hidden (4D-Animal's)", min=0)
     confidence: float = option(0.5, "correspondences at or below this confidence are left out of L_pix", min=0)
     mask_points: int = option(2000, "mask pixels sampled per frame for L_obj", min=10)
+    obj_vertices: int = option(3000, "template vertices (a fixed random draw; all when it has fewer) whose "
+                               "projections L_obj and L_part compare with the masks: the PIG's 11,239 cost four "
+                               "times as much for the same fit", min=10)
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
     held_out: list[int] = option([], "4D-Animal's protocol, e.g. [15, 5]: blocks of 15 fitted frames, then 5 held "
                                  "out (their poses interpolated; evaluate scores them apart); []: fit every frame")

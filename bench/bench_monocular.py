@@ -1,20 +1,22 @@
-"""fit --monocular (4D-Animal) on `animrecon synth fly-around`: the held-out protocol, the
-ablations and the speed.
+"""fit --monocular (4D-Animal) on `animrecon synth pig-fly-around` (or the bee's `fly-around`):
+the held-out protocol, the ablations and the speed.
 
-The bee walking, seen by cam1 of a rig that flies round it (a pose per frame, imported from
-raw/cameras/), with synth's cues: masks, RGB, part masks (truth/parts, as a part segmenter's
+The PIG walking in a spotted coat its template lacks (or the bee), seen by cam1 of a rig that
+flies round it (a pose per frame, imported from raw/cameras/), with synth's cues: masks, RGB, part masks (truth/parts, as a part segmenter's
 labels), CSE-like correspondences and point tracks with their noise. 4D-Animal's protocol
 (fit_monocular.held_out [15, 5]): the fit never reads the cues of the held-out frames. For each
 run, on cam1's held-out frames: mask IoU (mean, and the worst frame's), PSNR and SSIM of the
 colour render; over all frames: the template joints' MPJPE after one similarity for the
 sequence, as a share of the body length, and the acceleration error (jitter); the fit's
-seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix (the paper's
-ablation directions: without L_part the worst frame's IoU drops, without L_time the jitter
+seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, and network
+(fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
+has no image backbone to give it features). The paper's ablation directions: without L_part the worst frame's IoU drops, without L_time the jitter
 rises, without L_pix the joints' error rises, one-step does worse than staged). Targets (the
-issue's, for the PIG fly-around at 128 px; the bee's are printed against them): held-out IoU
->= 0.90, PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes.
+issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
+the body length, 200 frames in under 15 minutes.
 
-    python bench/bench_monocular.py [--frames 200] [--iters 300] [--runs staged one-step ...] [--work DIR]
+    python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 300]
+                                    [--runs staged one-step ...] [--work DIR]
 """
 
 from __future__ import annotations
@@ -30,16 +32,21 @@ import yaml
 from common import cli  # bench/common.py, beside this script
 
 RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
-        "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"])}
-PARTS = ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"]  # synth's part labels
+        "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"]),
+        "network": (["--set", "fit_monocular.per_frame=network"], [])}  # the frame network, its encoding alone
+PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
+    "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
+    "pig-fly-around": ["1:MAIN_BODY", "2:HEAD", "3:HEAD", "4:HEAD", "5:L_F_LEG", "6:R_F_LEG", "7:L_B_LEG",
+                       "8:R_B_LEG", "9:TAIL"],  # the ears with the head
+}
 
 
-def prepare(p: Path, frames: int, iters: int, seed: int) -> None:
-    cli("synth", "fly-around", "--out", p, "--frames", frames, "--seed", seed)
+def prepare(p: Path, preset: str, frames: int, iters: int, seed: int) -> None:
+    cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed)
     cli("-p", p, "import-calibration", "raw/cameras")
     cli("-p", p, "segment-import")
     cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
-    cfg["segment_import"] = {**cfg.get("segment_import", {}), "labels": True, "part_map": PARTS}
+    cfg["segment_import"] = {**cfg.get("segment_import", {}), "labels": True, "part_map": PARTS[preset]}
     (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     cli("-p", p, "segment-import", "truth/parts", "--out", "parts.h5", "--frames-out", "parts_frames.h5")
     cfg["segment_import"] = {k: v for k, v in cfg["segment_import"].items() if k not in ("labels", "part_map")}
@@ -77,6 +84,7 @@ def scores(p: Path, name: str, seconds: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", choices=list(PARTS), default="pig-fly-around")
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--iters", type=int, default=300)
     ap.add_argument("--seed", type=int, default=0)
@@ -87,12 +95,12 @@ def main() -> None:
 
     t0 = time.perf_counter()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_monocular_"))
-    p = work / "fly"
+    p = work / args.preset
     if not (p / "tracks.h5").exists():
-        prepare(p, args.frames, args.iters, args.seed)
-    print(f"fit --monocular on synth fly-around: cam1, {args.frames} frames, {args.iters} steps, held out [15, 5]; "
+        prepare(p, args.preset, args.frames, args.iters, args.seed)
+    print(f"fit --monocular on synth {args.preset}: cam1, {args.frames} frames, {args.iters} steps, held out [15, 5]; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
-    print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (mm/frame^2) | "
+    print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
           "other cameras' IoU | fit (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = {}
@@ -106,9 +114,9 @@ def main() -> None:
     if s is None:
         return
     checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
-              ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3),
-              (f"{args.frames} frames under 15 minutes (x {200 / args.frames:.1f} for 200)",
-               s["seconds"] * 200 / args.frames < 900)]
+              ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
+    if args.frames == 200:  # a step's cost does not grow with the frames, the outputs' does: no extrapolation
+        checks.append(("200 frames under 15 minutes", s["seconds"] < 900))
     if "no-part" in rows:
         checks.append(("no L_part: the worst frame's IoU drops", rows["no-part"]["worst"] < s["worst"]))
     if "no-time" in rows:

@@ -117,9 +117,9 @@ def chamfer_2d(points: torch.Tensor, target: torch.Tensor, weight: torch.Tensor 
     if not bool(ok.any()) or points.shape[-2] == 0 or float(w.sum()) <= 0:
         return points.sum() * 0
     tgt = target[ok]
-    d2 = torch.cdist(points / scale, tgt.to(points.dtype) / scale) ** 2  # (N, M')
-    to_mask = (w * d2.min(1).values).sum() / w.sum()
-    to_points = d2.min(0).values.mean()
+    d = torch.cdist(points / scale, tgt.to(points.dtype) / scale)  # (N, M'); squared after the min, not all of it
+    to_mask = (w * d.min(1).values ** 2).sum() / w.sum()
+    to_points = (d.min(0).values ** 2).mean()
     return to_mask + to_points
 
 

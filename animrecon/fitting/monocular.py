@@ -1,12 +1,13 @@
 """4D-Animal: the template fitted to one camera's dense 2D cues, without keypoints, no files.
 
 Parameters as in :mod:`animrecon.fitting.multiview` (shared per-bone scales beta, global scale s
-and per-vertex colours f; per frame theta_t, phi_t, gamma_t), posed by the template's LBS and
-seen by one camera (static, or moving: a pose per frame), its intrinsics at the render size.
+and per-vertex colours f; per frame theta_t, phi_t, gamma_t: free, or from the feature network
+:class:`FrameNet` with ``per_frame: network``), posed by the template's LBS and seen by one
+camera (static, or moving: a pose per frame), its intrinsics at the render size.
 
 Energy (:mod:`animrecon.core.losses`, each optional with its cue): L_obj, the two-way Chamfer
-of the mask's pixels and the projected vertices (hidden vertices, by the renderer's face
-buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
+of the mask's pixels and the projected vertices (``obj_vertices`` of them; hidden vertices, by
+the renderer's face buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
 silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness;
@@ -66,7 +67,8 @@ class MonoData:
     sampled pixels (per frame (M, 2)); RGB (T, h, w, 3) or None; correspondences (pixels
     (T, P, 2), vertices (T, P) long (-1: none), confidences (T, P)) or None; tracks
     (positions (N, T, 2), visibility (N, T) bool) or None; the background colour; part-mask
-    pixels with their regions, and each vertex's region, or None."""
+    pixels with their regions, and each vertex's region, or None; per-frame image features
+    (T, D) or None."""
 
     cameras: Cameras
     masks: torch.Tensor
@@ -77,6 +79,7 @@ class MonoData:
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
     parts: tuple[list[torch.Tensor], list[torch.Tensor]] | None = None  # per frame part pixels (M, 2), regions (M,)
     vertex_region: torch.Tensor | None = None  # (N,) each vertex's region (:func:`part_regions`)
+    features: torch.Tensor | None = None  # (T, D) per-frame image features for :class:`FrameNet`
 
 
 @dataclass
@@ -94,7 +97,9 @@ class MonoSettings:
     gamma: float
     hidden_weight: float
     confidence: float
+    obj_vertices: int  # vertices L_obj and L_part compare (a fixed draw; all when the template has fewer)
     fit_scale: bool  # one camera cannot tell size from depth: off, the template keeps its own size
+    per_frame: str  # "free" or "network" (:class:`FrameNet`)
     offsets: bool  # per-vertex offsets of the rest surface, in the schedule's last phase
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
 
@@ -172,6 +177,46 @@ def interpolated(poses: Poses, fitted: np.ndarray) -> Poses:
                  pick(poses.translation, (1 - ww) * poses.translation[a] + ww * poses.translation[b]))
 
 
+def frame_encoding(T: int, dims: int = 8) -> torch.Tensor:
+    """4D-Animal's positional encoding of the frame index (T, dims): the sine and cosine of
+    pi 2^k t / T for k < dims / 2, so the slowest pair spans the sequence once."""
+    t = torch.arange(T, dtype=torch.float64)[:, None] / max(T, 1)
+    w = torch.pi * 2.0 ** torch.arange(dims // 2, dtype=torch.float64)
+    return torch.cat([torch.sin(t * w), torch.cos(t * w)], 1)
+
+
+class FrameNet(torch.nn.Module):
+    """The feature network (4D-Animal): a frame's input, its image features (z-scored over the
+    sequence; any backbone) beside the 8-d :func:`frame_encoding` of its index, is reduced to
+    ``width`` by a layer, goes through one hidden layer, and two output layers give the root's
+    correction (rotation vector; translation in body lengths) and the joint angles'. They are
+    added to the start poses (``base``), and start at zero, so the net starts at the start. A
+    frame's pose is a smooth function of its index and features, so neighbouring frames (and
+    held-out ones between them) are tied where free per-frame parameters are not."""
+
+    def __init__(self, T: int, bones: int, features: torch.Tensor | None = None, width: int = 64):
+        super().__init__()
+        x = frame_encoding(T)
+        if features is not None:
+            f = features.detach().double().cpu()
+            x = torch.cat([(f - f.mean(0)) / f.std(0).clamp(min=1e-8), x], 1)
+        self.register_buffer("x", x)
+        self.reduce, self.hidden = torch.nn.Linear(x.shape[1], width), torch.nn.Linear(width, width)
+        self.root, self.joints = torch.nn.Linear(width, 6), torch.nn.Linear(width, 3 * bones)
+        for layer in (self.root, self.joints):
+            torch.nn.init.zeros_(layer.weight)
+            torch.nn.init.zeros_(layer.bias)
+
+    def trunk(self) -> list[torch.nn.Parameter]:
+        return [*self.reduce.parameters(), *self.hidden.parameters()]
+
+    def forward(self, base: Poses, frames: list[int], body: float) -> Poses:
+        h = torch.relu(self.hidden(torch.relu(self.reduce(self.x[frames]))))
+        r, j = self.root(h), self.joints(h)
+        b = base.select(frames)
+        return Poses(b.theta + j.reshape(b.theta.shape), b.rotation + r[:, :3], b.translation + body * r[:, 3:])
+
+
 class MonocularFit:
     """The fit of one template to one camera's cues (see the module doc)."""
 
@@ -187,6 +232,9 @@ class MonocularFit:
         self.T = data.masks.shape[0]
         self.train, self.held = held_out_split(self.T, settings.held_out)
         self.gen = torch.Generator().manual_seed(seed)
+        N = len(self.rest)
+        self.obj = torch.arange(N, device=self.rest.device) if N <= settings.obj_vertices else \
+            torch.randperm(N, generator=self.gen)[:settings.obj_vertices].sort().values.to(self.rest.device)
         self.step = 0
         f = template.faces
         e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).sort(1).values
@@ -276,16 +324,15 @@ class MonocularFit:
                      self.template.vertex_colors.to(**self.like).clone())
 
     # ----------------------------------------------------------------------------- energy
-    def energy(self, frames: list[int], poses: Poses, shape: Shape, factors: dict[str, float],
-               colours: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """The weighted total and each (unweighted) term over the consecutive ``frames``
-        (poses: theirs), the cue terms' weights scaled by ``factors``."""
+    def _cue_terms(self, frames: list[int], poses: Poses, shape: Shape, colours: bool):
+        """Each cue term (unweighted) of each of the consecutive ``frames`` (poses: theirs), as
+        {term: {frame: value}} (L_time under the later frame of each pair), and the params."""
         d, s, t = self.data, self.s, self.template
         w = s.weights
         params = self._params(shape, poses)
         out = t(params)
         dtype = d.cameras.K.dtype
-        terms: dict[str, list[torch.Tensor]] = {k: [] for k in ("obj", "pix", "part", "mask", "rgb", "time")}
+        terms: dict[str, dict[int, torch.Tensor]] = {k: {} for k in ("obj", "pix", "part", "mask", "rgb", "time")}
         previous = None
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):
@@ -295,34 +342,49 @@ class MonocularFit:
             r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
             seen = visible_vertices(r.face_index, t.faces, len(V))[0]
             wv = torch.where(seen, 1.0, s.hidden_weight).to(dtype)
+            o = self.obj
             if w.get("obj", 0) > 0:
-                terms["obj"].append(L.chamfer_2d(uv, d.mask_points[f].to(dtype), wv, scale=self.half))
+                terms["obj"][f] = L.chamfer_2d(uv[o], d.mask_points[f].to(dtype), wv[o], scale=self.half)
             if d.parts is not None and w.get("part", 0) > 0:
-                terms["part"].append(L.part_chamfer(uv, d.vertex_region, d.parts[0][f].to(dtype), d.parts[1][f], wv,
-                                                    scale=self.half))
+                terms["part"][f] = L.part_chamfer(uv[o], d.vertex_region[o], d.parts[0][f].to(dtype), d.parts[1][f],
+                                                  wv[o], scale=self.half)
             if w.get("mask", 0) > 0:
-                terms["mask"].append(L.silhouette_l2(r.silhouette[0], d.masks[f]))
+                terms["mask"][f] = L.silhouette_l2(r.silhouette[0], d.masks[f])
             if colors is not None:
-                terms["rgb"].append(L.rgb_l1(r.rgb[0], d.images[f], r.silhouette[0]))
+                terms["rgb"][f] = L.rgb_l1(r.rgb[0], d.images[f], r.silhouette[0])
             if d.corr is not None and w.get("pix", 0) > 0:
                 xy, vid, conf = (x[f] for x in d.corr)
                 ok = vid >= 0
-                terms["pix"].append(L.correspondence_l2(uv[vid[ok]], xy[ok], conf[ok], s.confidence, scale=self.side))
+                terms["pix"][f] = L.correspondence_l2(uv[vid[ok]], xy[ok], conf[ok], s.confidence, scale=self.side)
             if d.tracks is not None and w.get("time", 0) > 0 and previous is not None:
                 g, uv_g, seen_g = previous  # the frame before, in this window
                 txy, tvis = d.tracks
-                terms["time"].append(L.track_l2(uv_g, uv, seen_g, txy[:, g], txy[:, f], tvis[:, g] & tvis[:, f],
-                                                scale=self.side))
+                terms["time"][f] = L.track_l2(uv_g, uv, seen_g, txy[:, g], txy[:, f], tvis[:, g] & tvis[:, f],
+                                              scale=self.side)
             previous = (f, uv.detach(), seen)
-        done = {k: torch.stack(v).mean() for k, v in terms.items() if v}
-        done["sym"] = L.symmetry(shape.beta, t.bone_pairs)
-        done["kine"] = L.joint_limits(params.theta, t.joint_limits)
-        done["temp"] = L.temporal(params.theta)
+        return terms, params
+
+    def _priors(self, shape: Shape, theta: torch.Tensor) -> dict[str, torch.Tensor]:
+        t = self.template
+        done = {"sym": L.symmetry(shape.beta, t.bone_pairs), "kine": L.joint_limits(theta, t.joint_limits),
+                "temp": L.temporal(theta)}
         if shape.offsets is not None:  # in body lengths: the weights carry no unit
             done["lap"] = L.laplacian(shape.offsets / self.body, self.edges)
             done["offset"] = (shape.offsets / self.body).pow(2).sum(-1).mean()
-        total = sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(out.vertices.dtype) for k, v in done.items())
-        return total, done
+        return done
+
+    def _total(self, done: dict[str, torch.Tensor], factors: dict[str, float]) -> torch.Tensor:
+        w = self.s.weights
+        return sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(self.like["dtype"]) for k, v in done.items())
+
+    def energy(self, frames: list[int], poses: Poses, shape: Shape, factors: dict[str, float],
+               colours: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The weighted total and each (unweighted) term over the consecutive ``frames``
+        (poses: theirs), the cue terms' weights scaled by ``factors``."""
+        terms, params = self._cue_terms(frames, poses, shape, colours)
+        done = {k: torch.stack(list(v.values())).mean() for k, v in terms.items() if v}
+        done |= self._priors(shape, params.theta)
+        return self._total(done, factors), done
 
     # ----------------------------------------------------------------------------- optimise
     def _window(self) -> list[int]:
@@ -333,10 +395,26 @@ class MonocularFit:
         r, i = starts[int(torch.randint(0, len(starts), (1,), generator=self.gen))]
         return r[i:i + n].tolist()
 
+    def _per_frame(self, poses: Poses) -> tuple:
+        """The per-frame parameters (``per_frame``): a function of frame indices to their poses,
+        the optimiser's groups of the global and of the joint parameters, and the function of
+        the fitted result to every frame's poses (held-out ones included)."""
+        lr = self.s.lr
+        if self.s.per_frame == "network":
+            net = FrameNet(self.T, self.template.num_bones, self.data.features).to(**self.like)
+            base = interpolated(poses.detach(), self.train)  # held-out frames between their neighbours
+            everything = list(range(self.T))
+            return (lambda frames: net(base, frames, self.body), [{"params": net.trunk() + list(net.root.parameters()),
+                    "lr": lr / 10}], [{"params": list(net.joints.parameters()), "lr": lr / 10}],
+                    lambda: net(base, everything, self.body).detach())
+        p = poses.leaf()
+        return (p.select, [{"params": [p.rotation], "lr": lr / 2}, {"params": [p.translation], "lr": lr * self.body / 4}],
+                [{"params": [p.theta], "lr": lr}], lambda: interpolated(p.detach(), self.train))
+
     def fit(self, poses: Poses, shape: Shape, on_iter=None) -> tuple[Poses, Shape, list[float]]:
         """All frames' poses and the shared shape from ``poses`` / ``shape`` (the start); the
         loss of each step."""
-        p = poses.leaf()
+        select, globals_, joints, result = self._per_frame(poses)
         offsets = torch.zeros_like(self.rest) if self.s.offsets else None
         sh = Shape(*(None if x is None else x.detach().clone().requires_grad_()
                      for x in (shape.beta, shape.scale, shape.colors, offsets)))
@@ -344,10 +422,9 @@ class MonocularFit:
         staged = self.s.schedule == "staged"
         self.step = 0  # the schedule's clock
         m1, m2 = (round(m * n) for m in MILESTONES[:2])
-        globals_ = [{"params": [p.rotation], "lr": lr / 2}, {"params": [p.translation], "lr": lr * self.body / 4}]
         if self.s.fit_scale:
             globals_.append({"params": [sh.scale], "lr": lr / 4})
-        joints = [{"params": [p.theta], "lr": lr}, {"params": [sh.beta], "lr": lr / 4}]
+        joints.append({"params": [sh.beta], "lr": lr / 4})
         colours = [{"params": [sh.colors], "lr": lr}]
         if sh.offsets is not None:  # the surface's own detail comes last, once the pose holds (4D-Animal)
             colours.append({"params": [sh.offsets], "lr": lr * self.body / 40})
@@ -358,7 +435,7 @@ class MonocularFit:
         def closure(with_colours: bool) -> torch.Tensor:
             frames = self._window()
             factors = schedule_factors(self.step, n, staged)
-            total, _ = self.energy(frames, p.select(frames), sh, factors, with_colours)
+            total, _ = self.energy(frames, select(frames), sh, factors, with_colours)
             self.step += 1
             return total
 
@@ -366,29 +443,43 @@ class MonocularFit:
             history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
         beta = self._proportions(sh.beta.detach())
         offsets = None if sh.offsets is None else sh.offsets.detach()
-        return interpolated(p.detach(), self.train), Shape(beta, sh.scale.detach(), sh.colors.detach(), offsets), history
+        return result(), Shape(beta, sh.scale.detach(), sh.colors.detach(), offsets), history
 
-    def frame_terms(self, poses: Poses, shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    def frame_terms(self, poses: Poses, shape: Shape, window: int = 8) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
-        where a term has no cue); a frame's L_time is that of the pair of frames ending there."""
+        where a term has no cue); a frame's L_time (and smoothness) is that of the pair of
+        frames ending there. Rendered a window of frames at a time, windows overlapping by
+        one frame so that every pair is in one."""
         losses, rows = np.zeros(self.T), np.full((self.T, len(MONO_TERMS)), np.nan)
         final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
+        col = {k: j for j, k in enumerate(MONO_TERMS)}
         with torch.no_grad():
-            for f in range(self.T):
-                total, terms = self.energy([f], poses.select([f]), shape, final, True)
-                if f > 0 and self.data.tracks is not None and self.s.weights.get("time", 0) > 0:
-                    pair = self.energy([f - 1, f], poses.select([f - 1, f]), shape, final, True)[1]
-                    terms["time"] = pair["time"]
-                    total = total + self.s.weights["time"] * final["time"] * pair["time"]
-                losses[f] = float(total)
-                for j, k in enumerate(MONO_TERMS):
-                    if k in terms:
-                        rows[f, j] = float(terms[k])
+            for a in range(0, max(self.T - 1, 1), window - 1):
+                frames = list(range(a, min(a + window, self.T)))
+                terms, params = self._cue_terms(frames, poses.select(frames), shape, True)
+                for i, f in enumerate(frames):
+                    done = {k: v[f] for k, v in terms.items() if f in v}
+                    done |= self._priors(shape, params.theta[i:i + 1])
+                    if i > 0:
+                        done["temp"] = L.temporal(params.theta[i - 1:i + 1])
+                    elif f > 0:  # the pair ending here was the last window's
+                        del done["temp"]
+                    for k, v in done.items():
+                        rows[f, col[k]] = float(v)
+        for f in range(self.T):
+            known = {k: torch.tensor(rows[f, j]) for k, j in col.items() if np.isfinite(rows[f, j])}
+            losses[f] = float(self._total(known, final))
         return losses, rows
 
     def posed(self, shape: Shape, poses: Poses):
-        """The template's Output for ``poses`` with ``shape``."""
-        return self.template(self._params(shape, poses))
+        """The template's Output for ``poses`` with ``shape`` (no gradient)."""
+        with torch.no_grad():
+            return self.template(self._params(shape, poses))
+
+    def final_weights(self) -> dict[str, float]:
+        """Each term's weight at the schedule's last step."""
+        final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
+        return {k: w * final.get(k, 1.0) for k, w in self.s.weights.items()}
 
     def _params(self, shape: Shape, poses: Poses):
         """The template's parameters of ``poses`` with ``shape`` (beta as :meth:`_proportions`)."""

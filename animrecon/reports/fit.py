@@ -82,11 +82,15 @@ def monocular_report(project, template, vertices, shape, views: dict, rendered: 
     for m in MILESTONES:
         axes[0].axvline(m * max(len(history), 1), color="gray", ls="--", lw=0.6)
     axes[0].set(title="total loss per step (dashed: the schedule's milestones)", xlabel="step", yscale="log")
+    top = 0.0
     for i, k in enumerate(MONO_TERMS):
         col = terms[:, i]
         if weights.get(k, 0) > 0 and np.isfinite(col).any() and (col[np.isfinite(col)] > 0).any():
             axes[1].plot(np.asarray(views["numbers"]), weights[k] * col, label=k, lw=1)
+            top = max(top, float(np.nanmax(weights[k] * col)))
     axes[1].set(title="weighted terms of each frame at the end", xlabel="frame", yscale="log")
+    if top > 0:  # a term at zero on some frames (smoothness at the first) would stretch the axis to 1e-30
+        axes[1].set_ylim(bottom=top * 1e-8)
     axes[1].legend(fontsize=7)
     _save(fig, project.path("reports") / f"{out.stem}_losses.png", "fit --monocular: loss curves",
           margins=dict(left=0.06, right=0.99, bottom=0.14, top=0.83, wspace=0.2))

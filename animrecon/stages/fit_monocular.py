@@ -7,7 +7,8 @@ camera is assumed: :func:`animrecon.io.cameras.assumed_camera`, the focal length
 that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
 (import-correspondences: L_pix and the start by PnP), ``tracks.h5`` (import-tracks: L_time) and
 ``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
-regions of ``fit_monocular.regions``),
+regions of ``fit_monocular.regions``), with ``--features`` per-frame image features for the
+feature network (``fit_monocular.per_frame``: network; :mod:`animrecon.io.features`),
 and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
 
 Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera and which
@@ -31,7 +32,7 @@ from animrecon.console import note, out as stdout, progress, warn, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, schedule_factors
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import assumed_camera, cameras_of, frame_poses, one_camera
@@ -57,7 +58,7 @@ def input_paths(project: Project, template: Path, cameras: Path, masks: Path, op
                             "masks": "make it with `animrecon segment-import`"})
     for role, (path, given) in optional.items():
         p = project.path(path)
-        if CUES[role] in off:
+        if CUES.get(role) in off:
             continue
         if p.exists():
             paths[role] = p
@@ -150,8 +151,17 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
                              f"{paths['template'].name} has {len(tmpl.vertices)} vertices")
     seed = project.config("project").seed
     data = data_of(views, rc, cfg, seed, device, regions, tmpl.part_labels.cpu().numpy())
+    per_frame = cfg.per_frame
+    if "features" in paths:
+        from animrecon.io.features import read_features
+
+        data.features = torch.as_tensor(read_features(paths["features"], views["numbers"]), device=device)
+        if per_frame != "network":
+            note(f"{paths['features'].name}: the per-frame poses come from the feature network (fit_monocular.per_frame "
+                 "network), as --features asks")
+            per_frame = "network"
     try:
-        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights), seed)
+        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights, per_frame=per_frame), seed)
     except ValueError as exc:
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
@@ -161,7 +171,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         correspondences: Path | None = None, tracks: Path | None = None, out: Path = Path("fit.h5"),
         camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None,
-        parts: Path | None = None) -> Path | None:
+        parts: Path | None = None, features: Path | None = None) -> Path | None:
     """Reads the ``template``, the ``cameras`` (one is fitted), the ``masks`` and the optional
     cues (``frames``, ``correspondences``, ``tracks``: by default the project's files of those
     names when present); writes ``out`` (``animrecon.fit``), ``fit_masks.h5``, PLYs and the
@@ -171,7 +181,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     off = switched_off(cfg, "fit_monocular", off, MONO_TERMS, project.config_file)
     optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
                 correspondences is not None), "tracks": (tracks or Path("tracks.h5"), tracks is not None),
-                "parts": (parts or Path("parts.h5"), parts is not None)}
+                "parts": (parts or Path("parts.h5"), parts is not None),
+                **({"features": (features, True)} if features is not None else {})}
     paths = input_paths(project, template, cameras, masks, optional, off)
     name, full, _ = one_camera(camera, paths.get("cameras", project.path(cameras)), paths["masks"], "to fit")
     out = project.path(out)
@@ -208,10 +219,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         poses, shape, history = fitter.fit(poses, fitter.initial_shape(), on_iter=lambda: bar.advance(task))
         bar.update(task, completed=cfg.iters)
     losses, terms = fitter.frame_terms(poses, shape)
-    final = schedule_factors(cfg.iters, cfg.iters, cfg.schedule == "staged")
-    effective = {k: w * final.get(k, 1.0) for k, w in weights.items()}  # the weights at the last step
-    with torch.no_grad():
-        posed = fitter.posed(shape, poses)
+    effective = fitter.final_weights()
+    posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
     numbers = views["numbers"]
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
@@ -227,7 +236,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": losses, "terms": terms,
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers, **camera_datasets(one, len(numbers))}, compress=True,
-        attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule, **held},
+        attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
+               "per_frame": fitter.s.per_frame, **held},
         **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
     written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,

@@ -331,3 +331,63 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     r = json.loads((project / "r.json").read_text())["frames"]
     assert m["held_out"]["frames"] == 4 and m["fitted"]["frames"] == 6 and 0 < m["held_out"]["iou"] <= 1
     assert r["held_out"]["frames"] == 4 and 10 < r["psnr"] < 60 and r["size"] == [64, 48]
+
+
+def test_the_frame_network_starts_at_the_start_and_ties_neighbours():
+    """FrameNet: 4D-Animal's 8-d encoding of the frame index (hand values), output layers at
+    zero so the poses are the start's, and a pull on some frames moves the frames between
+    them too (free per-frame parameters would leave them where they were)."""
+    import torch
+
+    from animrecon.fitting.monocular import FrameNet, frame_encoding
+    from animrecon.models.template import Poses
+
+    enc = frame_encoding(10)
+    assert enc.shape == (10, 8)
+    np.testing.assert_allclose(enc[0], [0, 0, 0, 0, 1, 1, 1, 1], atol=1e-12)
+    np.testing.assert_allclose(enc[5, [0, 4]], [np.sin(np.pi / 2), np.cos(np.pi / 2)], atol=1e-12)  # pi t / T
+    np.testing.assert_allclose(enc[1, 3], np.sin(8 * np.pi / 10), atol=1e-12)
+    T, B = 10, 4
+    g = torch.Generator().manual_seed(0)
+    base = Poses(torch.randn(T, B, 3, generator=g, dtype=torch.float64), torch.randn(T, 3, generator=g, dtype=torch.float64),
+                 torch.randn(T, 3, generator=g, dtype=torch.float64))
+    features = torch.cat([torch.randn(T, 5, generator=g), torch.ones(T, 1)], 1)  # a constant column: no NaN
+    net = FrameNet(T, B, features).double()
+    assert net.x.shape == (T, 6 + 8) and torch.isfinite(net.x).all()
+    out = net(base, list(range(T)), body=2.0)
+    for a, b in zip(out.tensors(), base.tensors()):
+        torch.testing.assert_close(a, b)
+    opt = torch.optim.Adam(net.parameters(), lr=0.01)
+    pulled = [0, 4, 8]
+    for _ in range(60):
+        opt.zero_grad()
+        d = net(base, pulled, body=2.0).translation - base.translation[pulled]
+        ((d - torch.tensor([1.0, 0, 0], dtype=torch.float64)) ** 2).sum().backward()
+        opt.step()
+    moved = (net(base, list(range(T)), body=2.0).translation - base.translation).detach()[:, 0]
+    assert (moved[pulled] > 0.5).all() and (moved[[2, 6]] > 0.3).all(), moved
+
+
+def test_features_feed_the_network_and_bad_ones_are_refused(project, capsys):
+    """--features: (T, D) per-frame features by frame number; a file of the wrong shape, with
+    NaN, without some frames, or holding objects is a one-line error and writes nothing; a
+    good one runs the fit with the feature network."""
+    rng = np.random.default_rng(0)
+    feats = rng.normal(size=(10, 16)).astype(np.float32)
+    np.savez(project / "bad_shape.npz", features=feats[None])
+    nan = feats.copy()
+    nan[3, 2] = np.nan
+    np.savez(project / "nan.npz", features=nan)
+    np.savez(project / "short.npz", features=feats[:6], frames=np.arange(6))
+    np.savez(project / "objects.npz", features=np.array([{"a": 1}] * 10, dtype=object))
+    np.savez(project / "feats.npz", features=feats[::-1], frames=np.arange(10)[::-1])  # rows in any order
+    args = ["-p", project, "fit", "--monocular", "--camera", "cam1", "--features"]
+    for name, *words in (("bad_shape.npz", "shape (1, 10, 16)", "(frames, dims)"), ("nan.npz", "NaN", "1 of 10 rows"),
+                         ("short.npz", "no features for 4 of the 10 frames", "0 to 5"),
+                         ("objects.npz", "never unpickled")):
+        one_line_error(capsys, [*args, name], name, *words)
+        assert not (project / "fit.h5").exists()
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=6", "fit", "--monocular", "--camera", "cam1",
+                 "--features", "feats.npz"]) == 0
+    assert "feature network" in capsys.readouterr().err
+    assert read_artifact(project / "fit.h5", "animrecon.fit").attrs["per_frame"] == "network"
