@@ -1,7 +1,8 @@
 # One camera, no keypoints (4D-Animal): the template fitted to one camera's masks, dense
 # pixel-to-vertex correspondences (a CSE model's, here synth's) and point tracks (CoTracker's
 # layout), then scored in the cameras it never saw. Run `make` in a project folder
-# (PRESET=tiny|small|fly-around, CAMERA=cam1, SEED=N). With your own video: put your masks in raw/masks/,
+# (PRESET=tiny|small|fly-around|pig-fly-around, CAMERA=cam1, SEED=N; pig-fly-around: 200 frames of
+# the PIG, about a quarter of an hour). With your own video: put your masks in raw/masks/,
 # your frames in raw/frames/, a calibration with one camera, your CSE maps and tracks, and
 # start at masks.h5.
 ANIMRECON ?= animrecon
@@ -16,7 +17,7 @@ all: reports/metrics.json
 synth.json:
 	$(ANIMRECON) synth $(PRESET) --out . --seed $(SEED)
 
-# a still rig's calibration.toml, or (PRESET=fly-around) each moving camera's pose per frame
+# a still rig's calibration.toml, or (PRESET=fly-around, pig-fly-around) each moving camera's pose per frame
 cameras.h5: synth.json
 	$(ANIMRECON) import-calibration $(if $(wildcard raw/cameras),raw/cameras,raw/calibration.toml)
 
