@@ -2,17 +2,17 @@
 the held-out protocol, the ablations and the speed.
 
 The PIG walking in a spotted coat its template lacks (or the bee), seen by cam1 of a rig that
-flies round it (a pose per frame, imported from raw/cameras/), with synth's cues: masks, RGB, part masks (truth/parts, as a part segmenter's
-labels), CSE-like correspondences and point tracks with their noise. 4D-Animal's protocol
+flies round it (a pose per frame, imported from raw/cameras/), with synth's cues: masks, RGB,
+part masks (truth/parts, as a part segmenter's labels), CSE-like correspondences and point tracks with their noise. 4D-Animal's protocol
 (fit_monocular.held_out [15, 5]): the fit never reads the cues of the held-out frames. For each
 run, on cam1's held-out frames: mask IoU (mean, and the worst frame's), PSNR and SSIM of the
 colour render; over all frames: the template joints' MPJPE after one similarity for the
 sequence, as a share of the body length, and the acceleration error (jitter); the fit's
 seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, and network
 (fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
-has no image backbone to give it features). The paper's ablation directions: without L_part the worst frame's IoU drops, without L_time the jitter
-rises, without L_pix the joints' error rises, one-step does worse than staged). Targets (the
-issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
+has no image backbone to give it features). The paper's ablation directions: without L_part
+the worst frame's IoU drops, without L_time the jitter rises, without L_pix the joints' error
+rises, one-step does worse than staged. Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
 the body length, 200 frames in under 15 minutes.
 
     python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 300]
@@ -41,7 +41,7 @@ PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a
 }
 
 
-def prepare(p: Path, preset: str, frames: int, iters: int, seed: int) -> None:
+def prepare(p: Path, preset: str, frames: int, seed: int) -> None:
     cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed)
     cli("-p", p, "import-calibration", "raw/cameras")
     cli("-p", p, "segment-import")
@@ -50,7 +50,7 @@ def prepare(p: Path, preset: str, frames: int, iters: int, seed: int) -> None:
     (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     cli("-p", p, "segment-import", "truth/parts", "--out", "parts.h5", "--frames-out", "parts_frames.h5")
     cfg["segment_import"] = {k: v for k, v in cfg["segment_import"].items() if k not in ("labels", "part_map")}
-    cfg["fit_monocular"] = {**cfg.get("fit_monocular", {}), "held_out": [15, 5], "iters": iters}
+    cfg["fit_monocular"] = {**cfg.get("fit_monocular", {}), "held_out": [15, 5]}
     (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     cli("-p", p, "import-correspondences", "raw/cse/cam1.npz", "--camera", "cam1")
     cli("-p", p, "import-tracks", "raw/tracks/cam1.npz", "--camera", "cam1")
@@ -95,9 +95,9 @@ def main() -> None:
 
     t0 = time.perf_counter()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_monocular_"))
-    p = work / args.preset
+    p = work / f"{args.preset}_{args.frames}_seed{args.seed}"  # a project per scene: --work reused is the same data
     if not (p / "tracks.h5").exists():
-        prepare(p, args.preset, args.frames, args.iters, args.seed)
+        prepare(p, args.preset, args.frames, args.seed)
     print(f"fit --monocular on synth {args.preset}: cam1, {args.frames} frames, {args.iters} steps, held out [15, 5]; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
     print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
@@ -106,7 +106,8 @@ def main() -> None:
     rows = {}
     for name in args.runs:
         before, after = RUNS[name]
-        seconds = cli("-p", p, *before, "fit", "--monocular", "--camera", "cam1", "-o", f"fit_{name}.h5", *after)
+        seconds = cli("-p", p, "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
+                      "cam1", "-o", f"fit_{name}.h5", *after)
         r = rows[name] = scores(p, name, seconds)
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
               f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f} |", flush=True)

@@ -373,10 +373,6 @@ class MonocularFit:
             done["offset"] = (shape.offsets / self.body).pow(2).sum(-1).mean()
         return done
 
-    def _total(self, done: dict[str, torch.Tensor], factors: dict[str, float]) -> torch.Tensor:
-        w = self.s.weights
-        return sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(self.like["dtype"]) for k, v in done.items())
-
     def energy(self, frames: list[int], poses: Poses, shape: Shape, factors: dict[str, float],
                colours: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The weighted total and each (unweighted) term over the consecutive ``frames``
@@ -384,7 +380,8 @@ class MonocularFit:
         terms, params = self._cue_terms(frames, poses, shape, colours)
         done = {k: torch.stack(list(v.values())).mean() for k, v in terms.items() if v}
         done |= self._priors(shape, params.theta)
-        return self._total(done, factors), done
+        w = self.s.weights
+        return sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(self.like["dtype"]) for k, v in done.items()), done
 
     # ----------------------------------------------------------------------------- optimise
     def _window(self) -> list[int]:
@@ -450,8 +447,7 @@ class MonocularFit:
         where a term has no cue); a frame's L_time (and smoothness) is that of the pair of
         frames ending there. Rendered a window of frames at a time, windows overlapping by
         one frame so that every pair is in one."""
-        losses, rows = np.zeros(self.T), np.full((self.T, len(MONO_TERMS)), np.nan)
-        final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
+        rows = np.full((self.T, len(MONO_TERMS)), np.nan)
         col = {k: j for j, k in enumerate(MONO_TERMS)}
         with torch.no_grad():
             for a in range(0, max(self.T - 1, 1), window - 1):
@@ -466,10 +462,9 @@ class MonocularFit:
                         del done["temp"]
                     for k, v in done.items():
                         rows[f, col[k]] = float(v)
-        for f in range(self.T):
-            known = {k: torch.tensor(rows[f, j]) for k, j in col.items() if np.isfinite(rows[f, j])}
-            losses[f] = float(self._total(known, final))
-        return losses, rows
+        final = self.final_weights()
+        weights = np.array([final.get(k, 0.0) for k in MONO_TERMS])
+        return np.nansum(rows * weights, axis=1), rows
 
     def posed(self, shape: Shape, poses: Poses):
         """The template's Output for ``poses`` with ``shape`` (no gradient)."""
