@@ -6,7 +6,8 @@ SoftRas semantics (Liu et al. 2019; PyTorch3D's ``SoftSilhouetteShader`` and
 ``D(p, f) = sigmoid(s * d(p, f)^2 / sigma)`` with ``d`` the distance from the pixel centre to
 the face's projected triangle and ``s = +1`` inside, ``-1`` outside;
 
-- silhouette: ``1 - prod_f (1 - D(p, f))``;
+- silhouette: ``1 - prod_f (1 - D(p, f))`` where a face covers p, else the nearest face's
+  ``D(p, f)`` alone (:func:`_log_uncovered`: the one-half level stays the outline on a fine mesh);
 - RGB (soft z-buffer): ``sum_f w_f c_f(p) + w_bg c_bg`` with
   ``w_f ~ D(p, f) exp(zeta_f / gamma)``, ``w_bg ~ exp(eps / gamma)``, ``zeta`` the normalised
   inverse depth (near = 1, far = 0) and ``c_f(p)`` the vertex colours interpolated at p;
@@ -148,6 +149,22 @@ def _barycentrics(tri: torch.Tensor, p: torch.Tensor) -> torch.Tensor:
     return bary / bary.sum(-1, keepdim=True).clamp(min=1e-12)
 
 
+def _log_uncovered(prob: torch.Tensor, inside: torch.Tensor, pix: torch.Tensor, n: int) -> torch.Tensor:
+    """log(1 - silhouette) per pixel (n,) from the (face, pixel) pairs' probabilities: at a
+    pixel whose centre a face covers, SoftRas's OR of every face near it (the inside fills,
+    interior edges too); at any other pixel, the nearest face alone. SoftRas's OR everywhere
+    treats each face as independent evidence: on a mesh whose faces are smaller than a pixel,
+    the tens of faces along the outline add up outside it and the silhouette grows (at sigma
+    0.5 px^2 the PIG's by about a pixel all round), so a fit shrinks the animal to match; here
+    the one-half level is the outline at any mesh density."""
+    log_keep = torch.log1p(-prob.clamp(max=1 - 1e-7))
+    covered = torch.zeros(n, dtype=torch.bool, device=prob.device).index_fill(0, pix[inside], True).index_select(0, pix)
+    acc = torch.zeros(n, dtype=prob.dtype, device=prob.device).index_add(0, pix[covered], log_keep[covered])
+    near = torch.zeros(n, dtype=prob.dtype, device=prob.device).scatter_reduce(
+        0, pix[~covered], prob[~covered], reduce="amax", include_self=True)
+    return acc + torch.log1p(-near.clamp(max=1 - 1e-7))
+
+
 def _soft_rgb(tri: torch.Tensor, zfaces: torch.Tensor, fcolors: torch.Tensor, face: torch.Tensor, p: torch.Tensor,
               pix: torch.Tensor, prob: torch.Tensor, size: tuple[int, int], gamma: float, eps: float,
               bg: torch.Tensor) -> torch.Tensor:
@@ -207,8 +224,7 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, *
         p, pix = torch.stack([px, py], -1).to(dtype), py * W + px
         d2 = _signed_d2(tri, face, p, edge, param, inside)
         prob = torch.sigmoid(-d2 / sigma)
-        log_keep = torch.log1p(-prob.clamp(max=1 - 1e-7))
-        acc = torch.zeros(H * W, dtype=dtype, device=device).index_add(0, pix, log_keep)
+        acc = _log_uncovered(prob, inside, pix, H * W)
         sil.append((1 - torch.exp(acc)).reshape(H, W))
         zfaces = z[faces]  # (F, 3)
         if buffers:  # the nearest covering face per pixel; perspective-correct depth (1/z is linear)
@@ -250,13 +266,32 @@ def visible_vertices(face_index: torch.Tensor, faces: torch.Tensor, n_vertices: 
 
 def hard_silhouettes(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, moving: bool = False) -> np.ndarray:
     """Silhouettes (C, T, H, W) uint8 (0 / 1) of meshes (T, N, 3) at the cameras' size: the
-    soft renderer at a sharpness of 0.05 px^2, thresholded at one half (what ``fit`` writes to
-    ``fit_masks.h5`` for ``evaluate``). ``moving``: ``cameras`` are one camera's pose at each
-    frame (T entries), and the result is (1, T, H, W)."""
+    pixels whose centre a front face covers (the face buffer; what ``fit`` writes to
+    ``fit_masks.h5`` for ``evaluate``, and what a ray caster or a segmenter's mask holds).
+    A soft silhouette thresholded at one half is no hard one: along the outline several faces
+    each below one half add up above it, and the mask grows by about half a pixel (measured:
+    5% of a 1,200-pixel PIG). ``moving``: ``cameras`` are one camera's pose at each frame (T
+    entries), and the result is (1, T, H, W)."""
     W, H = cameras.size
     out = np.zeros((1 if moving else len(cameras), len(vertices), H, W), np.uint8)
     with torch.no_grad():
         for t in range(len(vertices)):
             cams = cameras.select([t]) if moving else cameras
-            out[:, t] = (soft_silhouette(vertices[t], faces, cams, sigma=0.05) > 0.5).cpu().numpy()
+            r = render_mesh(vertices[t], faces, cams, sigma=1e-3, buffers=True)
+            out[:, t] = (r.face_index >= 0).cpu().numpy()
     return out
+
+
+def hard_colours(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor, cameras: Cameras,
+                 background=(1.0, 1.0, 1.0)) -> torch.Tensor:
+    """The mesh (N, 3) in colour (C, H, W, 3) as a ray caster draws it: at each pixel whose
+    centre a front face covers, that nearest face's vertex colours (N, 3) interpolated at the
+    centre; the background elsewhere. What ``fit --monocular`` writes for ``evaluate``'s PSNR
+    and SSIM: the soft z-buffer lends the nearest face's colour to pixels within its blur radius
+    outside the outline."""
+    with torch.no_grad():
+        r = render_mesh(vertices, faces, cameras, sigma=1e-3, buffers=True)
+        fi = r.face_index
+        col = (colors[faces[fi.clamp(min=0)]] * r.barycentrics[..., None]).sum(-2)
+        bg = torch.as_tensor(background, dtype=col.dtype, device=col.device)
+        return torch.where((fi >= 0)[..., None], col, bg)

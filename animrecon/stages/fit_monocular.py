@@ -90,16 +90,13 @@ def data_of(views: dict, cameras, cfg, seed: int, device, regions: np.ndarray | 
 def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor, cameras, background) -> np.ndarray:
     """The fit in colour (T, h, w, 3) uint8 in the fitted camera at the render size (``cameras``:
     one, or one per frame), what ``evaluate`` scores against ``frames.h5`` (PSNR, SSIM)."""
-    from animrecon.render.mesh import render_mesh
+    from animrecon.render.mesh import hard_colours
 
     W, H = cameras.size
     out = np.zeros((len(vertices), H, W, 3), np.uint8)
-    with torch.no_grad():
-        for t in range(len(vertices)):
-            cam = cameras.at_frame(t)
-            r = render_mesh(vertices[t].double(), faces, cam, colors=colors.double().clamp(0, 1), sigma=0.05,
-                            background=background, buffers=False)
-            out[t] = (r.rgb[0].clamp(0, 1) * 255).round().byte().numpy()
+    for t in range(len(vertices)):
+        rgb = hard_colours(vertices[t].double(), faces, colors.double().clamp(0, 1), cameras.at_frame(t), background)
+        out[t] = (rgb[0].clamp(0, 1) * 255).round().byte().numpy()
     return out
 
 

@@ -41,6 +41,38 @@ def test_small_sigma_matches_the_hard_ray_cast_silhouette():
     assert (S & hard).sum() / (S | hard).sum() >= 0.99
 
 
+def test_soft_silhouette_outline_does_not_grow_on_a_fine_mesh():
+    """A mesh of faces much smaller than a pixel (a sphere of 20,480 faces at 40 px across):
+    the soft silhouette's one-half level stays at the outline (the face buffer's pixels, the
+    ray caster's), where SoftRas's OR over every face near a pixel grows it by about a pixel
+    at sigma 0.5 px^2 (reconstructed beside it from the same faces)."""
+    import trimesh
+
+    from animrecon.render.mesh import render_mesh
+
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.5)
+    V, F = torch.as_tensor(m.vertices), torch.as_tensor(m.faces, dtype=torch.long)
+    c = cams(1, size=64, f=120.0)
+    r = render_mesh(V, F, views(c, 64), sigma=0.5)
+    hard = r.face_index[0] >= 0
+    soft = r.silhouette[0] > 0.5
+    assert (soft ^ hard).sum() <= 0.01 * hard.sum()
+    # the radius of the disc both see: 0.5 / 3 * 120 = 20 px
+    assert abs(float(hard.sum()) - np.pi * 20 ** 2) < 0.03 * np.pi * 20 ** 2
+    # SoftRas's OR of every face within the blur radius, from the same probabilities
+    from animrecon.render.mesh import _signed_d2, near_pairs, project
+
+    cam = views(c, 64)
+    uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
+    tri = uv[F]
+    area = (tri[:, 1, 0] - tri[:, 0, 0]) * (tri[:, 2, 1] - tri[:, 0, 1]) - (tri[:, 1, 1] - tri[:, 0, 1]) * (tri[:, 2, 0] - tri[:, 0, 0])
+    face, px, py, edge, param, inside = near_pairs(tri, area < 0, float(np.sqrt(0.5 * np.log(1e4))), 64, 64)
+    prob = torch.sigmoid(-_signed_d2(tri, face, torch.stack([px, py], -1).double(), edge, param, inside) / 0.5)
+    acc = torch.zeros(64 * 64, dtype=torch.float64).index_add(0, py * 64 + px, torch.log1p(-prob.clamp(max=1 - 1e-7)))
+    softras = (1 - torch.exp(acc)).reshape(64, 64) > 0.5
+    assert (softras & ~hard).sum() > 0.08 * hard.sum()
+
+
 def test_views_batched_equal_single_views():
     V, F = box()
     c = cams(3)
@@ -106,6 +138,26 @@ def test_flat_colour_inside_the_silhouette_and_background_outside():
     torch.testing.assert_close(out.rgb[inside], colors[0].expand(int(inside.sum()), 3), atol=1e-6, rtol=0)
     torch.testing.assert_close(out.rgb[outside], torch.tensor([1.0, 0, 0], dtype=torch.float64).expand(int(outside.sum()), 3),
                                atol=1e-3, rtol=0)
+
+
+def test_hard_colours_are_the_ray_casters_pixels():
+    """hard_colours: the ray caster's mask exactly (every pixel), vertex colours interpolated
+    inside (a colour linear in x comes back linear), the background outside."""
+    from animrecon.render.mesh import hard_colours, hard_silhouettes
+    from animrecon.synth.bee import build_bee
+    from animrecon.synth.render import RayRenderer
+    from animrecon.synth.rig import ring_rig
+
+    t = build_bee()
+    c = ring_rig(2, (96, 96), np.random.default_rng(1), target=(0.0, 0.0, -2.0))
+    hard = RayRenderer(c, t.faces.numpy(), t.vertex_colors.numpy(), t.part_labels.numpy()).render(t.vertices.numpy()).mask
+    x = t.vertices[:, 0]
+    colors = torch.stack([(x - x.min()) / (x.max() - x.min()), torch.full_like(x, 0.5), torch.zeros_like(x)], 1)
+    rgb = hard_colours(t.vertices, t.faces, colors, views(c, 96), background=(0.0, 0.0, 1.0))
+    mine = ~(rgb == torch.tensor([0.0, 0.0, 1.0], dtype=rgb.dtype)).all(-1)
+    assert np.array_equal(mine.numpy(), hard)
+    assert np.array_equal(hard_silhouettes(t.vertices[None], t.faces, views(c, 96))[:, 0].astype(bool), hard)
+    assert torch.allclose(rgb[mine][:, 1], torch.tensor(0.5, dtype=rgb.dtype)) and float(rgb[mine][:, 0].std()) > 0.1
 
 
 def test_depth_and_face_index_match_the_ray_caster():
