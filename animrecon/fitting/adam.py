@@ -13,6 +13,10 @@ def adam(groups: list[dict], iters: int, closure, floor: float, tol: float, pati
     to ``floor`` times its own; stops early once the loss has not improved by ``tol``
     (relative) for ``patience`` iterations, counted from iteration ``settle`` on (before it
     the energy itself may still change: an annealed kernel). ``closure()`` returns the loss.
+    A group with ``"rows": True`` holds per-frame parameters (one row a frame) fitted a few
+    frames at a step: a row whose gradient is zero at a step (its frame was not in the step's
+    mini-batch) keeps its value and its Adam moments (a lazy Adam), where plain Adam would
+    move it on by its stale momentum, about ten steps' worth after each visit.
     Returns the loss of each iteration."""
     if iters <= 0:
         return []
@@ -23,7 +27,9 @@ def adam(groups: list[dict], iters: int, closure, floor: float, tol: float, pati
         opt.zero_grad(set_to_none=True)
         loss = closure()
         loss.backward()
+        idle = _idle_rows(opt)
         opt.step()
+        _restore(opt, idle)
         sched.step()
         value = float(loss.detach())
         history.append(value)
@@ -38,3 +44,30 @@ def adam(groups: list[dict], iters: int, closure, floor: float, tol: float, pati
             if since >= patience:
                 break
     return history
+
+
+def _idle_rows(opt: torch.optim.Optimizer) -> list[tuple]:
+    """For each parameter of a ``rows`` group, the rows whose gradient is all zero, with their
+    values and Adam moments before the step."""
+    idle = []
+    for g in opt.param_groups:
+        if not g.get("rows"):
+            continue
+        for p in g["params"]:
+            if p.grad is None or p.dim() == 0:
+                continue
+            rows = p.grad.reshape(len(p), -1).eq(0).all(1)
+            if bool(rows.any()):
+                st = opt.state.get(p, {})
+                idle.append((p, rows, p.detach()[rows].clone(),
+                             {k: v[rows].clone() for k, v in st.items() if torch.is_tensor(v) and v.shape == p.shape}))
+    return idle
+
+
+def _restore(opt: torch.optim.Optimizer, idle: list[tuple]) -> None:
+    with torch.no_grad():
+        for p, rows, value, moments in idle:
+            p[rows] = value
+            st = opt.state[p]
+            for k, v in moments.items():
+                st[k][rows] = v

@@ -45,3 +45,29 @@ def test_settle_defers_the_early_stop():
     assert len(adam([{"params": [x], "lr": 0.1}], 100, closure, 0.1, 0.0, 5)) == 6
     calls.clear()
     assert len(adam([{"params": [x], "lr": 0.1}], 100, closure, 0.1, 0.0, 5, settle=40)) == 46
+
+
+def test_rows_without_a_gradient_stay_put_in_a_rows_group():
+    """Per-frame rows fitted a mini-batch at a time: a row outside the step's batch keeps its
+    value and moments (lazy Adam); plain Adam moves it on by its stale momentum. The row
+    that is fitted at every step moves exactly as plain Adam moves it."""
+    def run(rows: bool) -> torch.Tensor:
+        x = torch.zeros(3, 2, requires_grad=True)
+        step = [0]
+
+        def closure():
+            step[0] += 1
+            batch = [0, 1] if step[0] <= 5 else [0]  # rows 0 and 1 for 5 steps, then row 0 alone
+            return ((x[batch] - 1) ** 2).sum()
+
+        adam([{"params": [x], "lr": 0.1, "rows": rows}], 10, closure, 1.0, 0.0, 100)
+        return x.detach()
+
+    lazy, plain = run(True), run(False)
+    assert torch.equal(lazy[2], torch.zeros(2))  # never in a batch: never moved
+    assert plain[1, 0] > lazy[1, 0] + 0.1  # plain Adam kept moving row 1 after its last visit
+    torch.testing.assert_close(lazy[0], plain[0])
+    # row 1 after its 5 visits: what plain Adam gives at 5 steps
+    x = torch.zeros(2, requires_grad=True)
+    adam([{"params": [x], "lr": 0.1}], 5, lambda: ((x - 1) ** 2).sum(), 1.0, 0.0, 100)
+    torch.testing.assert_close(lazy[1], x.detach())
