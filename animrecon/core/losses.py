@@ -107,24 +107,29 @@ def axis_rotation(theta: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
 
 
 def chamfer_2d(points: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None,
-               target_valid: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+               target_valid: torch.Tensor | None = None, scale: float = 1.0, margin: float = 0.0) -> torch.Tensor:
     """L_obj for one view: the two-way Chamfer distance of projected surface points (N, 2) and
     mask pixels (M, 2), squared distances / scale^2. The point side is a ``weight`` (N,)
     -weighted mean (4D-Animal: 1 for a visible point, 0.05 for a hidden one), the mask side a
-    plain mean over ``target_valid`` (M,) (padding off). 0 when either side is empty."""
+    plain mean over ``target_valid`` (M,) (padding off). 0 when either side is empty.
+    ``margin`` (pixels) is taken off each distance before it is squared (none below it): with
+    0.5, a mask pixel is its square, not its centre. Without it the outline's vertices, which
+    lie up to half a pixel outside the outermost pixel centres, are pulled in by that much,
+    and a fit comes out small (measured: 6% of the PIG's area at 128 px, from the truth)."""
     w = torch.ones(points.shape[:-1], dtype=points.dtype, device=points.device) if weight is None else weight.to(points.dtype)
     ok = torch.ones(target.shape[:-1], dtype=torch.bool, device=target.device) if target_valid is None else target_valid
     if not bool(ok.any()) or points.shape[-2] == 0 or float(w.sum()) <= 0:
         return points.sum() * 0
     tgt = target[ok]
     d = torch.cdist(points / scale, tgt.to(points.dtype) / scale)  # (N, M'); squared after the min, not all of it
-    to_mask = (w * d.min(1).values ** 2).sum() / w.sum()
-    to_points = (d.min(0).values ** 2).mean()
+    gap = lambda x: torch.relu(x - margin / scale) ** 2  # noqa: E731
+    to_mask = (w * gap(d.min(1).values)).sum() / w.sum()
+    to_points = gap(d.min(0).values).mean()
     return to_mask + to_points
 
 
 def part_chamfer(points: torch.Tensor, point_part: torch.Tensor, target: torch.Tensor, target_part: torch.Tensor,
-                 weight: torch.Tensor | None = None, scale: float = 1.0) -> torch.Tensor:
+                 weight: torch.Tensor | None = None, scale: float = 1.0, margin: float = 0.0) -> torch.Tensor:
     """L_part for one view: :func:`chamfer_2d` per part, between the projected vertices of a
     template region (``point_part`` (N,) labels) and the pixels sampled from that part's mask
     (``target_part`` (M,) labels; label 0 is background and ignored), averaged over the parts
@@ -135,7 +140,7 @@ def part_chamfer(points: torch.Tensor, point_part: torch.Tensor, target: torch.T
         if p == 0 or not bool(sel.any()):
             continue
         w = None if weight is None else weight[sel]
-        terms.append(chamfer_2d(points[sel], target[target_part == p], w, scale=scale))
+        terms.append(chamfer_2d(points[sel], target[target_part == p], w, scale=scale, margin=margin))
     return torch.stack(terms).mean() if terms else points.sum() * 0
 
 

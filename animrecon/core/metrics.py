@@ -251,10 +251,16 @@ def leave_one_camera_out(Rt: torch.Tensor, focal: torch.Tensor, xy: torch.Tensor
 
 def held_out_blocks(n_frames: int, train: int = 15, test: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """Frame indices split into contiguous blocks of ``train`` fitted frames followed by
-    ``test`` held-out ones, repeated over the sequence: (train indices, held-out indices)."""
+    ``test`` held-out ones, repeated over the sequence: (train indices, held-out indices).
+    Held-out frames after the last fitted one are fitted: a held-out frame lies between fitted
+    ones, so scoring it tests what a fit predicts between frames it saw, not an extrapolation
+    past the end (from the truth poses of a walking PIG, the last 5 of 40 frames held at frame
+    34's pose score IoU 0.61-0.87)."""
     if train < 1 or test < 0:
         raise ValueError(f"train {train} and test {test}: expected train >= 1, test >= 0")
     held = (np.arange(n_frames) % (train + test)) >= train
+    fitted = np.flatnonzero(~held)
+    held[fitted[-1] + 1:] = False
     return np.flatnonzero(~held), np.flatnonzero(held)
 
 

@@ -127,6 +127,12 @@ def test_chamfer_2d_by_hand_with_a_hidden_point_down_weighted():
     g = torch.rand(5, 2, **f64).requires_grad_()
     target, w = torch.rand(7, 2, **f64) * 3, torch.rand(5, **f64)
     assert gradcheck(lambda p: L.chamfer_2d(p, target, w, scale=1.5), (g,))
+    # a margin of half a pixel: distances 1 and sqrt(5) less 0.5; under the margin, nothing
+    m = 0.5
+    assert torch.isclose(L.chamfer_2d(pts, mask, margin=m), t64(((1 - m) ** 2 + (5 ** 0.5 - m) ** 2) / 2 + (1 - m) ** 2))
+    assert L.chamfer_2d(t64([[0.3, 0.2]]), t64([[0.0, 0]]), margin=m) == 0
+    assert torch.isclose(L.chamfer_2d(pts, mask, scale=2.0, margin=m), L.chamfer_2d(pts, mask, margin=m) / 4)
+    assert gradcheck(lambda p: L.chamfer_2d(p, target, w, scale=1.5, margin=0.2), (g,))
 
 
 def test_part_chamfer_averages_the_parts_the_masks_show():

@@ -152,6 +152,8 @@ def test_held_out_blocks_follow_the_15_and_5_protocol():
     train, test = held_out_blocks(45)
     assert test.tolist() == [15, 16, 17, 18, 19, 35, 36, 37, 38, 39]
     assert len(train) == 35 and set(train) | set(test) == set(range(45)) and not set(train) & set(test)
+    train, test = held_out_blocks(40)  # the last block would follow the last fitted frame: fitted
+    assert test.tolist() == [15, 16, 17, 18, 19] and train.tolist() == [*range(15), *range(20, 40)]
     assert held_out_blocks(10, 2, 0)[1].size == 0
 
 

@@ -272,7 +272,7 @@ def test_moving_camera_files_that_are_wrong(project, capsys):
 def test_held_out_frames_are_never_fitted_and_come_between_their_neighbours():
     import torch
 
-    from animrecon.core.rotations import rotvec_to_matrix
+    from animrecon.core.rotations import matrix_to_rotvec, rotvec_to_matrix
     from animrecon.fitting.monocular import held_out_split, interpolated
     from animrecon.models.template import Poses
 
@@ -281,29 +281,34 @@ def test_held_out_frames_are_never_fitted_and_come_between_their_neighbours():
     assert held_out_split(4, [])[1].size == 0
     with pytest.raises(ValueError, match="expected \\[fitted, held out\\]"):
         held_out_split(4, [3])
-    T = 6
-    rot = torch.zeros(T, 3, dtype=torch.float64)
-    rot[2], rot[5] = torch.tensor([0, 0, 0.3]), torch.tensor([0, 0, 1.2])  # frames 3, 4 held out
+    # a motion cubic in time comes back exactly in the gap (frames 4, 5), a turn across the
+    # +-pi seam included; rotations as about z (root) and about x (a joint)
+    T, fitted = 10, np.array([0, 1, 2, 3, 6, 7, 8, 9])
+    t = torch.arange(T, dtype=torch.float64)
+    angle = 2.6 + 0.15 * t + 0.01 * t ** 2 - 0.002 * t ** 3  # 2.6 -> past pi at about frame 3
+    z = lambda a: torch.stack([torch.zeros_like(a), torch.zeros_like(a), a], -1)  # noqa: E731
+    rot = matrix_to_rotvec(rotvec_to_matrix(z(angle)))  # wrapped into (-pi, pi]
     theta = torch.zeros(T, 2, 3, dtype=torch.float64)
-    theta[2, 1], theta[5, 1] = torch.tensor([0.5, 0, 0]), torch.tensor([0.8, 0, 0])
-    trans = torch.arange(T * 3, dtype=torch.float64).reshape(T, 3)
-    trans[3:5] = 99  # what the optimiser left there: never used
-    out = interpolated(Poses(theta, rot, trans), np.array([0, 1, 2, 5]))
-    # a third and two thirds of the way: about z from 0.3 to 1.2 rad, about x from 0.5 to 0.8
-    np.testing.assert_allclose(out.rotation[3].numpy(), [0, 0, 0.6], atol=1e-9)
-    np.testing.assert_allclose(out.rotation[4].numpy(), [0, 0, 0.9], atol=1e-9)
-    np.testing.assert_allclose(out.theta[4, 1].numpy(), [0.7, 0, 0], atol=1e-9)
-    np.testing.assert_allclose(out.translation[3].numpy(), trans[2].numpy() + (trans[5] - trans[2]).numpy() / 3)
-    assert torch.equal(out.rotation[[0, 1, 2, 5]], rot[[0, 1, 2, 5]])  # fitted frames as they were
-    # a turn across the +-pi seam goes the short way
-    rot[2], rot[5] = torch.tensor([0, 0, 3.0]), torch.tensor([0, 0, -3.0])
-    mid = rotvec_to_matrix(interpolated(Poses(theta, rot, trans), np.array([0, 1, 2, 5])).rotation[3])
-    angle = np.arctan2(mid[1, 0].item(), mid[0, 0].item())
-    assert abs(abs(angle) - (3.0 + (2 * np.pi - 6.0) / 3)) < 1e-9
+    theta[:, 1, 0] = 0.5 - 0.05 * t + 0.004 * t ** 3 / 9
+    trans = torch.stack([t, t ** 2, 1 - t ** 3 / 50], -1)
+    given = [x.clone() for x in (theta, rot, trans)]
+    for x in given:
+        x[4:6] = 99  # what the optimiser left there: never used
+    out = interpolated(Poses(*given), fitted)
+    R = rotvec_to_matrix(out.rotation[4:6])
+    np.testing.assert_allclose(torch.atan2(R[:, 1, 0], R[:, 0, 0]).numpy(),
+                               ((angle[4:6] + np.pi) % (2 * np.pi) - np.pi).numpy(), atol=1e-9)
+    np.testing.assert_allclose(out.theta[4:6].numpy(), theta[4:6].numpy(), atol=1e-9)
+    np.testing.assert_allclose(out.translation[4:6].numpy(), trans[4:6].numpy(), atol=1e-9)
+    assert torch.equal(out.rotation[fitted], rot[fitted])  # fitted frames as they were
+    # after the last fitted frame: its pose
+    last = interpolated(Poses(*(x[:6] for x in given)), np.arange(4))
+    assert torch.equal(last.translation[5], trans[3]) and torch.equal(last.rotation[4], rot[3])
 
 
 def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
-    """fit_monocular.held_out [3, 2] on 10 frames: the steps see frames 0-2 and 5-7 only;
+    """fit_monocular.held_out [3, 2] on 10 frames: the steps see frames 0-2 and 5-9 only (8, 9
+    would follow the last fitted frame: fitted);
     fit_masks.h5 and fit_frames.h5 say which were held out, and evaluate scores those apart
     (IoU; PSNR and SSIM of the colour renders against the frames)."""
     from animrecon.fitting.monocular import MonocularFit
@@ -315,22 +320,22 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     real, seen = MonocularFit._window, set()
     monkeypatch.setattr(MonocularFit, "_window", lambda self: seen.update(w := real(self)) or w)
     assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "--no-time"]) == 0
-    assert seen <= {0, 1, 2, 5, 6, 7} and len(seen) > 2
+    assert seen <= {0, 1, 2, 5, 6, 7, 8, 9} and len(seen) > 2
     f = read_artifact(project / "fit.h5", "animrecon.fit")
-    assert f.json_attr("held_out_frames") == [3, 4, 8, 9]
+    assert f.json_attr("held_out_frames") == [3, 4]
     rgb = read_artifact(project / "fit_frames.h5", "animrecon.frames")
     assert rgb["frames"].shape == (1, 10, 48, 64, 3) and rgb.names("camera_names") == ["cam1"]
     capsys.readouterr()
     assert main(["-p", str(project), "evaluate", "fit_masks.h5", "masks.h5", "-o", str(project / "m.json")]) == 0
     assert main(["-p", str(project), "evaluate", "fit_frames.h5", "frames.h5", "-o", str(project / "r.json")]) == 0
     printed = capsys.readouterr().out
-    assert "held-out frames (4)" in printed and "PSNR / SSIM" in printed
+    assert "held-out frames (2)" in printed and "PSNR / SSIM" in printed
     import json
 
     m = json.loads((project / "m.json").read_text())["masks"]
     r = json.loads((project / "r.json").read_text())["frames"]
-    assert m["held_out"]["frames"] == 4 and m["fitted"]["frames"] == 6 and 0 < m["held_out"]["iou"] <= 1
-    assert r["held_out"]["frames"] == 4 and 10 < r["psnr"] < 60 and r["size"] == [64, 48]
+    assert m["held_out"]["frames"] == 2 and m["fitted"]["frames"] == 8 and 0 < m["held_out"]["iou"] <= 1
+    assert r["held_out"]["frames"] == 2 and 10 < r["psnr"] < 60 and r["size"] == [64, 48]
 
 
 def test_the_frame_network_starts_at_the_start_and_ties_neighbours():
