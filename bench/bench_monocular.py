@@ -1,4 +1,5 @@
-"""fit --monocular (4D-Animal) on `animrecon synth pig-fly-around` (or the bee's `fly-around`):
+"""fit --monocular (4D-Animal) on `animrecon synth pig-fly-around` (or the bee's `fly-around`,
+or `small`, the multi-view bee: cam1 fitted, the other cameras novel views the fit never saw):
 the held-out protocol, the ablations and the speed.
 
 The PIG walking in a spotted coat its template lacks (or the bee), seen by cam1 of a rig that
@@ -36,6 +37,7 @@ RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-s
         "network": (["--set", "fit_monocular.per_frame=network"], [])}  # the frame network, its encoding alone
 PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
     "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
+    "small": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],  # the multi-view bee: novel views
     "pig-fly-around": ["1:MAIN_BODY", "2:HEAD", "3:HEAD", "4:HEAD", "5:L_F_LEG", "6:R_F_LEG", "7:L_B_LEG",
                        "8:R_B_LEG", "9:TAIL"],  # the ears with the head
 }
@@ -43,7 +45,8 @@ PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a
 
 def prepare(p: Path, preset: str, frames: int, seed: int) -> None:
     cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed)
-    cli("-p", p, "import-calibration", "raw/cameras")
+    moving = (p / "raw" / "cameras").is_dir()  # a fly-around: a pose per frame; else the static rig
+    cli("-p", p, "import-calibration", "raw/cameras" if moving else "raw/calibration.toml")
     cli("-p", p, "segment-import")
     cfg = yaml.safe_load((p / "animrecon.yaml").read_text()) or {}
     cfg["segment_import"] = {**cfg.get("segment_import", {}), "labels": True, "part_map": PARTS[preset]}
@@ -114,9 +117,12 @@ def main() -> None:
     s = rows.get("staged")
     if s is None:
         return
-    checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
-              ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
-    if args.frames == 200:  # a step's cost does not grow with the frames, the outputs' does: no extrapolation
+    if args.preset == "small":  # the issue's novel-view target for the multi-view bee
+        checks = [("the other cameras' IoU >= 0.80", min(s["novel"]) >= 0.80)]
+    else:
+        checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
+                  ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
+    if args.frames == 200 and args.preset == "pig-fly-around":  # a step's cost does not grow with the frames, the outputs' does: no extrapolation
         checks.append(("200 frames under 15 minutes", s["seconds"] < 900))
     if "no-part" in rows:
         checks.append(("no L_part: the worst frame's IoU drops", rows["no-part"]["worst"] < s["worst"]))

@@ -306,6 +306,29 @@ def test_held_out_frames_are_never_fitted_and_come_between_their_neighbours():
     assert torch.equal(last.translation[5], trans[3]) and torch.equal(last.rotation[4], rot[3])
 
 
+def test_windows_cover_every_fitted_frame_alike():
+    """The step's windows: consecutive fitted frames inside one block, at most batch_frames,
+    and a block's first and last frames in as many windows as its middle ones (windows drawn
+    whole inside a block saw its ends an eighth as often)."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from animrecon.fitting.monocular import MonocularFit, held_out_split
+
+    train, _ = held_out_split(40, [15, 5])  # blocks 0-14 and 20-39
+    fit = SimpleNamespace(train=train, s=SimpleNamespace(batch_frames=8), gen=torch.Generator().manual_seed(0))
+    counts = np.zeros(40)
+    for _ in range(6000):
+        w = MonocularFit._window(fit)
+        assert 1 <= len(w) <= 8 and np.all(np.diff(w) == 1) and set(w) <= set(train.tolist())
+        assert not (min(w) < 15 <= max(w))  # never across the held-out frames
+        counts[w] += 1
+    seen = counts[train]
+    assert seen.min() > 0.85 * seen.max()
+    assert counts[15:20].sum() == 0
+
+
 def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     """fit_monocular.held_out [3, 2] on 10 frames: the steps see frames 0-2 and 5-9 only (8, 9
     would follow the last fitted frame: fitted);
