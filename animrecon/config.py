@@ -359,12 +359,14 @@ class FitMonocularConfig:
     w_sym: float = option(1.0, "weight of bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
+    w_root: float = option(10.0, "weight of L_root, the root translation's squared acceleration in body lengths a "
+                           "frame^2 (one camera sees depth least: without it a free frame's depth wobbles)")
     w_lap: float = option(1000.0, "weight of L_lap, the Laplacian of the vertex offsets (in body lengths)")
     w_offset: float = option(10.0, "weight of L_offset, the offsets' mean squared length (in body lengths)")
     offsets: bool = option(False, "fit per-vertex offsets of the rest surface (the schedule's last phase); off by "
                            "default until a bench shows them helping (synth tiny's short fit: not yet)")
-    ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp, lap, "
-                               "offset)")
+    ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp, root, "
+                               "lap, offset)")
     regions: dict = option({}, "part-mask regions of several template parts, e.g. {leg: [L_F_LEG, R_F_LEG, L_B_LEG, "
                            "R_B_LEG]}: a part mask labelled with any of them is matched to all their vertices; "
                            "the other template parts are regions of their own")

@@ -68,6 +68,15 @@ def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch
     return ((seq[1:] - seq[:-1]) ** 2).sum() / (len(seq) - 1)
 
 
+def acceleration(x: torch.Tensor) -> torch.Tensor:
+    """Smoothness of a trajectory x (T, ..., D): the mean over frames of the squared second
+    difference |x_{t+1} - 2 x_t + x_{t-1}|^2 (0 for fewer than 3 frames; 0 for uniform motion)."""
+    if len(x) < 3:
+        return x.sum() * 0
+    a = x[2:] - 2 * x[1:-1] + x[:-2]
+    return (a * a).reshape(len(a), -1).sum(-1).mean()
+
+
 def geman_mcclure(r2: torch.Tensor, sigma: float) -> torch.Tensor:
     """The Geman-McClure robust kernel of squared residuals: r2 / (r2 + sigma^2), in [0, 1)."""
     return r2 / (r2 + sigma ** 2)

@@ -10,7 +10,9 @@ of the mask's pixels and the projected vertices (``obj_vertices`` of them; hidde
 the renderer's face buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
-silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness;
+silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness
+(of the joint angles, and L_root, the root's acceleration in body lengths: one camera sees
+depth least, and a free frame's wobbles along it);
 with ``offsets``, per-vertex offsets of the rest surface held by L_lap (their Laplacian) and
 L_offset (their size; in body lengths: a Laplacian alone lets a linear field of offsets, a
 uniform growth among them, cost nothing).
@@ -58,7 +60,7 @@ from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh, visible_vertices
 
-MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "lap", "offset")
+MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "root", "lap", "offset")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
 
 
@@ -380,10 +382,10 @@ class MonocularFit:
             previous = (f, uv.detach(), seen)
         return terms, params
 
-    def _priors(self, shape: Shape, theta: torch.Tensor) -> dict[str, torch.Tensor]:
+    def _priors(self, shape: Shape, theta: torch.Tensor, translation: torch.Tensor) -> dict[str, torch.Tensor]:
         t = self.template
         done = {"sym": L.symmetry(shape.beta, t.bone_pairs), "kine": L.joint_limits(theta, t.joint_limits),
-                "temp": L.temporal(theta)}
+                "temp": L.temporal(theta), "root": L.acceleration(translation / self.body)}
         if shape.offsets is not None:  # in body lengths: the weights carry no unit
             done["lap"] = L.laplacian(shape.offsets / self.body, self.edges)
             done["offset"] = (shape.offsets / self.body).pow(2).sum(-1).mean()
@@ -395,7 +397,7 @@ class MonocularFit:
         (poses: theirs), the cue terms' weights scaled by ``factors``."""
         terms, params = self._cue_terms(frames, poses, shape, colours)
         done = {k: torch.stack(list(v.values())).mean() for k, v in terms.items() if v}
-        done |= self._priors(shape, params.theta)
+        done |= self._priors(shape, params.theta, params.translation)
         w = self.s.weights
         return sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(self.like["dtype"]) for k, v in done.items()), done
 
@@ -465,22 +467,23 @@ class MonocularFit:
 
     def frame_terms(self, poses: Poses, shape: Shape, window: int = 8) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
-        where a term has no cue); a frame's L_time (and smoothness) is that of the pair of
-        frames ending there. Rendered a window of frames at a time, windows overlapping by
-        one frame so that every pair is in one."""
+        where a term has no cue); a frame's L_time and smoothness are those of the pair of
+        frames ending there, its root acceleration that of the three. Rendered a window of
+        frames at a time, windows overlapping by two frames so that every triple is in one."""
         rows = np.full((self.T, len(MONO_TERMS)), np.nan)
         col = {k: j for j, k in enumerate(MONO_TERMS)}
         with torch.no_grad():
-            for a in range(0, max(self.T - 1, 1), window - 1):
+            for a in range(0, max(self.T - 2, 1), window - 2):
                 frames = list(range(a, min(a + window, self.T)))
                 terms, params = self._cue_terms(frames, poses.select(frames), shape, True)
                 for i, f in enumerate(frames):
                     done = {k: v[f] for k, v in terms.items() if f in v}
-                    done |= self._priors(shape, params.theta[i:i + 1])
-                    if i > 0:
-                        done["temp"] = L.temporal(params.theta[i - 1:i + 1])
-                    elif f > 0:  # the pair ending here was the last window's
+                    lo, mid = max(i - 1, 0), max(i - 2, 0)
+                    done |= self._priors(shape, params.theta[lo:i + 1], params.translation[mid:i + 1])
+                    if i == 0 and f > 0:  # the pair ending here was the last window's
                         del done["temp"]
+                    if i < 2 and f > 1:  # and so was the triple
+                        del done["root"]
                     for k, v in done.items():
                         rows[f, col[k]] = float(v)
         final = self.final_weights()

@@ -184,3 +184,12 @@ def test_laplacian_is_zero_for_a_shift_and_one_for_a_bump_on_a_path():
     assert torch.isclose(L.laplacian(lonely, edges), t64(1.0))
     g = torch.rand(4, 3, **f64).requires_grad_()
     assert gradcheck(lambda d: L.laplacian(d, torch.tensor([[0, 1], [1, 2], [2, 3], [3, 0], [0, 2]])), (g,))
+
+
+def test_acceleration_by_hand_and_zero_for_uniform_motion():
+    x = t64([[0.0, 0], [1, 0], [3, 1], [6, 1]])  # second differences (1, 1) and (1, -1)
+    assert torch.isclose(L.acceleration(x), t64(2.0))
+    assert L.acceleration(t64([[0.0, 1], [2, 3], [4, 5]])) == 0  # uniform: no acceleration
+    assert L.acceleration(x[:2]) == 0
+    g = torch.rand(5, 3, **f64).requires_grad_()
+    assert gradcheck(L.acceleration, (g,))
