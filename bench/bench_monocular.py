@@ -16,7 +16,7 @@ the worst frame's IoU drops, without L_time the jitter rises, without L_pix the 
 rises, one-step does worse than staged. Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
 the body length, 200 frames in under 15 minutes.
 
-    python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 300]
+    python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 400]
                                     [--runs staged one-step ...] [--work DIR]
 """
 
@@ -89,7 +89,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", choices=list(PARTS), default="pig-fly-around")
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--iters", type=int, default=300)
+    ap.add_argument("--iters", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
