@@ -109,7 +109,9 @@ def main() -> None:
     rows = {}
     for name in args.runs:
         before, after = RUNS[name]
-        seconds = cli("-p", p, "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
+        # --force: the stage key holds the config and inputs, not the code, so a reused --work would
+        # report the fit an older animrecon wrote
+        seconds = cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
                       "cam1", "-o", f"fit_{name}.h5", *after)
         r = rows[name] = scores(p, name, seconds)
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
