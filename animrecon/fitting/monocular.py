@@ -174,6 +174,7 @@ def interpolated(poses: Poses, fitted: np.ndarray, support: int = 2) -> Poses:
             theta[frames], rot[frames], trans[frames] = theta[g].clone(), rot[g].clone(), trans[g].clone()
             continue
         near = fitted[max(0, gap - support):gap + support]
+        at = torch.as_tensor(near)
         lo = int(fitted[gap - 1])
         span = float(near[-1] - near[0])
         x = torch.as_tensor((near - lo) / span, dtype=trans.dtype)
@@ -187,11 +188,11 @@ def interpolated(poses: Poses, fitted: np.ndarray, support: int = 2) -> Poses:
 
         def turned(rv: torch.Tensor) -> torch.Tensor:  # rotation vectors (T, ..., 3), relative to frame lo
             base = rotvec_to_matrix(rv[lo])
-            rel = matrix_to_rotvec(base.transpose(-1, -2) @ rotvec_to_matrix(rv[torch.as_tensor(near)]))
+            rel = matrix_to_rotvec(base.transpose(-1, -2) @ rotvec_to_matrix(rv[at]))
             return matrix_to_rotvec(base @ rotvec_to_matrix(fill(rel)))
 
         theta[frames], rot[frames] = turned(theta), turned(rot)
-        trans[frames] = fill(trans[torch.as_tensor(near)])
+        trans[frames] = fill(trans[at])
     return Poses(theta, rot, trans)
 
 
@@ -478,11 +479,14 @@ class MonocularFit:
                 terms, params = self._cue_terms(frames, poses.select(frames), shape, True)
                 for i, f in enumerate(frames):
                     done = {k: v[f] for k, v in terms.items() if f in v}
-                    lo, mid = max(i - 1, 0), max(i - 2, 0)
-                    done |= self._priors(shape, params.theta[lo:i + 1], params.translation[mid:i + 1])
-                    if i == 0 and f > 0:  # the pair ending here was the last window's
+                    done |= self._priors(shape, params.theta[i:i + 1], params.translation[i:i + 1])  # one frame's
+                    if i > 0:  # the pair ending here
+                        done["temp"] = L.temporal(params.theta[i - 1:i + 1])
+                    elif f > 0:  # that pair was the last window's
                         del done["temp"]
-                    if i < 2 and f > 1:  # and so was the triple
+                    if i > 1:  # the triple ending here
+                        done["root"] = L.acceleration(params.translation[i - 2:i + 1] / self.body)
+                    elif f > 1:  # the last window's
                         del done["root"]
                     for k, v in done.items():
                         rows[f, col[k]] = float(v)

@@ -82,8 +82,8 @@ def test_the_schedule_follows_the_papers_milestones():
     assert schedule_factors(0, 10_000, False) == at(10_000)  # one-step: the final weights throughout
 
 
-def test_without_correspondences_the_start_is_centred_on_the_mask(project):
-    """No CSE maps: each frame starts with the rest template centred on its mask's centroid."""
+def mask_fitter(project):
+    """A MonocularFit of cam1's masks alone at 64 px (no correspondences, tracks or parts)."""
     import torch
 
     from animrecon.config import settings_for
@@ -98,8 +98,13 @@ def test_without_correspondences_the_start_is_centred_on_the_mask(project):
     cfg = pr.config("fit_monocular")
     cams = cameras_of(read_artifact(project / "cameras.h5", "animrecon.cameras")).select([0]).resized(64)
     views = monocular_views("cam1", (128, 96), project / "masks.h5", None, None, None, cams.size)
-    fit = MonocularFit(read_template(project / "template.h5", dtype=torch.float64), data_of(views, cams, cfg, 0, "cpu"),
-                       settings_for(MonoSettings, cfg, weights={k: 1.0 for k in MONO_TERMS}))
+    return MonocularFit(read_template(project / "template.h5", dtype=torch.float64), data_of(views, cams, cfg, 0, "cpu"),
+                        settings_for(MonoSettings, cfg, weights={k: 1.0 for k in MONO_TERMS})), cams
+
+
+def test_without_correspondences_the_start_is_centred_on_the_mask(project):
+    """No CSE maps: each frame starts with the rest template centred on its mask's centroid."""
+    fit, cams = mask_fitter(project)
     poses, pnp = fit.initial_poses()
     assert not pnp.any()
     centre = fit.posed(fit.initial_shape(), poses).vertices.mean(1)  # (T, 3)
@@ -107,6 +112,31 @@ def test_without_correspondences_the_start_is_centred_on_the_mask(project):
     for t in range(len(uv)):
         mask_centre = fit.data.mask_points[t].numpy().mean(0)
         assert np.linalg.norm(uv[t] - mask_centre) < 0.1 * 64
+
+
+def test_frame_terms_give_each_frame_its_own_priors(project):
+    """fit.h5's per-frame terms: a frame's own joint limits, the joint-angle pair and the
+    root triple ending there, across frame_terms' overlapping windows (frames 0-7, 6-9)."""
+    import torch
+
+    from animrecon.core import losses as L
+    from animrecon.fitting.monocular import MONO_TERMS
+
+    fit, _ = mask_fitter(project)
+    poses, _ = fit.initial_poses()
+    g = torch.Generator().manual_seed(0)
+    poses.theta = torch.randn(poses.theta.shape, generator=g, dtype=torch.float64) * 1.5  # past the limits
+    poses.translation = poses.translation + torch.randn(poses.translation.shape, generator=g, dtype=torch.float64) * 0.1 * fit.body
+    shape = fit.initial_shape()
+    _, rows = fit.frame_terms(poses, shape)
+    params = fit._params(shape, poses)
+    col = {k: MONO_TERMS.index(k) for k in ("kine", "temp", "root")}
+    kine = [float(L.joint_limits(params.theta[t:t + 1], fit.template.joint_limits)) for t in range(fit.T)]
+    assert len(set(np.round(kine, 9))) > 5  # frames differ: a mix of two would show
+    for t in range(fit.T):
+        assert rows[t, col["kine"]] == pytest.approx(kine[t])
+        assert rows[t, col["temp"]] == pytest.approx(float(L.temporal(params.theta[max(t - 1, 0):t + 1])))
+        assert rows[t, col["root"]] == pytest.approx(float(L.acceleration(params.translation[max(t - 2, 0):t + 1] / fit.body)))
 
 
 def test_without_correspondences_part_masks_pose_the_start(project):
