@@ -111,12 +111,8 @@ def forward_kinematics(theta: torch.Tensor, rest_transforms: torch.Tensor, paren
     if beta is not None:
         check_shape("beta", beta, f"... {B} 3")
     jumps = ancestor_jumps(parents) if jumps is None else jumps
-    parents = parents.to(theta.device)
-    R0, o = rest_local(rest_transforms.to(theta), parents)
-    Rloc = R0 @ rotvec_to_matrix(theta)  # (..., B, 3, 3)
-    par = parents.clamp(min=0)
+    Rloc, off = joint_locals(theta, rest_transforms, parents, beta)
     shape = theta.shape if beta is None else torch.broadcast_shapes(theta.shape, beta.shape)
-    off = o if beta is None else torch.where(parents[:, None] >= 0, beta[..., par, :] * o, o)
     local = homogeneous(Rloc.expand(shape + (3,)), off.expand(shape))  # bone in its parent's frame
     eye = torch.eye(4, dtype=local.dtype, device=local.device).expand(shape[:-2] + (1, 4, 4))
     G = torch.cat([local, eye], dim=-3)  # (..., B + 1, 4, 4): the sentinel last
@@ -126,6 +122,21 @@ def forward_kinematics(theta: torch.Tensor, rest_transforms: torch.Tensor, paren
     if beta is None:
         return G
     return homogeneous(G[..., :3, :3] * beta[..., None, :], G[..., :3, 3])  # R diag(beta): scale the columns
+
+
+def joint_locals(theta: torch.Tensor, rest_transforms: torch.Tensor, parents: torch.Tensor,
+                 beta: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each bone's rigid frame in its parent's rigid frame: rotation ``R0_b R(theta_b)``
+    (..., B, 3, 3) and offset ``diag(beta_parent(b)) o_b`` (..., B, 3) (the root's: in the model
+    frame). ``G_b = G_parent(b) [R | offset]``; the bone's own scale ``beta_b`` is not in it
+    (``T_b = G_b diag(beta_b)``), which is why a scene graph of these frames (glTF, USD) holds a
+    bone's scale in a leaf of its own."""
+    parents = parents.to(theta.device)
+    R0, o = rest_local(rest_transforms.to(theta), parents)
+    Rloc = R0 @ rotvec_to_matrix(theta)
+    par = parents.clamp(min=0)
+    off = o if beta is None else torch.where(parents[:, None] >= 0, beta[..., par, :] * o, o)
+    return Rloc, off
 
 
 def homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:

@@ -6,7 +6,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from animrecon.console import wrote
-from animrecon.io import pig  # noqa: F401  (registers the pig-txt format)
+from animrecon.io import gltf, pig  # noqa: F401  (register the gltf and pig-txt formats)
 from animrecon.io.registry import TEMPLATE_FORMATS
 from animrecon.io.template import write_template
 from animrecon.project import Project, writes
