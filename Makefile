@@ -8,15 +8,22 @@ PIG    ?= pig
 PY     := $(VENV)/bin/python
 BIN    := $(abspath $(VENV)/bin)
 
-.PHONY: setup test demo demo-full bench clean libusb
+.PHONY: setup test demo demo-full bench clean libusb validator
 
-setup: $(VENV)/.installed libusb
+setup: $(VENV)/.installed libusb validator
 
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q $(TORCH)
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $@
+
+# the Khronos glTF validator, for the export tests (skipped, with the reason, where npm is missing)
+GLTF_VALIDATOR ?= gltf-validator@2.0.0-dev.3.10
+validator:
+	@if [ ! -d $(VENV)/node/node_modules/gltf-validator ] && command -v npm >/dev/null; then \
+	  npm install --silent --no-audit --no-fund --prefix $(VENV)/node $(GLTF_VALIDATOR) >/dev/null || echo "could not install $(GLTF_VALIDATOR); its test is skipped"; \
+	fi
 
 # open3d needs the system library libusb-1.0
 libusb:

@@ -248,7 +248,7 @@ def segment_import(
 def import_template(
     source: Path = typer.Argument(..., help="the model: a folder or file in a known format"),
     out: Path = typer.Option(Path("template.h5"), "--out", "-o", help="template artifact to write (.h5; a .ply beside it)"),
-    format: Optional[str] = typer.Option(None, "--format", "-f", help="input format: auto, pig-txt"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="input format: auto, pig-txt, gltf"),
 ):
     """Import a skinned model (e.g. the PIG model) as template.h5 + template.ply."""
     from animrecon.stages import import_template as stage
@@ -440,6 +440,27 @@ def pose(
     from animrecon.stages import pose as stage
 
     stage.run(G.open(), template, angles, out, frames=frames, random_deg=random_deg, seed=seed)
+
+
+@app.command()
+def export(
+    result: Path = typer.Argument(..., help="a template, pose, fit, track or points3d / keypoints3d artifact"),
+    to: Path = typer.Option(..., "--to", "-o", help="file to write: .glb / .gltf (skinned, animated mesh), .c3d, "
+                            ".csv (anipose pose-3d), .mp4 (overlay video)"),
+    format: Optional[str] = typer.Option(None, "--format", "-f", help="glb, gltf, c3d, anipose-csv or mp4, when not the extension's"),
+    template: Optional[Path] = typer.Option(None, "--template", "-t", help="the template a pose, fit or track poses (default: the one it was made from)"),
+    frames: Optional[str] = typer.Option(None, "--frames", help="frame numbers START:STOP (STOP excluded) to export, as recorded"),
+    fps: Optional[float] = typer.Option(None, "--fps", help="frame rate, when the result and its inputs record none"),
+    camera: Optional[str] = typer.Option(None, "--camera", help="mp4: one camera (default: a grid of all)"),
+    cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", help="mp4: the cameras to draw in"),
+    footage: Path = typer.Option(Path("frames.h5"), "--footage", help="mp4: the RGB frames (segment-import); grey without"),
+    max_influences: Optional[int] = typer.Option(None, "--max-influences", help="glTF: keep the strongest N bone weights per vertex, renormalised"),
+):
+    """Write a result for other tools: glTF for Blender and three.js, C3D, anipose CSV, an MP4 of the fit over the footage."""
+    from animrecon.stages import export as stage
+
+    stage.run(G.open(), result, to, fmt=format, template=template, frames=frames, fps=fps, camera=camera,
+              cameras=cameras, footage=footage, max_influences=max_influences)
 
 
 @app.command()

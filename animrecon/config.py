@@ -84,6 +84,8 @@ class ImportKeypointsConfig:
     individual: str = option("", "which animal of a multi-animal file (empty: the first)")
     skeleton: str = option("", "layout of files of bare keypoint lists (OpenPose JSON): body25, body25b, coco18, "
                            "coco17, halpe26; empty: from the keypoint count, where only one layout has it")
+    fps: float = option(0.0, "the recording's frame rate, recorded in keypoints2d.h5 for the stages after it (TRC, "
+                             "C3D, glTF times); DeepLabCut and SLEAP files do not hold it (0: unknown)", min=0)
 
 
 @section("calibrate")
@@ -184,7 +186,7 @@ class SegmentImportConfig:
 class ImportTemplateConfig:
     """`animrecon import-template`: bring a skinned model from a foreign format."""
 
-    format: str = option("auto", "input format: auto, pig-txt")
+    format: str = option("auto", "input format: auto, pig-txt, gltf (.glb / .gltf with one skinned mesh)")
     max_influences: int = option(16, "keep at most this many bone weights per vertex (renormalised)", min=1)
     min_weight: float = option(1e-4, "drop skinning weights below this before renormalising")
     joint_limit_deg: float = option(60.0, "symmetric joint limit per axis when the source has none (degrees)")
@@ -483,6 +485,22 @@ class TrackGSConfig:
                                "(0: the whole frame)")
     fps: float = option(100.0, "frame rate for the .mot file's time column when --init does not record one")
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
+
+
+@section("export")
+@dataclass
+class ExportConfig:
+    """`animrecon export`: results into glTF (Blender, three.js), C3D, anipose CSV and MP4 (docs/export.md)."""
+
+    format: str = option("auto", "output format: auto (from --to's extension), glb, gltf, c3d, anipose-csv, mp4")
+    up: Literal["z", "y", "x", "-z", "-y", "-x"] = option("z", "glTF: the world axis that is up (glTF is y-up; every "
+                                                           "synth scene and shipped model is z-up)")
+    max_influences: int = option(0, "glTF: bone weights kept per vertex, the strongest, renormalised "
+                                    "(0: all, in sets of four: JOINTS_0/WEIGHTS_0, JOINTS_1/WEIGHTS_1 ...)", min=0)
+    fps: float = option(0.0, "frame rate when neither the result nor the inputs it was made from record one "
+                             "(0: refuse, and say so)", min=0)
+    video_camera: str = option("", "mp4: the camera to draw (empty: a grid of every camera)")
+    video_width: int = option(1280, "mp4: the widest the video may be (px); larger footage is scaled down", min=16)
 
 
 @section("evaluate")

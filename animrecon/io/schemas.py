@@ -154,7 +154,7 @@ KEYPOINTS3D = register(Schema(
 
 POINTS3D = register(Schema(
     "animrecon.points3d", (1, 1),
-    "Triangulated 3D keypoints with their quality; missing = NaN.",
+    "Triangulated 3D keypoints with their quality; missing = NaN. Attribute `fps` where keypoints2d.h5 records it.",
     {
         "frames": D("T", "frame numbers (from keypoints2d.h5); absent: 0 .. T-1", required=False),
         "keypoints": D("T K 3", "3D keypoint positions", "world"),

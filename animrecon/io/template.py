@@ -75,3 +75,12 @@ def read_template(path: Path, dtype=torch.float32, device=None) -> Template:
         )
     except ShapeError as exc:
         raise ArtifactError(f"{path}: {exc}") from None
+
+
+def individual(template, art):
+    """The template reshaped to the fitted individual when the artifact carries its rest mesh
+    (``rest_vertices``, ``rest_joints``: a shape-model fit), else the template itself."""
+    if "rest_vertices" not in art:
+        return template
+    like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
+    return template.reshaped(torch.as_tensor(art["rest_vertices"], **like), torch.as_tensor(art["rest_joints"], **like))

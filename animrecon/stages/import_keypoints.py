@@ -84,7 +84,7 @@ def run(project: Project, sources: list[Path] | None = None, out: Path = Path("k
     write_artifact(out, "animrecon.keypoints2d", {
         "keypoints": xy, "confidence": conf, "camera_names": np.array(cams, dtype=object),
         "keypoint_names": np.array(names, dtype=object), "frames": frames}, units="px", config=text, inputs=inputs,
-        stage_key=key, compress=True)
+        stage_key=key, compress=True, attrs={"fps": cfg.fps} if cfg.fps else None)
     seen = np.isfinite(xy).all(-1).mean()
     gaps = int((np.diff(frames) > 1).sum())
     if gaps:

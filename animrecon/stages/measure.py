@@ -32,18 +32,9 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.measurements import write_measurements_csv
 from animrecon.io.pig import builtin_landmarks, builtin_specs
-from animrecon.io.template import read_template
+from animrecon.io.template import individual, read_template
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
-
-
-def individual(template, art):
-    """The template reshaped to the fitted individual when the artifact carries its rest mesh
-    (``rest_vertices``, ``rest_joints``: a shape-model fit), else the template itself."""
-    if "rest_vertices" not in art:
-        return template
-    like = dict(dtype=template.vertices.dtype)
-    return template.reshaped(torch.as_tensor(art["rest_vertices"], **like), torch.as_tensor(art["rest_joints"], **like))
 
 
 def measure_frames(template, art, specs, landmarks: dict, slab: float) -> tuple[np.ndarray, np.ndarray]:

@@ -208,7 +208,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
         "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object), "frames": frames,
         "segments": S.cpu().numpy(), "segment_lengths": (lengths if lengths is not None else torch.zeros(0)).cpu().numpy()},
         units=units, config=text, inputs=inputs, stage_key=key, compress=True,
-        attrs={"segments_from": seg_source, "robust": robust, "summary": summary})
+        attrs={"segments_from": seg_source, "robust": robust, "summary": summary} | ({"fps": float(kp.attrs["fps"])}
+                                                                                    if kp.attrs.get("fps") else {}))
     fps = float(kp.attrs.get("fps", cfg.fps))
     write_trc(out.with_suffix(".trc"), P, names, fps, units, frames)
     per_detection = err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp)

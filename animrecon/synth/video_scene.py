@@ -235,7 +235,8 @@ def synth_video(project: Project, cfg, preset: Preset, seed: int, key: str, text
     _, a, b = max(both)
     known = (names[a], names[b])
     length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
-    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": units}},
+    manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": units},
+                           "import_keypoints": {"fps": preset.fps}},
                 "units": units, "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),
                 "moving_cameras": f"{preset.orbit:g} degrees a frame round the animal" if moving else "no",

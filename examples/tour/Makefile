@@ -23,6 +23,7 @@ all: bee/reports/track_angles.png livestock/reports/metrics.json
 	@echo "  bee/reports/triangulation.png      BPST: reprojection error per keypoint, trajectories"
 	@echo "  bee/reports/fit_overlay_*.png      the fitted mesh's outline over the masks and frames"
 	@echo "  bee/reports/track_angles.png       joint angles tracked from pixels by rigged Gaussian splats"
+	@echo "  bee/fit.mp4, bee/fit.glb           the fit over the footage (any player); animated, for Blender or three.js"
 	@echo "  livestock/reports/fit_points.png   the PIG fitted to the depth cloud"
 	@echo "  livestock/reports/measurements_mape.png  body measurements against the truth"
 	@echo "and the figures: bee/reports/metrics.json, livestock/measurements.csv"
@@ -44,6 +45,8 @@ bee/fit.h5: bee/points3d.h5
 
 bee/reports/metrics.json: bee/fit.h5
 	cd bee && $(ANIMRECON) evaluate
+	cd bee && $(ANIMRECON) -q export fit.h5 --to fit.mp4
+	cd bee && $(ANIMRECON) -q export fit.h5 --to fit.glb
 
 bee/reports/track_angles.png: bee/reports/metrics.json
 	cd bee && $(ANIMRECON) $(QUICK_TRACK) track-gs --init fit.h5 --max-frames 5
