@@ -36,6 +36,7 @@ class Globals:
     debug: bool = False
     quiet: bool = False
     settings: Optional[dict] = None
+    raw: tuple = ()  # the global options as given, for commands that start others (batch)
 
     def open(self):
         from animrecon.project import Project
@@ -70,6 +71,8 @@ def main_options(
 
     G.project, G.config, G.device, G.force, G.debug, G.quiet = project, config, device, force, debug, quiet
     G.settings = parse_settings(settings or [])
+    G.raw = tuple(["--force"] * force + [a for s in settings or [] for a in ("--set", s)]
+                  + (["--device", device] if device else []) + (["--config", str(config.resolve())] if config else []))
     if device is not None and device not in ("auto", "cpu", "cuda"):
         raise typer.BadParameter(f"expected auto, cpu or cuda, got {device!r}", param_hint="--device")
     set_quiet(quiet)
@@ -461,6 +464,53 @@ def export(
 
     stage.run(G.open(), result, to, fmt=format, template=template, frames=frames, fps=fps, camera=camera,
               cameras=cameras, footage=footage, max_influences=max_influences)
+
+
+@app.command()
+def batch(
+    patterns: list[str] = typer.Argument(..., help="project folders, or glob patterns of them (quoted: 'sessions/*/bee*')"),
+    stages: Optional[str] = typer.Option(None, "--stages", "-s", help="the chain to run in each folder, e.g. calibrate,triangulate-bpst,fit"),
+    make: Optional[str] = typer.Option(None, "--make", help="instead: run this target of each folder's Makefile"),
+    workers: int = typer.Option(0, "--workers", help="local workers (0: cores / threads)"),
+    threads: int = typer.Option(1, "--threads", help="threads per task (OMP_NUM_THREADS of each stage)"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="join a running Dask scheduler, tcp://HOST:PORT"),
+    cluster: Optional[str] = typer.Option(None, "--cluster", help="start workers as jobs through dask-jobqueue: slurm, pbs or sge"),
+    cores: int = typer.Option(1, "--cores", help="--cluster: cores per job"),
+    memory: str = typer.Option("4GB", "--memory", help="--cluster: memory per job"),
+    walltime: str = typer.Option("01:00:00", "--walltime", help="--cluster: wall time per job"),
+    queue: Optional[str] = typer.Option(None, "--queue", help="--cluster: queue (SLURM partition)"),
+    dry_run: bool = typer.Option(False, "--dry-run", help="--cluster: print the job script and stop"),
+    retries: int = typer.Option(0, "--retries", help="run a task again this many times when it is killed (out of memory, a lost worker)"),
+    out: Path = typer.Option(Path("batch.json"), "--out", "-o", help="the outcome of every folder and stage (JSON)"),
+    report: Optional[Path] = typer.Option(Path("report.html"), "--report", help="the HTML report written at the end"),
+):
+    """Run a chain of stages over many project folders on Dask: a local cluster, a running scheduler, or SLURM / PBS / SGE."""
+    from animrecon.stages import batch as stage
+
+    s = stage.Settings(workers=workers, threads=threads, scheduler=scheduler or "", cluster=cluster or "", cores=cores,
+                       memory=memory, walltime=walltime, queue=queue or "", retries=retries, dry_run=dry_run,
+                       options=list(G.raw))
+    failed = stage.run(patterns, stages, make, s, out=out, report=report)
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(
+    folders: list[Path] = typer.Argument(..., help="project folders"),
+    out: Path = typer.Option(Path("report.html"), "--out", "-o", help="the HTML page to write"),
+    embed: bool = typer.Option(False, "--embed", help="embed the stage pictures (one file to send; larger)"),
+):
+    """One HTML page over many projects: their key figures side by side (sortable), plots across them, their pictures."""
+    from animrecon.console import note
+    from animrecon.errors import AnimreconError
+    from animrecon.reports.html import write_report
+
+    missing = [str(f) for f in folders if not f.is_dir()]
+    if missing:
+        raise AnimreconError(f"{missing[0]}: not a project folder")
+    write_report(folders, out, embed=embed)
+    note(f"[green]wrote[/] {out}: {len(folders)} projects")
 
 
 @app.command()
