@@ -200,3 +200,36 @@ def test_a_monocular_fit_is_drawn_in_the_camera_it_fitted(tiny):
         red = (img[..., 0] > 150) & (img[..., 0] - img[..., 1] > 60) & (img[..., 0] - img[..., 2] > 60)
         xs.append(np.nonzero(red)[1].mean())
     assert np.allclose(np.diff(xs), 4 * 5, atol=4)  # 5 px a frame in the 4x enlarged video
+
+
+def test_gltf_of_a_pig_fit_matches_its_vertices_at_every_frame(pig, pig_h5, tmp_path, monkeypatch):
+    """A fit.h5 of the PIG (per-bone and global scales, a turning, moving body, 12 frames with a
+    gap in their numbers) through the CLI, evaluated by the numpy reader."""
+    import torch
+
+    from animrecon.models.template import PoseParams
+
+    monkeypatch.chdir(tmp_path)
+    g = np.random.default_rng(3)
+    T, B = 12, pig.num_bones
+    theta = g.normal(0, 0.3, (T, B, 3)) * pig.free_axes.numpy()
+    beta, scale = g.uniform(0.9, 1.15, (B, 3)), np.array([1.05, 0.95, 1.0])
+    rot, trans = g.normal(0, 0.5, (T, 3)), g.normal(0, 0.5, (T, 3)) + [0, 0, 2.5]
+    f = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
+    out = pig(PoseParams(f(theta), f(beta), f(scale), f(rot), f(trans)))
+    frames = np.r_[np.arange(6), np.arange(10, 16)]
+    data = {"theta": theta, "beta": beta, "scale": scale, "rotation": rot, "translation": trans,
+            "vertices": out.vertices.numpy(), "joints": out.joints.numpy(), "keypoints": out.keypoints.numpy(),
+            "bone_names": np.array(pig.bone_names, dtype=object), "keypoint_names": np.array(pig.keypoint_names, dtype=object),
+            "frames": frames, "loss": np.zeros(T), "terms": np.zeros((T, 1)), "term_names": np.array(["kp"], dtype=object),
+            "weights": np.ones(1)}
+    write_artifact(tmp_path / "fit.h5", "animrecon.fit", data, units="m", inputs={"template": pig_h5})
+    assert main(["export", "fit.h5", "--to", "pig.glb", "--fps", "30"]) == 0
+    P, _ = axes("z", "m")
+    want = out.vertices.numpy() @ P.T
+    extent = np.ptp(want.reshape(-1, 3), 0).max()
+    for t in range(T):
+        assert np.abs(ref.posed_vertices(tmp_path / "pig.glb", t) - want[t]).max() / extent < 1e-5, t
+    doc, blob = ref.load(tmp_path / "pig.glb")
+    times = ref.read(doc, blob, doc["animations"][0]["samplers"][0]["input"])[:, 0]
+    np.testing.assert_allclose(times, frames / 30.0, rtol=1e-6)  # the gap is a gap in time
