@@ -153,3 +153,27 @@ def calibration_gate(xy: np.ndarray, conf: np.ndarray, noise_px: np.ndarray, K: 
     spread = segment_spread(X.reshape(len(keep), xy.shape[2], 3), segments) if segments else np.zeros(0)
     return {"cameras": cams, "frames": len(keep), "noise_from": noise_from,
             "segment_spread": float(np.nanmedian(spread)) if np.isfinite(spread).any() else float("nan")}
+
+
+def handedness(X: np.ndarray, reference: np.ndarray, min_points: int = 6) -> tuple[float, float]:
+    """How well triangulated keypoints X (T, K, 3) (NaN where missing) match a model's
+    keypoints ``reference`` (K, 3) by a similarity, and by a similarity after a reflection:
+    the medians over frames (those with ``min_points`` keypoints) of the mean residual over the
+    points' mean distance from their centre, (proper, mirrored). A reconstruction whose left
+    and right are swapped (the depth-reversed twin of :func:`animrecon.core.sfm.depth_reversed`)
+    fits mirrored far better than proper; a pose unlike the model's raises both alike."""
+    from animrecon.core.procrustes import umeyama
+
+    ok = np.isfinite(X).all(-1) & np.isfinite(reference).all(-1)
+    rows = ok.sum(1) >= min_points
+    if not rows.any():
+        return float("nan"), float("nan")
+    y = torch.as_tensor(np.where(ok[rows, :, None], X[rows], np.nan), dtype=torch.float64)
+    out = []
+    for flip in (1.0, -1.0):
+        x = torch.as_tensor(reference * np.array([1.0, 1.0, flip]), dtype=torch.float64).expand_as(y)
+        fit = umeyama(x, y)
+        r = (fit.apply(torch.nan_to_num(x)) - y).norm(dim=-1)
+        spread = (y - torch.nanmean(y, dim=-2, keepdim=True)).norm(dim=-1)
+        out.append(float(torch.median(torch.nanmean(r, -1) / torch.nanmean(spread, -1))))
+    return out[0], out[1]

@@ -469,3 +469,42 @@ def pose_from_correspondences(pixels: np.ndarray, points: np.ndarray, K: np.ndar
     inliers = np.zeros(len(pixels), bool)
     inliers[np.flatnonzero(ok)] = np.asarray(est["inlier_mask"], bool)
     return np.asarray(pose.rotation.matrix()), np.asarray(pose.translation).ravel(), inliers
+
+
+def depth_reversed(cal: Adjusted, ref: int) -> tuple[dict, dict, np.ndarray]:
+    """The Necker twin of a calibration: (R, t, points) of the scene reflected through the plane
+    through its points' median perpendicular to camera ``ref``'s axis, every camera turned to
+    see it as before: ``R' = F R D``, ``t' = R c + t - R' c`` (F flips a camera's depth axis,
+    ``D = R_ref^T F R_ref``, so camera ``ref`` is unchanged). Each camera sees the twin's points
+    where it saw the originals, exactly under orthographic projection and up to the scene's depth
+    over its distance under perspective: the ambiguity of distant, narrow views, which bundle
+    adjustment cannot resolve and which mirrors the animal (its left and right swap)."""
+    F = np.diag([1.0, 1.0, -1.0])
+    D = cal.R[ref].T @ F @ cal.R[ref]
+    ok = np.isfinite(cal.points).all(1)
+    c = np.median(cal.points[ok], 0)
+    R = {k: F @ r @ D for k, r in cal.R.items()}
+    t = {k: cal.R[k] @ c + cal.t[k] - R[k] @ c for k in cal.R}
+    return R, t, (cal.points - c) @ D.T + c
+
+
+def right_handed(cal: Calibration, obs: np.ndarray, focal: np.ndarray, reference: np.ndarray, n_kp: int, *,
+                 threshold_px: float, kernel: str, iterations: int, margin: float = 1.3) -> tuple[Calibration, str]:
+    """The calibration, or its depth-reversed twin (:func:`depth_reversed`, bundle-adjusted)
+    when its keypoints are the mirror image of the model's ``reference`` (K, 3) and the twin's
+    are not, at a cost at most half again the original's (under weak perspective the two cost
+    alike). Point ids are ``t * n_kp + k`` (:func:`observations`). Returns it and the verdict:
+    "" (not mirrored, or not telling: :func:`~animrecon.core.quality.handedness` within
+    ``margin``), "reversed" (the twin taken) or "mirrored" (the twin is no better: left wrong)."""
+    from animrecon.core.quality import handedness
+
+    proper, mirrored = handedness(cal.points.reshape(-1, n_kp, 3), reference)
+    if not mirrored * margin < proper:
+        return cal, ""
+    R, t, X = depth_reversed(cal, cal.pair[0])
+    twin = bundle_adjust(R, t, X, obs, focal, cal.pair, kernel=kernel, threshold_px=threshold_px, iterations=iterations)
+    proper2, mirrored2 = handedness(twin.points.reshape(-1, n_kp, 3), reference)
+    cost, cost2 = robust_cost(cal.errors, threshold_px, kernel), robust_cost(twin.errors, threshold_px, kernel)
+    if proper2 * margin < mirrored2 and cost2 <= 1.5 * cost:
+        return Calibration(twin.R, twin.t, twin.points, twin.errors, twin.focal, cal.pair, cal.failed, cal.tried), "reversed"
+    return cal, "mirrored"

@@ -455,3 +455,41 @@ def one_camera(camera: str | None, cameras: Path, masks: Path, what: str) -> tup
     if camera not in known:
         raise AnimreconError(f"--camera {camera}: not a camera of {source} ({', '.join(known)})")
     return camera, known[camera], used
+
+
+def intrinsics_for(cfg, cameras: list[str], path_of) -> tuple[dict, str, list[str]]:
+    """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from: board
+    images (:func:`io.boards.board_intrinsics`, the board from ``calibrate.board_*``), a
+    calibration file, or a focal-length guess. ``cfg``: calibrate's config; ``path_of``: the
+    project's path of a configured path (``Project.path``). Also returns what to tell the user.
+    """
+    if cfg.boards:
+        folder = path_of(cfg.boards)
+        if not folder.is_dir():
+            raise AnimreconError(f"{folder}: calibrate.boards is not a folder")
+        from animrecon.core.boards import BoardSpec
+        from animrecon.io.boards import board_intrinsics
+
+        if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
+            raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
+        spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
+                         cfg.board_dictionary)
+        out = board_intrinsics(folder, spec, cameras, cfg.board_max_frames)
+        said = [f"{cam}: intrinsics from {views} board views, RMS {rms:.3f} px"
+                for cam, views, rms in zip(cameras, out["views"], out["rms_px"])]
+        return out, f"{cfg.board_kind} board images in {folder}", said
+    path = path_of(cfg.intrinsics) if cfg.intrinsics else None
+    if path is not None and path.exists():
+        cams, _ = read_calibration(path, "auto", "m")  # the unit does not matter to intrinsics
+        idx, said = match_cameras(cameras, list(cams["names"]), "the keypoints", str(path))
+        told = [f"cameras matched to {path.name}: {', '.join(said)}"] if said else []
+        return {k: np.asarray(cams[k])[idx] for k in ("K", "dist", "image_size")}, str(path), told
+    if cfg.focal_px > 0 and len(cfg.image_size) == 2:
+        W, H = cfg.image_size
+        K = np.array([[cfg.focal_px, 0, (W - 1) / 2], [0, cfg.focal_px, (H - 1) / 2], [0, 0, 1]])
+        C = len(cameras)
+        return {"K": np.tile(K, (C, 1, 1)), "dist": np.zeros((C, 5)), "image_size": np.tile([W, H], (C, 1))}, \
+            f"focal-length guess {cfg.focal_px:g} px", []
+    where = f"{path}: not found; " if path is not None else ""
+    raise AnimreconError(f"{where}calibrate needs intrinsics: set calibrate.intrinsics to a calibration.toml, "
+                         "or calibrate.focal_px and calibrate.image_size")

@@ -25,47 +25,9 @@ from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, write_artifact
 from animrecon.io.calibration_toml import read_calibration_toml, write_calibration_toml
+from animrecon.io.cameras import intrinsics_for
 from animrecon.project import Project, writes
 from animrecon.reports.calibrate import layout_png, print_table, summary_text
-
-
-def intrinsics_for(project: Project, cfg, cameras: list[str]) -> tuple[dict, str]:
-    """K (C, 3, 3), dist (C, 5), image_size (C, 2) for ``cameras``, and where they came from: board
-    images (:func:`io.boards.board_intrinsics`, the board from ``calibrate.board_*``), a
-    calibration file, or a focal-length guess."""
-    if cfg.boards:
-        folder = project.path(cfg.boards)
-        if not folder.is_dir():
-            raise AnimreconError(f"{folder}: calibrate.boards is not a folder")
-        from animrecon.core.boards import BoardSpec
-        from animrecon.io.boards import board_intrinsics
-
-        if len(cfg.board_squares) != 2 or min(cfg.board_squares) < 2:
-            raise AnimreconError(f"calibrate.board_squares: expected [across, down] of at least 2, got {cfg.board_squares}")
-        spec = BoardSpec(cfg.board_kind, tuple(cfg.board_squares), cfg.board_square_length, cfg.board_marker_length,
-                         cfg.board_dictionary)
-        out = board_intrinsics(folder, spec, cameras, cfg.board_max_frames)
-        for cam, views, rms in zip(cameras, out["views"], out["rms_px"]):
-            note(f"{cam}: intrinsics from {views} board views, RMS {rms:.3f} px")
-        return out, f"{cfg.board_kind} board images in {folder}"
-    path = project.path(cfg.intrinsics) if cfg.intrinsics else None
-    if path is not None and path.exists():
-        from animrecon.io.cameras import match_cameras, read_calibration
-
-        cams, _ = read_calibration(path, "auto", "m")  # the unit does not matter to intrinsics
-        idx, said = match_cameras(cameras, list(cams["names"]), "the keypoints", str(path))
-        if said:
-            note(f"cameras matched to {path.name}: {', '.join(said)}")
-        return {k: np.asarray(cams[k])[idx] for k in ("K", "dist", "image_size")}, str(path)
-    if cfg.focal_px > 0 and len(cfg.image_size) == 2:
-        W, H = cfg.image_size
-        K = np.array([[cfg.focal_px, 0, (W - 1) / 2], [0, cfg.focal_px, (H - 1) / 2], [0, 0, 1]])
-        C = len(cameras)
-        return {"K": np.tile(K, (C, 1, 1)), "dist": np.zeros((C, 5)), "image_size": np.tile([W, H], (C, 1))}, \
-            f"focal-length guess {cfg.focal_px:g} px"
-    where = f"{path}: not found; " if path is not None else ""
-    raise AnimreconError(f"{where}calibrate needs intrinsics: set calibrate.intrinsics to a calibration.toml, "
-                         "or calibrate.focal_px and calibrate.image_size")
 
 
 def solve(project: Project, cfg, inputs: dict, kp_path: Path, names: list[str], usable: np.ndarray,
@@ -96,6 +58,37 @@ def solve(project: Project, cfg, inputs: dict, kp_path: Path, names: list[str], 
         raise AnimreconError(f"{kp_path}: cannot calibrate: {exc}") from None
     a, b = sol.pair
     return sol, f"from keypoints (initial pair {names[a]}-{names[b]}, best of {len(sol.tried)} starts)"
+
+
+def handed(project: Project, cfg, sol: sfm.Calibration, how: str, kp, kp_path: Path, usable: np.ndarray,
+           focal: np.ndarray, thresholds: dict) -> tuple[sfm.Calibration, str]:
+    """The solution with the animal's left on its left: checked against the template's keypoints
+    (template.h5 in the project, when there), and replaced by its depth-reversed twin when it is
+    the mirror image (:func:`core.sfm.right_handed`); fails (or warns) when the twin is no better."""
+    path = project.path("template.h5")
+    if cfg.init or not path.exists():
+        return sol, how
+    import torch
+
+    from animrecon.io.template import read_template
+
+    tmpl, names = read_template(path, dtype=torch.float64), kp.names("keypoint_names")
+    rest = (tmpl.keypoint_map.to_dense() @ tmpl.vertices).numpy()
+    ref = np.array([rest[tmpl.keypoint_names.index(n)] if n in tmpl.keypoint_names else [np.nan] * 3 for n in names])
+    sol, verdict = sfm.right_handed(sol, usable, focal, ref, len(names), threshold_px=thresholds["ba_threshold_px"],
+                                    kernel=cfg.kernel, iterations=cfg.ba_iterations)
+    if verdict == "reversed":
+        note("[yellow]note:[/] the first solution was the animal's mirror image (left and right swapped against "
+             f"{path.name}: the views are too distant and narrow to tell near from far); took its depth-reversed twin")
+        return sol, how + ", depth-reversed"
+    if verdict == "mirrored":
+        message = (f"the calibrated keypoints are the mirror image of {path.name}'s (left and right swapped), and the "
+                   "depth-reversed solution fits no better: check the keypoints' left/right names, or start from a "
+                   "known calibration (--init)")
+        if cfg.quality_gate == "fail":
+            raise AnimreconError(f"{kp_path}: {message}")
+        warn(message)
+    return sol, how
 
 
 def scale_pair(project: Project, cfg, kp_names: list[str], kp_path: Path) -> tuple[int, int] | None:
@@ -192,6 +185,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
             inputs[role] = project.path(value)
         elif value and role == "init":
             raise AnimreconError(f"{project.path(value)}: file not found (--init)")
+    if project.path("template.h5").exists():  # its limbs' lengths and its handedness check the result
+        inputs["template"] = project.path("template.h5")
     text = project.config_text(cfg)
     key = project.start_stage("calibrate", text, inputs, [out])
     if key is None:
@@ -203,7 +198,9 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     if C < 2:
         raise AnimreconError(f"{kp_path}: {C} camera; calibration needs at least 2")
     scale_pair(project, cfg, kp.names("keypoint_names"), kp_path)  # a typo fails before the solve
-    intr, intr_source = intrinsics_for(project, cfg, names)
+    intr, intr_source, told = intrinsics_for(cfg, names, project.path)
+    for line in told:
+        note(line)
     focal = (intr["K"][:, 0, 0] + intr["K"][:, 1, 1]) / 2
     frames = evenly_spaced(T, cfg.max_frames)
     obs = sfm.observations(xy, conf, intr["K"], intr["dist"], frames, cfg.min_confidence)
@@ -214,6 +211,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), out: Path = 
     noise = detection_noise(xy, conf, kp["frames"] if "frames" in kp else None, cfg.min_confidence)
     thresholds = sfm.thresholds(noise, cfg.threshold_px, cfg.ba_threshold_px)
     sol, how = solve(project, cfg, inputs, kp_path, names, usable, failed, T * Kp, focal, thresholds)
+    sol, how = handed(project, cfg, sol, how, kp, kp_path, usable, focal, thresholds)
     failed.update(sol.failed)
     for c, why in sorted(failed.items()):
         note(f"[yellow]warning:[/] {names[c]} cannot be registered: {why}")

@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -190,3 +191,26 @@ def test_segments_from_a_deeplabcut_skeleton_declared_rigid(project, capsys):
     assert main(["-p", str(project), "-q", "triangulate-bpst"]) == 0
     with h5py.File(project / "points3d.h5") as f:
         assert len(f["segments"]) == 5 and "5 rigid edges of config.yaml" in f.attrs["segments_from"]
+
+
+def _relative_rotation_errors(cameras: Path, truth: Path) -> list[float]:
+    from scipy.spatial.transform import Rotation
+
+    with h5py.File(cameras) as a, h5py.File(truth) as b:
+        Ra, Rb = a["R"][()], b["R"][()]
+    return [float(np.degrees(Rotation.from_matrix(Ra[i] @ Ra[j].T @ (Rb[i] @ Rb[j].T).T).magnitude()))
+            for i in range(len(Ra)) for j in range(i + 1, len(Ra))]
+
+
+def test_a_mirror_image_calibration_is_turned_the_right_way(tmp_path_factory, tmp_path, monkeypatch, capsys):
+    """synth tiny, seed 1: three distant, narrow views of a bee 128x96 px: bundle adjustment
+    ends in the depth-reversed solution (every camera pair about 170 degrees off, the bee's left
+    on its right, every reprojection as good). The template's handedness catches it and the
+    twin is taken."""
+    from tests.helpers import shared_synth
+
+    root = project_copy(shared_synth(tmp_path_factory, "tiny", "--seed", 1), tmp_path / "tiny", monkeypatch)
+    assert main(["calibrate"]) == 0
+    assert "mirror image" in capsys.readouterr().err
+    assert "depth-reversed" in read_artifact(root / "cameras.h5").attrs["method"]
+    assert max(_relative_rotation_errors(root / "cameras.h5", root / "truth" / "cameras.h5")) < 8
