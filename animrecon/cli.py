@@ -490,7 +490,8 @@ def batch(
     s = stage.Settings(workers=workers, threads=threads, scheduler=scheduler or "", cluster=cluster or "", cores=cores,
                        memory=memory, walltime=walltime, queue=queue or "", retries=retries, dry_run=dry_run,
                        options=list(G.raw))
-    failed = stage.run(patterns, stages, make, s, out=out, report=report)
+    known = [c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands]
+    failed = stage.run(patterns, stages, make, s, known, out=out, report=report)
     if failed:
         raise typer.Exit(1)
 
@@ -604,6 +605,32 @@ def main(argv: list[str] | None = None) -> int:
         Console(stderr=True, soft_wrap=True, width=100_000).print(f"[bold red]error:[/] {escape(message)}",
                                                                  highlight=False)
         return 2
+    return 0
+
+
+def chain(folder: str, options: list[str], commands: list[list[str]]) -> int:
+    """Run animrecon ``commands`` in ``folder`` one after the other in this process (one start,
+    one import of torch for the whole chain), each followed by batch's MARK line; stop at the
+    first that fails. What ``python -m animrecon --batch-chain JSON`` runs for
+    :func:`animrecon.stages.batch.run_folder`."""
+    import json
+    import time
+    import traceback
+
+    from animrecon.stages.batch import MARK
+
+    for cmd in commands:
+        start = time.time()
+        try:
+            code = main(["-p", folder, *options, *cmd])
+        except Exception:  # a bug, not bad input: its traceback in the log, the chain stopped
+            traceback.print_exc()
+            code = 1
+        sys.stdout.flush()
+        sys.stderr.flush()
+        print(MARK + json.dumps({"exit": code, "seconds": round(time.time() - start, 3)}), flush=True)
+        if code:
+            return code
     return 0
 
 

@@ -10,7 +10,7 @@ LAYERS = [
     ("__main__", "cli"),
     ("stages",),
     ("fitting", "synth", "plots", "reports", "evaluation", "segmentation"),
-    ("project", "config", "console", "resources"),
+    ("project", "config", "console", "resources", "cluster"),
     ("io",),
     ("models",),
     ("render",),

@@ -1,8 +1,8 @@
 """``animrecon batch``: one chain of stages over many project folders, on Dask distributed.
 
-Each folder is one task: its stages run one after the other, each as its own ``animrecon``
-process (``-p FOLDER STAGE``), so a crash or an out-of-memory kill in one folder cannot take a
-worker's other tasks down. The stage keys skip what is done, so a batch run again (after a
+Each folder is one task: its stages run one after the other in an ``animrecon`` process of
+their own (one start, one import of torch, for the chain), so a crash or an out-of-memory kill
+in one folder cannot take a worker's other tasks down. The stage keys skip what is done, so a batch run again (after a
 failure, an edit, or a ``kill -9``) does only what is left; every artifact is written
 atomically, so nothing half-written is ever there to be mistaken for a result. A folder's
 output goes to its ``reports/batch.log``.
@@ -20,29 +20,12 @@ import os
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
+from animrecon.cluster import Settings, client_for, jobqueue_cluster
 from animrecon.errors import AnimreconError
 
 KILLED = 128  # return codes above this (or negative): the process was killed by a signal
-
-
-@dataclass
-class Settings:
-    """How and where a batch runs."""
-
-    workers: int = 0  # 0: cores // threads
-    threads: int = 1
-    scheduler: str = ""
-    cluster: str = ""  # slurm, pbs, sge
-    cores: int = 1
-    memory: str = "4GB"
-    walltime: str = "01:00:00"
-    queue: str = ""
-    retries: int = 0
-    dry_run: bool = False
-    options: list[str] = field(default_factory=list)  # global options passed on to each stage (--force, --set ...)
 
 
 def folders_of(patterns: list[str]) -> list[Path]:
@@ -62,16 +45,13 @@ def folders_of(patterns: list[str]) -> list[Path]:
     return sorted(found, key=lambda p: natural_key(str(p)))
 
 
-def commands_of(stages: str | None, make: str | None) -> list[list[str]]:
-    """The command lines a task runs: one per stage (animrecon's own command names), or the
+def commands_of(stages: str | None, make: str | None, known: list[str]) -> list[list[str]]:
+    """The command lines a task runs: one per stage (of animrecon's commands ``known``), or the
     folder's Makefile target."""
-    from animrecon.cli import app
-
     if bool(stages) == bool(make):
         raise AnimreconError("give --stages a,b,c or --make TARGET (one of them)")
     if make:
         return [["make", make]]
-    known = [c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands]
     chain = [s.strip() for s in stages.split(",") if s.strip()]  # a stage may carry its options: "fit --points cloud.ply"
     unknown = [s for s in chain if s.split()[0] not in known or s.split()[0] in ("batch", "report", "init")]
     if unknown or not chain:
@@ -86,84 +66,55 @@ def _first_error(text: str) -> str:
     return (errors or lines[-1:] or ["(no output)"])[0][:300]
 
 
+MARK = "\x1eanimrecon-batch "  # ends each stage's output in a chain process (cli.chain): MARK + JSON (exit, seconds)
+
+
+def _stage_outputs(text: str) -> list[tuple[str, dict]]:
+    """(output, {"exit", "seconds"}) of each stage a chain process ran, from its output."""
+    out, rest = [], text
+    while MARK in rest:
+        head, rest = rest.split(MARK, 1)
+        line, _, rest = rest.partition("\n")
+        out.append((head, json.loads(line)))
+    return out
+
+
 def run_folder(folder: str, commands: list[list[str]], options: list[str], threads: int) -> dict:
-    """Run ``commands`` in ``folder`` one after the other (a Dask task). Returns per command its
-    status (done, skipped: up to date, failed, not run) and seconds; raises RuntimeError when a
-    command was killed (out of memory, a signal), so that Dask retries the task."""
-    env = dict(os.environ, **{k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
+    """Run ``commands`` in ``folder`` one after the other (a Dask task): animrecon's stages in
+    one process of their own (:func:`animrecon.cli.chain`), a Makefile target with make. Returns per command
+    its status (done, skipped: up to date, failed, not run) and seconds; raises RuntimeError
+    when the process was killed (out of memory, a signal), so that Dask retries the task."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1",
+               **{k: str(threads) for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")})
     env.pop("COLUMNS", None)
     log_path = Path(folder) / "reports" / "batch.log"
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    results, failed = [], False
-    for cmd in commands:
-        name = " ".join(cmd)
-        if failed:
-            results.append({"stage": name, "status": "not run", "seconds": 0.0, "error": ""})
+    make = commands[0][0] == "make"
+    argv = (["make", "-C", folder, *commands[0][1:]] if make else
+            [sys.executable, "-m", "animrecon", "--batch-chain", json.dumps([folder, options, commands])])
+    start = time.time()
+    proc = subprocess.run(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, stdin=subprocess.DEVNULL)
+    parts = [(proc.stdout, {"exit": proc.returncode, "seconds": round(time.time() - start, 3)})] if make else \
+        _stage_outputs(proc.stdout)
+    with open(log_path, "a") as log:
+        for cmd, (text, info) in zip(commands, parts):
+            log.write(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} animrecon -p {folder} {' '.join(options + cmd)} "
+                      f"(exit {info['exit']}, {info['seconds']:.1f} s)\n{text}")
+        if len(parts) < len(commands) and proc.returncode:
+            log.write(f"\n== the chain process ended with exit {proc.returncode}\n{proc.stdout[-2000:]}")
+    if proc.returncode < 0 or proc.returncode > KILLED:
+        raise RuntimeError(f"{folder}: the stages' process was killed (exit {proc.returncode}): out of memory?")
+    results = []
+    for i, cmd in enumerate(commands):
+        if i >= len(parts):
+            results.append({"stage": " ".join(cmd), "status": "not run", "seconds": 0.0, "error": ""})
             continue
-        argv = ["make", "-C", folder, *cmd[1:]] if cmd[0] == "make" else [sys.executable, "-m", "animrecon", "-p", folder,
-                                                                          *options, *cmd]
-        start = time.time()
-        proc = subprocess.run(argv, capture_output=True, text=True, env=env, stdin=subprocess.DEVNULL)
-        seconds = time.time() - start
-        text = proc.stdout + proc.stderr
-        with open(log_path, "a") as log:
-            log.write(f"\n== {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(argv)} (exit {proc.returncode}, "
-                      f"{seconds:.1f} s)\n{text}")
-        if proc.returncode < 0 or proc.returncode > KILLED:
-            raise RuntimeError(f"{folder}: {name} was killed (exit {proc.returncode}): out of memory?")
-        failed = proc.returncode != 0
+        text, info = parts[i]
+        failed = info["exit"] != 0
         status = "failed" if failed else ("skipped" if "up to date" in text and "wrote" not in text else "done")
-        results.append({"stage": name, "status": status, "seconds": round(seconds, 3),
+        results.append({"stage": " ".join(cmd), "status": status, "seconds": info["seconds"],
                         "error": _first_error(text) if failed else ""})
     return {"folder": folder, "stages": results}
-
-
-def client_for(s: Settings):
-    """(a Dask Client, a function that closes what was started) for the settings."""
-    from distributed import Client, LocalCluster
-
-    if s.scheduler:
-        try:
-            client = Client(s.scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
-            raise AnimreconError(f"--scheduler {s.scheduler}: cannot connect ({exc})") from None
-        return client, client.close
-    if s.cluster:
-        cluster = jobqueue_cluster(s)
-        cluster.scale(jobs=max(1, s.workers or 1))
-    else:
-        cores = os.cpu_count() or 1
-        workers = s.workers or max(1, cores // s.threads)
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40)
-    client = Client(cluster)
-
-    def close():
-        client.close()
-        cluster.close()
-
-    return client, close
-
-
-def jobqueue_cluster(s: Settings):
-    """The dask-jobqueue cluster of ``--cluster`` (not yet scaled: no job submitted)."""
-    try:
-        import dask_jobqueue
-    except ImportError:
-        raise AnimreconError("--cluster needs dask-jobqueue: pip install dask-jobqueue") from None
-    kinds = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "sge": "SGECluster"}
-    if s.cluster not in kinds:
-        raise AnimreconError(f"--cluster {s.cluster}: expected one of {', '.join(kinds)}")
-    if s.cores < s.threads:
-        raise AnimreconError(f"--cores {s.cores}: a job needs at least --threads ({s.threads}) cores")
-    extra = {"queue": s.queue} if s.queue else {}
-    if s.cluster == "slurm":  # book every core; the worker runs cores // threads tasks at once
-        extra["job_cpu"] = s.cores
-    elif s.cluster == "pbs":
-        extra["resource_spec"] = f"select=1:ncpus={s.cores}:mem={s.memory}"
-    env = [f"export OMP_NUM_THREADS={s.threads}"]
-    return getattr(dask_jobqueue, kinds[s.cluster])(cores=s.cores // s.threads, processes=1, memory=s.memory,
-                                                    walltime=s.walltime, job_script_prologue=env, **extra)
 
 
 def summary(results: list[dict]) -> tuple[list[str], list[list[str]], int]:
@@ -181,8 +132,8 @@ def summary(results: list[dict]) -> tuple[list[str], list[list[str]], int]:
     return ["folder", *stages], rows, failed
 
 
-def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, out: Path = Path("batch.json"),
-        report: Path | None = Path("report.html")) -> int:
+def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, known: list[str],
+        out: Path = Path("batch.json"), report: Path | None = Path("report.html")) -> int:
     """Run the chain over the folders; write ``out`` (and the HTML ``report``); return the
     number of folders where something failed."""
     from rich.table import Table
@@ -190,7 +141,7 @@ def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, 
     from animrecon.console import note, out as stdout, progress
     from animrecon.io.artifact import atomic_path
 
-    commands = commands_of(stages, make)
+    commands = commands_of(stages, make, known)
     if s.threads < 1 or s.workers < 0 or s.retries < 0:
         raise AnimreconError("--threads must be at least 1, --workers and --retries at least 0")
     if s.dry_run:
