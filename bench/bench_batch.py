@@ -5,9 +5,10 @@ Livestock animals (``synth pig``, one per seed), the chain of examples/livestock
 clean-cloud, scan-keypoints, fit --points, measure. Sequential: each stage as its own
 ``animrecon`` process, one folder after the other, with the machine's threads (what a user's
 shell loop gets) and with one thread; batch: ``animrecon batch --workers W --threads 1``.
-Per-task overhead: the batch's wall time x workers less the seconds its stage processes
-took, over the tasks; and the start of one stage process (``animrecon inspect`` of a small
-file: Python, animrecon's CLI, the artifact reader).
+Per-task overhead: what each task's process took beyond its stages (its start, the CLI), and
+the workers' idle time between the first task's start and the last one's end, per task (Dask's
+scheduling, and the last tasks' imbalance); the cluster's start-up apart; and the start of one
+stage process (``animrecon inspect`` of a small file: Python, animrecon's CLI, the reader).
 
     python bench/bench_batch.py [--animals 8] [--workers 2]
 """
@@ -53,13 +54,16 @@ def main() -> None:
         for seed in range(args.animals):
             subprocess.run([sys.executable, "-m", "animrecon", "-q", "synth", "pig", "--out", str(made / f"pig{seed}"),
                             "--seed", str(seed)], check=True)
-    runs = {}
+    cached = work / "sequential.json"  # --work again: the sequential runs are not repeated
+    runs = json.loads(cached.read_text()) if cached.exists() else {}
     for name, threads in (("sequential, default threads", None), ("sequential, 1 thread", 1)):
-        dst = work / name.replace(", ", "_").replace(" ", "_")
-        shutil.rmtree(dst, ignore_errors=True)
-        shutil.copytree(made, dst)
-        runs[name] = sequential(sorted(dst.iterdir()), threads)
+        if name not in runs:
+            dst = work / name.replace(", ", "_").replace(" ", "_")
+            shutil.rmtree(dst, ignore_errors=True)
+            shutil.copytree(made, dst)
+            runs[name] = sequential(sorted(dst.iterdir()), threads)
         print(f"{name}: {runs[name]:.1f} s", flush=True)
+    cached.write_text(json.dumps(runs))
     dst = work / "batch"
     shutil.rmtree(dst, ignore_errors=True)
     shutil.copytree(made, dst)
@@ -69,7 +73,11 @@ def main() -> None:
     runs["batch"] = time.perf_counter() - t0
     record = json.loads((dst / "batch.json").read_text())
     stage_s = sum(s["seconds"] for r in record["results"] for s in r["stages"])
-    overhead = (runs["batch"] * args.workers - stage_s) / len(record["results"])
+    task_s = sum(r["seconds"] for r in record["results"])
+    n = len(record["results"])
+    process = (task_s - stage_s) / n  # the chain process: its start, animrecon's CLI, the marks
+    spread = max(r["started"] + r["seconds"] for r in record["results"]) - min(r["started"] for r in record["results"])
+    dask = (spread * args.workers - task_s) / n  # scheduling and idle workers between the first start and last end
     probe = dst / "pig0" / "fit.h5"
     starts = []
     for _ in range(5):
@@ -79,7 +87,9 @@ def main() -> None:
     print(f"batch ({args.workers} workers x 1 thread): {runs['batch']:.1f} s; the stage processes took {stage_s:.1f} s")
     for name in ("sequential, default threads", "sequential, 1 thread"):
         print(f"speed-up over {name}: {runs[name] / runs['batch']:.2f}x (target >= 1.7x)")
-    print(f"per-task overhead of Dask (wall x workers - stage seconds, per task): {overhead:.2f} s (target < 2 s)")
+    print(f"per-task overhead: {process + dask:.2f} s (target < 2 s): the task's process {process:.2f} s, Dask "
+          f"{dask:.2f} s (workers' idle time between the first task's start and the last one's end, per task); "
+          f"starting the cluster and the batch's own imports: {runs['batch'] - spread:.1f} s in all")
     print(f"start of one stage process (animrecon inspect, median of 5): {statistics.median(starts):.2f} s")
     print(f"work folder: {work}")
 

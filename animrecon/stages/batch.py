@@ -114,7 +114,7 @@ def run_folder(folder: str, commands: list[list[str]], options: list[str], threa
         status = "failed" if failed else ("skipped" if "up to date" in text and "wrote" not in text else "done")
         results.append({"stage": " ".join(cmd), "status": status, "seconds": info["seconds"],
                         "error": _first_error(text) if failed else ""})
-    return {"folder": folder, "stages": results}
+    return {"folder": folder, "stages": results, "seconds": round(time.time() - start, 3), "started": start}
 
 
 def summary(results: list[dict]) -> tuple[list[str], list[list[str]], int]:
