@@ -358,9 +358,16 @@ def _load(path: Path):
 
 def accessor(gltf, index: int, path: Path) -> np.ndarray:
     """The values (count, width) of accessor ``index`` as float64 (normalized integers scaled to 0..1)."""
+    dtypes = {FLOAT: np.float32, UBYTE: np.uint8, USHORT: np.uint16, UINT: np.uint32, 5120: np.int8, 5122: np.int16}
+    widths = {v: k for k, v in TYPES.items()}
+    if not isinstance(index, int) or not 0 <= index < len(gltf.accessors):
+        raise AnimreconError(f"{path}: accessor {index} does not exist (the file has {len(gltf.accessors)})")
     a = gltf.accessors[index]
-    dtype = {FLOAT: np.float32, UBYTE: np.uint8, USHORT: np.uint16, UINT: np.uint32, 5120: np.int8, 5122: np.int16}[a.componentType]
-    width = {v: k for k, v in TYPES.items()}[a.type]
+    if a.componentType not in dtypes or a.type not in widths or a.bufferView is None \
+            or not 0 <= a.bufferView < len(gltf.bufferViews) or not a.count:
+        raise AnimreconError(f"{path}: accessors[{index}] has no data animrecon reads (componentType "
+                             f"{a.componentType}, type {a.type}, bufferView {a.bufferView}, count {a.count})")
+    dtype, width = dtypes[a.componentType], widths[a.type]
     view = gltf.bufferViews[a.bufferView]
     blob = gltf.binary_blob()
     item = np.dtype(dtype).itemsize * width
@@ -429,6 +436,8 @@ def _bones(gltf, skin, path: Path) -> tuple[list[int], list[int], list[str], np.
            if skin.inverseBindMatrices is not None else np.tile(np.eye(4), (len(skin.joints), 1, 1)))
     if len(ibm) != len(skin.joints):
         raise AnimreconError(f"{path}: skins[0]: {len(ibm)} inverse bind matrices for {len(skin.joints)} joints")
+    if any(not 0 <= j < len(gltf.nodes) for j in skin.joints):
+        raise AnimreconError(f"{path}: skins[0].joints names a node the file does not have ({len(gltf.nodes)} nodes)")
     bone_node = []  # a joint that only holds its bone's scale (our fits' '.scale' leaves) stands for its parent
     for j in skin.joints:
         extra = (gltf.nodes[j].extras or {}).get("animrecon", {})

@@ -177,6 +177,10 @@ def test_foreign_gltf_without_our_extras_imports_with_defaults(pig, tmp_path):
     (lambda d: d["skins"].append(dict(d["skins"][0])), "2 skins"),
     (lambda d: d["meshes"][0]["primitives"][0].update(mode=1), "triangles"),
     (lambda d: d["meshes"][0]["primitives"][0]["attributes"].pop("WEIGHTS_0"), "WEIGHTS_0"),
+    (lambda d: d["meshes"][0]["primitives"][0]["attributes"].update(POSITION=999), "accessor 999"),
+    (lambda d: d["accessors"][0].update(bufferView=None), "accessors\\[0\\]"),
+    (lambda d: d["skins"][0]["joints"].append(10 ** 6), "joints"),
+    (lambda d: d["bufferViews"][0].update(byteOffset=10 ** 9), "past the end"),
 ])
 def test_bad_gltf_files_give_one_line_errors(bad, needle, pig, tmp_path):
     from animrecon.errors import AnimreconError
