@@ -324,6 +324,15 @@ class Artifact:
     def inputs(self) -> dict:
         return json.loads(self.attrs.get("inputs") or "{}")
 
+    def input_path(self, role: str) -> Path | None:
+        """The file recorded as input ``role``: where it was, else one of its name beside this
+        artifact (a project folder moved or copied); None when none was recorded or neither is there."""
+        recorded = self.inputs.get(role, {}).get("path")
+        for candidate in ([Path(recorded), self.path.parent / Path(recorded).name] if recorded else []):
+            if candidate.exists():
+                return candidate
+        return None
+
     def json_attr(self, key: str, default: Any = None) -> Any:
         """A file attribute that :func:`write_artifact` stored as JSON (a list, a dict)."""
         value = self.attrs.get(key)

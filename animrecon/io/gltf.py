@@ -46,6 +46,7 @@ from animrecon.io.registry import TEMPLATE_FORMATS
 METRES = {"m": 1.0, "cm": 0.01, "mm": 0.001}  # metres per unit
 UPS = ("z", "y", "x", "-z", "-y", "-x")
 FLOAT, UBYTE, USHORT, UINT = 5126, 5121, 5123, 5125
+DTYPES = {FLOAT: np.float32, UBYTE: np.uint8, USHORT: np.uint16, UINT: np.uint32, 5120: np.int8, 5122: np.int16}
 TYPES = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 
@@ -109,7 +110,7 @@ class _Buffers:
             normalized: bool = False) -> int:
         from pygltflib import Accessor, BufferView
 
-        dtype = {FLOAT: np.float32, UBYTE: np.uint8, USHORT: np.uint16, UINT: np.uint32}[component]
+        dtype = DTYPES[component]
         a = np.ascontiguousarray(np.asarray(array).astype(dtype))
         width = int(np.prod(a.shape[1:])) if a.ndim > 1 else 1
         self.data.extend(b"\0" * (-len(self.data) % 4))
@@ -229,8 +230,9 @@ class _Scene:
                               (arm, "rotation", motion.times, arm_q)]
         return arm, joints
 
-    def mesh(self, template, joints: list[int], arm: int, colors: np.ndarray | None, max_influences: int | None) -> int:
-        """The skinned mesh and its skin; returns the number of vertices whose weights were pruned."""
+    def mesh(self, template, joints: list[int], arm: int, colors: np.ndarray | None,
+             max_influences: int | None) -> tuple[int, int]:
+        """The skinned mesh and its skin; returns (vertices whose weights were pruned, weights per vertex)."""
         from pygltflib import Attributes, Mesh, Primitive, Skin
 
         V = self.point(template.vertices.double().numpy())
@@ -258,7 +260,7 @@ class _Scene:
 
         self.gltf.nodes.append(Node(name=f"{self.name} mesh", mesh=0, skin=0))
         self.gltf.scenes[0].nodes.append(len(self.gltf.nodes) - 1)
-        return pruned
+        return pruned, J.shape[1]
 
     def keypoints(self, kp: Keypoints) -> None:
         group = self.node("keypoints")
@@ -321,10 +323,7 @@ def write_gltf(path: Path, template=None, motion: Motion | None = None, keypoint
     summary = {"pruned": 0, "influences": 0}
     if template is not None:
         arm, joints = scene.skeleton(template, motion)
-        summary["pruned"] = scene.mesh(template, joints, arm, colors, max_influences)
-        summary["influences"] = sum(1 for k in vars(scene.gltf.meshes[0].primitives[0].attributes)
-                                    if k.startswith("JOINTS_") and getattr(scene.gltf.meshes[0].primitives[0].attributes, k)
-                                    is not None) * 4
+        summary["pruned"], summary["influences"] = scene.mesh(template, joints, arm, colors, max_influences)
     if keypoints is not None:
         scene.keypoints(keypoints)
     scene.animation(animation)
@@ -358,16 +357,15 @@ def _load(path: Path):
 
 def accessor(gltf, index: int, path: Path) -> np.ndarray:
     """The values (count, width) of accessor ``index`` as float64 (normalized integers scaled to 0..1)."""
-    dtypes = {FLOAT: np.float32, UBYTE: np.uint8, USHORT: np.uint16, UINT: np.uint32, 5120: np.int8, 5122: np.int16}
     widths = {v: k for k, v in TYPES.items()}
     if not isinstance(index, int) or not 0 <= index < len(gltf.accessors):
         raise AnimreconError(f"{path}: accessor {index} does not exist (the file has {len(gltf.accessors)})")
     a = gltf.accessors[index]
-    if a.componentType not in dtypes or a.type not in widths or a.bufferView is None \
+    if a.componentType not in DTYPES or a.type not in widths or a.bufferView is None \
             or not 0 <= a.bufferView < len(gltf.bufferViews) or not a.count:
         raise AnimreconError(f"{path}: accessors[{index}] has no data animrecon reads (componentType "
                              f"{a.componentType}, type {a.type}, bufferView {a.bufferView}, count {a.count})")
-    dtype, width = dtypes[a.componentType], widths[a.type]
+    dtype, width = DTYPES[a.componentType], widths[a.type]
     view = gltf.bufferViews[a.bufferView]
     blob = gltf.binary_blob()
     item = np.dtype(dtype).itemsize * width

@@ -42,13 +42,11 @@ class Result:
 
 
 def _template_of(art: Artifact, given: Path | None):
-    if given is not None:
-        return read_template(given, dtype=torch.float64)
-    recorded = art.inputs.get("template", {}).get("path")
-    for candidate in ([Path(recorded), art.path.parent / Path(recorded).name] if recorded else []):
-        if candidate.exists():
-            return read_template(candidate, dtype=torch.float64)
-    raise AnimreconError(f"{art.path}: its template ({recorded or 'not recorded'}) is not there; give it with --template")
+    path = given if given is not None else art.input_path("template")
+    if path is None:
+        recorded = art.inputs.get("template", {}).get("path")
+        raise AnimreconError(f"{art.path}: its template ({recorded or 'not recorded'}) is not there; give it with --template")
+    return read_template(path, dtype=torch.float64)
 
 
 def _posed(art: Artifact, template_path: Path | None) -> Result:
@@ -71,9 +69,13 @@ def _posed(art: Artifact, template_path: Path | None) -> Result:
     tmpl = individual(tmpl, init)
     if "offsets" in init:
         tmpl = replace(tmpl, vertices=tmpl.vertices + f64(init["offsets"]))
-    out = tmpl(PoseParams(*(f64(pose[k]) for k in ("theta", "beta", "scale", "rotation", "translation"))))
+    if "vertices" in art:  # a pose or fit holds its posed geometry
+        V, K = np.asarray(art["vertices"], np.float64), np.asarray(art["keypoints"], np.float64)
+    else:  # a track holds the angles only: pose the template
+        out = tmpl(PoseParams(*(f64(pose[k]) for k in ("theta", "beta", "scale", "rotation", "translation"))))
+        V, K = out.vertices.numpy(), out.keypoints.numpy()
     frames = np.asarray(art["frames"] if "frames" in art else np.arange(len(pose["theta"])), np.int64)
-    return Result(art, frames, tmpl, pose, list(tmpl.keypoint_names), out.keypoints.numpy(), out.vertices.numpy(),
+    return Result(art, frames, tmpl, pose, list(tmpl.keypoint_names), K, V,
                   np.asarray(init["colors"]) if "colors" in init else None)
 
 

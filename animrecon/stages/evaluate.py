@@ -50,13 +50,8 @@ SCHEMAS = POINT_SCHEMAS + ("animrecon.cameras", "animrecon.masks", "animrecon.me
 
 
 def _find_template(project: Project, pred: Artifact, template: Path | None):
-    if template is not None:
-        return read_template(project.path(template), dtype=torch.float64)
-    recorded = pred.inputs.get("template", {}).get("path")
-    for candidate in ([Path(recorded), pred.path.parent / Path(recorded).name] if recorded else []):
-        if candidate.exists():
-            return read_template(candidate, dtype=torch.float64)
-    return None
+    path = project.path(template) if template is not None else pred.input_path("template")
+    return None if path is None else read_template(path, dtype=torch.float64)
 
 
 def evaluate(project: Project, pred_path: Path, gt_path: Path, template: Path | None = None, *,

@@ -23,7 +23,7 @@ import torch
 
 from animrecon.console import progress, wrote
 from animrecon.errors import AnimreconError
-from animrecon.io.results import Result, keypoint_quality, load_result, recorded_fps, select_frames
+from animrecon.io.results import Result, keypoint_quality, load_result, recorded_fps, rows_of, select_frames
 from animrecon.project import Project, writes
 
 FORMATS = {".glb": "glb", ".gltf": "gltf", ".c3d": "c3d", ".csv": "anipose-csv", ".mp4": "mp4"}
@@ -49,7 +49,7 @@ def _video(project: Project, r: Result, to: Path, fps: float, cfg, camera: str |
     image, size = footage_of(project.path(footage), names) if project.path(footage).exists() else (lambda c, f: None, None)
     if monocular:  # the camera it fitted, frame by frame; the lens's distortion and size from cameras.h5
         f64 = lambda k: torch.as_tensor(np.asarray(r.art[k]), dtype=torch.float64)  # noqa: E731
-        keep = np.isin(np.asarray(r.art["frames"] if "frames" in r.art else np.arange(len(r.art["camera_K"]))), r.frames)
+        keep = rows_of(r)
         K, R, t = f64("camera_K")[keep], f64("camera_R")[keep], f64("camera_t")[keep]
         own = cam_art is not None and name in cam_art.names("names")
         c = cam_art.names("names").index(name) if own else 0
@@ -58,10 +58,11 @@ def _video(project: Project, r: Result, to: Path, fps: float, cfg, camera: str |
                                                                             int(round(2 * K[0, 1, 2].item())) + 1)
         from animrecon.core.cameras import Cameras
 
+        size = size or full
+
         def cams_at(i):
             cam = Cameras(K[i:i + 1], dist, R[i:i + 1], t[i:i + 1], torch.tensor([list(full)]), names)
-            return cam if size is None or size == full else cam.cropped([(0, 0, *full)], size)
-        size = size or full
+            return cam if size == full else cam.cropped([(0, 0, *full)], size)
     else:
         cams = cameras_of(cam_art).select([cam_art.names("names").index(n) for n in names])
         size = size or cams.size
