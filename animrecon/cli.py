@@ -96,6 +96,23 @@ def inspect(file: Path = typer.Argument(..., help="an artifact (.h5) or a mesh /
     render(file)
 
 
+def _frame_range(value: Optional[str]):
+    if value is None:
+        return None
+    from animrecon.core.sampling import parse_range
+    from animrecon.errors import AnimreconError
+
+    if not all(p.strip() for p in value.split(":")):
+        raise AnimreconError(f"--frame-range {value!r}: give both START and STOP (frame numbers, STOP excluded), e.g. 0:500")
+    try:
+        return parse_range(value, 0, 0)
+    except ValueError as exc:
+        raise AnimreconError(f"--frame-range {exc}") from None
+
+
+FRAME_RANGE = "fit the frame numbers START:STOP only (STOP excluded, as recorded): a part for `animrecon merge`"
+
+
 def _size(value: Optional[str]):
     if value is None:
         return None
@@ -220,11 +237,12 @@ def triangulate_bpst(
     cameras: Path = typer.Option(Path("cameras.h5"), "--cameras", "-c", help="calibrated cameras: cameras.h5, or a calibration.toml / OpenCV YAML as it is"),
     out: Path = typer.Option(Path("points3d.h5"), "--out", "-o", help="3D keypoints to write (.trc beside it)"),
     template: Path = typer.Option(Path("template.h5"), "--template", "-t", help="template whose rigid keypoint pairs give the segments"),
+    frame_range: Optional[str] = typer.Option(None, "--frame-range", help=FRAME_RANGE.replace("fit", "triangulate")),
 ):
     """Triangulate all frames jointly: RANSAC-DLT, then BPST (robust reprojection + temporal + segment terms)."""
     from animrecon.stages import triangulate as stage
 
-    stage.run(G.open(), keypoints, cameras, out, template)
+    stage.run(G.open(), keypoints, cameras, out, template, frame_range=_frame_range(frame_range))
 
 
 @app.command("segment-import")
@@ -359,6 +377,7 @@ def fit(
     frames: Path = typer.Option(Path("frames.h5"), "--frames", help="RGB frames (segment-import)"),
     out: Path = typer.Option(Path("fit.h5"), "--out", "-o", help="fit artifact to write"),
     max_frames: Optional[int] = typer.Option(None, "--max-frames", help="fit only the first N frames"),
+    frame_range: Optional[str] = typer.Option(None, "--frame-range", help=FRAME_RANGE + " (multi-view fit)"),
     no_sym: bool = typer.Option(False, "--no-sym", help="ablation: no bilateral symmetry term"),
     no_kine: bool = typer.Option(False, "--no-kine", help="ablation: no joint-limit term"),
     no_mask: bool = typer.Option(False, "--no-mask", help="ablation: no silhouette term"),
@@ -380,6 +399,10 @@ def fit(
     one camera's dense cues (4D-Animal)."""
     off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
                                ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part)) if v)
+    if frame_range is not None and (monocular or points is not None):
+        from animrecon.errors import AnimreconError
+
+        raise AnimreconError("--frame-range goes with the multi-view fit (fit --monocular and --points fit all frames at once)")
     if monocular:
         from animrecon.errors import AnimreconError
         from animrecon.stages import fit_monocular
@@ -407,7 +430,8 @@ def fit(
     from animrecon.stages import fit as stage
 
     keypoints = keypoints or Path("points3d.h5")
-    stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames)
+    stage.run(G.open(), template, keypoints, cameras, masks, frames, out, off=off, frame_limit=max_frames,
+              frame_range=_frame_range(frame_range))
 
 
 @app.command("track-gs")
@@ -423,11 +447,13 @@ def track_gs(
                                          "each splat learns its part; background ones are dropped"),
     model: Optional[str] = typer.Option(None, "--model", help="track an MJCF model (a .xml file, or a myo-sim name "
                                         "such as myoarm) instead of TEMPLATE; --init is then an OpenSim .mot"),
+    frame_range: Optional[str] = typer.Option(None, "--frame-range", help=FRAME_RANGE.replace("fit", "track")),
 ):
     """Joint angles from pixels: Gaussian splats fitted at a reference frame, rigged to the model, tracked (GHOST)."""
     from animrecon.stages import track_gs as stage
 
-    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames, parts, model)
+    stage.run(G.open(), template, init, cameras, masks, frames, out, max_frames, parts, model,
+              frame_range=_frame_range(frame_range))
 
 
 @app.command()
@@ -467,6 +493,17 @@ def export(
 
 
 @app.command()
+def merge(
+    parts: list[Path] = typer.Argument(..., help="a stage's parts over frame ranges (written with --frame-range)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="the artifact to write (default: the stage's own, e.g. fit.h5)"),
+):
+    """Merge a stage's parts over overlapping frame ranges into the one artifact the stage writes."""
+    from animrecon.stages import merge as stage
+
+    stage.run(G.open(), parts, out)
+
+
+@app.command()
 def batch(
     patterns: list[str] = typer.Argument(..., help="project folders, or glob patterns of them (quoted: 'sessions/*/bee*')"),
     stages: Optional[str] = typer.Option(None, "--stages", "-s", help="the chain to run in each folder, e.g. calibrate,triangulate-bpst,fit"),
@@ -481,6 +518,8 @@ def batch(
     queue: Optional[str] = typer.Option(None, "--queue", help="--cluster: queue (SLURM partition)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="--cluster: print the job script and stop"),
     retries: int = typer.Option(0, "--retries", help="run a task again this many times when it is killed (out of memory, a lost worker)"),
+    chunk_frames: int = typer.Option(0, "--chunk-frames", help="split each folder's fit and triangulate-bpst into parts of N frames run side by side, then merge them (0: no)"),
+    chunk_overlap: int = typer.Option(10, "--chunk-overlap", help="frames each part reaches into its neighbours (its warm-up)"),
     out: Path = typer.Option(Path("batch.json"), "--out", "-o", help="the outcome of every folder and stage (JSON)"),
     report: Optional[Path] = typer.Option(Path("report.html"), "--report", help="the HTML report written at the end"),
 ):
@@ -489,7 +528,7 @@ def batch(
 
     s = stage.Settings(workers=workers, threads=threads, scheduler=scheduler or "", cluster=cluster or "", cores=cores,
                        memory=memory, walltime=walltime, queue=queue or "", retries=retries, dry_run=dry_run,
-                       options=list(G.raw))
+                       chunk_frames=chunk_frames, chunk_overlap=chunk_overlap, options=list(G.raw))
     known = [c.name or c.callback.__name__.replace("_", "-") for c in app.registered_commands]
     failed = stage.run(patterns, stages, make, s, known, out=out, report=report)
     if failed:

@@ -23,6 +23,8 @@ class Settings:
     walltime: str = "01:00:00"
     queue: str = ""
     retries: int = 0
+    chunk_frames: int = 0  # split fit / triangulate-bpst into parts of this many frames (0: no)
+    chunk_overlap: int = 10  # frames each part reaches into its neighbours
     dry_run: bool = False
     options: list[str] = field(default_factory=list)  # global options passed on to each stage (--force, --set ...)
 

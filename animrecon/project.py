@@ -66,9 +66,12 @@ def record_path(output: Path) -> Path:
 def writes(run):
     """Decorator of a stage's ``run(project, ...)``: it runs under ``project.writing()``."""
 
+    stage = run.__module__.rpartition(".")[2]
+
     @functools.wraps(run)
     def wrapped(project: "Project", *args, **kwargs):
-        with project.writing():
+        part = kwargs.get("frame_range")  # a part over a frame range: its outputs are its own (Project.lock)
+        with project.writing(None if part is None else f"{stage}-{part[0]}-{part[1]}"):
             try:
                 return run(project, *args, **kwargs)
             except EOFError as exc:  # a reader met the end of a cut-off file (the CLI would say only "Aborted")
@@ -155,38 +158,52 @@ class Project:
 
     # -- one writer at a time, outputs all or none -------------------------------------------
     @contextmanager
-    def writing(self) -> Iterator[None]:
+    def writing(self, part: str | None = None) -> Iterator[None]:
         """The project's lock and one transaction around a stage (re-entrant: a stage that
-        runs another holds the lock once, and the inner stage commits its own outputs)."""
+        runs another holds the lock once, and the inner stage commits its own outputs);
+        ``part``: see :meth:`lock`."""
         from animrecon.io.artifact import transaction
 
-        with self.lock(), transaction():
+        with self.lock(part), transaction():
             yield
 
     @contextmanager
-    def lock(self) -> Iterator[None]:
+    def lock(self, part: str | None = None) -> Iterator[None]:
         """Hold ``.animrecon.lock`` (an flock, so a killed holder's lock is free at once): a
         second writer waits up to ``project.lock_wait_s`` seconds, then fails naming the
-        holder. Stale temporaries of dead processes are removed once it is held."""
+        holder. Stale temporaries of dead processes are removed once it is held.
+
+        A ``part`` of a stage (a run over a frame range, whose outputs are its own) holds it
+        shared, with ``.animrecon.lock.PART`` alone: the parts of one recording run side by
+        side, and a whole stage waits for them (and they for it)."""
         name = str(self.root.resolve())
         if name in _HELD:  # a stage that runs another: the outer one holds it
             yield
             return
-        fd = self._acquire(self.config("project").lock_wait_s)
+        wait = self.config("project").lock_wait_s
+        own = self.root / LOCK_NAME
+        fd = self._acquire(wait, own, shared=part is not None)
+        try:
+            mine = self._acquire(wait, own.with_name(f"{LOCK_NAME}.{part}")) if part is not None else None
+        except BaseException:
+            self._release(fd, own, unlink=False)
+            raise
         _HELD.add(name)
         try:
-            from animrecon.io.artifact import remove_stale_temporaries
+            if part is None:  # no other writer here: what is left of a dead one can go
+                from animrecon.io.artifact import remove_stale_temporaries
 
-            remove_stale_temporaries(self.root, pid_alive)
+                remove_stale_temporaries(self.root, pid_alive)
             yield
         finally:
             _HELD.discard(name)
-            self._release(fd)
+            if mine is not None:
+                self._release(mine, own.with_name(f"{LOCK_NAME}.{part}"))
+            self._release(fd, own, unlink=part is None)  # a shared holder leaves the file to the others
 
-    def _acquire(self, wait_s: float) -> int:
+    def _acquire(self, wait_s: float, path: Path, shared: bool = False) -> int:
         import fcntl
 
-        path = self.root / LOCK_NAME
         deadline, said = time.monotonic() + max(wait_s, 0.0), False
         while True:
             try:
@@ -195,7 +212,7 @@ class Project:
                 raise AnimreconError(f"{self.root}: cannot write in this project folder "
                                      f"({exc.strerror or exc}); animrecon writes its outputs there") from None
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
             except BlockingIOError:
                 holder = _read_holder(fd)
                 os.close(fd)
@@ -222,9 +239,11 @@ class Project:
             os.write(fd, (json.dumps(info) + "\n").encode())
             return fd
 
-    def _release(self, fd: int) -> None:
+    @staticmethod
+    def _release(fd: int, path: Path, unlink: bool = True) -> None:
         try:
-            (self.root / LOCK_NAME).unlink(missing_ok=True)
+            if unlink:
+                path.unlink(missing_ok=True)
         finally:
             os.close(fd)
 

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from animrecon.cli import main
+from animrecon.errors import AnimreconError
 from animrecon.io.artifact import atomic_path, read_artifact, sha256_file, transaction
 from tests.helpers import one_line_error
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
@@ -265,3 +266,27 @@ def test_the_lock_is_reentrant_and_leaves_no_file(project):
             assert (project / ".animrecon.lock").exists()
         assert (project / ".animrecon.lock").exists()
     assert not (project / ".animrecon.lock").exists()
+
+
+HOLD_PART = HOLD.replace(".lock()", ".lock(part={part!r})")
+
+
+def test_parts_write_one_project_side_by_side_and_a_whole_stage_waits_for_them(project, capsys):
+    from animrecon.project import Project
+
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(HOLD_PART.format(root=str(project), part="fit-0-50"))],
+                              stdout=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        (project / "animrecon.yaml").write_text("project:\n  lock_wait_s: 0\n")
+        with Project(project).lock(part="fit-40-100"):  # another part: at once
+            assert (project / ".animrecon.lock.fit-40-100").exists()
+        assert (project / ".animrecon.lock").exists()  # the other part still holds it
+        with pytest.raises(AnimreconError, match="another animrecon is writing"):
+            with Project(project).lock(part="fit-0-50"):  # the same part twice: no
+                pass
+        one_line_error(capsys, ["-p", project, "--force", "triangulate-bpst"], "another animrecon is writing")
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(["-p", str(project), "--force", "triangulate-bpst"]) == 0  # the part's end frees it

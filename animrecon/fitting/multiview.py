@@ -125,14 +125,20 @@ class MultiViewFit:
         self.B = B
 
     # ----------------------------------------------------------------------------- set-up
-    def initial_poses(self) -> tuple[torch.Tensor, Poses]:
-        """Global scale (3,) and per-frame rotation / translation from Umeyama between the
-        rest keypoints and each frame's targets; theta at rest."""
+    def initial_scale(self, keypoints: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+        """The global scale (3,): the median over frames of Umeyama's scale between the rest
+        keypoints and the targets ``keypoints`` (T, K, 3) weighted by ``weight`` (T, K)."""
+        sim = umeyama(self.rest_keypoints.expand(len(keypoints), -1, -1), keypoints, weights=weight)
+        return sim.scale.median().expand(3).clone()
+
+    def initial_poses(self, scale: torch.Tensor | None = None) -> tuple[torch.Tensor, Poses]:
+        """Global scale (3,) (``scale``, else :meth:`initial_scale` of the data's frames) and
+        per-frame rotation / translation from Umeyama between the rest keypoints and each
+        frame's targets; theta at rest."""
         d = self.data
         T = d.keypoints.shape[0]
         x = self.rest_keypoints.expand(T, -1, -1)
-        sim = umeyama(x, d.keypoints, weights=d.kp_weight)
-        scale = sim.scale.median().expand(3).clone()
+        scale = self.initial_scale(d.keypoints, d.kp_weight) if scale is None else scale
         # with the shared scale, re-fit each frame's rotation and translation
         sim = umeyama(scale[0] * x, d.keypoints, weights=d.kp_weight, with_scale=False)
         poses = Poses(torch.zeros(T, self.B, 3, **self.like), matrix_to_rotvec(sim.R), sim.t)
@@ -221,17 +227,20 @@ class MultiViewFit:
                 per_frame.append((float(total), {k: float(v) for k, v in terms.items()}))
         return StageResult(p, history, switch, per_frame)
 
-    def stage2_sequence(self, shape: Shape, init: Poses, numbers, done: list[dict], on_batch=None) -> list[dict]:
-        """Stage II over every frame: batches of ``batch_frames`` consecutive frames, each
-        started from the frame before it and tied to it by E_temp, unless a gap of more than
-        ``max_gap_frames`` in the frame ``numbers`` (T,) lies between: then from ``init``'s
-        (Umeyama's) pose and tied to nothing. Appends one dict per frame (poses, terms, loss,
-        history, switch, seconds) to ``done`` (a resumed fit passes the frames it has) and
-        calls ``on_batch(n)`` after each batch of n frames; returns ``done``."""
+    def stage2_sequence(self, shape: Shape, init: Poses, numbers, done: list[dict], on_batch=None,
+                        block: tuple[int, int] | None = None) -> list[dict]:
+        """Stage II over the frames of ``block`` [p, q) (default: every frame): batches of
+        ``batch_frames`` consecutive frames, each started from the frame before it and tied to
+        it by E_temp, unless a gap of more than ``max_gap_frames`` in the frame ``numbers`` (T,)
+        lies between, or it is the block's first: then from ``init``'s (Umeyama's) pose after
+        the keypoint-only warm-up, tied to nothing. Appends one dict per frame (poses, terms,
+        loss, history, switch, seconds) to ``done`` (a resumed fit passes the frames it has)
+        and calls ``on_batch(n)`` after each batch of n frames; returns ``done``."""
         gap = self.s.max_gap_frames
-        for frames in frame_batches(numbers, range(len(done), len(numbers)), self.s.batch_frames, gap):
+        p, q = block or (0, len(numbers))
+        for frames in frame_batches(numbers, range(p + len(done), q), self.s.batch_frames, gap):
             t = frames[0]
-            joined = t > 0 and numbers[t] - numbers[t - 1] <= gap
+            joined = t > p and numbers[t] - numbers[t - 1] <= gap
             prev = done[-1]["poses"] if done and joined else None
             start = init.frame(t) if prev is None else prev  # every frame of the batch starts there
             start = Poses(*(x.expand(len(frames), *x.shape[1:]) for x in start.tensors()))

@@ -375,3 +375,32 @@ def initial_splats(subject: Subject, n: int, seed: int, device) -> tuple:
     splats, face = surface_splats(V, subject.faces, subject.colors, n, np.random.default_rng(seed))
     labels = torch.as_tensor(subject.vertex_parts[subject.faces[face, 0]], device=device)
     return splats.to(device=device, dtype=torch.float32), labels, float(np.linalg.norm(V.max(0) - V.min(0)))
+
+
+def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg, device) -> list[Views]:
+    """Each frame's views at ``track_gs.render_px`` on the longer side (undistorted, cropped
+    around the mask with ``track_gs.crop``; the part labels on the reference frame ``r0``'s)."""
+    W, H = (int(v) for v in cam["image_size"][0])
+    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
+        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
+    from animrecon.io.cameras import cameras_of
+    from animrecon.io.views import track_views
+
+    images, mks, cams, labels = track_views(cameras_of(cam), paths["masks"], paths["frames"], size, numbers, cfg.crop,
+                                            paths.get("parts"), parts)
+    white = torch.ones(3, device=device)
+    dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
+    views = [Views(cams[i].to(device, torch.float32), dev(images[i]), dev(mks[i]), white) for i in range(len(numbers))]
+    if labels is not None:
+        views[r0].parts = labels[r0].to(device)
+    return views
+
+
+def splat_datasets(ref, rigged, part_of: np.ndarray) -> dict[str, np.ndarray]:
+    """The ``splats/*`` datasets of ``animrecon.track``: the reference splats (float64), their
+    bones, skinning weights and parts."""
+    ref = ref.to(device="cpu")
+    return {"splats/means": ref.means.numpy(), "splats/quats": ref.quats.numpy(), "splats/scales": ref.scales.numpy(),
+            "splats/opacities": ref.opacities.numpy(), "splats/colors": ref.colors.numpy(),
+            "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
+            "splats/parts": part_of}

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from animrecon.core.sampling import parse_range
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import Artifact, read_artifact, read_header
 from animrecon.io.template import individual, read_template
@@ -102,11 +103,10 @@ def select_frames(result: Result, spec: str | None) -> Result:
         return result
     lo, hi = int(result.frames.min()), int(result.frames.max())
     try:
-        a, b = (s.strip() for s in spec.split(":"))
-        a, b = int(a) if a else lo, int(b) if b else hi + 1
-    except ValueError:
-        raise AnimreconError(f"--frames {spec!r}: expected START:STOP (frame numbers, STOP excluded), e.g. 10:50") from None
-    if a < lo or b > hi + 1 or a >= b:
+        a, b = parse_range(spec, lo, hi + 1)
+    except ValueError as exc:
+        raise AnimreconError(f"--frames {exc}") from None
+    if a < lo or b > hi + 1:
         raise AnimreconError(f"--frames {spec}: outside the frames of {result.art.path.name} ({lo} to {hi})")
     keep = (result.frames >= a) & (result.frames < b)
     if not keep.any():

@@ -5,6 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
+
+from animrecon.core.quality import median_p90
 
 
 def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str], units: str) -> None:
@@ -32,3 +35,29 @@ def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str]
     axes[1].legend(fontsize=7)
     axes[1].set_title("trajectories of the fastest keypoints", fontsize=9)
     _save(fig, path, "triangulate-bpst")
+
+
+def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: torch.Tensor,
+            inliers: torch.Tensor) -> dict:
+    """What a triangulation did: points triangulated (2+ inlier views), filled by the priors,
+    left NaN; the reprojection error (px) of every detection and of the inliers."""
+    seen = (conf > 0) & torch.isfinite(err)
+    every = err[seen].cpu().numpy()
+    inl = err[seen & inliers].cpu().numpy()
+    median, p90 = median_p90(every)
+    return {"triangulated": int((flags == 0).sum()), "filled": int((flags == 1).sum()),
+            "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
+            "all_median_px": median, "all_p90_px": p90, "inlier_median_px": median_p90(inl)[0],
+            "inlier_share": float(len(inl) / max(len(every), 1))}
+
+
+def summary_lines(summary: dict, robust: dict, n: int) -> list[str]:
+    """What :func:`quality` found and the robust settings used, as lines for the console."""
+    return [f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
+            f"the temporal and segment terms, {summary['missing']} left NaN (of {n})",
+            f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
+            f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
+            f"{summary['inlier_median_px']:.2f} px",
+            f"detection noise {robust['noise_px']:.2f} px (from {robust['noise_from']}); RANSAC threshold "
+            f"{robust['ransac_threshold_px']:.2f} px, robust kernel {robust['threshold_px']:.2f} px, lambda_t "
+            f"{robust['lambda_t']:.3g} ({robust['lambda_from']})"]

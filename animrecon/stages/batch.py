@@ -132,6 +132,54 @@ def summary(results: list[dict]) -> tuple[list[str], list[list[str]], int]:
     return ["folder", *stages], rows, failed
 
 
+def _lost(commands: list[list[str]], exc: Exception) -> list[dict]:
+    return [{"stage": " ".join(c), "status": "lost", "seconds": 0.0, "error": str(exc)[:300]} for c in commands[:1]]
+
+
+def _drive(client, folders: list[Path], commands: list[list[str]], s: Settings, results: dict, on_folder) -> None:
+    """Run every folder's steps (:func:`batch_chunks.steps`) on the client, each step's tasks
+    side by side and the next submitted when they are done; fills ``results`` (folder -> its
+    outcome) and calls ``on_folder()`` as each folder ends."""
+    from itertools import count
+
+    from distributed import as_completed
+
+    from animrecon.stages.batch_chunks import steps
+
+    plans = {str(f): steps(f, commands, s.chunk_frames, s.chunk_overlap) for f in folders}
+    tasks: dict[str, list] = {}  # folder -> the current step's [commands, result or None]
+    started: dict[str, float] = {}
+    pending, serial = as_completed(), count()
+
+    def advance(folder: str, sent) -> None:
+        try:
+            step = plans[folder].send(sent)
+        except StopIteration as stop:
+            t0 = started.get(folder, time.time())
+            results[folder] = {"folder": folder, "stages": stop.value, "started": t0, "seconds": round(time.time() - t0, 3)}
+            on_folder()
+            return
+        tasks[folder] = [[chain, None] for chain in step]
+        for k, chain in enumerate(step):
+            fut = client.submit(run_folder, folder, chain, s.options, s.threads, retries=s.retries, pure=False,
+                                key=f"animrecon-{next(serial)}-{Path(folder).name}")
+            fut.animrecon = (folder, k)
+            pending.add(fut)
+
+    for f in folders:
+        advance(str(f), None)
+    for fut in pending:
+        folder, k = fut.animrecon
+        try:
+            res = fut.result()
+            started.setdefault(folder, res["started"])
+        except Exception as exc:  # the task itself failed (killed, a lost worker) after its retries
+            res = {"stages": _lost(tasks[folder][k][0], exc)}
+        tasks[folder][k][1] = res
+        if all(r is not None for _, r in tasks[folder]):
+            advance(folder, [r["stages"] for _, r in tasks[folder]])
+
+
 def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, known: list[str],
         out: Path = Path("batch.json"), report: Path | None = Path("report.html")) -> int:
     """Run the chain over the folders; write ``out`` (and the HTML ``report``); return the
@@ -142,8 +190,9 @@ def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, 
     from animrecon.io.artifact import atomic_path
 
     commands = commands_of(stages, make, known)
-    if s.threads < 1 or s.workers < 0 or s.retries < 0:
-        raise AnimreconError("--threads must be at least 1, --workers and --retries at least 0")
+    if s.threads < 1 or s.workers < 0 or s.retries < 0 or s.chunk_frames < 0 or s.chunk_overlap < 0:
+        raise AnimreconError("--threads must be at least 1; --workers, --retries, --chunk-frames and --chunk-overlap "
+                             "at least 0")
     if s.dry_run:
         if not s.cluster:
             raise AnimreconError("--dry-run prints a cluster's job script: give --cluster slurm, pbs or sge")
@@ -158,20 +207,9 @@ def run(patterns: list[str], stages: str | None, make: str | None, s: Settings, 
          f"{len(client.scheduler_info().get('workers', {}))} workers")
     results: dict[str, dict] = {}
     try:
-        from distributed import as_completed
-
-        futures = {client.submit(run_folder, str(f), commands, s.options, s.threads, key=f"animrecon-{i}-{f.name}",
-                                 retries=s.retries, pure=False): str(f) for i, f in enumerate(folders)}
         with progress() as bar:
-            task = bar.add_task("batch", total=len(futures))
-            for fut in as_completed(futures):
-                try:
-                    results[futures[fut]] = fut.result()
-                except Exception as exc:  # the task itself failed (killed, a lost worker) after its retries
-                    results[futures[fut]] = {"folder": futures[fut], "stages": [{"stage": " ".join(c), "status": "lost",
-                                                                                "seconds": 0.0, "error": str(exc)[:300]}
-                                                                               for c in commands[:1]]}
-                bar.advance(task)
+            task = bar.add_task("batch", total=len(folders))
+            _drive(client, folders, commands, s, results, lambda: bar.advance(task))
     finally:
         close()
     ordered = [results[str(f)] for f in folders]

@@ -10,6 +10,7 @@ import numpy as np
 from animrecon.console import out as stdout
 from animrecon.io.artifact import check_dims, file_attrs, list_datasets, load_dataset, open_h5
 from animrecon.io.mesh import describe_ply
+from animrecon.io.parts import provenance
 from animrecon.io.schemas import SCHEMAS
 
 SHOWN_ATTRS = ("schema", "schema_version", "animrecon_version", "created", "units", "stage_key")
@@ -24,6 +25,10 @@ def describe_h5(path: Path) -> dict:
         info["attrs"] = {k: attrs[k] for k in SHOWN_ATTRS if k in attrs}
         info["config"] = str(attrs.get("config", ""))
         info["inputs"] = json.loads(attrs.get("inputs") or "{}")
+        info["parts"] = provenance(attrs)
+        if "frame_range" in attrs:
+            info["frame_range"] = json.loads(attrs["frame_range"]) if isinstance(attrs["frame_range"], str) \
+                else list(attrs["frame_range"])
         for name, ds in list_datasets(path, f):
             d = {"name": name, "shape": list(ds.shape), "dtype": str(ds.dtype),
                  "dims": json.loads(ds.attrs.get("dims", "[]")), "unit": ds.attrs.get("unit", "")}
@@ -74,6 +79,15 @@ def render(path: Path) -> None:
             stdout.print(escape(f"  {k}: {a[k]}"))
     for role, rec in info["inputs"].items():
         stdout.print(escape(f"  input {role}: {rec.get('path')} (sha256 {rec.get('sha256', '')[:12]})"))
+    if info.get("frame_range"):
+        a, b = info["frame_range"]
+        stdout.print(f"  a part: frames {a}:{b} (merge the parts with `animrecon merge`)")
+    if info["parts"]:
+        stdout.print(f"  merged from {len(info['parts'])} parts:")
+        for q in info["parts"]:
+            own = f"{q['owned'][0]}:{q['owned'][1]}" if q["owned"] else "none"
+            stdout.print(escape(f"    {q['path']}: frames {q['frame_range'][0]}:{q['frame_range'][1]}, owns {own} "
+                                f"(stage key {q['stage_key'][:12]}, {q['created']})"), highlight=False)
     if info.get("sizes"):
         stdout.print("  sizes: " + ", ".join(f"{k}={v}" for k, v in info["sizes"].items()))
     table = Table(show_edge=False)

@@ -25,14 +25,24 @@ import torch
 
 from animrecon.config import settings_for
 from animrecon.console import note, progress, wrote
-from animrecon.core.sampling import evenly_spaced
+from animrecon.core.sampling import evenly_spaced, part_rows
 from animrecon.errors import AnimreconError
-from animrecon.fitting.track import Subject, TrackSettings, Views, fit_reference, initial_splats, rig_reference, track_sequence, tracked_index
+from animrecon.fitting.track import (
+    Subject,
+    TrackSettings,
+    Views,
+    fit_reference,
+    frame_views,
+    initial_splats,
+    rig_reference,
+    splat_datasets,
+    track_sequence,
+    tracked_index,
+)
 from animrecon.io.artifact import read_artifact, write_artifact
-from animrecon.io.cameras import cameras_of
 from animrecon.io.opensim import write_mot
+from animrecon.io.parts import part_attrs, range_line
 from animrecon.io.template import read_template
-from animrecon.io.views import track_views
 from animrecon.models.rig import TemplateRig
 from animrecon.models.template import PoseParams
 from animrecon.project import Project, writes
@@ -100,22 +110,6 @@ def mjcf_subject(model: str, init_path: Path, frame_limit: int | None, ref: int,
     return Subject(rig, q_init, V, F, colors, bone + 1, W, rig.num_bones + 1, "m", pose_data)
 
 
-def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg, device) -> list[Views]:
-    """Each frame's views at ``track_gs.render_px`` on the longer side (undistorted, cropped
-    around the mask with ``track_gs.crop``; the part labels on the reference frame ``r0``'s)."""
-    W, H = (int(v) for v in cam["image_size"][0])
-    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
-        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
-    images, mks, cams, labels = track_views(cameras_of(cam), paths["masks"], paths["frames"], size, numbers, cfg.crop,
-                                            paths.get("parts"), parts)
-    white = torch.ones(3, device=device)
-    dev = lambda x: torch.as_tensor(x).float().to(device)  # noqa: E731
-    views = [Views(cams[i].to(device, torch.float32), dev(images[i]), dev(mks[i]), white) for i in range(len(numbers))]
-    if labels is not None:
-        views[r0].parts = labels[r0].to(device)
-    return views
-
-
 def report(reports: Path, ref, rigged, rig, views: list[Views], q: torch.Tensor, q_init: torch.Tensor,
            mask: np.ndarray, r0: int, units: str, overlay_frames: int) -> None:
     """The reference splats against their views, the angle trajectories and the overlays."""
@@ -151,29 +145,44 @@ def input_paths(project: Project, template: Path, init: Path, cameras: Path, mas
     return paths
 
 
-def splat_datasets(ref, rigged, part_of: np.ndarray) -> dict[str, np.ndarray]:
-    """The ``splats/*`` datasets of ``animrecon.track``: the reference splats (float64), their
-    bones, skinning weights and parts."""
-    ref = ref.to(device="cpu")
-    return {"splats/means": ref.means.numpy(), "splats/quats": ref.quats.numpy(), "splats/scales": ref.scales.numpy(),
-            "splats/opacities": ref.opacities.numpy(), "splats/colors": ref.colors.numpy(),
-            "splats/bones": rigged.bones.cpu().numpy(), "splats/weights": rigged.weights.cpu().numpy(),
-            "splats/parts": part_of}
+def reference_and_track(subject: Subject, views: list[Views], q_init, r0: int, numbers, tracked, limits, cfg, seed: int,
+                        device) -> tuple:
+    """The splats fitted to the reference frame ``r0`` and rigged, then every other frame
+    tracked: (the fit, the rigged splats, which splats were kept, their parts, the Tracked
+    result, the reference fit's seconds)."""
+    settings = settings_for(TrackSettings, cfg)
+    init_splats, init_labels, body = initial_splats(subject, cfg.gaussians, seed, device)
+    with progress() as bar:
+        task = bar.add_task(f"reference fit: {cfg.gaussians} splats, frame {r0}", total=cfg.ref_iters)
+        t0 = time.perf_counter()
+        fitted = fit_reference(init_splats, views[r0], body, settings, init_labels, subject.parts, seed,
+                               on_iter=lambda: bar.advance(task))
+        ref_seconds = time.perf_counter() - t0
+        rigged, keep, part_of = rig_reference(fitted, subject.rig, q_init[r0], subject.vertices, subject.vertex_parts,
+                                              subject.vertex_weights, subject.parts, body, cfg.rigging, cfg.tau * body,
+                                              cfg.bones_per_splat)
+        task = bar.add_task("tracking", total=len(q_init) - 1)
+        result = track_sequence(rigged, subject.rig, q_init, tracked, limits, views, body, settings, r0, numbers,
+                                on_window=lambda n: bar.advance(task, n))
+    return fitted, rigged, keep, part_of, result, ref_seconds
 
 
 @writes
 def run(project: Project, template: Path = Path("template.h5"), init: Path = Path("fit.h5"),
         cameras: Path = Path("cameras.h5"), masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         out: Path = Path("track.h5"), frame_limit: int | None = None, parts: Path | None = None,
-        model: str | None = None) -> Path | None:
+        model: str | None = None, frame_range: tuple[int, int] | None = None) -> Path | None:
     """Reads the ``template`` (or an MJCF ``model``), the initial pose ``init``, the
     ``cameras``, ``masks``, RGB ``frames`` and optionally part masks ``parts``; writes
     ``out`` (``animrecon.track``), an OpenSim ``.mot`` beside it and ``reports/track_*.png``.
-    ``frame_limit`` tracks the first N frames. None when up to date."""
+    ``frame_limit`` tracks the first N frames; ``frame_range`` (START, STOP) the frame numbers
+    START <= f < STOP only (the splats still fitted at ``track_gs.ref_frame``), a part for
+    ``animrecon merge``. None when up to date."""
     cfg = project.config("track_gs")
     paths = input_paths(project, template, init, cameras, masks, frames, parts, model)
     out = project.path(out)
-    text = project.config_text(cfg) + f"# frames: {frame_limit}\n" + (f"# model: {model}\n" if model else "")
+    text = project.config_text(cfg) + f"# frames: {frame_limit}\n" + (f"# model: {model}\n" if model else "") + \
+        range_line(frame_range)
     key = project.start_stage("track-gs", text, paths, [out])
     if key is None:
         return None
@@ -191,27 +200,22 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
     tracked = tracked_index(cfg.dofs, rig.dof_names, where).to(device)
     limits = torch.as_tensor(rig.limits(), device=device)
     numbers = subject.frames if subject.frames is not None else np.arange(T)
+    try:  # a part: its frames, and the reference frame wherever it is (each part tracks from its edge afresh)
+        rows, (r0,), (p, q_) = part_rows(numbers, [r0], frame_range)
+    except ValueError as exc:
+        raise AnimreconError(f"{paths['init']}: --frame-range: {exc}") from None
+    q_init, numbers, T = q_init[torch.as_tensor(rows)], numbers[rows], len(rows)
     views = frame_views(project.cameras(paths["cameras"]), paths, numbers, r0, P, cfg, device)
-    settings = settings_for(TrackSettings, cfg)
-    init_splats, init_labels, body = initial_splats(subject, cfg.gaussians, project.config("project").seed, device)
-    with progress() as bar:
-        task = bar.add_task(f"reference fit: {cfg.gaussians} splats, frame {r0}", total=cfg.ref_iters)
-        t0 = time.perf_counter()
-        fitted = fit_reference(init_splats, views[r0], body, settings, init_labels, P, project.config("project").seed,
-                               on_iter=lambda: bar.advance(task))
-        ref_history, moved = fitted.history, fitted.relocated
-        ref_seconds = time.perf_counter() - t0
-        rigged, keep, part_of = rig_reference(fitted, rig, q_init[r0], subject.vertices, subject.vertex_parts,
-                                              subject.vertex_weights, P, body, cfg.rigging, cfg.tau * body,
-                                              cfg.bones_per_splat)
-        ref = fitted.splats.select(keep)
-        ref64 = ref.to(dtype=torch.float64)
-        task = bar.add_task("tracking", total=T - 1)
-        result = track_sequence(rigged, rig, q_init, tracked, limits, views, body, settings, r0, numbers,
-                                on_window=lambda n: bar.advance(task, n))
-    q, restarts = result.q, result.restarts
-    losses, iters, seconds = result.losses, result.iterations, result.seconds
+    fitted, rigged, keep, part_of, result, ref_seconds = reference_and_track(
+        subject, views, q_init, r0, numbers, tracked, limits, cfg, project.config("project").seed, device)
+    ref_history, moved = fitted.history, fitted.relocated
+    ref = fitted.splats.select(keep)
+    ref64 = ref.to(dtype=torch.float64)
+    restarts = result.restarts
+    seconds, losses, iters = result.seconds, result.losses, result.iterations
     seconds[r0], losses[r0], iters[r0] = ref_seconds, ref_history[-1], len(ref_history)
+    own = slice(p, q_)  # the part's own frames (all of them for a whole run)
+    q, q_init, numbers, seconds, losses, iters = (x[own] for x in (result.q, q_init, numbers, seconds, losses, iters))
     if restarts:
         note(f"{restarts} gaps in the frame numbers (over track_gs.max_gap_frames = {cfg.max_gap_frames}): "
              "tracking started afresh from --init's pose after each")
@@ -226,14 +230,16 @@ def run(project: Project, template: Path = Path("template.h5"), init: Path = Pat
         "angular": angular, "frames": numbers, "loss": losses, "iterations": iters, "seconds": seconds,
         "reference_history": np.array(ref_history), **subject.pose_data(q),
         "bone_names": np.array(rig.bone_names, dtype=object), **splat_datasets(ref64, rigged, part_of),
-    }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": r0, "rigging": cfg.rigging}, **common)
+    }, compress=True, attrs={"relocated": moved, "dropped": int((~keep).sum()), "reference_frame": int(rows[r0]), "rigging": cfg.rigging}
+        | part_attrs("track-gs", frame_range) | ({"fps": float(subject.fps)} if subject.fps else {}), **common)
     mot = out.with_suffix(".mot")
     write_mot(mot, q_deg[:, mask], [n for n, m in zip(rig.dof_names, mask) if m], subject.fps or cfg.fps)
-    report(project.path("reports"), ref, rigged, rig, views, q, q_init, mask, r0, subject.units, cfg.overlay_frames)
-    track_s = seconds[[t for t in range(T) if t != r0]]
-    wrote(f"{out}, {mot.name}: {T} frames, {int(mask.sum())} tracked coordinates; reference fit "
-         f"{seconds[r0]:.1f} s ({moved} splats relocated), tracking "
-         f"{np.median(track_s) if len(track_s) else 0:.2f} s per frame; reports/track_*.png")
+    if frame_range is None:  # a part draws no pictures: its neighbours would draw over them
+        report(project.path("reports"), ref, rigged, rig, views, q, q_init, mask, r0, subject.units, cfg.overlay_frames)
+    track_s = np.delete(seconds, r0 - p) if p <= r0 < q_ else seconds
+    wrote(f"{out}, {mot.name}: {len(numbers)} frames, {int(mask.sum())} tracked coordinates; reference fit "
+         f"{ref_seconds:.1f} s ({moved} splats relocated), tracking {np.median(track_s) if len(track_s) else 0:.2f} s "
+         "per frame" + ("; reports/track_*.png" if frame_range is None else ""))
     return out
 
 

@@ -16,12 +16,14 @@ import torch
 from animrecon.console import note, progress, warn, wrote
 from animrecon.core import triangulation as tri
 from animrecon.core.checks import check_baseline
+from animrecon.core.sampling import rows_in
 from animrecon.errors import AnimreconError, ShapeError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.cameras import cameras_of, match_cameras
 from animrecon.io.opensim import write_trc
+from animrecon.io.parts import part_attrs, range_line
 from animrecon.project import Project, writes
-from animrecon.reports.triangulate import report_png
+from animrecon.reports.triangulate import quality, report_png, summary_lines
 
 FILLED, NEVER_SEEN = 1, 2
 
@@ -145,12 +147,26 @@ def keypoint_cameras(project: Project, cam_path: Path, kp) -> tuple:
     return cameras_of(cams).select(order), cams.units or "m"
 
 
+def frame_rows(kp, T: int, frame_range: tuple[int, int] | None) -> tuple[np.ndarray, tuple[int, int]]:
+    """The keypoints' frame numbers (checked to increase) and the rows [i, j) to triangulate."""
+    frames = np.asarray(kp["frames"], dtype=np.int64) if "frames" in kp else np.arange(T)
+    if (np.diff(frames) <= 0).any():
+        raise AnimreconError(f"{kp.path}: dataset 'frames' must increase strictly")
+    try:
+        return frames, (0, T) if frame_range is None else rows_in(frames, *frame_range)
+    except ValueError as exc:
+        raise AnimreconError(f"{kp.path}: --frame-range: {exc}") from None
+
+
 @writes
 def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Path = Path("cameras.h5"),
-        out: Path = Path("points3d.h5"), template: Path = Path("template.h5")) -> Path | None:
+        out: Path = Path("points3d.h5"), template: Path = Path("template.h5"),
+        frame_range: tuple[int, int] | None = None) -> Path | None:
     """Reads the 2D ``keypoints`` and the ``cameras`` (and the ``template`` for segments when
     none are configured); writes ``out`` (``animrecon.points3d``), ``points3d.trc`` and
-    ``reports/triangulation.png``. None when up to date."""
+    ``reports/triangulation.png``; ``frame_range`` (START, STOP): the frame numbers START <= f <
+    STOP only, a part for ``animrecon merge`` (its picture ``reports/<out>_triangulation.png``).
+    None when up to date."""
     from animrecon.stages.import_keypoints import ensure_keypoints
 
     cfg = project.config("triangulate")
@@ -159,7 +175,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     inputs = {"keypoints": kp_path, "cameras": cam_path}
     if not cfg.segments and not cfg.skeleton and template_path.exists():
         inputs["template"] = template_path
-    text = project.config_text(cfg)
+    text = project.config_text(cfg) + range_line(frame_range)
     key = project.start_stage("triangulate-bpst", text, inputs, [out])
     if key is None:
         return None
@@ -172,9 +188,8 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     conf = torch.where(conf >= cfg.min_confidence, conf, torch.zeros_like(conf))
     names = kp.names("keypoint_names")
     C, T, Kp, _ = xy.shape
-    frames = np.asarray(kp["frames"], dtype=np.int64) if "frames" in kp else np.arange(T)
-    if (np.diff(frames) <= 0).any():
-        raise AnimreconError(f"{kp_path}: dataset 'frames' must increase strictly")
+    frames, (i, j) = frame_rows(kp, T, frame_range)
+    xy, conf, frames, T = xy[:, i:j], conf[:, i:j], frames[i:j], j - i
     joined = tri.smooth_windows(frames, 1, cfg.max_gap_frames)
     if cfg.lambda_t != 0 and not joined.all():
         note(f"{int((~joined).sum())} of {T - 1} frame steps are gaps longer than triangulate.max_gap_frames = "
@@ -208,43 +223,17 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
         "flags": flags.cpu().numpy(), "keypoint_names": np.array(names, dtype=object), "frames": frames,
         "segments": S.cpu().numpy(), "segment_lengths": (lengths if lengths is not None else torch.zeros(0)).cpu().numpy()},
         units=units, config=text, inputs=inputs, stage_key=key, compress=True,
-        attrs={"segments_from": seg_source, "robust": robust, "summary": summary} | ({"fps": float(kp.attrs["fps"])}
+        attrs={"segments_from": seg_source, "robust": robust, "summary": summary} | part_attrs("triangulate-bpst",
+                                                                                               frame_range) | ({"fps": float(kp.attrs["fps"])}
                                                                                     if kp.attrs.get("fps") else {}))
     fps = float(kp.attrs.get("fps", cfg.fps))
     write_trc(out.with_suffix(".trc"), P, names, fps, units, frames)
     per_detection = err_in.cpu().numpy().reshape(T, Kp, C).transpose(0, 2, 1).reshape(-1, Kp)
-    report_png(project.path("reports") / "triangulation.png", P, per_detection, names, units)
-    wrote(f"{out}, {out.with_suffix('.trc').name}, reports/triangulation.png: {T} frames, {Kp} keypoints, "
+    png = "triangulation.png" if frame_range is None else f"{out.stem}_triangulation.png"
+    report_png(project.path("reports") / png, P, per_detection, names, units)
+    wrote(f"{out}, {out.with_suffix('.trc').name}, reports/{png}: {T} frames, {Kp} keypoints, "
           f"{len(S)} shared segments ({seg_source})", *summary_lines(summary, robust, T * Kp))
     if summary["missing"] > 0.2 * T * Kp:
         warn(f"{out.name}: {summary['missing']} of {T * Kp} points ({summary['missing'] / (T * Kp):.0%}) are NaN: "
              "keypoints seen in fewer than 2 cameras, or cameras that disagree")
     return out
-
-
-def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: torch.Tensor,
-            inliers: torch.Tensor) -> dict:
-    """What a triangulation did: points triangulated (2+ inlier views), filled by the priors,
-    left NaN; the reprojection error (px) of every detection and of the inliers."""
-    seen = (conf > 0) & torch.isfinite(err)
-    from animrecon.core.quality import median_p90
-
-    every = err[seen].cpu().numpy()
-    inl = err[seen & inliers].cpu().numpy()
-    median, p90 = median_p90(every)
-    return {"triangulated": int((flags == 0).sum()), "filled": int((flags == FILLED).sum()),
-            "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
-            "all_median_px": median, "all_p90_px": p90, "inlier_median_px": median_p90(inl)[0],
-            "inlier_share": float(len(inl) / max(len(every), 1))}
-
-
-def summary_lines(summary: dict, robust: dict, n: int) -> list[str]:
-    """What :func:`quality` found and the robust settings used, as lines for the console."""
-    return [f"points: {summary['triangulated']} triangulated from 2+ views, {summary['filled']} filled from fewer by "
-            f"the temporal and segment terms, {summary['missing']} left NaN (of {n})",
-            f"reprojection of all {summary['detections']} detections: median {summary['all_median_px']:.2f} px, "
-            f"90% {summary['all_p90_px']:.2f} px; of the RANSAC inliers ({summary['inlier_share']:.0%}): median "
-            f"{summary['inlier_median_px']:.2f} px",
-            f"detection noise {robust['noise_px']:.2f} px (from {robust['noise_from']}); RANSAC threshold "
-            f"{robust['ransac_threshold_px']:.2f} px, robust kernel {robust['threshold_px']:.2f} px, lambda_t "
-            f"{robust['lambda_t']:.3g} ({robust['lambda_from']})"]

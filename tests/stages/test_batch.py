@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import h5py
+import numpy as np
 import pytest
 
 from animrecon.cli import main
@@ -156,6 +157,31 @@ def test_a_batch_killed_half_way_continues_on_rerun(sessions, sequential, tmp_pa
     for seed in range(3):
         assert array_hash(work / f"bee{seed}" / "points3d.h5") == sequential[f"bee{seed}"]
     assert not list(work.rglob("*.tmp"))  # no half-written file left behind
+
+
+def test_batch_chunks_a_recording_into_parts_and_merges_them(sessions, tmp_path):
+    work = tmp_path / "s"
+    shutil.copytree(sessions / "bee0", work / "bee0")
+    whole = tmp_path / "whole"
+    shutil.copytree(sessions / "bee0", whole)
+    for stage in CHAIN.split(","):
+        subprocess.run([sys.executable, "-m", "animrecon", "-q", "-p", str(whole), stage], check=True, env=ENV)
+    run = _batch(["bee0", "--stages", CHAIN, "--workers", "2", "--chunk-frames", "4", "--chunk-overlap", "1"], work)
+    assert run.returncode == 0, run.stdout + run.stderr
+    record = json.loads((work / "batch.json").read_text())
+    stages = record["results"][0]["stages"]
+    assert [s["status"] for s in stages] == ["done", "done"] and stages[1]["parts"] == 3  # 10 frames: 4 + 4 + 2
+    parts = sorted(p.name for p in (work / "bee0" / "parts").glob("points3d.*.h5"))
+    assert parts == ["points3d.000000-000005.h5", "points3d.000003-000009.h5", "points3d.000007-000010.h5"]
+    with h5py.File(work / "bee0" / "points3d.h5") as f, h5py.File(whole / "points3d.h5") as g, \
+            h5py.File(whole / "truth" / "keypoints3d.h5") as truth:
+        assert f["frames"][()].tolist() == g["frames"][()].tolist()
+        err = [float(np.nanmedian(np.linalg.norm(a["keypoints"][()] - truth["keypoints"][()], axis=-1))) for a in (f, g)]
+        assert err[0] < 1.25 * err[1], err  # parts of 3 to 6 frames, each with its own noise and lambda_t: near the whole run
+        assert len(json.loads(f.attrs["parts"])) == 3
+    again = _batch(["bee0", "--stages", CHAIN, "--workers", "2", "--chunk-frames", "4", "--chunk-overlap", "1"], work)
+    assert again.returncode == 0, again.stderr
+    assert {s["status"] for s in json.loads((work / "batch.json").read_text())["results"][0]["stages"]} == {"skipped"}
 
 
 def test_slurm_dry_run_prints_the_job_script(tmp_path, capsys):

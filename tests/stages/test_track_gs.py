@@ -142,3 +142,23 @@ def test_frames_tracked_in_batches_and_a_gap_starts_afresh(project, capsys):
     err = np.linalg.norm(tr["translation"][1:] - truth["translation"][rows[1:]], axis=1)
     assert err.max() < 0.6 * np.linalg.norm(SHIFT), err
     assert tr["iterations"][1] == tr["iterations"][2]  # frames 1 and 2 were one batch
+
+
+def test_track_gs_in_two_parts_merges_with_the_reference_splats_of_the_whole_run(project, capsys):
+    p = str(project)
+    assert main(["-p", p, "track-gs", "--init", "init.h5", "--out", "whole.h5"]) == 0
+    for name, rng in (("t0.h5", "0:6"), ("t1.h5", "4:10")):  # the second part starts afresh from init's pose
+        assert main(["-p", p, "track-gs", "--init", "init.h5", "--frame-range", rng, "--out", name]) == 0
+    part = read_artifact(project / "t1.h5", "animrecon.track")
+    assert part["frames"].tolist() == list(range(4, 10)) and part.attrs["reference_frame"] == 0
+    assert main(["-p", p, "merge", "t0.h5", "t1.h5", "--out", "track.h5"]) == 0
+    merged, whole = read_artifact(project / "track.h5"), read_artifact(project / "whole.h5")
+    assert merged["q"].shape == whole["q"].shape and merged["frames"].tolist() == whole["frames"].tolist()
+    np.testing.assert_array_equal(merged["splats/means"], whole["splats/means"])  # one reference fit
+    np.testing.assert_array_equal(merged["q"][:5], whole["q"][:5])  # the first part's own frames: the whole run's
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    err = {k: np.linalg.norm(a["translation"][1:] - truth["translation"][1:], axis=1).max() for k, a in
+           (("whole", whole), ("merged", merged))}
+    assert err["merged"] < 0.6 * np.linalg.norm(SHIFT), err  # the fresh start pulls back too
+    assert len((project / "track.mot").read_text().splitlines()) == 7 + 10
+    assert main(["-p", p, "track-gs", "--init", "init.h5"]) == 0 and "up to date" in capsys.readouterr().err
