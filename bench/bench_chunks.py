@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import cli  # bench/common.py, beside this script
+from common import cli  # bench/common.py, beside this script  # noqa: E402
 
 
 def angles(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -48,6 +48,7 @@ def main() -> None:
     ap.add_argument("--chunks", type=int, default=4)
     ap.add_argument("--overlap", type=int, default=6)
     ap.add_argument("--render-px", type=int, default=96)
+    ap.add_argument("--rest", type=float, default=None, help="fit.w_rest (default: the config's)")
     ap.add_argument("--work", type=Path, default=None)
     a = ap.parse_args()
     work = a.work or Path(tempfile.mkdtemp(prefix="bench_chunks_"))
@@ -58,13 +59,17 @@ def main() -> None:
         shutil.copy(single / "truth" / "cameras.h5", single / "cameras.h5")
         cli("-p", single, "segment-import")
         cli("-p", single, "triangulate-bpst")
-        (single / "animrecon.yaml").write_text((single / "animrecon.yaml").read_text() +
-                                               f"\nfit:\n  render_px: {a.render_px}\n  write_meshes: false\n")
+    config = single / "animrecon.yaml"
+    text = config.read_text().split("\n# bench_chunks\n")[0]
+    config.write_text(text + f"\n# bench_chunks\nfit:\n  render_px: {a.render_px}\n  write_meshes: false\n"
+                      + (f"  w_rest: {a.rest}\n" if a.rest is not None else ""))
     shutil.rmtree(chunked, ignore_errors=True)
     shutil.copytree(single, chunked, ignore=shutil.ignore_patterns("fit*.h5", ".fit*", "*.stage.json", "parts"))
-    t_single = cli("-p", single, "--force", "fit")
-    size = -(-a.frames // a.chunks)
     env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    t0 = time.perf_counter()  # one thread, as each part has: the same Stage I to the last bit
+    subprocess.run([sys.executable, "-m", "animrecon", "-q", "-p", str(single), "--force", "fit"], check=True, env=env)
+    t_single = time.perf_counter() - t0
+    size = -(-a.frames // a.chunks)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "animrecon", "batch", str(chunked), "--stages", "fit", "--workers", "2",
                     "--chunk-frames", str(size), "--chunk-overlap", str(a.overlap), "--report", str(work / "r.html"),
@@ -94,7 +99,13 @@ def main() -> None:
     worst = max(mine[s - 1] for s in seams) if seams else 0.0
     print(f"  largest seam jump {worst:.3f} deg vs the single run's largest change {own.max():.3f} deg: "
           f"{'below' if worst <= own.max() else 'ABOVE'}")
-    print(f"  wall time: single run {t_single:.1f} s (machine threads), chunked batch {t_chunked:.1f} s")
+    from animrecon.io.template import read_template
+
+    free = read_template(single / "template.h5").free_axes.numpy().astype(bool)
+    truth = np.degrees(read_artifact(single / "truth" / "pose.h5")["theta"][:, free])
+    print(f"  against the truth (synth): joint-angle RMSE single run {np.sqrt(np.mean((ref - truth) ** 2)):.2f} deg, "
+          f"chunked {np.sqrt(np.mean((got - truth) ** 2)):.2f} deg")
+    print(f"  wall time: single run {t_single:.1f} s (one thread), chunked batch {t_chunked:.1f} s (2 workers x 1 thread)")
 
 
 if __name__ == "__main__":

@@ -68,6 +68,14 @@ def temporal(theta: torch.Tensor, previous: torch.Tensor | None = None) -> torch
     return ((seq[1:] - seq[:-1]) ** 2).sum() / (len(seq) - 1)
 
 
+def rest_pose(theta: torch.Tensor) -> torch.Tensor:
+    """E_rest: the squared joint angles (rad^2) summed over bones and axes, averaged over leading
+    (frame) dims: a weak pull to the rest pose that leaves the data's angles but settles those
+    the data cannot tell (a leg segment's twist about its own axis), so that a fit started at
+    any frame finds the same ones."""
+    return (theta ** 2).sum((-1, -2)).mean()
+
+
 def acceleration(x: torch.Tensor) -> torch.Tensor:
     """Smoothness of a trajectory x (T, ..., D): the mean over frames of the squared second
     difference |x_{t+1} - 2 x_t + x_{t-1}|^2 (0 for fewer than 3 frames; 0 for uniform motion)."""

@@ -7,7 +7,9 @@ follow the template's LBS (eq. 2). Root bones do not rotate by theta (phi does t
 locked axes stay at zero.
 
 Energy (eqs. 3-5, :mod:`animrecon.core.losses`): ``w_kp E_kp + w_mask E_mask + w_rgb E_rgb +
-w_sym E_sym + w_kine E_kine + w_temp E_temp``; E_kp is divided by the body length so that
+w_sym E_sym + w_kine E_kine + w_temp E_temp + w_rest E_rest``
+(E_rest, beyond the paper: a weak pull to the rest pose, so that angles the data cannot tell
+do not keep where a first frame happened to leave them); E_kp is divided by the body length so that
 the weights carry no unit.
 
 Optimisation: the global similarity starts from Umeyama on the keypoints; Stage I fits
@@ -36,7 +38,7 @@ from animrecon.fitting.adam import adam
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import render_mesh
 
-TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp")
+TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp", "rest")
 
 
 @dataclass
@@ -159,6 +161,7 @@ class MultiViewFit:
         terms = {"kp": L.keypoint_l1(out.keypoints, d.keypoints[idx], d.kp_weight[idx], self.body)}
         terms["sym"] = L.symmetry(shape.beta, t.bone_pairs)
         terms["kine"] = L.joint_limits(theta, t.joint_limits)
+        terms["rest"] = L.rest_pose(theta)
         if temporal:
             terms["temp"] = L.temporal(theta, None if previous is None else previous * self.free)
         if render and (w.get("mask", 0) > 0 or w.get("rgb", 0) > 0) and d.masks is not None:

@@ -102,7 +102,7 @@ FIT = register(Schema(
         **POSE.datasets,
         "loss": D("T", "weighted total energy of each frame at the end of the fit"),
         "terms": D("T E", "each energy term (unweighted) of each frame at the end of the fit"),
-        "term_names": D("E", "names of the energy terms (multi-view: kp, mask, rgb, sym, kine, temp; "
+        "term_names": D("E", "names of the energy terms (multi-view: kp, mask, rgb, sym, kine, temp, rest; "
                              "points: kp, data, pose, shape, rotate, kine, sym; monocular: obj, pix, time, part, mask, rgb, sym, kine, "
                              "temp, lap, offset)"),
         "weights": D("E", "the weight of each term (monocular: at the schedule's last step)"),
@@ -362,6 +362,12 @@ def markdown() -> str:
         "(see [reliability.md](reliability.md)).",
         "",
         "A reader accepts any minor version of the major it knows and refuses a newer major.",
+        "",
+        "A *part* (`fit`, `triangulate-bpst` or `track-gs` run with `--frame-range START:STOP`) is the",
+        "stage's artifact over those frame numbers only, with the attributes `frame_range` (JSON",
+        "[START, STOP]) and `stage`; `animrecon merge` puts parts together and records them in the",
+        "attribute `parts` (JSON: each part's path, frame range, the frames it gave, stage key and",
+        "creation time) (see [batch.md](batch.md)).",
         "",
     ]
     for s in SCHEMAS.values():

@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 from torch.autograd import gradcheck
 
@@ -193,3 +194,11 @@ def test_acceleration_by_hand_and_zero_for_uniform_motion():
     assert L.acceleration(x[:2]) == 0
     g = torch.rand(5, 3, **f64).requires_grad_()
     assert gradcheck(L.acceleration, (g,))
+
+
+def test_rest_pose_by_hand_and_gradcheck():
+    theta = torch.zeros(2, 3, 3, **f64)
+    theta[0, 1, 2], theta[1, 0, 0], theta[1, 2, 1] = 0.5, -1.0, 2.0
+    assert float(L.rest_pose(theta)) == pytest.approx((0.25 + (1.0 + 4.0)) / 2)  # per frame summed, frames averaged
+    assert float(L.rest_pose(torch.zeros(4, 2, 3, **f64))) == 0.0
+    assert gradcheck(L.rest_pose, (torch.randn(2, 3, 3, **f64).requires_grad_(),))

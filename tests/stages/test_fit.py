@@ -37,7 +37,7 @@ def test_fit_follows_the_keypoints_and_silhouettes(project, capsys):
     truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
     T, K = truth["keypoints"].shape[:2]
     assert f["theta"].shape == truth["theta"].shape and f["vertices"].shape == truth["vertices"].shape
-    assert f["terms"].shape == (T, 6) and f.names("term_names") == ["kp", "mask", "rgb", "sym", "kine", "temp"]
+    assert f["terms"].shape == (T, 7) and f.names("term_names") == ["kp", "mask", "rgb", "sym", "kine", "temp", "rest"]
     err = np.linalg.norm(f["keypoints"] - truth["keypoints"], axis=-1).mean()
     length = np.linalg.norm(np.ptp(truth["keypoints"][0], axis=0))
     assert err < 0.03 * length, (err, length)  # even this short fit lands within 3% of the body length
