@@ -383,6 +383,7 @@ def fit(
     no_mask: bool = typer.Option(False, "--no-mask", help="ablation: no silhouette term"),
     no_rgb: bool = typer.Option(False, "--no-rgb", help="ablation: no colour term"),
     no_temp: bool = typer.Option(False, "--no-temp", help="ablation: no temporal term"),
+    no_rest: bool = typer.Option(False, "--no-rest", help="ablation: no pull to the rest pose (fit.w_rest)"),
     monocular: bool = typer.Option(False, "--monocular", help="fit one camera's masks, correspondences and point tracks, no keypoints (4D-Animal)"),
     camera: Optional[str] = typer.Option(None, "--camera", help="with --monocular: the camera to fit (default: the only one)"),
     correspondences: Optional[Path] = typer.Option(None, "--correspondences", help="with --monocular: import-correspondences' artifact (default correspondences.h5 when present)"),
@@ -398,7 +399,7 @@ def fit(
     --points to a point cloud and scan keypoints (cattle SSM pipeline), or with --monocular to
     one camera's dense cues (4D-Animal)."""
     off = tuple(k for k, v in (("sym", no_sym), ("kine", no_kine), ("mask", no_mask), ("rgb", no_rgb),
-                               ("temp", no_temp), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part)) if v)
+                               ("temp", no_temp), ("rest", no_rest), ("obj", no_obj), ("pix", no_pix), ("time", no_time), ("part", no_part)) if v)
     if frame_range is not None and (monocular or points is not None):
         from animrecon.errors import AnimreconError
 

@@ -323,10 +323,10 @@ class FitConfig:
     w_sym: float = option(1.0, "weight of E_sym, bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of E_kine, the squared hinge on joint limits")
     w_temp: float = option(0.1, "weight of E_temp, smoothness of consecutive joint angles")
-    w_rest: float = option(0.01, "weight of E_rest, the squared joint angles (rad^2): settles those the data cannot "
+    w_rest: float = option(0.03, "weight of E_rest, the squared joint angles (rad^2): settles those the data cannot "
                            "tell (a segment's twist), so that a fit started at any frame (a part) finds the same")
-    ablate: list[str] = option([], "terms switched off (ablations: sym, kine, mask, rgb, temp), as the --no-* flags "
-                            "do")
+    ablate: list[str] = option([], "terms switched off (ablations: sym, kine, mask, rgb, temp, rest), as the --no-* "
+                            "flags do")
     stage1_frames: int = option(4, "Stage I (shape, scale, colours): this many evenly spaced frames", min=1)
     stage1_kp_iters: int = option(200, "Stage I iterations on the keypoints alone (no rendering)", min=0)
     stage1_iters: int = option(60, "Stage I iterations on all terms", min=0)

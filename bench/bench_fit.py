@@ -1,12 +1,15 @@
 """animrecon fit on `animrecon synth small`: accuracy, the ablations, and Stage II speed.
 
 1. The demo pipeline (synth small -> segment-import -> calibrate -> triangulate-bpst), then
-   the fit with all terms and with each of --no-kine, --no-mask, --no-sym: mesh-keypoint
+   the fit with all terms and with each of --no-kine, --no-mask, --no-sym, --no-rest and
+   --no-rest --no-kine: mesh-keypoint
    MPJPE against the BPST input's (both after one similarity for the sequence: the calibrated
    world is the first camera's), mean mask IoU, joint-limit violations (any, and > 10 degrees) and the
-   bilateral length discrepancy. Targets: MPJPE below BPST's, IoU >= 0.90, violations < 2%,
+   bilateral length discrepancy, the joint angles' RMSE against the truth. Targets: MPJPE below BPST's, IoU >= 0.90, violations < 2%,
    discrepancy < 2%; and the paper's ablation directions (no E_kine: violations rise; no
-   E_mask: IoU falls; no E_sym: discrepancy rises).
+   E_mask: IoU falls; no E_sym: discrepancy rises; and E_rest's: without it the angles' error
+   rises). With E_rest the angles keep inside their limits without E_kine on this recording:
+   E_kine's direction shows without E_rest.
 2. Stage II seconds per frame (median over frames) at 6 views x 128x128 and at bee-dbs size
    (6 views x 1000x800), with the true cameras and keypoints (speed only).
 
@@ -44,9 +47,12 @@ def metrics(project: Path, fit: str) -> dict:
     f = read_artifact(project / fit, "animrecon.fit")
     rates = joint_violation_rates(f["theta"], read_template(project / "template.h5").joint_limits, np.deg2rad([0, 10]))
     seconds = f["stage2_seconds"]
+    free = read_template(project / "template.h5").free_axes.numpy().astype(bool)
+    truth = read_artifact(project / "truth" / "pose.h5")["theta"]
+    angles = float(np.degrees(np.sqrt(np.mean((f["theta"][:, free] - truth[:, free]) ** 2))))
     return {"mpjpe": m["keypoints"]["sequence_aligned"]["mpjpe"], "iou": iou,
             "viol0": 100 * float(rates[0].mean()), "viol10": 100 * float(rates[1].mean()),
-            "bilateral": 100 * a["bilateral"]["rel"],
+            "bilateral": 100 * a["bilateral"]["rel"], "angles": angles,
             "s_per_frame": float(statistics.median(seconds))}
 
 
@@ -83,21 +89,25 @@ def main() -> None:
     bpst = json.loads((p / "reports" / "m_bpst.json").read_text())["keypoints"]["sequence_aligned"]["mpjpe"]
     print(f"fit on synth small (4 views, 320x240, {args.frames or 30} frames), torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads; BPST input MPJPE {bpst:.3f} mm")
-    print(f"{'run':<10} {'MPJPE mm':>9} {'mask IoU':>9} {'viol>0°':>9} {'viol>10°':>9} {'bilat. %':>9} {'s/frame':>8}")
+    print(f"{'run':<12} {'MPJPE mm':>9} {'mask IoU':>9} {'viol>0°':>9} {'viol>10°':>9} {'bilat. %':>9} {'angles °':>9} "
+          f"{'s/frame':>8}")
     rows = {}
-    for name, flags in (("full", []), ("no-kine", ["--no-kine"]), ("no-mask", ["--no-mask"]), ("no-sym", ["--no-sym"])):
+    for name, flags in (("full", []), ("no-kine", ["--no-kine"]), ("no-mask", ["--no-mask"]), ("no-sym", ["--no-sym"]),
+                        ("no-rest", ["--no-rest"]), ("no-rest-kine", ["--no-rest", "--no-kine"])):
         out = f"fit_{name}.h5"
         run("-p", p, "fit", "-o", out, *flags, *limit)
         r = rows[name] = metrics(p, out)
-        print(f"{name:<10} {r['mpjpe']:>9.3f} {r['iou']:>9.3f} {r['viol0']:>8.2f}% {r['viol10']:>8.2f}% {r['bilateral']:>8.2f}% "
-              f"{r['s_per_frame']:>8.2f}", flush=True)
+        print(f"{name:<12} {r['mpjpe']:>9.3f} {r['iou']:>9.3f} {r['viol0']:>8.2f}% {r['viol10']:>8.2f}% {r['bilateral']:>8.2f}% "
+              f"{r['angles']:>9.2f} {r['s_per_frame']:>8.2f}", flush=True)
     f = rows["full"]
     checks = [("MPJPE below the BPST input's", f["mpjpe"] < bpst), ("mask IoU >= 0.90", f["iou"] >= 0.90),
               ("violations > 10 deg under 2%", f["viol10"] < 2), ("bilateral discrepancy under 2%", f["bilateral"] < 2),
               ("no E_kine: violations rise (any violation)", rows["no-kine"]["viol0"] > f["viol0"]),
               ("no E_kine: violations > 10 deg rise", rows["no-kine"]["viol10"] > f["viol10"]),
               ("no E_mask: IoU falls", rows["no-mask"]["iou"] < f["iou"]),
-              ("no E_sym: discrepancy rises", rows["no-sym"]["bilateral"] > f["bilateral"])]
+              ("no E_sym: discrepancy rises", rows["no-sym"]["bilateral"] > f["bilateral"]),
+              ("no E_rest: joint-angle error against the truth rises", rows["no-rest"]["angles"] > f["angles"]),
+              ("no E_rest, no E_kine: violations rise over no E_rest", rows["no-rest-kine"]["viol0"] > rows["no-rest"]["viol0"])]
     for text, ok in checks:
         print(f"  {'ok  ' if ok else 'MISS'} {text}")
     if not args.no_speed:

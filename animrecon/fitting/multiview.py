@@ -8,8 +8,8 @@ locked axes stay at zero.
 
 Energy (eqs. 3-5, :mod:`animrecon.core.losses`): ``w_kp E_kp + w_mask E_mask + w_rgb E_rgb +
 w_sym E_sym + w_kine E_kine + w_temp E_temp + w_rest E_rest``
-(E_rest, beyond the paper: a weak pull to the rest pose, so that angles the data cannot tell
-do not keep where a first frame happened to leave them); E_kp is divided by the body length so that
+(E_rest, beyond the paper, in Stage II only: a weak pull to the rest pose, so that angles the
+data cannot tell do not keep where a first frame happened to leave them); E_kp is divided by the body length so that
 the weights carry no unit.
 
 Optimisation: the global similarity starts from Umeyama on the keypoints; Stage I fits
@@ -161,9 +161,9 @@ class MultiViewFit:
         terms = {"kp": L.keypoint_l1(out.keypoints, d.keypoints[idx], d.kp_weight[idx], self.body)}
         terms["sym"] = L.symmetry(shape.beta, t.bone_pairs)
         terms["kine"] = L.joint_limits(theta, t.joint_limits)
-        terms["rest"] = L.rest_pose(theta)
-        if temporal:
+        if temporal:  # Stage II's pose priors (in Stage I a pull on the poses would bend the shape)
             terms["temp"] = L.temporal(theta, None if previous is None else previous * self.free)
+            terms["rest"] = L.rest_pose(theta)
         if render and (w.get("mask", 0) > 0 or w.get("rgb", 0) > 0) and d.masks is not None:
             mask_terms, rgb_terms = [], []
             colors = shape.colors.clamp(0, 1) if d.images is not None and w.get("rgb", 0) > 0 else None

@@ -39,7 +39,7 @@ from animrecon.project import Project, writes
 from animrecon.render.mesh import hard_silhouettes
 from animrecon.reports.fit import losses_png, report
 
-ABLATIONS = ("sym", "kine", "mask", "rgb", "temp")
+ABLATIONS = ("sym", "kine", "mask", "rgb", "temp", "rest")
 
 
 def target_keypoints(art, template, filled_weight: float) -> tuple[torch.Tensor, torch.Tensor]:
