@@ -126,7 +126,8 @@ def summary(results: list[dict]) -> tuple[list[str], list[list[str]], int]:
         cells = []
         for st in stages:
             r = by.get(st)
-            cells.append("-" if r is None else r["status"] + (f": {r['error']}" if r["error"] else ""))
+            cells.append("-" if r is None else r["status"] + (f" ({r['parts']} parts)" if r.get("parts") else "")
+                         + (f": {r['error']}" if r["error"] else ""))
         failed += any(r["status"] in ("failed", "lost") for r in res["stages"])
         rows.append([res["folder"], *cells])
     return ["folder", *stages], rows, failed

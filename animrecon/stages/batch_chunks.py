@@ -86,13 +86,13 @@ def parts_of(folder: Path, cmd: list[str], size: int, overlap: int) -> tuple[lis
             ["merge", *names, "--out", str(out)])
 
 
-def _collapse(stage: str, results: list[dict]) -> dict:
-    """The parts' and merge's results as one entry of the stage."""
+def _collapse(stage: str, results: list[dict], parts: int) -> dict:
+    """The results of a stage's ``parts`` and of their merge (when it ran) as one entry."""
     statuses = [r["status"] for r in results]
     failed = next((r for r in results if r["status"] in ("failed", "lost", "not run")), None)
     status = failed["status"] if failed else "done" if "done" in statuses else "skipped"
     return {"stage": stage, "status": status, "seconds": round(sum(r["seconds"] for r in results), 3),
-            "error": failed["error"] if failed else "", "parts": len(results) - 1}
+            "error": failed["error"] if failed else "", "parts": parts}
 
 
 def steps(folder: Path, commands: list[list[str]], size: int, overlap: int):
@@ -112,7 +112,7 @@ def steps(folder: Path, commands: list[list[str]], size: int, overlap: int):
             results = [r for task in (yield [[c] for c in parts]) for r in task]
             if merge is not None and all(r["status"] in ("done", "skipped") for r in results):
                 results += (yield [[merge]])[0]
-            done.append(_collapse(stage, results) if merge is not None else {**results[0], "stage": stage})
+            done.append(_collapse(stage, results, len(parts)) if merge is not None else {**results[0], "stage": stage})
             i += 1
         else:
             j = i

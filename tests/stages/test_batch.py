@@ -171,6 +171,7 @@ def test_batch_chunks_a_recording_into_parts_and_merges_them(sessions, tmp_path)
     record = json.loads((work / "batch.json").read_text())
     stages = record["results"][0]["stages"]
     assert [s["status"] for s in stages] == ["done", "done"] and stages[1]["parts"] == 3  # 10 frames: 4 + 4 + 2
+    assert "done (3 parts)" in run.stdout
     parts = sorted(p.name for p in (work / "bee0" / "parts").glob("points3d.*.h5"))
     assert parts == ["points3d.000000-000005.h5", "points3d.000003-000009.h5", "points3d.000007-000010.h5"]
     with h5py.File(work / "bee0" / "points3d.h5") as f, h5py.File(whole / "points3d.h5") as g, \

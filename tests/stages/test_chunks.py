@@ -2,6 +2,7 @@
 `animrecon merge`), and fit / triangulate-bpst over a --frame-range against the whole run."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,3 +180,24 @@ def test_merge_refuses_parts_of_inputs_since_changed_and_keeps_what_is_there(pro
     assert not (project / "points3d.h5").exists()
     kp.write_bytes(before)
     assert main(["-p", p, "merge", "t0.h5", "t1.h5"]) == 0
+
+
+def test_batch_steps_run_parts_side_by_side_and_stop_at_a_failed_part(tmp_path):
+    import h5py
+
+    from animrecon.stages.batch_chunks import steps
+
+    with h5py.File(tmp_path / "keypoints2d.h5", "w") as f:
+        f["frames"] = np.arange(100, 110)
+    ok = lambda cmd: {"stage": " ".join(cmd), "status": "done", "seconds": 1.0, "error": ""}  # noqa: E731
+    plan = steps(tmp_path, [["import-keypoints"], ["triangulate-bpst"], ["fit"]], 4, 1)
+    assert next(plan) == [[["import-keypoints"]]]  # the stages before the chunked one: one task
+    parts = plan.send([[ok(["import-keypoints"])]])
+    assert [p[0][p[0].index("--frame-range") + 1] for p in parts] == ["100:105", "103:109", "107:110"]
+    assert all(Path(p[0][p[0].index("--out") + 1]).parent == tmp_path / "parts" for p in parts)
+    failed = {"stage": "x", "status": "failed", "seconds": 2.0, "error": "error: boom"}
+    with pytest.raises(StopIteration) as stop:
+        plan.send([[ok(parts[0][0])], [failed], [ok(parts[2][0])]])  # no merge after a failed part
+    assert [(r["stage"], r["status"]) for r in stop.value.value] == [
+        ("import-keypoints", "done"), ("triangulate-bpst", "failed"), ("fit", "not run")]
+    assert stop.value.value[1]["error"] == "error: boom" and stop.value.value[1]["parts"] == 3
