@@ -182,9 +182,10 @@ class Project:
             return
         wait = self.config("project").lock_wait_s
         own = self.root / LOCK_NAME
+        alone = own.with_name(f"{LOCK_NAME}.{part}")  # the part's own lock
         fd = self._acquire(wait, own, shared=part is not None)
         try:
-            mine = self._acquire(wait, own.with_name(f"{LOCK_NAME}.{part}")) if part is not None else None
+            mine = self._acquire(wait, alone) if part is not None else None
         except BaseException:
             self._release(fd, own, unlink=False)
             raise
@@ -198,7 +199,7 @@ class Project:
         finally:
             _HELD.discard(name)
             if mine is not None:
-                self._release(mine, own.with_name(f"{LOCK_NAME}.{part}"))
+                self._release(mine, alone)
             self._release(fd, own, unlink=part is None)  # a shared holder leaves the file to the others
 
     def _acquire(self, wait_s: float, path: Path, shared: bool = False) -> int:

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import cli  # bench/common.py, beside this script  # noqa: E402
+from common import cli  # bench/common.py, beside this script
 
 
 def angles(path: Path) -> tuple[np.ndarray, np.ndarray]:

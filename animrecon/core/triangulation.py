@@ -25,6 +25,7 @@ import torch
 
 from animrecon.core.checks import check_shape
 
+FILLED, NEVER_SEEN = 1, 2  # points3d flag bits: fewer than 2 inlier views (filled by the priors); never seen
 RAYLEIGH_MEDIAN = float(np.sqrt(2 * np.log(2)))  # the median length of a 2D error of sigma 1 per axis
 
 

@@ -380,12 +380,12 @@ def initial_splats(subject: Subject, n: int, seed: int, device) -> tuple:
 def frame_views(cam, paths: dict, numbers: np.ndarray, r0: int, parts: int, cfg, device) -> list[Views]:
     """Each frame's views at ``track_gs.render_px`` on the longer side (undistorted, cropped
     around the mask with ``track_gs.crop``; the part labels on the reference frame ``r0``'s)."""
-    W, H = (int(v) for v in cam["image_size"][0])
-    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
-        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
     from animrecon.io.cameras import cameras_of
     from animrecon.io.views import track_views
 
+    W, H = (int(v) for v in cam["image_size"][0])
+    size = (cfg.render_px, max(1, round(cfg.render_px * H / W))) if W >= H else \
+        (max(1, round(cfg.render_px * W / H)), cfg.render_px)
     images, mks, cams, labels = track_views(cameras_of(cam), paths["masks"], paths["frames"], size, numbers, cfg.crop,
                                             paths.get("parts"), parts)
     white = torch.ones(3, device=device)

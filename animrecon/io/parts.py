@@ -23,6 +23,7 @@ from animrecon.errors import AnimreconError
 from animrecon.io.artifact import Artifact, read_artifact
 
 RANGE = "# frame range: "
+OUTPUT = {"fit": "fit.h5", "triangulate-bpst": "points3d.h5", "track-gs": "track.h5"}  # each stage's own output
 OWN_ATTRS = ("schema", "schema_version", "animrecon_version", "created", "config", "inputs", "stage_key", "units",
              "frame_range", "stage")
 
@@ -55,6 +56,10 @@ class Merged:
     units: str
     parts: list[dict]  # provenance: path, frame range, frames owned, stage key, created
     differ: list[str]  # datasets without a frame axis that the parts do not agree on (the first part's kept)
+
+    @property
+    def input_paths(self) -> dict[str, Path]:
+        return {role: p for role, (p, _) in self.inputs.items()}
 
 
 def _frame_axis(art: Artifact, name: str) -> int | None:

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from animrecon.core.quality import median_p90
+from animrecon.core.triangulation import FILLED
 
 
 def report_png(path: Path, points: np.ndarray, err: np.ndarray, names: list[str], units: str) -> None:
@@ -45,7 +46,7 @@ def quality(points: torch.Tensor, flags: torch.Tensor, err: torch.Tensor, conf: 
     every = err[seen].cpu().numpy()
     inl = err[seen & inliers].cpu().numpy()
     median, p90 = median_p90(every)
-    return {"triangulated": int((flags == 0).sum()), "filled": int((flags == 1).sum()),
+    return {"triangulated": int((flags == 0).sum()), "filled": int((flags == FILLED).sum()),
             "missing": int((~torch.isfinite(points).all(-1)).sum()), "detections": int(seen.sum()),
             "all_median_px": median, "all_p90_px": p90, "inlier_median_px": median_p90(inl)[0],
             "inlier_share": float(len(inl) / max(len(every), 1))}

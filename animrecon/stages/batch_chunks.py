@@ -17,11 +17,11 @@ import numpy as np
 
 from animrecon.core.sampling import chunk_ranges
 from animrecon.errors import AnimreconError
+from animrecon.io.parts import OUTPUT
 
-# stage -> (its input's options, default input, default output)
-CHUNKED = {"fit": (("--keypoints", "-k"), "points3d.h5", "fit.h5"),
-           "triangulate-bpst": (("--keypoints", "-k"), "keypoints2d.h5", "points3d.h5"),
-           "track-gs": (("--init",), "fit.h5", "track.h5")}
+# stage -> (its input's options, default input); its output: io.parts.OUTPUT
+CHUNKED = {"fit": (("--keypoints", "-k"), "points3d.h5"), "triangulate-bpst": (("--keypoints", "-k"), "keypoints2d.h5"),
+           "track-gs": (("--init",), "fit.h5")}
 WHOLE = ("--monocular", "--points", "--frame-range", "--max-frames", "--model")  # modes and options that run all at once
 OUT = ("--out", "-o")
 
@@ -63,8 +63,9 @@ def frame_numbers(path: Path) -> np.ndarray:
             if "frames" in f:
                 return np.asarray(f["frames"][()], np.int64)
             for name in ("keypoints", "theta"):
-                if name in f and "T" in json.loads(f[name].attrs.get("dims", "[]")):
-                    return np.arange(f[name].shape[json.loads(f[name].attrs["dims"]).index("T")])
+                dims = json.loads(f[name].attrs.get("dims", "[]")) if name in f else []
+                if "T" in dims:
+                    return np.arange(f[name].shape[dims.index("T")])
     except OSError as exc:
         raise AnimreconError(f"{path}: not a readable HDF5 file ({exc})") from None
     raise AnimreconError(f"{path}: holds no frames to split (no 'frames' dataset)")
@@ -73,12 +74,12 @@ def frame_numbers(path: Path) -> np.ndarray:
 def parts_of(folder: Path, cmd: list[str], size: int, overlap: int) -> tuple[list[list[str]], list[str] | None]:
     """The part commands of a chunked stage and the merge that follows them; ([cmd], None)
     when the recording fits one chunk."""
-    inputs, default_in, default_out = CHUNKED[cmd[0]]
+    inputs, default_in = CHUNKED[cmd[0]]
     numbers = frame_numbers(folder / _option(cmd, inputs, default_in))
     ranges = chunk_ranges(numbers, size, overlap)
     if len(ranges) == 1:
         return [cmd], None
-    out = folder / _option(cmd, OUT, default_out)
+    out = folder / _option(cmd, OUT, OUTPUT[cmd[0]])
     base = _without(cmd, OUT)
     names = [str(folder / "parts" / f"{out.stem}.{a:06d}-{b:06d}{out.suffix}") for a, b in ranges]
     (folder / "parts").mkdir(parents=True, exist_ok=True)

@@ -16,19 +16,16 @@ import numpy as np
 from animrecon.console import note, wrote
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import sha256_file, write_artifact
-from animrecon.io.parts import Merged, assemble
+from animrecon.io.parts import OUTPUT, Merged, assemble
 from animrecon.project import Project, writes
-
-OUTPUT = {"fit": "fit.h5", "triangulate-bpst": "points3d.h5", "track-gs": "track.h5"}
 
 
 def _write(path: Path, m: Merged, key: str) -> None:
-    write_artifact(path, m.schema, m.data, units=m.units, config=m.config,
-                   inputs={role: p for role, (p, _) in m.inputs.items()}, stage_key=key,
+    write_artifact(path, m.schema, m.data, units=m.units, config=m.config, inputs=m.input_paths, stage_key=key,
                    compress=True, attrs=m.attrs | {"parts": m.parts})
 
 
-def _companions(project: Project, m: Merged, parts: list[Path], out: Path) -> list[tuple[Path, Merged | None]]:
+def _companions(m: Merged, parts: list[Path], out: Path) -> list[tuple[Path, Merged | None]]:
     """The files the stage writes beside its artifact: (path, merged parts or None when it is
     made from the artifact itself)."""
     if m.stage == "fit" and m.schema == "animrecon.fit":
@@ -38,10 +35,12 @@ def _companions(project: Project, m: Merged, parts: list[Path], out: Path) -> li
     return []
 
 
-def _text_file(path: Path, m: Merged, fps_default: float) -> None:
+def _text_file(project: Project, path: Path, m: Merged) -> None:
+    """The OpenSim file a triangulation (.trc) or a track (.mot) writes beside its artifact, at
+    the frame rate it records (else the stage's configured one)."""
     from animrecon.io.opensim import write_mot, write_trc
 
-    fps = float(m.attrs.get("fps") or fps_default)
+    fps = float(m.attrs.get("fps") or project.config("triangulate" if path.suffix == ".trc" else "track_gs").fps)
     names = [str(n.decode() if isinstance(n, bytes) else n) for n in m.data.get("keypoint_names", m.data.get("dof_names"))]
     if path.suffix == ".trc":
         write_trc(path, m.data["keypoints"], names, fps, m.units, m.data["frames"])
@@ -65,19 +64,16 @@ def run(project: Project, parts: list[Path], out: Path | None = None) -> Path | 
     out = project.path(out or OUTPUT.get(m.stage, f"{m.stage}.h5"))
     if out in paths:
         raise AnimreconError(f"{out}: is one of the parts; merge into another file")
-    side = _companions(project, m, paths, out)
-    inputs = {role: p for role, (p, _) in m.inputs.items()}
-    key = project.start_stage(m.stage, m.config, inputs, [out] + [p for p, part in side if part is not None])
+    side = _companions(m, paths, out)
+    key = project.start_stage(m.stage, m.config, m.input_paths, [out] + [p for p, part in side if part is not None])
     if key is None:
         return None
     _write(out, m, key)
-    cfg = project.config("triangulate" if m.stage == "triangulate-bpst" else "track_gs") if m.stage in OUTPUT and \
-        m.stage != "fit" else None
     for path, part in side:
         if part is not None:
             _write(path, part, key)
         else:
-            _text_file(path, m, float(cfg.fps))
+            _text_file(project, path, m)
     T = len(m.data["frames"])
     wrote(f"{out}: {T} frames from {len(paths)} parts" + "".join(f", {p.name}" for p, _ in side))
     if m.differ:

@@ -25,8 +25,6 @@ from animrecon.io.parts import part_attrs, range_line
 from animrecon.project import Project, writes
 from animrecon.reports.triangulate import quality, report_png, summary_lines
 
-FILLED, NEVER_SEEN = 1, 2
-
 
 def skeleton_file_segments(project: Project, path: Path, rigid: list, index: dict[str, int]) -> tuple[list, str]:
     """The edges of a DeepLabCut / SLEAP skeleton that the user declared rigid
@@ -215,7 +213,7 @@ def run(project: Project, keypoints: Path = Path("keypoints2d.h5"), cameras: Pat
     err_in = torch.where(inliers, err, torch.nan)
     reproj = torch.nanmedian(err_in, dim=-1).values
     views = inliers.sum(-1)
-    flags = (views < 2).to(torch.uint8) * FILLED + (~torch.isfinite(points).all(-1)).to(torch.uint8) * NEVER_SEEN
+    flags = (views < 2).to(torch.uint8) * tri.FILLED + (~torch.isfinite(points).all(-1)).to(torch.uint8) * tri.NEVER_SEEN
     P = points.cpu().numpy()
     summary = quality(points, flags, err, cf, inliers)
     write_artifact(out, "animrecon.points3d", {

@@ -12,8 +12,8 @@ from animrecon.core.sampling import chunk_ranges, owned_rows, rows_in, rows_with
 from animrecon.errors import AnimreconError
 from animrecon.io.artifact import read_artifact, write_artifact
 from animrecon.io.parts import assemble, part_attrs, range_line
-from tests.helpers import imported_copy, one_line_error, project_copy
-from tests.stages.test_fit import QUICK
+from tests.helpers import one_line_error
+from tests.stages.test_fit import base, project  # noqa: F401  (test_fit's tiny project, with its short fit config)
 from tests.synth.test_synth_outputs import tiny  # noqa: F401  (the session fixture)
 
 
@@ -102,17 +102,7 @@ def test_assemble_refuses_what_is_not_one_run(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the stages
-@pytest.fixture(scope="module")
-def base(tiny, tmp_path_factory):  # noqa: F811
-    return imported_copy(tiny, tmp_path_factory.mktemp("chunks") / "proj", "fit", QUICK)
-
-
-@pytest.fixture
-def project(base, tmp_path, monkeypatch):
-    return project_copy(base, tmp_path / "proj", monkeypatch)
-
-
-def test_fit_in_two_parts_merges_into_the_whole_runs_artifact(project, capsys):
+def test_fit_in_two_parts_merges_into_the_whole_runs_artifact(project, capsys):  # noqa: F811
     p = str(project)
     kp = ["--keypoints", "truth/keypoints3d.h5"]
     assert main(["-p", p, "fit", *kp, "--out", "whole.h5"]) == 0
@@ -145,7 +135,7 @@ def test_fit_in_two_parts_merges_into_the_whole_runs_artifact(project, capsys):
     assert "merged from 2 parts" in shown and "p0.h5" in shown
 
 
-def test_triangulation_parts_merge_with_their_trc(project, capsys):
+def test_triangulation_parts_merge_with_their_trc(project, capsys):  # noqa: F811
     p = str(project)
     assert main(["-p", p, "triangulate-bpst", "--frame-range", "0:3", "--out", "t0.h5"]) == 0
     assert main(["-p", p, "triangulate-bpst", "--frame-range", "2:99", "--out", "t1.h5"]) == 0
@@ -157,7 +147,7 @@ def test_triangulation_parts_merge_with_their_trc(project, capsys):
     assert (project / "points3d.trc").exists()
 
 
-def test_frame_range_errors(project, capsys):
+def test_frame_range_errors(project, capsys):  # noqa: F811
     kp = ["fit", "--keypoints", "truth/keypoints3d.h5"]
     one_line_error(capsys, ["-p", str(project), *kp, "--frame-range", "500:600"], "keypoints3d.h5", "--frame-range",
                    "no frame in 500:600")
@@ -167,7 +157,7 @@ def test_frame_range_errors(project, capsys):
     one_line_error(capsys, ["-p", str(project), "merge", "truth/pose.h5"], "not a part")
 
 
-def test_merge_refuses_parts_of_inputs_since_changed_and_keeps_what_is_there(project, capsys):
+def test_merge_refuses_parts_of_inputs_since_changed_and_keeps_what_is_there(project, capsys):  # noqa: F811
     p = str(project)
     tri = ["-p", p, "triangulate-bpst"]
     assert main([*tri, "--frame-range", "0:6", "--out", "t0.h5"]) == 0 and main([*tri, "--frame-range", "4:10", "--out", "t1.h5"]) == 0
