@@ -35,9 +35,10 @@ def losses_png(path: Path, stage1: list[float], switch1: int, frames: list[dict]
 
 
 def report(project, fitter, cam, vertices, shape, overlay: dict,
-           shown: list[int], cfg, rendered: np.ndarray, out: Path) -> list[Path]:
-    """Meshes per frame and the overlay PNGs of frames ``shown`` (``overlay``: frame -> the
-    observed masks and RGB, from :func:`io.views.fit_views`); the overlay paths."""
+           shown: list[int], cfg, rendered: np.ndarray, out: Path, numbers: np.ndarray) -> list[Path]:
+    """Meshes per frame and the overlay PNGs of frames ``shown`` (rows; ``overlay``: row -> the
+    observed masks and RGB, from :func:`io.views.fit_views`), titled with the recorded frame
+    ``numbers`` of the rows; the overlay paths."""
     from animrecon.io.mesh import write_mesh
     from animrecon.plots import outline_overlay_png
 
@@ -51,7 +52,7 @@ def report(project, fitter, cam, vertices, shape, overlay: dict,
     for t in shown:
         mt, it = overlay.get(t, (np.zeros_like(rendered[:, t]), None))
         p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
-        outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {t}")
+        outline_overlay_png(p, it, mt, names, rendered[:, t].astype(float), title=f"fit: frame {numbers[t]}")
         written.append(p)
     return written
 

@@ -230,7 +230,7 @@ def run(project: Project, template: Path = Path("template.h5"), keypoints: Path 
     write_artifact(out, "animrecon.fit", fit_datasets(fitter, shape, poses, posed, state, plan["stage1_rows"], numbers),
                    compress=True, **common)
     on_commit(lambda: resume_path.unlink(missing_ok=True))  # once fit.h5 is in place
-    written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out)
+    written = report(project, fitter, cam, vertices, shape, overlay, shown, cfg, rendered, out, numbers)
     losses_png(project.path("reports") / f"{out.stem}_losses.png", state["stage1_history"], state["stage1_switch"], rs,
                frame_terms(rs), fitter.s.weights)
     wrote(f"{out}, {masks_out.name}: {len(numbers)} frames; "
