@@ -29,8 +29,10 @@ def _save(fig, path: Path, title: str = "", margins: dict | None = None) -> Path
     """Title, lay out, write the PNG atomically, close. ``margins`` (subplots_adjust's
     fractions) fix the layout of a figure made on every run of a fast stage: tight_layout
     draws the figure an extra time (half a second for a 2x2 grid)."""
-    if title:
-        fig.suptitle(title, fontsize=10)
+    if title:  # wrapped to the figure's width (a one-camera figure is narrow): about 8 px a character at 10 pt
+        import textwrap
+
+        fig.suptitle(textwrap.fill(title, max(30, int(fig.get_figwidth() * 110 / 8))), fontsize=10)
     if margins:
         fig.subplots_adjust(**margins)
     else:
