@@ -393,6 +393,17 @@ class FitMonocularConfig:
                                                    "a small MLP, so neighbouring frames are tied)")
     fit_scale: bool = option(False, "fit the global scale too: one camera cannot tell a larger animal from a nearer "
                              "one, so by default the template keeps its own size and the depth follows from it")
+    light: Literal["camera", "world", "none"] = option("camera", "the fitted colours' light: ambient and one "
+                                                       "directional light, fixed to the camera (a lamp on it, light "
+                                                       "from behind the camera) or to the world (the sun), its "
+                                                       "direction and share fitted with the colours; none: unlit")
+    fit_proportions: bool = option(False, "fit per-bone proportions too: one camera constrains them little, and "
+                                   "fitted they drifted (the PIG fly-around: 3% small, held-out IoU 0.849 against "
+                                   "0.878 with the template's)")
+    scale_keypoints: list[str] = option([], "two template keypoints whose distance was measured on the animal "
+                                        "(a rigid pair: it is taken in the rest pose): sets its size, so one camera's "
+                                        "depths follow from it (calibrate's setting of the same name, for the animal)")
+    scale_length: float = option(0.0, "their distance, in the template's units", min=0)
     focal_px: float = option(0.0, "with no cameras.h5: the assumed camera's focal length (px); 0: 1.2 times the "
                              "longer image side (COLMAP's guess for an unknown lens)", min=0)
     hidden_weight: float = option(0.05, "L_obj weight of a vertex the face buffer says is hidden (4D-Animal's)", min=0)

@@ -38,7 +38,7 @@ def set_config(root, section: str, **values) -> None:
 
 def imported_copy(src, dst, section: str, values: dict):
     """A copy of a synth project with its true cameras as cameras.h5, masks and frames imported
-    (segment-import), and config ``section`` set to ``values``."""
+    (segment-import), and ``values`` set in config ``section`` (over what synth wrote there)."""
     import shutil
 
     import yaml
@@ -47,7 +47,7 @@ def imported_copy(src, dst, section: str, values: dict):
     shutil.copy(dst / "truth" / "cameras.h5", dst / "cameras.h5")
     assert main(["-p", str(dst), "segment-import"]) == 0
     cfg = yaml.safe_load((dst / "animrecon.yaml").read_text()) or {}
-    cfg[section] = values
+    cfg[section] = {**cfg.get(section, {}), **values}
     (dst / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
     return dst
 

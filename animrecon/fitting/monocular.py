@@ -10,7 +10,8 @@ of the mask's pixels and the projected vertices (``obj_vertices`` of them; hidde
 the renderer's face buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
-silhouette and colour terms of the multi-view fit; symmetry, joint limits and smoothness
+silhouette and colour terms of the multi-view fit (the colours an albedo lit by ambient light and
+one directional light fixed to the camera or the world, ``light``); symmetry, joint limits and smoothness
 (of the joint angles, and L_root, the root's acceleration in body lengths: one camera sees
 depth least, and a free frame's wobbles along it);
 with ``offsets``, per-vertex offsets of the rest surface held by L_lap (their Laplacian) and
@@ -26,9 +27,11 @@ without enough takes its nearest neighbour's; with neither, the template is cent
 mask at the depth where it covers the mask's extent.
 
 One camera cannot tell a larger animal from a nearer one: the global scale stays the
-template's unless ``fit_scale``. The per-bone scales beta are fitted either way, as
-proportions: without ``fit_scale`` their geometric mean is held at 1, else they would carry
-the size the global scale does not.
+template's unless ``fit_scale``, or is the one at which ``scale_keypoints`` lie
+``scale_length`` apart (a length measured on the animal). The per-bone scales beta are the
+template's unless ``fit_proportions`` (one view constrains them little: fitted, they drifted
+3% small on the PIG fly-around), and then proportions: without ``fit_scale`` their
+geometric mean is held at 1, else they would carry the size the global scale does not.
 
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
 and scale alone, then joint angles and bone scales, then colours and vertex offsets; L_obj's weight rises
@@ -58,7 +61,7 @@ from animrecon.core.sfm import pose_from_correspondences
 from animrecon.fitting.adam import adam
 from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
-from animrecon.render.mesh import render_mesh, visible_vertices
+from animrecon.render.mesh import lambert, render_mesh, vertex_normals, visible_vertices
 
 MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "root", "lap", "offset")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
@@ -103,6 +106,10 @@ class MonoSettings:
     confidence: float
     obj_vertices: int  # vertices L_obj and L_part compare (a fixed draw; all when the template has fewer)
     fit_scale: bool  # one camera cannot tell size from depth: off, the template keeps its own size
+    fit_proportions: bool  # per-bone scales too (off: the template's proportions)
+    light: str  # the colours' light: fixed to the "camera", to the "world", or "none"
+    scale_keypoints: list[str]  # two keypoints measured on the animal (scale_length apart): its size
+    scale_length: float
     per_frame: str  # "free" or "network" (:class:`FrameNet`)
     offsets: bool  # per-vertex offsets of the rest surface, in the schedule's last phase
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
@@ -243,7 +250,8 @@ class MonocularFit:
         self.template, self.data, self.s = template, data, settings
         self.like = dict(dtype=template.vertices.dtype, device=template.vertices.device)
         self.free = template.free_axes.to(**self.like)
-        self.rest = template(template.rest_params()).vertices.detach()
+        self.known = self._known_length()
+        self.rest = template(template.rest_params()).vertices.detach() * self._size_at_rest()
         span = self.rest.amax(0) - self.rest.amin(0)
         self.body = float(span.norm())
         W, H = data.cameras.size
@@ -338,9 +346,60 @@ class MonocularFit:
         return Rc.T, Rc.T @ (t_cam - tc)
 
     def initial_shape(self) -> Shape:
+        """The template's proportions, size (or the measured length's) and colours, and with
+        ``light`` one unlit at first, from the camera (at the first frame, for a world light)."""
         B = self.template.num_bones
-        return Shape(torch.ones(B, 3, **self.like), torch.ones(3, **self.like),
-                     self.template.vertex_colors.to(**self.like).clone())
+        light = None
+        if self.s.light != "none":
+            towards = torch.tensor([0.0, 0.0, -1.0], **self.like)  # from the surface to the camera, in its frame
+            if self.s.light == "world":
+                towards = self.data.cameras.at_frame(0).R[0].to(**self.like).T @ towards
+            light = torch.cat([towards, torch.zeros(1, **self.like)])
+        return Shape(torch.ones(B, 3, **self.like), torch.full((3,), self._size_at_rest(), **self.like),
+                     self.template.vertex_colors.to(**self.like).clone(), light=light)
+
+    def lit(self, colors: torch.Tensor, vertices: torch.Tensor, camera: Cameras, light: torch.Tensor | None
+            ) -> torch.Tensor:
+        """The colours (N, 3) of the posed ``vertices`` under ``light`` (:func:`animrecon.render.mesh.lambert`:
+        its direction in the camera's frame or the world's, ``light``), as ``camera`` sees them."""
+        if light is None:
+            return colors
+        n = vertex_normals(vertices, self.template.faces.to(vertices.device))
+        if self.s.light == "camera":
+            n = n @ camera.R[0].to(n).T
+        light = light.to(n)
+        share = light[3] - (light[3] - light[3].clamp(0, 1)).detach()  # clamped, its gradient passed: it can come back
+        return lambert(colors.to(n), n, light[:3] / light[:3].norm().clamp(min=1e-12), share)
+
+    def _known_length(self) -> tuple[int, int, float] | None:
+        """``scale_keypoints``' indices and ``scale_length``, or None when unset; ValueError
+        naming the setting for a keypoint the template lacks, a length that is not positive,
+        or ``fit_scale`` beside them (the size is then known, not fitted)."""
+        names, length = self.s.scale_keypoints, self.s.scale_length
+        if not names and not length:
+            return None
+        kp = self.template.keypoint_names
+        if len(names) != 2 or any(n not in kp for n in names):
+            raise ValueError(f"scale_keypoints {names}: expected two keypoints of the template ({', '.join(kp)})")
+        if length <= 0:
+            raise ValueError(f"scale_length {length}: the measured distance of {names[0]} and {names[1]}, > 0")
+        if self.s.fit_scale:
+            raise ValueError("fit_scale: the size is known (scale_keypoints, scale_length), so it is not fitted")
+        return kp.index(names[0]), kp.index(names[1]), float(length)
+
+    def _size_at_rest(self) -> float:
+        """The global scale at which the rest template's ``scale_keypoints`` lie ``scale_length``
+        apart (1 without them)."""
+        return 1.0 if self.known is None else float(self._size(torch.ones(self.template.num_bones, 3, **self.like))[0])
+
+    def _size(self, beta: torch.Tensor, offsets: torch.Tensor | None = None) -> torch.Tensor:
+        """The global scale that makes the known length hold with these bone proportions (and
+        offsets): the two keypoints' distance in the rest pose, differentiable in both."""
+        a, b, length = self.known
+        params = self.template.rest_params()
+        params.beta, params.offsets = beta, offsets
+        kp = self.template(params).keypoints
+        return (length / (kp[a] - kp[b]).norm()).expand(3)
 
     # ----------------------------------------------------------------------------- energy
     def _cue_terms(self, frames: list[int], poses: Poses, shape: Shape, colours: bool):
@@ -358,7 +417,8 @@ class MonocularFit:
             V = out.vertices[i].to(dtype)
             cam = d.cameras.at_frame(f)
             uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
-            r = render_mesh(V, t.faces, cam, colors=colors, sigma=s.sigma, gamma=s.gamma, background=d.background)
+            lit = None if colors is None else self.lit(colors, V, cam, shape.light)
+            r = render_mesh(V, t.faces, cam, colors=lit, sigma=s.sigma, gamma=s.gamma, background=d.background)
             seen = visible_vertices(r.face_index, t.faces, len(V))[0]
             wv = torch.where(seen, 1.0, s.hidden_weight).to(dtype)
             o = self.obj
@@ -438,15 +498,16 @@ class MonocularFit:
         select, globals_, joints, result = self._per_frame(poses)
         offsets = torch.zeros_like(self.rest) if self.s.offsets else None
         sh = Shape(*(None if x is None else x.detach().clone().requires_grad_()
-                     for x in (shape.beta, shape.scale, shape.colors, offsets)))
+                     for x in (shape.beta, shape.scale, shape.colors, offsets, shape.light)))
         lr, n = self.s.lr, self.s.iters
         staged = self.s.schedule == "staged"
         self.step = 0  # the schedule's clock
         m1, m2 = (round(m * n) for m in MILESTONES[:2])
         if self.s.fit_scale:
             globals_.append({"params": [sh.scale], "lr": lr / 4})
-        joints.append({"params": [sh.beta], "lr": lr / 4})
-        colours = [{"params": [sh.colors], "lr": lr}]
+        if self.s.fit_proportions:
+            joints.append({"params": [sh.beta], "lr": lr / 4})
+        colours = [{"params": [sh.colors] + ([] if sh.light is None else [sh.light]), "lr": lr}]
         if sh.offsets is not None:  # the surface's own detail comes last, once the pose holds (4D-Animal)
             colours.append({"params": [sh.offsets], "lr": lr * self.body / 40})
         phases = [(globals_, m1, False), (globals_ + joints, m2 - m1, False), (globals_ + joints + colours, n - m2, True)] \
@@ -464,7 +525,10 @@ class MonocularFit:
             history += adam(groups, steps, lambda c=with_colours: closure(c), 0.05, self.s.tol, self.s.patience, on_iter)
         beta = self._proportions(sh.beta.detach())
         offsets = None if sh.offsets is None else sh.offsets.detach()
-        return result(), Shape(beta, sh.scale.detach(), sh.colors.detach(), offsets), history
+        scale = sh.scale.detach() if self.known is None else self._size(beta, offsets).detach()
+        light = None if sh.light is None else \
+            torch.cat([sh.light[:3] / sh.light[:3].norm(), sh.light[3:].clamp(0, 1)]).detach()
+        return result(), Shape(beta, scale, sh.colors.detach(), offsets, light), history
 
     def frame_terms(self, poses: Poses, shape: Shape, window: int = 8) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN
@@ -506,7 +570,9 @@ class MonocularFit:
 
     def _params(self, shape: Shape, poses: Poses):
         """The template's parameters of ``poses`` with ``shape`` (beta as :meth:`_proportions`)."""
-        return poses.params(self._proportions(shape.beta), shape.scale, self.free, shape.offsets)
+        beta = self._proportions(shape.beta)
+        scale = shape.scale if self.known is None else self._size(beta, shape.offsets)
+        return poses.params(beta, scale, self.free, shape.offsets)
 
     def _proportions(self, beta: torch.Tensor) -> torch.Tensor:
         """The bone scales with their geometric mean 1 unless ``fit_scale``: shrinking every

@@ -81,12 +81,15 @@ class FitSettings:
 @dataclass
 class Shape:
     """An individual's shape: beta (B, 3), scale (3), colors (N, 3) and (the monocular fit's)
-    vertex offsets (N, 3) of the rest surface or None; Stage I's result, fixed in Stage II."""
+    vertex offsets (N, 3) of the rest surface or None and its light (4,), the direction
+    towards it and the directional share (``fit_monocular.light``), or None; Stage I's result,
+    fixed in Stage II."""
 
     beta: torch.Tensor
     scale: torch.Tensor
     colors: torch.Tensor
     offsets: torch.Tensor | None = None
+    light: torch.Tensor | None = None
 
 
 def pose_datasets(template: Template, shape: Shape, poses: Poses, free: torch.Tensor, posed) -> dict:
@@ -99,6 +102,7 @@ def pose_datasets(template: Template, shape: Shape, poses: Poses, free: torch.Te
         "bone_names": np.array(template.bone_names, dtype=object),
         "keypoint_names": np.array(template.keypoint_names, dtype=object), "colors": shape.colors.clamp(0, 1).cpu(),
         **({} if shape.offsets is None else {"offsets": shape.offsets.cpu()}),
+        **({} if shape.light is None else {"light": shape.light.cpu()}),
     }
 
 

@@ -125,6 +125,9 @@ FIT = register(Schema(
                                "the same each frame for a static camera)", required=False),
         "camera_t": D("T 3", "monocular: the fitted camera's translation at each frame (world to camera)", "world",
                       required=False),
+        "light": D("4", "monocular: the colours' light, the unit direction towards it (in the camera's frame or "
+                        "the world's: attribute light) and its directional share; colors are the albedo in full light",
+                   required=False),
     },
 ))
 

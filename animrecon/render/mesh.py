@@ -282,6 +282,24 @@ def hard_silhouettes(vertices: torch.Tensor, faces: torch.Tensor, cameras: Camer
     return out
 
 
+def vertex_normals(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Unit vertex normals (N, 3): the area-weighted sum of the normals of the faces about
+    each vertex (outward for faces counter-clockwise seen from outside); differentiable."""
+    v = vertices[faces]  # (F, 3, 3)
+    fn = torch.linalg.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])  # twice the area, along the normal
+    n = torch.zeros_like(vertices).index_add(0, faces.reshape(-1), fn.repeat_interleave(3, 0))
+    return n / n.norm(dim=-1, keepdim=True).clamp(min=1e-12)
+
+
+def lambert(colors: torch.Tensor, normals: torch.Tensor, light: torch.Tensor, diffuse: torch.Tensor) -> torch.Tensor:
+    """Vertex colours (N, 3) under ambient light and one directional light:
+    ``colors * ((1 - diffuse) + diffuse * max(0, n . l))`` with ``normals`` (N, 3) and
+    ``light`` (3,), the unit direction towards the light, in one frame, and ``diffuse`` the
+    directional light's share (0: unlit, the colours as they are). A surface facing the light
+    keeps its colour: the colours are the albedo in full light."""
+    return colors * ((1 - diffuse) + diffuse * torch.relu(normals @ light))[:, None]
+
+
 def hard_colours(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor, cameras: Cameras,
                  background=(1.0, 1.0, 1.0)) -> torch.Tensor:
     """The mesh (N, 3) in colour (C, H, W, 3) as a ray caster draws it: at each pixel whose

@@ -87,15 +87,19 @@ def data_of(views: dict, cameras, cfg, seed: int, device, regions: np.ndarray | 
                     tracks, views["background"], parts, vertex_region)
 
 
-def colour_renders(vertices: torch.Tensor, faces: torch.Tensor, colors: torch.Tensor, cameras, background) -> np.ndarray:
+def colour_renders(fitter: MonocularFit, shape, vertices: torch.Tensor, cameras, background) -> np.ndarray:
     """The fit in colour (T, h, w, 3) uint8 in the fitted camera at the render size (``cameras``:
-    one, or one per frame), what ``evaluate`` scores against ``frames.h5`` (PSNR, SSIM)."""
+    one, or one per frame), its colours lit as the fit lit them: what ``evaluate`` scores
+    against ``frames.h5`` (PSNR, SSIM)."""
     from animrecon.render.mesh import hard_colours
 
     W, H = cameras.size
     out = np.zeros((len(vertices), H, W, 3), np.uint8)
+    faces = fitter.template.faces.cpu()
     for t in range(len(vertices)):
-        rgb = hard_colours(vertices[t].double(), faces, colors.double().clamp(0, 1), cameras.at_frame(t), background)
+        cam, V = cameras.at_frame(t), vertices[t].double()
+        rgb = hard_colours(V, faces, fitter.lit(shape.colors.cpu(), V, cam, shape.light).double().clamp(0, 1), cam,
+                           background)
         out[t] = (rgb[0].clamp(0, 1) * 255).round().byte().numpy()
     return out
 
@@ -222,18 +226,18 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     numbers = views["numbers"]
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
-    W, H = full
     held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}
     write_artifact(masks_out, "animrecon.masks", {"masks": rendered, "camera_names": np.array(every.names, dtype=object),
-                   "frames": numbers}, chunks={"masks": (1, 1, H, W)}, attrs=held, **{**common, "units": "px"})
-    write_artifact(frames_out, "animrecon.frames", {"frames": colour_renders(vertices, tmpl.faces.cpu(), shape.colors.cpu(),
-                   rc.to(dtype=torch.float64), views["background"])[None], "camera_names": np.array([name], dtype=object),
+                   "frames": numbers}, chunks={"masks": (1, 1, full[1], full[0])}, attrs=held, **{**common, "units": "px"})
+    write_artifact(frames_out, "animrecon.frames", {"frames": colour_renders(fitter, shape, vertices, rc.to(
+                   dtype=torch.float64), views["background"])[None], "camera_names": np.array([name], dtype=object),
                    "frame_index": numbers}, attrs=held, **{**common, "units": "px"})
     write_artifact(out, "animrecon.fit", {
         **pose_datasets(tmpl, shape, poses, fitter.free, posed), "loss": losses, "terms": terms,
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers, **camera_datasets(one, len(numbers))}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
+               "light": cfg.light,
                "per_frame": fitter.s.per_frame, **held},
         **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []

@@ -48,6 +48,20 @@ def keypoint_tolerance(template: Template) -> np.ndarray:
     return out
 
 
+BODY_LENGTH = {"bee": ("head_front", "abdomen_tip"), "pig": ("jaw_end", "tail1")}  # what a biologist measures
+
+
+def body_length(template: Template, params: PoseParams, pair: tuple[str, str]) -> dict:
+    """``fit_monocular.scale_keypoints`` and ``scale_length``: the individual's length between
+    the keypoints ``pair`` in the rest pose (its bone scales and size, the joints straight), as
+    measured on the animal (the head's front to the abdomen's tip of a bee, snout to tail root
+    of a pig)."""
+    rest = PoseParams(theta=torch.zeros_like(params.theta[0]), beta=params.beta, scale=params.scale)
+    kp = template(rest).keypoints.numpy()
+    a, b = (template.keypoint_names.index(n) for n in pair)
+    return {"scale_keypoints": list(pair), "scale_length": round(float(np.linalg.norm(kp[a] - kp[b])), 6)}
+
+
 def _names(x) -> np.ndarray:
     return np.array(list(x), dtype=object)
 
@@ -236,6 +250,7 @@ def synth_video(project: Project, cfg, preset: Preset, seed: int, key: str, text
     known = (names[a], names[b])
     length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
     manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": units},
+                           "fit_monocular": body_length(template, params, BODY_LENGTH[preset.creature]),
                            "import_keypoints": {"fps": preset.fps}},
                 "units": units, "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),

@@ -243,3 +243,41 @@ def test_visible_vertices_are_the_front_half_of_a_sphere():
     for k in range(3):
         toward = ((V / V.norm(dim=1, keepdim=True)) * (centres[k] - V) / (centres[k] - V).norm(dim=1, keepdim=True)).sum(1)
         assert seen[k][toward > 0.3].all() and not seen[k][toward < -0.3].any()
+
+
+def test_vertex_normals_of_a_regular_tetrahedron_point_out_from_its_centre_and_match_trimesh():
+    """Each corner of a regular tetrahedron meets three equal faces: its normal is its own
+    direction from the centre; on a stretched icosphere, the sum of trimesh's face normals
+    weighted by its face areas (a loop over the faces) agrees."""
+    import trimesh
+
+    from animrecon.render.mesh import vertex_normals
+
+    v = torch.tensor([[1.0, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]], dtype=torch.float64)
+    f = torch.tensor([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    assert trimesh.Trimesh(v.numpy(), f.numpy()).is_winding_consistent
+    n = vertex_normals(v, f)
+    assert torch.allclose(n, v / v.norm(dim=1, keepdim=True), atol=1e-12)
+    ico = trimesh.creation.icosphere(2)
+    ico.apply_scale([1.0, 1.3, 0.8])  # faces of different sizes
+    ours = vertex_normals(torch.as_tensor(ico.vertices), torch.as_tensor(ico.faces)).numpy()
+    theirs = np.zeros_like(ico.vertices)
+    for face, normal, area in zip(ico.faces, ico.face_normals, ico.area_faces):
+        theirs[face] += normal * area
+    assert np.allclose(ours, theirs / np.linalg.norm(theirs, axis=1, keepdims=True), atol=1e-9)
+    assert torch.autograd.gradcheck(lambda x: vertex_normals(x, f), v.clone().requires_grad_())
+
+
+def test_lambert_keeps_a_lit_surface_and_dims_the_rest_by_the_directional_share():
+    from animrecon.render.mesh import lambert
+
+    colors = torch.tensor([[0.8, 0.4, 0.2], [0.8, 0.4, 0.2], [0.5, 0.5, 0.5]], dtype=torch.float64)
+    normals = torch.tensor([[0.0, 0, 1], [0, 0, -1], [0, 0.6, 0.8]], dtype=torch.float64)  # facing, away, at 36.9 deg
+    light, share = torch.tensor([0.0, 0, 1], dtype=torch.float64), torch.tensor(0.5, dtype=torch.float64)
+    out = lambert(colors, normals, light, share)
+    assert torch.allclose(out[0], colors[0])  # full light: the albedo
+    assert torch.allclose(out[1], colors[1] * 0.5)  # ambient only
+    assert torch.allclose(out[2], colors[2] * (0.5 + 0.5 * 0.8))
+    assert torch.equal(lambert(colors, normals, light, torch.tensor(0.0, dtype=torch.float64)), colors)  # unlit
+    args = (colors.clone().requires_grad_(), normals, light.clone().requires_grad_(), share.clone().requires_grad_())
+    assert torch.autograd.gradcheck(lambert, args)

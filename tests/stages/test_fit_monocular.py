@@ -46,8 +46,8 @@ def test_fit_monocular_on_one_camera(project, capsys):
     assert f["vertices"].shape == truth["vertices"].shape and f.names("term_names")[:3] == ["obj", "pix", "time"]
     assert f.names("term_names")[3] == "part" and np.isfinite(f["terms"][1:, :4]).all()  # obj, pix, time, part
     assert np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
-    assert np.allclose(f["scale"], 1.0)  # one camera: the template keeps its size,
-    assert np.exp(np.log(f["beta"]).mean()) == pytest.approx(1.0)  # and the bone scales are proportions only
+    assert np.allclose(f["beta"], 1.0)  # the template's proportions,
+    assert f["scale"][0] == pytest.approx(truth["scale"][0], rel=0.03)  # the size from synth's measured body length
     fitted = read_artifact(project / "fit_masks.h5", "animrecon.masks")
     masks = read_artifact(project / "masks.h5", "animrecon.masks")
     assert fitted.names("camera_names") == ["cam1", "cam2", "cam3"]  # novel views too, for evaluate
@@ -55,6 +55,44 @@ def test_fit_monocular_on_one_camera(project, capsys):
     out = capsys.readouterr()
     assert "overlay:" in out.out and "monocular, staged schedule" in out.err
     assert (project / "reports" / "fit_losses.png").exists() and len(list((project / "meshes" / "fit").glob("*.ply"))) == 10
+
+
+def test_a_measured_length_sets_the_size_and_without_it_the_template_keeps_its_own(project, capsys):
+    """synth writes the individual's body length (fit_monocular.scale_keypoints, scale_length):
+    with fitted proportions (geometric mean 1) the size measures it in the rest pose; unset,
+    the size is 1 (and light none: no light in fit.h5); a keypoint the template lacks, or
+    fit_scale beside a known length, is a one-line error."""
+    import torch
+
+    from animrecon.io.template import read_template
+    from animrecon.models.template import PoseParams
+
+    cfg = yaml.safe_load((project / "animrecon.yaml").read_text())
+    names, length = cfg["fit_monocular"]["scale_keypoints"], cfg["fit_monocular"]["scale_length"]
+    assert names == ["head_front", "abdomen_tip"] and length > 0
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=4", "--set", "fit_monocular.fit_proportions=true",
+                 "fit", "--monocular", "--camera", "cam1"]) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    assert not np.allclose(f["beta"], 1.0) and np.exp(np.log(f["beta"]).mean()) == pytest.approx(1.0)
+    t = read_template(project / "template.h5", dtype=torch.float64)
+    rest = PoseParams(torch.zeros(t.num_bones, 3, dtype=torch.float64), torch.as_tensor(f["beta"]),
+                      torch.as_tensor(f["scale"]))
+    kp = t(rest).keypoints
+    a, b = (t.keypoint_names.index(n) for n in names)
+    assert float((kp[a] - kp[b]).norm()) == pytest.approx(length, rel=1e-9)
+    light = f["light"]  # the default light, fixed to the camera: a unit direction and a share in 0..1
+    assert f.attrs["light"] == "camera" and np.linalg.norm(light[:3]) == pytest.approx(1.0) and 0 <= light[3] <= 1
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=4", "--set", "fit_monocular.scale_keypoints=[]",
+                 "--set", "fit_monocular.scale_length=0", "--set", "fit_monocular.light=none", "fit", "--monocular",
+                 "--camera", "cam1"]) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    assert np.allclose(f["scale"], 1.0) and "light" not in f and f.attrs["light"] == "none"
+    one_line_error(capsys, ["-p", project, "--set", "fit_monocular.scale_keypoints=[head_front, sting]", "fit",
+                            "--monocular", "--camera", "cam1", "-o", "other.h5"], "fit_monocular.scale_keypoints",
+                   "expected two keypoints of the template")
+    one_line_error(capsys, ["-p", project, "--set", "fit_monocular.fit_scale=true", "fit", "--monocular", "--camera",
+                            "cam1", "-o", "other.h5"], "fit_monocular.fit_scale", "the size is known")
+    assert not (project / "other.h5").exists()
 
 
 def test_regions_join_template_parts():
@@ -112,6 +150,33 @@ def test_without_correspondences_the_start_is_centred_on_the_mask(project):
     for t in range(len(uv)):
         mask_centre = fit.data.mask_points[t].numpy().mean(0)
         assert np.linalg.norm(uv[t] - mask_centre) < 0.1 * 64
+
+
+def test_the_light_starts_unlit_from_the_camera_in_its_frame_or_the_worlds(project):
+    """initial_shape's light: the direction towards the camera (its -z), in the camera's frame
+    or (light: world) the world's at the first frame, share 0: the colours as they are. Lit
+    fully from the camera, a vertex facing it keeps its colour and one seen edge-on turns black,
+    in either frame."""
+    import torch
+
+    fit, cams = mask_fitter(project)
+    start = fit.initial_shape()
+    assert torch.equal(start.light, torch.tensor([0.0, 0, -1, 0], dtype=torch.float64))
+    V = fit.posed(start, fit.initial_poses()[0]).vertices[0]
+    cam = fit.data.cameras.at_frame(0)
+    assert torch.equal(fit.lit(start.colors, V, cam, start.light), start.colors)
+    from animrecon.render.mesh import vertex_normals
+
+    n_cam = vertex_normals(V, fit.template.faces) @ cam.R[0].double().T
+    facing, edge_on = int(n_cam[:, 2].argmin()), int(n_cam[:, 2].abs().argmin())
+    for frame in ("camera", "world"):
+        fit.s.light = frame
+        light = fit.initial_shape().light
+        if frame == "world":
+            assert torch.allclose(light[:3], cam.R[0].double().T @ torch.tensor([0.0, 0, -1], dtype=torch.float64))
+        lit = fit.lit(start.colors, V, cam, torch.cat([light[:3], torch.ones(1, dtype=torch.float64)]))
+        assert torch.allclose(lit[facing], start.colors[facing] * -n_cam[facing, 2])
+        assert lit[edge_on].abs().max() < 0.05
 
 
 def test_frame_terms_give_each_frame_its_own_priors(project):
