@@ -371,8 +371,10 @@ class MonocularFit:
         share = light[3] - (light[3] - light[3].clamp(0, 1)).detach()  # clamped, its gradient passed: it can come back
         return lambert(colors.to(n), n, light[:3] / light[:3].norm().clamp(min=1e-12), share)
 
-    def _known_length(self) -> tuple[int, int, float] | None:
-        """``scale_keypoints``' indices and ``scale_length``, or None when unset; ValueError
+    def _known_length(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float] | None:
+        """What :meth:`_size` needs of ``scale_keypoints``: the vertices (R,) the two are made of,
+        their skinning weights and the two keypoints' rows (2, R) of the keypoint map, and
+        ``scale_length``; None when unset; ValueError
         naming the setting for a keypoint the template lacks, a length that is not positive,
         or ``fit_scale`` beside them (the size is then known, not fitted)."""
         names, length = self.s.scale_keypoints, self.s.scale_length
@@ -385,7 +387,9 @@ class MonocularFit:
             raise ValueError(f"scale_length {length}: the measured distance of {names[0]} and {names[1]}, > 0")
         if self.s.fit_scale:
             raise ValueError("fit_scale: the size is known (scale_keypoints, scale_length), so it is not fitted")
-        return kp.index(names[0]), kp.index(names[1]), float(length)
+        M = self.template.keypoint_map.to_dense()[[kp.index(n) for n in names]].to(**self.like)  # (2, N)
+        rows = M.abs().sum(0).nonzero()[:, 0]
+        return rows, self.template.row_weights(rows), M[:, rows], float(length)
 
     def _size_at_rest(self) -> float:
         """The global scale at which the rest template's ``scale_keypoints`` lie ``scale_length``
@@ -394,12 +398,13 @@ class MonocularFit:
 
     def _size(self, beta: torch.Tensor, offsets: torch.Tensor | None = None) -> torch.Tensor:
         """The global scale that makes the known length hold with these bone proportions (and
-        offsets): the two keypoints' distance in the rest pose, differentiable in both."""
-        a, b, length = self.known
+        offsets): the two keypoints' distance in the rest pose, differentiable in both; only the
+        vertices they are made of are posed (this runs at every step)."""
+        rows, weights, M, length = self.known
         params = self.template.rest_params()
         params.beta, params.offsets = beta, offsets
-        kp = self.template(params).keypoints
-        return (length / (kp[a] - kp[b]).norm()).expand(3)
+        kp = M @ self.template.forward_rows(params, rows, weights)
+        return (length / (kp[0] - kp[1]).norm()).expand(3)
 
     # ----------------------------------------------------------------------------- energy
     def _cue_terms(self, frames: list[int], poses: Poses, shape: Shape, colours: bool):
