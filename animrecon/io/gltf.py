@@ -150,13 +150,14 @@ def influences(weights, max_influences: int | None) -> tuple[np.ndarray, np.ndar
 
 
 def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    n = np.zeros_like(vertices)
-    tri = vertices[faces]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return np.where(length > 0, n / np.maximum(length, 1e-300), np.array([0.0, 1.0, 0.0]))
+    """:func:`animrecon.render.mesh.vertex_normals`, with +y where a vertex has none (glTF wants
+    unit normals)."""
+    import torch
+
+    from animrecon.render.mesh import vertex_normals
+
+    n = vertex_normals(torch.as_tensor(vertices), torch.as_tensor(faces, dtype=torch.long)).numpy()
+    return np.where(np.linalg.norm(n, axis=1, keepdims=True) > 0.5, n, np.array([0.0, 1.0, 0.0], n.dtype))
 
 
 def _metadata(template, up: str) -> dict:
