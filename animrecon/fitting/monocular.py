@@ -10,8 +10,9 @@ of the mask's pixels and the projected vertices (``obj_vertices`` of them; hidde
 the renderer's face buffer, weighted ``hidden_weight``); L_pix, correspondences (CSE) against their vertices'
 projections; L_time, point tracks against the vertex nearest where each starts; L_part, per
 part mask the Chamfer of its pixels and its template region's projected vertices; the soft
-silhouette and colour terms of the multi-view fit (the colours an albedo lit by ambient light and
-one directional light fixed to the camera or the world, ``light``); symmetry, joint limits and smoothness
+silhouette (against the masks' :func:`animrecon.render.mesh.outline_target`) and colour
+terms of the multi-view fit (the colours an albedo lit by ambient light and one directional
+light fixed to the camera or the world, ``light``); symmetry, joint limits and smoothness
 (of the joint angles, and L_root, the root's acceleration in body lengths: one camera sees
 depth least, and a free frame's wobbles along it);
 with ``offsets``, per-vertex offsets of the rest surface held by L_lap (their Laplacian) and
@@ -61,7 +62,7 @@ from animrecon.core.sfm import pose_from_correspondences
 from animrecon.fitting.adam import adam
 from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
-from animrecon.render.mesh import lambert, render_mesh, vertex_normals, visible_vertices
+from animrecon.render.mesh import lambert, outline_target, render_mesh, vertex_normals, visible_vertices
 
 MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "root", "lap", "offset")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
@@ -257,6 +258,7 @@ class MonocularFit:
         W, H = data.cameras.size
         self.half, self.side = max(W, H) / 2, float(max(W, H))
         self.T = data.masks.shape[0]
+        self.target = outline_target(data.masks, settings.sigma)  # what the soft silhouette is compared with
         self.train, self.held = held_out_split(self.T, settings.held_out)
         self.gen = torch.Generator().manual_seed(seed)
         N = len(self.rest)
@@ -433,7 +435,7 @@ class MonocularFit:
                 terms["part"][f] = L.part_chamfer(uv[o], d.vertex_region[o], d.parts[0][f].to(dtype), d.parts[1][f],
                                                   wv[o], scale=self.half, margin=0.5)
             if w.get("mask", 0) > 0:
-                terms["mask"][f] = L.silhouette_l2(r.silhouette[0], d.masks[f])
+                terms["mask"][f] = L.silhouette_l2(r.silhouette[0], self.target[f])
             if colors is not None:
                 terms["rgb"][f] = L.rgb_l1(r.rgb[0], d.images[f], r.silhouette[0])
             if d.corr is not None and w.get("pix", 0) > 0:

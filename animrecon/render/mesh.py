@@ -247,6 +247,33 @@ def render_mesh(vertices: torch.Tensor, faces: torch.Tensor, cameras: Cameras, *
                     stack(fidx), stack(barys))
 
 
+def outline_target(masks: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Masks (..., H, W) in 0..1 as :func:`render_mesh` draws the silhouette of a shape with
+    their outline, the target its soft silhouette is compared with: 1 at a pixel whose centre
+    is inside (mask >= 0.5), elsewhere the nearest face's ``sigmoid(-d^2 / sigma)`` at the
+    distance d of the pixel's centre to the outline (half a pixel less than its distance to the
+    nearest pixel inside; ``0.5 - m`` for a pixel of coverage m, an area-averaged mask's edge).
+    Against the binary mask the silhouette's minimum lies inside the outline: its pixels inside
+    are about 1 and those just outside up to 0.38 (at half a pixel, sigma 0.5 px^2), so the soft
+    area exceeds the hard one by a third of a pixel along the outline, and a fit shrinks the
+    animal until the two areas match (measured on the PIG at 128 px, from the truth's pose: IoU
+    1.00 -> 0.92; against this target 0.98)."""
+    from scipy.ndimage import distance_transform_edt
+
+    m = masks.detach().cpu().double().numpy()
+    flat = m.reshape(-1, *m.shape[-2:])
+    out = np.empty_like(flat)
+    for i, x in enumerate(flat):
+        inside = x >= 0.5
+        if not inside.any():
+            out[i] = 0.0
+            continue
+        d = distance_transform_edt(~inside) - 0.5
+        d = np.where(x > 0, np.minimum(d, 0.5 - x), d).clip(min=0)
+        out[i] = np.where(inside, 1.0, 0.5 * (1 - np.tanh(d * d / (2 * sigma))))  # sigmoid(-d^2 / sigma), no overflow
+    return torch.as_tensor(out.reshape(m.shape), dtype=masks.dtype, device=masks.device)
+
+
 def soft_silhouette(vertices, faces, cameras: Cameras, sigma: float = 1.0, eps: float = 1e-4) -> torch.Tensor:
     """Soft silhouettes (C, H, W); see :func:`render_mesh`."""
     return render_mesh(vertices, faces, cameras, sigma=sigma, eps=eps, buffers=False).silhouette

@@ -281,3 +281,39 @@ def test_lambert_keeps_a_lit_surface_and_dims_the_rest_by_the_directional_share(
     assert torch.equal(lambert(colors, normals, light, torch.tensor(0.0, dtype=torch.float64)), colors)  # unlit
     args = (colors.clone().requires_grad_(), normals, light.clone().requires_grad_(), share.clone().requires_grad_())
     assert torch.autograd.gradcheck(lambert, args)
+
+
+def test_outline_target_is_one_inside_and_the_nearest_faces_sigmoid_outside():
+    from animrecon.render.mesh import outline_target
+
+    m = torch.zeros(2, 6, 8)
+    m[0, :, :3] = 1.0  # a binary mask: the outline half a pixel right of column 2's centres
+    m[1, :, :3], m[1, :, 3] = 1.0, 0.3  # area-averaged: column 3 is 0.3 covered, its centre 0.2 px out
+    t = outline_target(m, sigma=0.5)
+    sig = lambda d: 1 / (1 + np.exp(d * d / 0.5))  # noqa: E731
+    assert t.shape == m.shape and t.dtype == m.dtype
+    np.testing.assert_allclose(t[0, :, :3], 1.0)
+    np.testing.assert_allclose(t[0, :, 3:], np.broadcast_to(sig(np.arange(5) + 0.5), (6, 5)), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(t[1, :, 3], sig(0.2), rtol=1e-6)
+    np.testing.assert_allclose(t[1, :, 4], sig(1.5), rtol=1e-6)  # the distance to column 2's centres
+    assert float(outline_target(torch.zeros(5, 5), 0.5).abs().sum()) == 0.0
+
+
+def test_a_soft_silhouette_fitted_to_the_outline_target_keeps_its_size():
+    """The soft silhouette's L2 against the binary mask is least for a sphere drawn smaller
+    than the one that made the mask (the pixels just outside the outline are up to 0.38, those
+    inside about 1); against :func:`outline_target` it is least at the sphere's own size."""
+    import trimesh
+
+    from animrecon.render.mesh import outline_target, render_mesh
+
+    m = trimesh.creation.icosphere(subdivisions=5, radius=0.5)
+    V, F = torch.as_tensor(m.vertices), torch.as_tensor(m.faces, dtype=torch.long)
+    cam = views(cams(1, size=64, f=120.0), 64)
+    mask = (render_mesh(V, F, cam, sigma=0.5).face_index[0] >= 0).double()
+    target = outline_target(mask, 0.5)
+    ks = np.linspace(0.95, 1.05, 21)
+    sil = [render_mesh(V * k, F, cam, sigma=0.5, buffers=False).silhouette[0] for k in ks]
+    best = lambda t: ks[int(np.argmin([float(((s - t) ** 2).sum()) for s in sil]))]  # noqa: E731
+    assert abs(best(target) - 1.0) <= 0.005
+    assert best(mask) <= 0.99
