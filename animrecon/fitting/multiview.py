@@ -36,7 +36,7 @@ from animrecon.core.rotations import matrix_to_rotvec
 from animrecon.core.sampling import frame_batches
 from animrecon.fitting.adam import adam
 from animrecon.models.template import Poses, Template
-from animrecon.render.mesh import render_mesh
+from animrecon.render.mesh import outline_target, render_mesh
 
 TERMS = ("kp", "mask", "rgb", "sym", "kine", "temp", "rest")
 
@@ -129,6 +129,8 @@ class MultiViewFit:
         self.rest_keypoints = rest
         self.like = like
         self.B = B
+        # what the soft silhouette is compared with (the binary mask's least error lies inside the outline)
+        self.target = None if data.masks is None else outline_target(data.masks, settings.sigma)
 
     # ----------------------------------------------------------------------------- set-up
     def initial_scale(self, keypoints: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -178,7 +180,7 @@ class MultiViewFit:
                 dtype = d.cameras.K.dtype
                 r = render_mesh(out.vertices[i].to(dtype), t.faces, d.cameras, colors=None if colors is None else colors.to(dtype),
                                 sigma=self.s.sigma, gamma=self.s.gamma, background=d.background, buffers=False)
-                mask_terms.append(L.silhouette_l2(r.silhouette, d.masks[:, f], vw[:, None, None]))
+                mask_terms.append(L.silhouette_l2(r.silhouette, self.target[:, f], vw[:, None, None]))
                 if colors is not None:
                     rgb_terms.append(L.rgb_l1(r.rgb, d.images[:, f], r.silhouette, vw[:, None, None]))
             if mask_terms:

@@ -260,9 +260,9 @@ def outline_target(masks: torch.Tensor, sigma: float) -> torch.Tensor:
     1.00 -> 0.92; against this target 0.98)."""
     from scipy.ndimage import distance_transform_edt
 
-    m = masks.detach().cpu().double().numpy()
+    m = masks.detach().cpu().float().numpy()
     flat = m.reshape(-1, *m.shape[-2:])
-    out = np.empty_like(flat)
+    out = np.empty_like(flat)  # float32: a long multi-view recording's masks are large
     for i, x in enumerate(flat):
         inside = x >= 0.5
         if not inside.any():
