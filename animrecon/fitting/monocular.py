@@ -44,7 +44,7 @@ parameters move only at the steps whose window holds it, its ``rows`` groups).
 
 Held out (``held_out`` [15, 5], 4D-Animal's protocol): blocks of fitted frames, then frames
 whose cues are never read; their poses come between the fitted ones around them
-(:func:`interpolated`, a cubic fitted to three fitted frames each side), so rendering them tests
+(:func:`interpolated`, a cubic through two fitted frames each side), so rendering them tests
 what the fit predicts.
 """
 
@@ -159,17 +159,13 @@ def held_out_split(T: int, held_out: list[int]) -> tuple[np.ndarray, np.ndarray]
     return train, held
 
 
-def interpolated(poses: Poses, fitted: np.ndarray, support: int = 3) -> Poses:
+def interpolated(poses: Poses, fitted: np.ndarray, support: int = 2) -> Poses:
     """``poses`` with the frames that were not fitted filled in from the fitted ones around
     them: per gap, a cubic in time fitted by least squares to the ``support`` fitted frames
-    before it and after it, rotations (the root's and each joint's) as rotation vectors
-    relative to the pose just before the gap, translations as they are. Before the first
-    (after the last) fitted frame: its pose. Measured on the PIG fly-around's 40 held-out
-    frames of 200 (cam1's IoU): a line through the two frames beside the gap meets a walking
-    leg's swing only at its ends (from the truth's poses 0.89; the cubic through two each side
-    0.95, through three 0.93); through fitted poses, each a little off, the cubic through two
-    each side overshoots and three smooth it (0.828 -> 0.838 after 400 steps, 0.850 -> 0.863
-    after 900); wider supports smooth the gait away (four: 0.841, 0.855; eight: 0.814, 0.819)."""
+    before it and after it (a line, two frames, meets a walking leg's swing only at its ends:
+    measured from the truth, a held-out frame's IoU 0.90 -> 0.95; wider supports smooth the gait away), rotations (the root's and
+    each joint's) as rotation vectors relative to the pose just before the gap, translations as
+    they are. Before the first (after the last) fitted frame: its pose."""
     from animrecon.core.rotations import rotvec_to_matrix
 
     T = len(poses.translation)
