@@ -40,12 +40,13 @@ and scale alone, then joint angles and bone scales, then colours and vertex offs
 1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
 frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`; a free frame's
-parameters move only at the steps whose window holds it, its ``rows`` groups).
+parameters move only at the steps whose window holds it, its ``rows`` groups), a per-frame
+term weighted by the share of a full window's frames it holds (:func:`window_shares`).
 
 Held out (``held_out`` [15, 5], 4D-Animal's protocol): blocks of fitted frames, then frames
-whose cues are never read; their poses come between the fitted ones around them
-(:func:`interpolated`, a cubic through two fitted frames each side), so rendering them tests
-what the fit predicts.
+whose cues are never read (in the windows, the priors alone hold them); their poses then
+come between the fitted ones around them (:func:`interpolated`, a cubic through two fitted
+frames each side), so rendering them tests what the fit predicts.
 """
 
 from __future__ import annotations
@@ -124,6 +125,20 @@ def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
     obj = 1 / 800 if step < m1 else 100 / 800 if step < m2 else 500 / 800 if step < m4 else 1.0
     pix = 1.0 if step < m2 else 0.02 if step < m3 else 0.002
     return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4}
+
+
+def window_shares(counts: dict[str, int], frames: int, full: int) -> dict[str, float]:
+    """Each per-frame term's share of its weight in a window of ``frames`` consecutive frames
+    (a full one holds ``full``): the frames (``counts``: how many a cue term has), pairs
+    (``temp``) or triples (``root``) it holds over a full window's. A term is a mean over the
+    window, so without this a frame's gradient is larger the shorter its window, and the
+    frames at a block's ends, in windows cut to the block, get larger ones at some steps and
+    smaller at others: Adam, whose step follows the gradient's running root mean square, moved
+    them less (measured at 200 frames, 400 steps: a block's first and last frames covered
+    their masks with 0.88 against 0.94 inside it, and the held-out frames filled from them
+    0.830; with the shares 0.91 and 0.874)."""
+    return {k: n / full for k, n in counts.items()} | {"temp": max(frames - 1, 0) / max(full - 1, 1),
+                                                      "root": max(frames - 2, 0) / max(full - 2, 1)}
 
 
 def part_regions(part_names: list[str], regions: dict[str, list[str]]) -> np.ndarray:
@@ -260,6 +275,7 @@ class MonocularFit:
         self.T = data.masks.shape[0]
         self.target = outline_target(data.masks, settings.sigma)  # what the soft silhouette is compared with
         self.train, self.held = held_out_split(self.T, settings.held_out)
+        self.unread = set(self.held.tolist())  # frames whose cues are never read
         self.gen = torch.Generator().manual_seed(seed)
         N = len(self.rest)
         self.obj = torch.arange(N, device=self.rest.device) if N <= settings.obj_vertices else \
@@ -421,6 +437,9 @@ class MonocularFit:
         previous = None
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):
+            if f in self.unread:  # a held-out frame: its pose feels the priors alone
+                previous = None
+                continue
             V = out.vertices[i].to(dtype)
             cam = d.cameras.at_frame(f)
             uv = project(V, cam.K[0], cam.dist[0], cam.R[0], cam.t[0])
@@ -462,25 +481,30 @@ class MonocularFit:
     def energy(self, frames: list[int], poses: Poses, shape: Shape, factors: dict[str, float],
                colours: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """The weighted total and each (unweighted) term over the consecutive ``frames``
-        (poses: theirs), the cue terms' weights scaled by ``factors``."""
+        (poses: theirs), the cue terms' weights scaled by ``factors``. A per-frame term (its
+        mean over the window's frames, pairs or triples) counts in proportion to how many of
+        a full window's it holds (:func:`window_shares`)."""
         terms, params = self._cue_terms(frames, poses, shape, colours)
         done = {k: torch.stack(list(v.values())).mean() for k, v in terms.items() if v}
         done |= self._priors(shape, params.theta, params.translation)
+        share = window_shares({k: len(v) for k, v in terms.items()}, len(frames), self.s.batch_frames)
         w = self.s.weights
-        return sum(w.get(k, 0.0) * factors.get(k, 1.0) * v.to(self.like["dtype"]) for k, v in done.items()), done
+        return sum(w.get(k, 0.0) * factors.get(k, 1.0) * share.get(k, 1.0) * v.to(self.like["dtype"])
+                   for k, v in done.items()), done
 
     # ----------------------------------------------------------------------------- optimise
     def _window(self) -> list[int]:
-        """Up to ``batch_frames`` consecutive fitted frames, every fitted frame in the same
-        share of the windows: a window may start up to ``batch_frames - 1`` frames before its
-        block and is cut to it. Windows drawn whole inside a block held its first and last
-        frames in one of eight (those the held-out frames are filled from: measured at 200
-        frames, 0.83-0.86 IoU at a block's ends against 0.92 inside it)."""
-        runs = np.split(self.train, np.flatnonzero(np.diff(self.train) > 1) + 1)
-        n = self.s.batch_frames
-        starts = [(r, i) for r in runs for i in range(1 - min(n, len(r)), len(r))]
-        r, i = starts[int(torch.randint(0, len(starts), (1,), generator=self.gen))]
-        return r[max(i, 0):i + n].tolist()
+        """Up to ``batch_frames`` consecutive frames of the sequence, every frame in the same
+        share of the windows (a window may start up to ``batch_frames - 1`` frames before the
+        first frame and is cut to the sequence). Held-out frames are in them, their cues
+        unread (:meth:`_cue_terms` skips them): they carry the smoothness priors across the
+        gap, so a block's first and last frames, those the held-out frames are filled from,
+        have neighbours on both sides as its middle ones do. Measured at 200 frames, 400 steps:
+        windows cut to the blocks fitted those frames to 0.91 IoU against 0.94 inside; across
+        the gaps to 0.93, and the held-out frames filled from them 0.874 -> 0.884."""
+        n, T = self.s.batch_frames, self.T
+        i = int(torch.randint(1 - min(n, T), T, (1,), generator=self.gen))
+        return list(range(max(i, 0), min(i + n, T)))
 
     def _per_frame(self, poses: Poses) -> tuple:
         """The per-frame parameters (``per_frame``): a function of frame indices to their poses,

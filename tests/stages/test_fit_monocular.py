@@ -401,32 +401,40 @@ def test_held_out_frames_are_never_fitted_and_come_between_their_neighbours():
     assert torch.equal(last.translation[5], trans[3]) and torch.equal(last.rotation[4], rot[3])
 
 
-def test_windows_cover_every_fitted_frame_alike():
-    """The step's windows: consecutive fitted frames inside one block, at most batch_frames,
-    and a block's first and last frames in as many windows as its middle ones (windows drawn
-    whole inside a block saw its ends an eighth as often)."""
+def test_windows_cover_every_frame_alike():
+    """The step's windows: consecutive frames, at most batch_frames, every frame in as many as
+    any other (windows drawn whole inside a block saw its ends an eighth as often), held-out
+    frames too (their cues unread: the priors carry across the gap)."""
     from types import SimpleNamespace
 
     import torch
 
-    from animrecon.fitting.monocular import MonocularFit, held_out_split
+    from animrecon.fitting.monocular import MonocularFit
 
-    train, _ = held_out_split(40, [15, 5])  # blocks 0-14 and 20-39
-    fit = SimpleNamespace(train=train, s=SimpleNamespace(batch_frames=8), gen=torch.Generator().manual_seed(0))
+    fit = SimpleNamespace(T=40, s=SimpleNamespace(batch_frames=8), gen=torch.Generator().manual_seed(0))
     counts = np.zeros(40)
     for _ in range(6000):
         w = MonocularFit._window(fit)
-        assert 1 <= len(w) <= 8 and np.all(np.diff(w) == 1) and set(w) <= set(train.tolist())
-        assert not (min(w) < 15 <= max(w))  # never across the held-out frames
+        assert 1 <= len(w) <= 8 and np.all(np.diff(w) == 1) and 0 <= min(w) and max(w) < 40
         counts[w] += 1
-    seen = counts[train]
-    assert seen.min() > 0.85 * seen.max()
-    assert counts[15:20].sum() == 0
+    assert counts.min() > 0.85 * counts.max()
+    short = SimpleNamespace(T=3, s=SimpleNamespace(batch_frames=8), gen=torch.Generator().manual_seed(0))
+    assert all(set(MonocularFit._window(short)) <= {0, 1, 2} for _ in range(50))
+
+
+def test_window_shares_weigh_a_cut_window_by_what_it_holds():
+    """A term's share: its frames (pairs, triples) over a full window's, by hand."""
+    from animrecon.fitting.monocular import window_shares
+
+    assert window_shares({"obj": 8, "time": 7}, 8, 8) == {"obj": 1.0, "time": 7 / 8, "temp": 1.0, "root": 1.0}
+    assert window_shares({"obj": 3, "pix": 2}, 5, 8) == {"obj": 3 / 8, "pix": 2 / 8, "temp": 4 / 7, "root": 3 / 6}
+    assert window_shares({}, 1, 8) == {"temp": 0.0, "root": 0.0}
+    assert window_shares({"obj": 1}, 1, 1) == {"obj": 1.0, "temp": 0.0, "root": 0.0}
 
 
 def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
-    """fit_monocular.held_out [3, 2] on 10 frames: the steps see frames 0-2 and 5-9 only (8, 9
-    would follow the last fitted frame: fitted);
+    """fit_monocular.held_out [3, 2] on 10 frames: the steps read the cues of frames 0-2 and
+    5-9 only (8, 9 would follow the last fitted frame: fitted), and windows span the gap;
     fit_masks.h5 and fit_frames.h5 say which were held out, and evaluate scores those apart
     (IoU; PSNR and SSIM of the colour renders against the frames)."""
     from animrecon.fitting.monocular import MonocularFit
@@ -435,10 +443,18 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     cfg["fit_monocular"]["held_out"] = [3, 2]
     cfg["fit_monocular"]["iters"] = 12  # which frames the steps see, not how well: a short fit
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    real, seen = MonocularFit._window, set()
-    monkeypatch.setattr(MonocularFit, "_window", lambda self: seen.update(w := real(self)) or w)
-    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "--no-time"]) == 0
-    assert seen <= {0, 1, 2, 5, 6, 7, 8, 9} and len(seen) > 2
+    real, seen, windows = MonocularFit._cue_terms, set(), []
+
+    def cue_terms(self, frames, *args):
+        windows.append(frames)
+        terms, params = real(self, frames, *args)
+        seen.update(f for v in terms.values() for f in v)
+        return terms, params
+
+    monkeypatch.setattr(MonocularFit, "_cue_terms", cue_terms)
+    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
+    assert seen == {0, 1, 2, 5, 6, 7, 8, 9}
+    assert any(min(w) < 3 <= max(w) for w in windows)
     f = read_artifact(project / "fit.h5", "animrecon.fit")
     assert f.json_attr("held_out_frames") == [3, 4]
     rgb = read_artifact(project / "fit_frames.h5", "animrecon.frames")
