@@ -379,7 +379,8 @@ class FitMonocularConfig:
     schedule: Literal["staged", "one-step"] = option("staged", "staged: global poses first, then joint angles and "
                                                      "shape, then colours, L_obj rising and L_pix falling at the "
                                                      "paper's milestones; one-step: everything from the start")
-    iters: int = option(400, "Adam steps over the whole sequence (the milestones scale with it)", min=1)
+    iters: int = option(0, "Adam steps over the whole sequence (the milestones scale with it); 0: enough for each "
+                           "frame to be in 32 windows, and at least 400", min=0)
     batch_frames: int = option(8, "frames per step (a mini-batch of the sequence)", min=1)
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
     patience: int = option(1000, "stop after this many steps without improvement", min=1)

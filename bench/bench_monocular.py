@@ -16,7 +16,7 @@ the worst frame's IoU drops, without L_time the jitter rises, without L_pix the 
 rises, one-step does worse than staged. Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
 the body length, 200 frames in under 15 minutes.
 
-    python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 400]
+    python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 0]
                                     [--runs staged one-step ...] [--work DIR]
 """
 
@@ -89,7 +89,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", choices=list(PARTS), default="pig-fly-around")
     ap.add_argument("--frames", type=int, default=200)
-    ap.add_argument("--iters", type=int, default=400)
+    ap.add_argument("--iters", type=int, default=0, help="the fit's steps (0: fit_monocular's own budget, 32 windows a frame)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
@@ -101,7 +101,7 @@ def main() -> None:
     p = work / f"{args.preset}_{args.frames}_seed{args.seed}"  # a project per scene: --work reused is the same data
     if not (p / "tracks.h5").exists():
         prepare(p, args.preset, args.frames, args.seed)
-    print(f"fit --monocular on synth {args.preset}: cam1, {args.frames} frames, {args.iters} steps, held out [15, 5]; "
+    print(f"fit --monocular on synth {args.preset}: cam1, {args.frames} frames, {args.iters or 'default'} steps, held out [15, 5]; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
     print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
           "other cameras' IoU | fit (s) |")

@@ -127,6 +127,14 @@ def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
     return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4}
 
 
+def step_budget(iters: int, frames: int, batch_frames: int) -> int:
+    """The steps of a fit of ``frames`` in windows of ``batch_frames``: ``iters``, or for 0
+    enough for each frame to be in 32 windows, and at least 400. A frame's free parameters
+    move only when a window holds it: PIG fly-around, 200 frames, 400 steps (16 windows a
+    frame) held-out IoU 0.884, PSNR 23.53 dB, MPJPE 3.85%; 800 steps 0.905, 23.82, 3.47%."""
+    return iters or max(400, round(32 * frames / batch_frames))
+
+
 def window_shares(counts: dict[str, int], frames: int, full: int) -> dict[str, float]:
     """Each per-frame term's share of its weight in a window of ``frames`` consecutive frames
     (a full one holds ``full``): the frames (``counts``: how many a cue term has), pairs

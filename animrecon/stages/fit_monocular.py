@@ -32,7 +32,7 @@ from animrecon.console import note, out as stdout, progress, warn, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, step_budget
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import assumed_camera, cameras_of, frame_poses, one_camera
@@ -162,7 +162,9 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
                  "network), as --features asks")
             per_frame = "network"
     try:
-        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights, per_frame=per_frame), seed)
+        steps = step_budget(cfg.iters, len(views["numbers"]), cfg.batch_frames)
+        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights, per_frame=per_frame, iters=steps),
+                            seed)
     except ValueError as exc:
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
@@ -210,15 +212,14 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
     fitter = fitter_for(project, cfg, tmpl, views, rc, paths, weights, device)
     poses, pnp = fitter.initial_poses()
-    by = "the correspondences" if "correspondences" in paths else "the part masks' centroids" \
-        if "parts" in paths else None
+    by = "the correspondences" if "correspondences" in paths else "the part masks' centroids" if "parts" in paths else None
     if by and not pnp.all():
         note(f"PnP posed {int(pnp.sum())} of {len(pnp)} frames from {by}; the others start from the nearest posed "
              "frame" if pnp.any() else f"PnP posed no frame from {by}: each starts centred on its mask")
     with progress() as bar:
-        task = bar.add_task(f"monocular fit: {len(pnp)} frames of {name}", total=cfg.iters)
+        task = bar.add_task(f"monocular fit: {len(pnp)} frames of {name}", total=fitter.s.iters)
         poses, shape, history = fitter.fit(poses, fitter.initial_shape(), on_iter=lambda: bar.advance(task))
-        bar.update(task, completed=cfg.iters)
+        bar.update(task, completed=fitter.s.iters)
     losses, terms = fitter.frame_terms(poses, shape)
     effective = fitter.final_weights()
     posed = fitter.posed(shape, poses)
@@ -237,8 +238,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers, **camera_datasets(one, len(numbers))}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
-               "light": cfg.light,
-               "per_frame": fitter.s.per_frame, **held},
+               "light": cfg.light, "per_frame": fitter.s.per_frame, **held},
         **common)
     shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
     written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,

@@ -422,6 +422,14 @@ def test_windows_cover_every_frame_alike():
     assert all(set(MonocularFit._window(short)) <= {0, 1, 2} for _ in range(50))
 
 
+def test_the_step_budget_grows_with_the_frames():
+    """iters 0: 32 windows a frame, at least 400 steps; a set budget as it is."""
+    from animrecon.fitting.monocular import step_budget
+
+    assert step_budget(0, 200, 8) == 800 and step_budget(0, 40, 8) == 400 and step_budget(0, 200, 4) == 1600
+    assert step_budget(150, 200, 8) == 150
+
+
 def test_window_shares_weigh_a_cut_window_by_what_it_holds():
     """A term's share: its frames (pairs, triples) over a full window's, by hand."""
     from animrecon.fitting.monocular import window_shares
