@@ -58,10 +58,12 @@ def report(project, fitter, cam, vertices, shape, overlay: dict,
 
 
 def monocular_report(project, template, vertices, shape, views: dict, rendered: np.ndarray, camera: str,
-                     shown: list[int], history: list[float], terms: np.ndarray, weights: dict, out: Path) -> list[Path]:
+                     shown: list[int], history: list[float], terms: np.ndarray, weights: dict, out: Path,
+                     held: bool = False) -> list[Path]:
     """``fit --monocular``'s pictures: a PLY per frame under ``meshes/<out>/``, the fitted
     outline over the camera's frame and mask for the frames ``shown`` (``rendered`` (T, H, W)
-    of that camera), and the loss curves; the overlay paths."""
+    of that camera; ``held``: they are held-out frames, and the titles say so), and the loss
+    curves; the overlay paths."""
     from animrecon.fitting.monocular import MILESTONES, MONO_TERMS
     from animrecon.io.mesh import write_mesh
     from animrecon.plots import _pyplot, _save, outline_overlay_png
@@ -75,7 +77,7 @@ def monocular_report(project, template, vertices, shape, views: dict, rendered: 
         p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
         rgb = None if views["full_rgb"] is None else views["full_rgb"][t][None]
         outline_overlay_png(p, rgb, views["full_masks"][t][None], [camera], rendered[t][None].astype(float),
-                            title=f"fit --monocular: frame {views['numbers'][t]}")
+                            title=f"fit --monocular: {'held-out ' if held else ''}frame {views['numbers'][t]}")
         written.append(p)
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))

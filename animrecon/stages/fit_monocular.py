@@ -203,8 +203,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     views = monocular_views(name, full, paths["masks"], paths.get("frames"), paths.get("correspondences"),
                             paths.get("tracks"), size, frame_limit, paths.get("parts"), len(tmpl.part_names),
                             None if moving is None else moving[0])
-    one = every.select([every.names.index(name)]) if moving is None else \
-        moving[1].select(by_frame(moving[0], views["numbers"]).tolist())
+    one = every.select([every.names.index(name)]) if moving is None else moving[1].select(by_frame(moving[0], views["numbers"]).tolist())
     rc = one.resized(cfg.render_px)
     if views["unposed"]:
         note(f"{views['unposed']} frames of {paths['masks'].name} have no pose of {name} in {paths['cameras'].name}: "
@@ -240,9 +239,10 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
                "light": cfg.light, "per_frame": fitter.s.per_frame, **held},
         **common)
-    shown = evenly_spaced(len(numbers), max(1, cfg.overlay_frames)).tolist() if cfg.overlay_frames else []
+    pick = fitter.held if len(fitter.held) else np.arange(len(numbers))  # held out: the frames the fit predicts
+    shown = pick[evenly_spaced(len(pick), max(1, cfg.overlay_frames))].tolist() if cfg.overlay_frames else []
     written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,
-                               history, terms, effective, out)
+                               history, terms, effective, out, held=len(fitter.held) > 0)
     wrote(f"{out}, {masks_out.name}: {len(numbers)} frames of {name} (monocular, {cfg.schedule} schedule, "
           f"{len(history)} steps); meshes in meshes/{out.stem}/, reports/{out.stem}_losses.png")
     for p in written:

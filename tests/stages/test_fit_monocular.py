@@ -463,6 +463,8 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
     assert seen == {0, 1, 2, 5, 6, 7, 8, 9}
     assert any(min(w) < 3 <= max(w) for w in windows)
+    shots = sorted(p.name for p in (project / "reports").glob("fit_overlay_*.png"))  # what the fit predicts
+    assert shots and all(n[-8:-4] in ("0003", "0004") for n in shots)
     f = read_artifact(project / "fit.h5", "animrecon.fit")
     assert f.json_attr("held_out_frames") == [3, 4]
     rgb = read_artifact(project / "fit_frames.h5", "animrecon.frames")
