@@ -134,6 +134,8 @@ def synth(
     model: Optional[Path] = typer.Option(None, "--model", help="PIG model folder, for the pig preset"),
     population: Optional[int] = typer.Option(None, "--population", help="pig: individuals (and poses) of the shape population"),
     fps: Optional[float] = typer.Option(None, "--fps", help="frame rate (overrides the preset): the same motion, sampled finer"),
+    orbit: Optional[float] = typer.Option(None, "--orbit", help="fly-around presets: degrees a frame the rig flies round the animal "
+                                          "(overrides the preset; a fast-moving camera)"),
     list_: bool = typer.Option(False, "--list", help="describe the presets and exit"),
 ):
     """Write a synthetic project folder: creature, motion, cameras, renders, keypoints, CT, ground truth."""
@@ -155,7 +157,7 @@ def synth(
     from animrecon.stages import synth as stage
 
     stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
-              force=G.force, config=G.config, model=model, population=population, fps=fps)
+              force=G.force, config=G.config, model=model, population=population, fps=fps, orbit=orbit)
 
 
 @app.command("import-keypoints")

@@ -43,8 +43,8 @@ PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a
 }
 
 
-def prepare(p: Path, preset: str, frames: int, seed: int) -> None:
-    cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed)
+def prepare(p: Path, preset: str, frames: int, seed: int, orbit: float | None) -> None:
+    cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed, *(["--orbit", orbit] if orbit is not None else []))
     moving = (p / "raw" / "cameras").is_dir()  # a fly-around: a pose per frame; else the static rig
     cli("-p", p, "import-calibration", "raw/cameras" if moving else "raw/calibration.toml")
     cli("-p", p, "segment-import")
@@ -91,6 +91,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--iters", type=int, default=0, help="the fit's steps (0: fit_monocular's own budget, 32 windows a frame)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--orbit", type=float, default=None, help="degrees a frame the camera flies round (default: the preset's)")
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
     args = ap.parse_args()
@@ -98,10 +99,11 @@ def main() -> None:
 
     t0 = time.perf_counter()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_monocular_"))
-    p = work / f"{args.preset}_{args.frames}_seed{args.seed}"  # a project per scene: --work reused is the same data
+    orbit = "" if args.orbit is None else f"_orbit{args.orbit:g}"
+    p = work / f"{args.preset}_{args.frames}{orbit}_seed{args.seed}"  # a project per scene: --work reused is the same data
     if not (p / "tracks.h5").exists():
-        prepare(p, args.preset, args.frames, args.seed)
-    print(f"fit --monocular on synth {args.preset}: cam1, {args.frames} frames, {args.iters or 'default'} steps, held out [15, 5]; "
+        prepare(p, args.preset, args.frames, args.seed, args.orbit)
+    print(f"fit --monocular on synth {args.preset}{orbit}: cam1, {args.frames} frames, {args.iters or 'default'} steps, held out [15, 5]; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
     print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
           "other cameras' IoU | fit (s) |")

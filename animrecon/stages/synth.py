@@ -36,7 +36,8 @@ from animrecon.synth.presets import PRESETS
 
 def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None, cameras: int | None = None,
         size: tuple[int, int] | None = None, force: bool = False, config: Path | None = None,
-        model: Path | None = None, population: int | None = None, fps: float | None = None) -> Path | None:
+        model: Path | None = None, population: int | None = None, fps: float | None = None,
+        orbit: float | None = None) -> Path | None:
     """Write the synthetic project folder ``out`` for ``preset_name``; None when up to date."""
     if preset_name not in PRESETS:
         import difflib
@@ -44,8 +45,10 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
         close = difflib.get_close_matches(preset_name, PRESETS, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise AnimreconError(f"unknown preset '{preset_name}'{hint}; see `animrecon synth --list`")
+    if orbit is not None and not PRESETS[preset_name].filmed:
+        raise AnimreconError(f"--orbit: preset '{preset_name}' is not filmed (the bee presets and pig-fly-around are)")
     preset = PRESETS[preset_name].with_overrides(cameras=cameras, frames=frames, size=size,
-                                                        population=population, fps=fps)
+                                                        population=population, fps=fps, orbit=orbit)
     if (preset.filmed or preset.creature == "human") and (preset.cameras < 1 or preset.frames < 1 or min(preset.size) < 8):
         raise AnimreconError("--cameras and --frames must be at least 1 and --size at least 8x8")
     if not preset.fps > 0:

@@ -36,9 +36,9 @@ class Preset:
         """A video scene (:mod:`animrecon.synth.video_scene`): the bee, or a PIG on a fly-around."""
         return self.creature == "bee" or (self.creature == "pig" and self.orbit > 0)
 
-    def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None) -> "Preset":
+    def with_overrides(self, cameras=None, frames=None, size=None, population=None, fps=None, orbit=None) -> "Preset":
         changes = {k: v for k, v in (("cameras", cameras), ("frames", frames), ("size", size),
-                                     ("population", population), ("fps", fps)) if v is not None}
+                                     ("population", population), ("fps", fps), ("orbit", orbit)) if v is not None}
         return replace(self, **changes)
 
 

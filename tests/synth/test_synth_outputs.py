@@ -191,6 +191,19 @@ def test_the_fly_around_rig_moves_and_its_masks_follow(tmp_path, preset):
     np.testing.assert_allclose(read_artifact(out / "cameras.h5")["frame_t"], cams["frame_t"])
 
 
+def test_orbit_sets_how_fast_the_rig_flies_round(tmp_path, capsys):
+    """--orbit: the rig turns that many degrees a frame (a fast-moving camera, for the
+    monocular fit's ablations); on a preset no moving rig films, a one-line error and no folder."""
+    out = tmp_path / "fast"
+    assert main(["synth", "fly-around", "--out", str(out), "--frames", "2", "--orbit", "9"]) == 0
+    R = read_artifact(out / "truth" / "cameras.h5", "animrecon.cameras")["frame_R"][:, 0]
+    turn = np.degrees(np.arccos((np.trace(R[1] @ R[0].T) - 1) / 2))
+    assert abs(turn - 9) < 1e-6, turn
+    assert json.loads((out / "synth.json").read_text())["moving_cameras"].startswith("9 degrees")
+    assert main(["synth", "pig", "--orbit", "5", "--out", str(tmp_path / "p")]) == 2
+    assert "--orbit" in capsys.readouterr().err and not (tmp_path / "p").exists()
+
+
 def test_synth_skips_when_up_to_date(tiny, capsys):
     before = (tiny / "truth" / "pose.h5").read_bytes()
     assert main(["synth", "tiny", "--out", str(tiny), "--seed", "7"]) == 0
