@@ -157,7 +157,7 @@ def synth(
     from animrecon.stages import synth as stage
 
     stage.run(out or Path(preset), preset, seed=seed, frames=frames, cameras=cameras, size=_size(size),
-              force=G.force, config=G.config, model=model, population=population, fps=fps, orbit=orbit)
+              force=G.force, config=G.config, settings=G.settings, model=model, population=population, fps=fps, orbit=orbit)
 
 
 @app.command("import-keypoints")

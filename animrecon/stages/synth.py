@@ -36,6 +36,7 @@ from animrecon.synth.presets import PRESETS
 
 def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None, cameras: int | None = None,
         size: tuple[int, int] | None = None, force: bool = False, config: Path | None = None,
+        settings: dict[str, dict] | None = None,
         model: Path | None = None, population: int | None = None, fps: float | None = None,
         orbit: float | None = None) -> Path | None:
     """Write the synthetic project folder ``out`` for ``preset_name``; None when up to date."""
@@ -57,7 +58,7 @@ def run(out: Path, preset_name: str, *, seed: int = 0, frames: int | None = None
     fresh = not (out / CONFIG_NAME).exists()
     if fresh:
         init_project(out)
-    project = Project(out, config, force=force)
+    project = Project(out, config, force=force, settings=settings)  # --set SECTION.KEY=VALUE too
     with project.writing():  # the lock, and every file in place at once or none
         overrides = {"pig_model": str(Path(model).resolve())} if model is not None else {}
         cfg = project.config("synth", **overrides)

@@ -204,6 +204,19 @@ def test_orbit_sets_how_fast_the_rig_flies_round(tmp_path, capsys):
     assert "--orbit" in capsys.readouterr().err and not (tmp_path / "p").exists()
 
 
+def test_set_reaches_synth(tmp_path):
+    """--set synth.KEY=VALUE changes what synth draws (it once made its own project and dropped
+    it): the RGB sensor noise, measured on the background."""
+    noise = {}
+    for level in (0.01, 0.2):
+        out = tmp_path / str(level)
+        assert main(["--set", f"synth.image_noise={level}", "synth", "tiny", "--out", str(out), "--frames", "1"]) == 0
+        rgb = cv2.imread(str(out / "raw" / "frames" / "cam1" / "frame_0000.png")).astype(float) / 255
+        mask = cv2.imread(str(out / "raw" / "masks" / "cam1" / "frame_0000.png"), cv2.IMREAD_GRAYSCALE) > 0
+        noise[level] = rgb[~mask].std(0).mean()
+    assert noise[0.01] < 0.02 and 0.12 < noise[0.2], noise
+
+
 def test_synth_skips_when_up_to_date(tiny, capsys):
     before = (tiny / "truth" / "pose.h5").read_bytes()
     assert main(["synth", "tiny", "--out", str(tiny), "--seed", "7"]) == 0
