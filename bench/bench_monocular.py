@@ -17,7 +17,10 @@ rises, one-step does worse than staged. Targets (the issue's, for the PIG fly-ar
 the body length, 200 frames in under 15 minutes.
 
     python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 0]
-                                    [--runs staged one-step ...] [--work DIR]
+                                    [--orbit DEG] [--runs staged one-step ...] [--work DIR]
+
+--orbit: the rig flies round this many degrees a frame (synth --orbit; the preset's 1.8 for the
+PIG): the paper shows its ablations on fast camera motion.
 """
 
 from __future__ import annotations
