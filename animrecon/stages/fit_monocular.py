@@ -11,8 +11,8 @@ regions of ``fit_monocular.regions``), with ``--features`` per-frame image featu
 feature network (``fit_monocular.per_frame``: network; :mod:`animrecon.io.features`),
 and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
 
-Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera and which
-frames PnP posed; ``held_out_frames`` with ``fit_monocular.held_out``), ``fit_masks.h5`` (the
+Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera, which
+frames PnP posed and which look wrong, ``doubtful_frames``, warned of; ``held_out_frames`` with ``fit_monocular.held_out``), ``fit_masks.h5`` (the
 fit's silhouettes in every camera of ``cameras.h5``: ``evaluate`` scores them against
 ``masks.h5``, so cameras the fit never saw are novel views), ``fit_frames.h5`` (the fit in
 colour in its camera at the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM),
@@ -32,7 +32,7 @@ from animrecon.console import note, out as stdout, progress, warn, wrote
 from animrecon.core.masks import mask_points
 from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
-from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, part_regions, step_budget
+from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, doubtful_frames, part_regions, step_budget
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
 from animrecon.io.cameras import assumed_camera, cameras_of, frame_poses, one_camera
@@ -175,11 +175,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         correspondences: Path | None = None, tracks: Path | None = None, out: Path = Path("fit.h5"),
         camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None,
         parts: Path | None = None, features: Path | None = None) -> Path | None:
-    """Reads the ``template``, the ``cameras`` (one is fitted), the ``masks`` and the optional
-    cues (``frames``, ``correspondences``, ``tracks``: by default the project's files of those
-    names when present); writes ``out`` (``animrecon.fit``), ``fit_masks.h5``, PLYs and the
-    report PNGs. ``off`` switches terms off; ``frame_limit`` fits the first N frames. None
-    when up to date."""
+    """The module doc's inputs (optional cues: the project's files of those names when present) to
+    its outputs; ``off`` switches terms off; ``frame_limit`` fits the first N frames. None when up to date."""
     cfg = project.config("fit_monocular")
     off = switched_off(cfg, "fit_monocular", off, MONO_TERMS, project.config_file)
     optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
@@ -206,8 +203,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     one = every.select([every.names.index(name)]) if moving is None else moving[1].select(by_frame(moving[0], views["numbers"]).tolist())
     rc = one.resized(cfg.render_px)
     if views["unposed"]:
-        note(f"{views['unposed']} frames of {paths['masks'].name} have no pose of {name} in {paths['cameras'].name}: "
-             "left out")
+        note(f"{views['unposed']} frames of {paths['masks'].name} have no pose of {name} in {paths['cameras'].name}: left out")
     weights = {k: (0.0 if k in off else float(getattr(cfg, f"w_{k}"))) for k in MONO_TERMS}
     fitter = fitter_for(project, cfg, tmpl, views, rc, paths, weights, device)
     poses, pnp = fitter.initial_poses()
@@ -224,6 +220,10 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
     numbers = views["numbers"]
+    bad, worse = doubtful_frames(terms)
+    if len(bad):  # loudly: a wrong pose that looks fitted is the worst outcome
+        warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
+             f"than the median frame: likely a wrong pose (a crossed leg, the body turned); all {len(bad)} in {out.name}'s doubtful_frames")
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}
@@ -237,7 +237,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         "term_names": np.array(MONO_TERMS, dtype=object), "weights": np.array([effective[k] for k in MONO_TERMS]),
         "history": np.array(history), "frames": numbers, **camera_datasets(one, len(numbers))}, compress=True,
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
-               "light": cfg.light, "per_frame": fitter.s.per_frame, **held},
+               "light": cfg.light, "per_frame": fitter.s.per_frame, "doubtful_frames": numbers[bad].tolist(), **held},
         **common)
     pick = fitter.held if len(fitter.held) else np.arange(len(numbers))  # held out: the frames the fit predicts
     shown = pick[evenly_spaced(len(pick), max(1, cfg.overlay_frames))].tolist() if cfg.overlay_frames else []

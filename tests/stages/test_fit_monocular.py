@@ -540,3 +540,42 @@ def test_features_feed_the_network_and_bad_ones_are_refused(project, capsys):
                  "--features", "feats.npz"]) == 0
     assert "feature network" in capsys.readouterr().err
     assert read_artifact(project / "fit.h5", "animrecon.fit").attrs["per_frame"] == "network"
+
+
+def test_doubtful_frames_stand_far_above_the_median():
+    """L_pix per frame: a stretch 2.5 times the median (and far outside the spread) is doubtful;
+    a bump within 1.5 times, an even spread and no correspondences (NaN) are not."""
+    from animrecon.fitting.monocular import MONO_TERMS, doubtful_frames
+
+    terms = np.full((40, len(MONO_TERMS)), 0.5)
+    pix = MONO_TERMS.index("pix")
+    terms[:, pix] = 0.01 + 0.0005 * np.sin(np.arange(40))
+    terms[[20, 21, 22], pix] = 0.025
+    bad, worse = doubtful_frames(terms)
+    assert bad.tolist() == [20, 21, 22] and worse == pytest.approx(0.025 / np.median(terms[:, pix]))
+    terms[[20, 21, 22], pix] = 0.014  # far outside the spread, but only 1.4 times the median
+    assert len(doubtful_frames(terms)[0]) == 0
+    terms[:, pix] = np.nan
+    assert len(doubtful_frames(terms)[0]) == 0
+
+
+def test_a_frame_whose_correspondences_the_fit_cannot_meet_is_warned_of(project, capsys):
+    """Frames 4 and 5's correspondences scrambled (each pixel given another's vertex): the fit
+    says which frames it met far worse, and fit.h5 lists them; the untouched fit names none."""
+    import h5py
+
+    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "-o", "clean.h5"]) == 0
+    assert read_artifact(project / "clean.h5", "animrecon.fit").json_attr("doubtful_frames", None) == []
+    assert "doubtful_frames" not in capsys.readouterr().err
+    rng = np.random.default_rng(0)
+    with h5py.File(project / "correspondences.h5", "r+") as f:
+        rows = f["frames"][:].tolist()
+        for frame in (4, 5):
+            v = f["vertex"][rows.index(frame)]
+            on = np.flatnonzero(v >= 0)
+            v[on] = v[rng.permutation(on)]
+            f["vertex"][rows.index(frame)] = v
+    assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
+    assert read_artifact(project / "fit.h5", "animrecon.fit").json_attr("doubtful_frames", None) == [4, 5]
+    err = capsys.readouterr().err
+    assert "frames 4, 5 meet their correspondences" in err and "doubtful_frames" in err
