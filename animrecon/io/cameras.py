@@ -493,3 +493,10 @@ def intrinsics_for(cfg, cameras: list[str], path_of) -> tuple[dict, str, list[st
     where = f"{path}: not found; " if path is not None else ""
     raise AnimreconError(f"{where}calibrate needs intrinsics: set calibrate.intrinsics to a calibration.toml, "
                          "or calibrate.focal_px and calibrate.image_size")
+
+
+def camera_datasets(one, T: int) -> dict[str, np.ndarray]:
+    """fit.h5's ``camera_K``, ``camera_R``, ``camera_t``: the fitted camera at each of the T
+    frames (``one``: a static camera, or one per frame), in the images' full-size pixels."""
+    each = one.at_frames(range(T))
+    return {f"camera_{k}": getattr(each, k).detach().cpu().double().numpy() for k in ("K", "R", "t")}

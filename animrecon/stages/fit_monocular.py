@@ -1,23 +1,21 @@
 """``animrecon fit --monocular``: the template fitted to one camera's dense cues (4D-Animal).
 
 Reads ``template.h5``, ``cameras.h5`` (the camera ``--camera``, else the only one; static, or
-moving: a pose per frame, and the frames without one are left out; without the file, one
-camera is assumed: :func:`animrecon.io.cameras.assumed_camera`, the focal length
-``fit_monocular.focal_px``),
+moving: a pose per frame, the frames without one left out; without the file one camera is
+assumed: :func:`animrecon.io.cameras.assumed_camera`, focal length ``fit_monocular.focal_px``),
 that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspondences.h5``
 (import-correspondences: L_pix and the start by PnP), ``tracks.h5`` (import-tracks: L_time) and
 ``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
 regions of ``fit_monocular.regions``), with ``--features`` per-frame image features for the
-feature network (``fit_monocular.per_frame``: network; :mod:`animrecon.io.features`),
-and fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
-
-Writes ``fit.h5`` (``animrecon.fit``, attribute ``mode: monocular``, the camera, which
-frames PnP posed and which look wrong, ``doubtful_frames``, warned of; ``held_out_frames`` with ``fit_monocular.held_out``), ``fit_masks.h5`` (the
-fit's silhouettes in every camera of ``cameras.h5``: ``evaluate`` scores them against
-``masks.h5``, so cameras the fit never saw are novel views), ``fit_frames.h5`` (the fit in
-colour in its camera at the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM),
-a PLY per frame under ``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and
-``reports/fit_losses.png``.
+feature network (``fit_monocular.per_frame``: network; :mod:`animrecon.io.features`), and
+fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``, stretches in a wrong
+pose started again (``repair_steps``). Writes ``fit.h5`` (``animrecon.fit``, ``mode:
+monocular``, the camera, the frames PnP posed, ``doubtful_frames`` (warned of) and with
+``fit_monocular.held_out`` ``held_out_frames``), ``fit_masks.h5`` (the fit's silhouettes in
+every camera of ``cameras.h5``: ``evaluate`` scores them against ``masks.h5``, so cameras
+the fit never saw are novel views), ``fit_frames.h5`` (the fit in colour in its camera at
+the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM), a PLY per frame under
+``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and ``reports/fit_losses.png``.
 """
 
 from __future__ import annotations
@@ -35,7 +33,7 @@ from animrecon.errors import AnimreconError
 from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, doubtful_frames, part_regions, step_budget
 from animrecon.fitting.multiview import pose_datasets
 from animrecon.io.artifact import write_artifact
-from animrecon.io.cameras import assumed_camera, cameras_of, frame_poses, one_camera
+from animrecon.io.cameras import assumed_camera, camera_datasets, cameras_of, frame_poses, one_camera
 from animrecon.io.template import read_template
 from animrecon.io.views import by_frame, monocular_views
 from animrecon.project import Project, writes
@@ -104,13 +102,6 @@ def colour_renders(fitter: MonocularFit, shape, vertices: torch.Tensor, cameras,
     return out
 
 
-def camera_datasets(one, T: int) -> dict[str, np.ndarray]:
-    """fit.h5's ``camera_K``, ``camera_R``, ``camera_t``: the fitted camera at each of the T
-    frames (``one``: a static camera, or one per frame), in the images' full-size pixels."""
-    each = one.at_frames(range(T))
-    return {f"camera_{k}": getattr(each, k).detach().cpu().double().numpy() for k in ("K", "R", "t")}
-
-
 def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numbers: np.ndarray) -> np.ndarray:
     """The fit's silhouettes (C, T, H, W) in every camera of the cameras artifact: moving ones
     at each frame's pose (nothing where a camera has no pose at a frame)."""
@@ -169,14 +160,26 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
 
+def doubtful(fitter: MonocularFit, terms: np.ndarray, numbers: np.ndarray, out: Path) -> np.ndarray:
+    """Says which stretches the fit started again; warns, loudly, of the frames that still look wrong (:func:`doubtful_frames`)."""
+    if fitter.repaired:
+        note(f"frames {', '.join(f'{numbers[a]}-{numbers[b]}' for a, b in fitter.repaired)} met their correspondences far worse "
+             "than the median frame: started again from the frames around them, they fit better (fit_monocular.repair_steps)")
+    bad, worse = doubtful_frames(terms)
+    if len(bad):
+        warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
+             f"than the median frame: likely a wrong pose (a crossed leg, the body turned); all {len(bad)} in {out.name}'s doubtful_frames")
+    return bad
+
+
 @writes
 def run(project: Project, template: Path = Path("template.h5"), cameras: Path = Path("cameras.h5"),
         masks: Path = Path("masks.h5"), frames: Path = Path("frames.h5"),
         correspondences: Path | None = None, tracks: Path | None = None, out: Path = Path("fit.h5"),
         camera: str | None = None, off: tuple[str, ...] = (), frame_limit: int | None = None,
         parts: Path | None = None, features: Path | None = None) -> Path | None:
-    """The module doc's inputs (optional cues: the project's files of those names when present) to
-    its outputs; ``off`` switches terms off; ``frame_limit`` fits the first N frames. None when up to date."""
+    """Reads the module doc's inputs (optional cues: the project's files of those names when present) and
+    writes its outputs; ``off`` switches terms off; ``frame_limit`` fits the first N frames. None when up to date."""
     cfg = project.config("fit_monocular")
     off = switched_off(cfg, "fit_monocular", off, MONO_TERMS, project.config_file)
     optional = {"frames": (frames, False), "correspondences": (correspondences or Path("correspondences.h5"),
@@ -220,10 +223,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
     numbers = views["numbers"]
-    bad, worse = doubtful_frames(terms)
-    if len(bad):  # loudly: a wrong pose that looks fitted is the worst outcome
-        warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
-             f"than the median frame: likely a wrong pose (a crossed leg, the body turned); all {len(bad)} in {out.name}'s doubtful_frames")
+    bad = doubtful(fitter, terms, numbers, out)
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}
