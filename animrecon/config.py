@@ -416,9 +416,6 @@ class FitMonocularConfig:
     overlay_frames: int = option(3, "frames drawn in overlay PNGs (evenly spaced)", min=0)
     held_out: list[int] = option([], "4D-Animal's protocol, e.g. [15, 5]: blocks of 15 fitted frames, then 5 held "
                                  "out (their poses interpolated; evaluate scores them apart); []: fit every frame")
-    repair_steps: int = option(40, "steps refitting each stretch of frames that meet their correspondences far worse "
-                               "than the median frame (a wrong minimum), started again from the frames around it; "
-                               "kept where the energy falls; 0: off", min=0)
 
 
 @section("fit_points")

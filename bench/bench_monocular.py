@@ -37,8 +37,7 @@ from common import cli  # bench/common.py, beside this script
 
 RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
         "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"]),
-        "network": (["--set", "fit_monocular.per_frame=network"], []),  # the frame network, its encoding alone
-        "no-repair": (["--set", "fit_monocular.repair_steps=0"], [])}  # doubtful stretches left as the fit left them
+        "network": (["--set", "fit_monocular.per_frame=network"], [])}  # the frame network, its encoding alone
 PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
     "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
     "small": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],  # the multi-view bee: novel views

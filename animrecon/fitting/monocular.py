@@ -115,7 +115,6 @@ class MonoSettings:
     per_frame: str  # "free" or "network" (:class:`FrameNet`)
     offsets: bool  # per-vertex offsets of the rest surface, in the schedule's last phase
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
-    repair_steps: int = 0  # steps to refit each stretch of doubtful frames from the frames around it (:meth:`MonocularFit.repair`)
 
 
 def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
@@ -309,7 +308,6 @@ class MonocularFit:
         self.obj = torch.arange(N, device=self.rest.device) if N <= settings.obj_vertices else \
             torch.randperm(N, generator=self.gen)[:settings.obj_vertices].sort().values.to(self.rest.device)
         self.step = 0
-        self.repaired: list[tuple[int, int]] = []  # the doubtful stretches :meth:`repair` refitted and kept
         f = template.faces
         e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).sort(1).values
         self.edges = torch.unique(e, dim=0)  # the mesh's undirected edges, for L_lap
@@ -588,51 +586,7 @@ class MonocularFit:
         scale = sh.scale.detach() if self.known is None else self._size(beta, offsets).detach()
         light = None if sh.light is None else \
             torch.cat([sh.light[:3] / sh.light[:3].norm(), sh.light[3:].clamp(0, 1)]).detach()
-        out = Shape(beta, scale, sh.colors.detach(), offsets, light)
-        poses = result()
-        if self.s.per_frame == "free" and self.s.repair_steps:
-            poses, self.repaired = self.repair(poses, out, on_iter)
-        return poses, out, history
-
-    def repair(self, poses: Poses, shape: Shape, on_iter=None) -> tuple[Poses, list[tuple[int, int]]]:
-        """``poses`` with each stretch of :func:`doubtful_frames` (frames in a wrong minimum)
-        started again from the frames around it (:func:`interpolated` across it) and fitted
-        ``repair_steps`` steps more at the final weights, in windows of the stretch and
-        ``batch_frames`` frames each side (the shape held); a stretch's new poses are kept
-        where its frames' energy at the final weights falls. The stretches kept, (first, last)."""
-        _, terms = self.frame_terms(poses, shape)
-        bad, _ = doubtful_frames(terms)
-        if not len(bad):
-            return poses, []
-        n, T = self.s.batch_frames, self.T
-        stretches = np.split(bad, np.flatnonzero(np.diff(bad) > 2 * n) + 1)  # their windows apart
-        start = interpolated(poses, np.setdiff1d(self.train, bad))  # across each stretch from the frames around it
-        factors = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
-        kept = []
-        for s in stretches:
-            a, b = max(0, int(s[0]) - n), min(T, int(s[-1]) + n + 1)
-
-            def energy(p: Poses) -> float:  # the frames a..b at the final weights, in fixed windows
-                with torch.no_grad():
-                    return sum(float(self.energy(list(range(i, min(i + n, b))), p.select(list(range(i, min(i + n, b)))),
-                                                 shape, factors, True)[0]) for i in range(a, b, n))
-
-            p = Poses(*(torch.cat([x[:a], y[a:b], x[b:]]) for x, y in zip(poses.tensors(), start.tensors()))).leaf()
-            lr = self.s.lr
-
-            def closure() -> torch.Tensor:
-                i = int(torch.randint(a, max(a, b - n) + 1, (1,), generator=self.gen))
-                frames = list(range(i, min(i + n, b)))
-                return self.energy(frames, p.select(frames), shape, factors, True)[0]
-
-            adam([{"params": [p.rotation], "lr": lr / 2, "rows": True}, {"params": [p.translation], "lr": lr * self.body / 4,
-                  "rows": True}, {"params": [p.theta], "lr": lr, "rows": True}], self.s.repair_steps, closure, 0.05,
-                 self.s.tol, self.s.patience, on_iter)
-            tried = interpolated(p.detach(), self.train)
-            if energy(tried) < energy(poses):
-                poses = tried
-                kept.append((int(s[0]), int(s[-1])))
-        return poses, kept
+        return result(), Shape(beta, scale, sh.colors.detach(), offsets, light), history
 
     def frame_terms(self, poses: Poses, shape: Shape, window: int = 8) -> tuple[np.ndarray, np.ndarray]:
         """Each frame's final weighted loss (T,) and unweighted terms (T, len(MONO_TERMS)) (NaN

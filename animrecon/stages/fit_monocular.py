@@ -8,12 +8,12 @@ that camera's ``masks.h5`` and, when present, ``frames.h5`` (colour), ``correspo
 ``parts.h5`` (part masks by segment-import with ``segment_import.part_map``: L_part, the
 regions of ``fit_monocular.regions``), with ``--features`` per-frame image features for the
 feature network (``fit_monocular.per_frame``: network; :mod:`animrecon.io.features`), and
-fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``, stretches in a wrong
-pose started again (``repair_steps``). Writes ``fit.h5`` (``animrecon.fit``, ``mode:
-monocular``, the camera, the frames PnP posed, ``doubtful_frames`` (warned of) and with
-``fit_monocular.held_out`` ``held_out_frames``), ``fit_masks.h5`` (the fit's silhouettes in
-every camera of ``cameras.h5``: ``evaluate`` scores them against ``masks.h5``, so cameras
-the fit never saw are novel views), ``fit_frames.h5`` (the fit in colour in its camera at
+fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
+
+Writes ``fit.h5`` (``animrecon.fit``, ``mode: monocular``, the camera, the frames PnP posed,
+``doubtful_frames`` (warned of) and with ``fit_monocular.held_out`` ``held_out_frames``),
+``fit_masks.h5`` (the fit's silhouettes in every camera of ``cameras.h5``: ``evaluate``
+scores them against ``masks.h5``, so cameras the fit never saw are novel views), ``fit_frames.h5`` (the fit in colour in its camera at
 the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM), a PLY per frame under
 ``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and ``reports/fit_losses.png``.
 """
@@ -160,11 +160,8 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
 
-def doubtful(fitter: MonocularFit, terms: np.ndarray, numbers: np.ndarray, out: Path) -> np.ndarray:
-    """Says which stretches the fit started again; warns, loudly, of the frames that still look wrong (:func:`doubtful_frames`)."""
-    if fitter.repaired:
-        note(f"frames {', '.join(f'{numbers[a]}-{numbers[b]}' for a, b in fitter.repaired)} met their correspondences far worse "
-             "than the median frame: started again from the frames around them, they fit better (fit_monocular.repair_steps)")
+def doubtful(terms: np.ndarray, numbers: np.ndarray, out: Path) -> np.ndarray:
+    """The frames that look wrong (:func:`doubtful_frames`), warned of loudly: a wrong pose that looks fitted is the worst outcome."""
     bad, worse = doubtful_frames(terms)
     if len(bad):
         warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
@@ -223,7 +220,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
     numbers = views["numbers"]
-    bad = doubtful(fitter, terms, numbers, out)
+    bad = doubtful(terms, numbers, out)
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}

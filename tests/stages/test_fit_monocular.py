@@ -579,38 +579,3 @@ def test_a_frame_whose_correspondences_the_fit_cannot_meet_is_warned_of(project,
     assert read_artifact(project / "fit.h5", "animrecon.fit").json_attr("doubtful_frames", None) == [4, 5]
     err = capsys.readouterr().err
     assert "frames 4, 5 meet their correspondences" in err and "doubtful_frames" in err
-
-
-def test_a_stretch_in_a_wrong_minimum_is_fitted_again_from_its_neighbours(project):
-    """Frames 4 and 5 of a fit turned half round (a wrong minimum): repair starts them again
-    between frames 3 and 6 and refits them, and keeps that (their energy falls); a fit with no
-    doubtful frame is left as it is."""
-    import torch
-
-    from animrecon.config import settings_for
-    from animrecon.core.rotations import matrix_to_rotvec, rotvec_to_matrix
-    from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoSettings
-    from animrecon.io.cameras import cameras_of
-    from animrecon.io.template import read_template
-    from animrecon.io.views import monocular_views
-    from animrecon.stages.fit_monocular import data_of
-
-    cfg = Project(project).config("fit_monocular")
-    cams = cameras_of(read_artifact(project / "cameras.h5", "animrecon.cameras")).select([0]).resized(64)
-    views = monocular_views("cam1", (128, 96), project / "masks.h5", None, project / "correspondences.h5", None, cams.size)
-    weights = {k: float(getattr(cfg, f"w_{k}")) for k in MONO_TERMS}
-    fit = MonocularFit(read_template(project / "template.h5", dtype=torch.float64), data_of(views, cams, cfg, 0, "cpu"),
-                       settings_for(MonoSettings, cfg, weights=weights, iters=60, repair_steps=0))
-    poses, shape, _ = fit.fit(fit.initial_poses()[0], fit.initial_shape())
-    same, kept = fit.repair(poses, shape)
-    assert same is poses and kept == []  # nothing doubtful: untouched
-    wrong = poses.detach()
-    half = torch.tensor([0.0, 0.0, np.pi], dtype=torch.float64)
-    wrong.rotation[4:6] = matrix_to_rotvec(rotvec_to_matrix(half) @ rotvec_to_matrix(wrong.rotation[4:6]))  # about z
-    fit.s.repair_steps = 40
-    fixed, kept = fit.repair(wrong, shape)
-    assert kept == [(4, 5)]
-    turn = rotvec_to_matrix(fixed.rotation[4:6]).transpose(-1, -2) @ rotvec_to_matrix(poses.rotation[4:6])
-    angle = torch.arccos(((turn.diagonal(dim1=-2, dim2=-1).sum(-1) - 1) / 2).clamp(-1, 1))
-    assert float(angle.max()) < 0.2  # back near the fit's own pose (rad)
-    assert torch.equal(fixed.rotation[:2], poses.rotation[:2])  # frames outside the stretch's windows kept
