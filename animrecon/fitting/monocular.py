@@ -172,8 +172,9 @@ def doubtful_frames(terms: np.ndarray, z: float = 4.0, ratio: float = 1.5) -> tu
     frame, and their residual's median over the sequence's median: terms (T, len(MONO_TERMS))
     as :meth:`MonocularFit.frame_terms` gives them; a frame's L_pix more than ``z`` robust
     standard deviations (1.4826 MAD) and ``ratio`` times above the median. A stretch of such
-    frames is a pose in a wrong minimum (a leg crossed or a body turned the wrong way) the
-    image terms could not pull out: measured on the PIG fly-around at 6 degrees a frame (200
+    frames is a wrong pose (a leg crossed or a body turned) that the silhouette and colour
+    prefer, where L_pix weighs little at the final weights (restarted from the frames around
+    it, it came nearer the truth at a higher energy): measured on the PIG fly-around at 6 degrees a frame (200
     frames), frames 60-63 at 2.0-2.5 times the median had joint errors of 7-14% of the body
     (the median frame 4.2%). Without correspondences (L_pix NaN): none."""
     v = terms[:, MONO_TERMS.index("pix")]
