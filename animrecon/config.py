@@ -379,6 +379,11 @@ class FitMonocularConfig:
     schedule: Literal["staged", "one-step"] = option("staged", "staged: global poses first, then joint angles and "
                                                      "shape, then colours, L_obj rising and L_pix falling at the "
                                                      "paper's milestones; one-step: everything from the start")
+    pix_final: float = option(1.0, "L_pix's share of w_pix at the staged schedule's end: it falls tenfold at the "
+                              "second and third milestones to this (the paper's 0.002); 1: it stays. The PIG "
+                              "fly-around, 200 frames: MPJPE 3.23% and 3.48% (two scenes) against 3.49% and 3.62% "
+                              "at 0.002 (the silhouette alone prefers poses the correspondences disagree with)",
+                              min=0)
     iters: int = option(0, "Adam steps over the whole sequence (the milestones scale with it); 0: enough for each "
                            "frame to be in 32 windows, and at least 400", min=0)
     batch_frames: int = option(8, "frames per step (a mini-batch of the sequence)", min=1)

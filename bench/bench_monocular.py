@@ -9,7 +9,8 @@ part masks (truth/parts, as a part segmenter's labels), CSE-like correspondences
 run, on cam1's held-out frames: mask IoU (mean, and the worst frame's), PSNR and SSIM of the
 colour render; over all frames: the template joints' MPJPE after one similarity for the
 sequence, as a share of the body length, and the acceleration error (jitter); the fit's
-seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, and network
+seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, paper-pix (L_pix
+falling to the paper's 0.01 of its weight, fit_monocular.pix_final 0.002), and network
 (fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
 has no image backbone to give it features). The paper's ablation directions: without L_part
 the worst frame's IoU drops, without L_time the jitter rises, without L_pix the joints' error
@@ -37,7 +38,8 @@ from common import cli  # bench/common.py, beside this script
 
 RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
         "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"]),
-        "network": (["--set", "fit_monocular.per_frame=network"], [])}  # the frame network, its encoding alone
+        "network": (["--set", "fit_monocular.per_frame=network"], []),  # the frame network, its encoding alone
+        "paper-pix": (["--set", "fit_monocular.pix_final=0.002"], [])}  # L_pix falling to the paper's 0.01 (of 5)
 PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
     "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
     "small": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],  # the multi-view bee: novel views

@@ -36,7 +36,9 @@ geometric mean is held at 1, else they would carry the size the global scale doe
 
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
 and scale alone, then joint angles and bone scales, then colours and vertex offsets; L_obj's weight rises
-1 -> 100 -> 500 -> 800 (of 800), L_pix's falls 5 -> 0.1 -> 0.01 (of 5), L_time's rises from
+1 -> 100 -> 500 -> 800 (of 800), L_pix's falls tenfold twice to ``pix_final`` (the paper's
+5 -> 0.1 -> 0.01 of 5; by default it stays at 5: at 0.01 the silhouette alone chose wrong
+poses the correspondences disagreed with), L_time's rises from
 1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
 frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`; a free frame's
@@ -97,6 +99,7 @@ class MonoSettings:
 
     weights: dict[str, float]
     schedule: str
+    pix_final: float  # L_pix's share of its weight at the schedule's end (the paper's 0.002)
     iters: int
     batch_frames: int
     lr: float
@@ -117,13 +120,15 @@ class MonoSettings:
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
 
 
-def schedule_factors(step: int, iters: int, staged: bool) -> dict[str, float]:
-    """Each cue term's share of its weight at ``step`` of ``iters`` (see the module doc)."""
+def schedule_factors(step: int, iters: int, staged: bool, pix_final: float) -> dict[str, float]:
+    """Each cue term's share of its weight at ``step`` of ``iters`` (see the module doc); L_pix's
+    steps down tenfold at the second and third milestones to ``pix_final`` (the paper's 0.002;
+    1: it never falls)."""
     if not staged:
-        return {"obj": 1.0, "pix": 0.002, "time": 1.0, "part": 1e-4}
+        return {"obj": 1.0, "pix": pix_final, "time": 1.0, "part": 1e-4}
     m1, m2, m3, m4 = (round(m * iters) for m in MILESTONES)
     obj = 1 / 800 if step < m1 else 100 / 800 if step < m2 else 500 / 800 if step < m4 else 1.0
-    pix = 1.0 if step < m2 else 0.02 if step < m3 else 0.002
+    pix = 1.0 if step < m2 else min(1.0, 10 * pix_final) if step < m3 else pix_final
     return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4}
 
 
@@ -575,7 +580,7 @@ class MonocularFit:
 
         def closure(with_colours: bool) -> torch.Tensor:
             frames = self._window()
-            factors = schedule_factors(self.step, n, staged)
+            factors = schedule_factors(self.step, n, staged, self.s.pix_final)
             total, _ = self.energy(frames, select(frames), sh, factors, with_colours)
             self.step += 1
             return total
@@ -624,7 +629,7 @@ class MonocularFit:
 
     def final_weights(self) -> dict[str, float]:
         """Each term's weight at the schedule's last step."""
-        final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged")
+        final = schedule_factors(self.s.iters, self.s.iters, self.s.schedule == "staged", self.s.pix_final)
         return {k: w * final.get(k, 1.0) for k, w in self.s.weights.items()}
 
     def _params(self, shape: Shape, poses: Poses):
