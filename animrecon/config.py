@@ -377,8 +377,9 @@ class FitMonocularConfig:
     part_points: int = option(200, "part-mask pixels sampled per frame for L_part, in proportion to each part's area",
                               min=1)
     schedule: Literal["staged", "one-step"] = option("staged", "staged: global poses first, then joint angles and "
-                                                     "shape, then colours, L_obj rising and L_pix falling at the "
-                                                     "paper's milestones; one-step: everything from the start")
+                                                     "shape, then colours, L_obj rising (and L_pix falling to "
+                                                     "pix_final) at the paper's milestones; one-step: everything "
+                                                     "from the start")
     pix_final: float = option(1.0, "L_pix's share of w_pix at the staged schedule's end: it falls tenfold at the "
                               "second and third milestones to this (the paper's 0.002); 1: it stays. The PIG "
                               "fly-around, 200 frames: MPJPE 3.23% and 3.48% (two scenes) against 3.49% and 3.62% "

@@ -13,9 +13,10 @@ fits :mod:`animrecon.fitting.monocular` at ``fit_monocular.render_px``.
 Writes ``fit.h5`` (``animrecon.fit``, ``mode: monocular``, the camera, the frames PnP posed,
 ``doubtful_frames`` (warned of) and with ``fit_monocular.held_out`` ``held_out_frames``),
 ``fit_masks.h5`` (the fit's silhouettes in every camera of ``cameras.h5``: ``evaluate``
-scores them against ``masks.h5``, so cameras the fit never saw are novel views), ``fit_frames.h5`` (the fit in colour in its camera at
-the render size: ``evaluate`` against ``frames.h5``, PSNR and SSIM), a PLY per frame under
-``meshes/fit/``, ``reports/fit_overlay_XXXX.png`` and ``reports/fit_losses.png``.
+scores them against ``masks.h5``, so cameras the fit never saw are novel views),
+``fit_frames.h5`` (the fit in colour in its camera at the render size: ``evaluate`` against
+``frames.h5``, PSNR and SSIM), a PLY per frame under ``meshes/fit/``,
+``reports/fit_overlay_XXXX.png`` and ``reports/fit_losses.png``.
 """
 
 from __future__ import annotations
