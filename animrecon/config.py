@@ -367,10 +367,18 @@ class FitMonocularConfig:
                            "frame^2 (one camera sees depth least: without it a free frame's depth wobbles)")
     w_lap: float = option(1000.0, "weight of L_lap, the Laplacian of the vertex offsets (in body lengths)")
     w_offset: float = option(10.0, "weight of L_offset, the offsets' mean squared length (in body lengths)")
+    w_floor: float = option(10.0, "weight of L_floor, the lowest vertex's height above ``floor`` squared (in body "
+                            "lengths), in every frame; the PIG fly-around at 1000: held-out IoU 0.897, joints 3.35% of "
+                            "the body (at 10: 0.922, 1.87%; without a floor 0.922, 3.23%)")
+    floor: list[float] = option([], "the floor the animal walks on, [a, b, c, d]: the plane a x + b y + c z + d = 0 "
+                                "in cameras.h5's world frame, (a, b, c) pointing up (a calibration board laid on "
+                                "the arena's floor: [0, 0, 1, 0]); its lowest point rests on it in every frame. "
+                                "One camera sees depth by size alone; the floor fixes it along the camera's ray. "
+                                "[]: no floor (an animal that climbs, jumps or flies)")
     offsets: bool = option(False, "fit per-vertex offsets of the rest surface (the schedule's last phase); off by "
                            "default until a bench shows them helping (synth tiny's short fit: not yet)")
     ablate: list[str] = option([], "terms switched off (obj, pix, time, part, mask, rgb, sym, kine, temp, root, "
-                               "lap, offset)")
+                               "lap, offset, floor)")
     regions: dict = option({}, "part-mask regions of several template parts, e.g. {leg: [L_F_LEG, R_F_LEG, L_B_LEG, "
                            "R_B_LEG]}: a part mask labelled with any of them is matched to all their vertices; "
                            "the other template parts are regions of their own")

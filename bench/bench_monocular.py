@@ -10,7 +10,9 @@ run, on cam1's held-out frames: mask IoU (mean, and the worst frame's), PSNR and
 colour render; over all frames: the template joints' MPJPE after one similarity for the
 sequence, as a share of the body length, and the acceleration error (jitter); the fit's
 seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, paper-pix (L_pix
-falling to the paper's 0.01 of its weight, fit_monocular.pix_final 0.002), and network
+falling to the paper's 0.01 of its weight, fit_monocular.pix_final 0.002), no-floor (synth's
+floor, fit_monocular.floor, not given), fit-scale (the size fitted, not synth's measured
+length: with the floor the depth is known, the outline gives the size), and network
 (fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
 has no image backbone to give it features). The paper's ablation directions: without L_part
 the worst frame's IoU drops, without L_time the jitter rises, without L_pix the joints' error
@@ -39,7 +41,10 @@ from common import cli  # bench/common.py, beside this script
 RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
         "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"]),
         "network": (["--set", "fit_monocular.per_frame=network"], []),  # the frame network, its encoding alone
-        "paper-pix": (["--set", "fit_monocular.pix_final=0.002"], [])}  # L_pix falling to the paper's 0.01 (of 5)
+        "paper-pix": (["--set", "fit_monocular.pix_final=0.002"], []),  # L_pix falling to the paper's 0.01 (of 5)
+        "no-floor": (["--set", "fit_monocular.floor=[]"], []),  # neither L_floor nor the start on the floor
+        "fit-scale": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
+                       "--set", "fit_monocular.fit_scale=true"], [])}  # the size from the outline at the floor's depth
 PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
     "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
     "small": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],  # the multi-view bee: novel views
@@ -127,7 +132,8 @@ def main() -> None:
     if s is None:
         return
     if args.preset == "small":  # the issue's novel-view target for the multi-view bee
-        checks = [("the other cameras' IoU >= 0.80", min(s["novel"]) >= 0.80)]
+        checks = [(f"the other cameras' IoU >= 0.80 ({name})", min(rows[name]["novel"]) >= 0.80)
+                  for name in ("staged", "fit-scale") if name in rows]
     else:
         checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
                   ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]

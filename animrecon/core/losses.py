@@ -203,3 +203,13 @@ def laplacian(offsets: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     mean = torch.zeros_like(offsets).index_add(0, i, offsets[j]) / deg.clamp(min=1)[:, None]
     has = deg > 0
     return ((offsets - mean)[has] ** 2).sum(-1).mean() if bool(has.any()) else offsets.sum() * 0
+
+
+def floor_contact(heights: torch.Tensor, tau: float = 1e-3) -> torch.Tensor:
+    """L_floor: the animal rests on the floor. ``heights`` (T, N): each frame's vertices'
+    heights above the floor plane; the mean over frames of the squared soft minimum
+    -tau log sum exp(-h / tau), which is the lowest vertex's height to within tau log N
+    below it: 0 when the lowest point touches the floor, and it grows whether the animal
+    floats above it or sinks through it (a walking animal has a foot down in every frame)."""
+    low = -tau * torch.logsumexp(-heights / tau, dim=-1)
+    return (low ** 2).mean()

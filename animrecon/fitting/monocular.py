@@ -67,7 +67,7 @@ from animrecon.fitting.multiview import Shape
 from animrecon.models.template import Poses, Template
 from animrecon.render.mesh import lambert, outline_target, render_mesh, vertex_normals, visible_vertices
 
-MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "root", "lap", "offset")
+MONO_TERMS = ("obj", "pix", "time", "part", "mask", "rgb", "sym", "kine", "temp", "root", "lap", "offset", "floor")
 MILESTONES = (0.03, 0.1, 0.2, 0.6)  # of the step budget: 300, 1000, 2000 and 6000 of the paper's 10,000
 
 
@@ -118,6 +118,7 @@ class MonoSettings:
     per_frame: str  # "free" or "network" (:class:`FrameNet`)
     offsets: bool  # per-vertex offsets of the rest surface, in the schedule's last phase
     held_out: list[int]  # [train, test]: 4D-Animal's blocks of fitted and held-out frames; []: none
+    floor: list[float]  # [a, b, c, d]: the plane the animal stands on, in the world frame; []: none
 
 
 def schedule_factors(step: int, iters: int, staged: bool, pix_final: float) -> dict[str, float]:
@@ -190,6 +191,20 @@ def doubtful_frames(terms: np.ndarray, z: float = 4.0, ratio: float = 1.5) -> tu
     mad = 1.4826 * float(np.median(np.abs(v[ok] - med)))
     bad = np.flatnonzero(ok & (v > med + z * mad) & (v > ratio * med))
     return bad, float(np.median(v[bad]) / max(med, 1e-12)) if len(bad) else 1.0
+
+
+def floor_plane(plane: list[float]) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """The floor [a, b, c, d] (a x + b y + c z + d = 0, (a, b, c) up) as its unit normal and
+    offset, so that n . x + d is a point's height above it; None for []. ValueError naming
+    the setting for anything else."""
+    if not plane:
+        return None
+    p = np.asarray(plane, dtype=float)
+    if p.shape != (4,) or not np.isfinite(p).all() or np.linalg.norm(p[:3]) == 0:
+        raise ValueError(f"floor {list(plane)}: expected [a, b, c, d], the plane a x + b y + c z + d = 0 with "
+                         "(a, b, c) pointing up, e.g. [0, 0, 1, 0]")
+    p = p / np.linalg.norm(p[:3])
+    return torch.as_tensor(p[:3]), torch.as_tensor(p[3])
 
 
 def held_out_split(T: int, held_out: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -317,6 +332,7 @@ class MonocularFit:
         f = template.faces
         e = torch.cat([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]).sort(1).values
         self.edges = torch.unique(e, dim=0)  # the mesh's undirected edges, for L_lap
+        self.plane = floor_plane(settings.floor)
 
     # ----------------------------------------------------------------------------- start
     def initial_poses(self) -> tuple[Poses, np.ndarray]:
@@ -352,9 +368,28 @@ class MonocularFit:
             for f in range(self.T):
                 g = self.train[np.abs(self.train - f).argmin()]
                 R[f], t[f] = self._centred(g, *at(g), rest)
+        if self.plane is not None:
+            t = self._on_floor(R, t, rest, at)
         f64 = lambda x: torch.as_tensor(x, **self.like)  # noqa: E731
         B = self.template.num_bones
         return Poses(torch.zeros(self.T, B, 3, **self.like), matrix_to_rotvec(f64(R)), f64(t)), posed
+
+    def _on_floor(self, R: np.ndarray, t: np.ndarray, rest: np.ndarray, at) -> np.ndarray:
+        """The translations ``t`` (T, 3) of the rest template posed by ``R``, ``t`` moved along
+        each frame's ray from the camera (``at``: frame -> K, R, t) until its lowest vertex
+        rests on the floor: PnP sees the depth by the template's size alone. A frame whose
+        ray runs nearly along the floor keeps its depth."""
+        n, d0 = (x.cpu().double().numpy() for x in self.plane)
+        out = t.copy()
+        for f in range(self.T):
+            _, Rc, tc = at(f)
+            ray = t[f] - (-Rc.T @ tc)  # from the camera's centre to the root
+            along = float(n @ ray) / max(float(np.linalg.norm(ray)), 1e-12)
+            if abs(along) < 0.05:
+                continue
+            low = float(((rest @ R[f].T + t[f]) @ n).min() + d0)
+            out[f] = t[f] - low / along * ray / np.linalg.norm(ray)
+        return out
 
     def _pnp_cues(self, f: int, rest: np.ndarray, centres: dict[int, np.ndarray] | None
                   ) -> tuple[np.ndarray, np.ndarray, float, int] | None:
@@ -466,7 +501,11 @@ class MonocularFit:
         params = self._params(shape, poses)
         out = t(params)
         dtype = d.cameras.K.dtype
-        terms: dict[str, dict[int, torch.Tensor]] = {k: {} for k in ("obj", "pix", "part", "mask", "rgb", "time")}
+        terms: dict[str, dict[int, torch.Tensor]] = {k: {} for k in ("obj", "pix", "part", "mask", "rgb", "time", "floor")}
+        if self.plane is not None and w.get("floor", 0) > 0:  # a prior on every frame, held-out ones too
+            n, d0 = (x.to(out.vertices) for x in self.plane)
+            low = (out.vertices @ n + d0) / self.body
+            terms["floor"] = {f: L.floor_contact(low[i:i + 1]) for i, f in enumerate(frames)}
         previous = None
         colors = shape.colors.clamp(0, 1).to(dtype) if colours and d.images is not None and w.get("rgb", 0) > 0 else None
         for i, f in enumerate(frames):

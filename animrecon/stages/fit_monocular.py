@@ -120,7 +120,7 @@ def every_view(cam_art, every, vertices: torch.Tensor, faces: torch.Tensor, numb
 
 
 def cameras_for(project: Project, paths: dict, cameras: Path, name: str, full: tuple[int, int], focal_px: float,
-                units: str):
+                units: str, floor: list[float]):
     """The cameras artifact: ``paths["cameras"]`` read, or without it one camera assumed
     (:func:`animrecon.io.cameras.assumed_camera`), said aloud."""
     if "cameras" in paths:
@@ -128,7 +128,8 @@ def cameras_for(project: Project, paths: dict, cameras: Path, name: str, full: t
     cam = assumed_camera(name, full, focal_px, units, project.path(cameras))
     how = "fit_monocular.focal_px" if focal_px else f"1.2 x {max(full)}, COLMAP's guess; fit_monocular.focal_px sets it"
     warn(f"no {cameras}: camera {name} assumed at the world's origin, focal {cam['K'][0, 0, 0]:.0f} px ({how}); "
-         "the fit's depths follow from the template's size at that focal length")
+         "the fit's depths follow from the template's size at that focal length" + (", and fit_monocular.floor, a plane in "
+         "cameras.h5's world, is not used" if floor else ""))
     return cam
 
 
@@ -155,8 +156,9 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
             per_frame = "network"
     try:
         steps = step_budget(cfg.iters, len(views["numbers"]), cfg.batch_frames)
-        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights, per_frame=per_frame, iters=steps),
-                            seed)
+        floor = cfg.floor if "cameras" in paths else []  # a plane in cameras.h5's world: none without it
+        return MonocularFit(tmpl, data, settings_for(MonoSettings, cfg, weights=weights, per_frame=per_frame, iters=steps,
+                                                     floor=floor), seed)
     except ValueError as exc:
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
@@ -194,7 +196,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         return None
     device = project.device()
     tmpl = read_template(paths["template"], dtype=torch.float64, device=device)
-    cam = cameras_for(project, paths, cameras, name, full, cfg.focal_px, tmpl.units)
+    cam = cameras_for(project, paths, cameras, name, full, cfg.focal_px, tmpl.units, cfg.floor)
     every = cameras_of(cam)
     moving = frame_poses(cam, name)
     size = every.select([every.names.index(name)]).resized(cfg.render_px).size

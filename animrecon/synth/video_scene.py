@@ -62,6 +62,18 @@ def body_length(template: Template, params: PoseParams, pair: tuple[str, str]) -
     return {"scale_keypoints": list(pair), "scale_length": round(float(np.linalg.norm(kp[a] - kp[b])), 6)}
 
 
+def on_the_floor(template: Template, params: PoseParams, motion, units: str) -> float:
+    """Lift or lower each frame of the walk (``params`` and ``motion``'s translations, in place)
+    so that its lowest vertex rests on a floor z = const, as a walking animal's stance feet
+    do (its bob then follows its legs); the floor's height, the median lowest point before,
+    rounded (to 0.01 mm or 0.1 mm in metres)."""
+    low = template(params).vertices[..., 2].amin(-1).numpy()
+    floor = round(float(np.median(low)), 2 if units == "mm" else 4)
+    motion.translation[:, 2] += floor - low
+    params.translation = torch.as_tensor(motion.translation, dtype=torch.float64)
+    return floor
+
+
 def _names(x) -> np.ndarray:
     return np.array(list(x), dtype=object)
 
@@ -164,6 +176,7 @@ def synth_video(project: Project, cfg, preset: Preset, seed: int, key: str, text
     f64 = lambda x: torch.as_tensor(x, dtype=torch.float64)  # noqa: E731
     params = PoseParams(theta=f64(motion.theta), beta=f64(motion.beta), scale=f64(motion.scale),
                         rotation=f64(motion.rotation), translation=f64(motion.translation))
+    floor = on_the_floor(template, params, motion, units)
     out = template(params)
     V, J, KP = out.vertices.numpy(), out.joints.numpy(), out.keypoints.numpy()
     target = V[0].mean(0) if sub.target is None else np.asarray(sub.target)
@@ -250,7 +263,8 @@ def synth_video(project: Project, cfg, preset: Preset, seed: int, key: str, text
     known = (names[a], names[b])
     length = float(np.linalg.norm(KP[0, a] - KP[0, b]))
     manifest = {"config": {"calibrate": {"scale_keypoints": list(known), "scale_length": round(length, 6), "units": units},
-                           "fit_monocular": body_length(template, params, BODY_LENGTH[preset.creature]),
+                           "fit_monocular": {**body_length(template, params, BODY_LENGTH[preset.creature]),
+                                             "floor": [0.0, 0.0, 1.0, -floor]},
                            "import_keypoints": {"fps": preset.fps}},
                 "units": units, "depth_scale": depth_scale, "fps": preset.fps, "cameras": cams["names"],
                 "frames": T, "image_size": [W, H], "keypoints": len(template.keypoint_names),

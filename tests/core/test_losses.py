@@ -202,3 +202,12 @@ def test_rest_pose_by_hand_and_gradcheck():
     assert float(L.rest_pose(theta)) == pytest.approx((0.25 + (1.0 + 4.0)) / 2)  # per frame summed, frames averaged
     assert float(L.rest_pose(torch.zeros(4, 2, 3, **f64))) == 0.0
     assert gradcheck(L.rest_pose, (torch.randn(2, 3, 3, **f64).requires_grad_(),))
+
+
+def test_floor_contact_by_hand_and_gradcheck():
+    # the lowest of each frame: 0 (touching), 0.5 (floating), -0.2 (sunk); far vertices do not count
+    h = torch.tensor([[0.0, 3, 4], [0.5, 2, 9], [-0.2, 1, 1]], **f64)
+    assert float(L.floor_contact(h, tau=1e-4)) == pytest.approx((0 + 0.25 + 0.04) / 3, abs=1e-6)
+    # two vertices tied at 0.5: the soft minimum is 0.5 - tau log 2
+    assert float(L.floor_contact(torch.tensor([[0.5, 0.5]], **f64), tau=0.1)) == pytest.approx((0.5 - 0.1 * math.log(2)) ** 2)
+    assert gradcheck(lambda x: L.floor_contact(x, tau=0.3), (torch.randn(2, 5, **f64).requires_grad_(),))

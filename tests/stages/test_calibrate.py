@@ -203,13 +203,13 @@ def _relative_rotation_errors(cameras: Path, truth: Path) -> list[float]:
 
 
 def test_a_mirror_image_calibration_is_turned_the_right_way(tmp_path_factory, tmp_path, monkeypatch, capsys):
-    """synth tiny, seed 1: three distant, narrow views of a bee 128x96 px: bundle adjustment
+    """synth tiny, seed 2: three distant, narrow views of a bee 128x96 px: bundle adjustment
     ends in the depth-reversed solution (every camera pair about 170 degrees off, the bee's left
     on its right, every reprojection as good). The template's handedness catches it and the
     twin is taken."""
     from tests.helpers import shared_synth
 
-    root = project_copy(shared_synth(tmp_path_factory, "tiny", "--seed", 1), tmp_path / "tiny", monkeypatch)
+    root = project_copy(shared_synth(tmp_path_factory, "tiny", "--seed", 2), tmp_path / "tiny", monkeypatch)
     assert main(["calibrate"]) == 0
     assert "mirror image" in capsys.readouterr().err
     assert "depth-reversed" in read_artifact(root / "cameras.h5").attrs["method"]

@@ -156,6 +156,31 @@ def test_without_correspondences_the_start_is_centred_on_the_mask(project):
         assert np.linalg.norm(uv[t] - mask_centre) < 0.1 * 64
 
 
+def test_on_a_floor_each_frame_starts_and_ends_with_its_lowest_point_on_it(project, capsys):
+    """synth's walking bee has its lowest point on the floor z = const in every frame, and
+    writes that floor (fit_monocular.floor): the start slides each frame along its camera ray
+    until the rest template's lowest vertex rests on it, and the fit keeps it there; a floor
+    that is not [a, b, c, d] is a one-line error naming the setting."""
+    truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
+    floor = yaml.safe_load((project / "animrecon.yaml").read_text())["fit_monocular"]["floor"]
+    assert floor[:3] == [0.0, 0.0, 1.0] and np.allclose(truth["vertices"][..., 2].min(-1), -floor[3])
+    fit, _ = mask_fitter(project)
+    n, d = fit.plane
+    low = lambda poses: (fit.posed(fit.initial_shape(), poses).vertices @ n + d).amin(-1)  # noqa: E731
+    assert float(low(fit.initial_poses()[0]).abs().max()) < 1e-6 * fit.body  # float32 cameras
+    fit.plane = None
+    assert float(low(fit.initial_poses()[0]).abs().max()) > 0.01 * fit.body  # without it, PnP's depth (here: the mask's)
+    assert main(["-p", str(project), "--set", "fit_monocular.iters=40", "fit", "--monocular", "--camera", "cam1"]) == 0
+    f = read_artifact(project / "fit.h5", "animrecon.fit")
+    assert np.abs(f["vertices"][..., 2].min(-1) + floor[3]).max() < 0.02 * fit.body
+    assert np.isfinite(f["terms"][:, f.names("term_names").index("floor")]).all()
+    one_line_error(capsys, ["-p", project, "--set", "fit_monocular.floor=[0, 0, 1]", "fit", "--monocular", "--camera",
+                            "cam1", "-o", "other.h5"], "fit_monocular.floor", "[a, b, c, d]")
+    one_line_error(capsys, ["-p", project, "--set", "fit_monocular.floor=[0, 0, 0, 1]", "fit", "--monocular", "--camera",
+                            "cam1", "-o", "other.h5"], "fit_monocular.floor")
+    assert not (project / "other.h5").exists()
+
+
 def test_the_light_starts_unlit_from_the_camera_in_its_frame_or_the_worlds(project):
     """initial_shape's light: the direction towards the camera (its -z), in the camera's frame
     or (light: world) the world's at the first frame, share 0: the colours as they are. Lit
@@ -256,6 +281,7 @@ def test_without_cameras_one_is_assumed(project, capsys):
                  "--monocular", "--camera", "cam1", "--max-frames", "3"]) == 0
     err = capsys.readouterr().err
     assert "no cameras.h5: camera cam1 assumed at the world's origin, focal 154 px (1.2 x 128" in err
+    assert "fit_monocular.floor, a plane in cameras.h5's world, is not used" in err
     f = read_artifact(project / "fit.h5", "animrecon.fit")
     np.testing.assert_allclose(f["camera_R"], np.tile(np.eye(3), (3, 1, 1)))
     np.testing.assert_allclose(f["camera_K"][:, 0, 2], 63.5) and np.testing.assert_allclose(f["camera_t"], 0)
@@ -446,7 +472,8 @@ def test_window_shares_weigh_a_cut_window_by_what_it_holds():
 
 def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     """fit_monocular.held_out [3, 2] on 10 frames: the steps read the cues of frames 0-2 and
-    5-9 only (8, 9 would follow the last fitted frame: fitted), and windows span the gap;
+    5-9 only (8, 9 would follow the last fitted frame: fitted; the floor, a prior, holds the
+    held-out ones too), and windows span the gap;
     fit_masks.h5 and fit_frames.h5 say which were held out, and evaluate scores those apart
     (IoU; PSNR and SSIM of the colour renders against the frames)."""
     from animrecon.fitting.monocular import MonocularFit
@@ -455,17 +482,18 @@ def test_held_out_frames_are_scored_apart(project, monkeypatch, capsys):
     cfg["fit_monocular"]["held_out"] = [3, 2]
     cfg["fit_monocular"]["iters"] = 12  # which frames the steps see, not how well: a short fit
     (project / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    real, seen, windows = MonocularFit._cue_terms, set(), []
+    real, seen, floored, windows = MonocularFit._cue_terms, set(), set(), []
 
     def cue_terms(self, frames, *args):
         windows.append(frames)
         terms, params = real(self, frames, *args)
-        seen.update(f for v in terms.values() for f in v)
+        seen.update(f for k, v in terms.items() if k != "floor" for f in v)  # the floor, a prior, holds every frame
+        floored.update(terms["floor"])
         return terms, params
 
     monkeypatch.setattr(MonocularFit, "_cue_terms", cue_terms)
     assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
-    assert seen == {0, 1, 2, 5, 6, 7, 8, 9}
+    assert seen == {0, 1, 2, 5, 6, 7, 8, 9} and 3 in floored
     assert any(min(w) < 3 <= max(w) for w in windows)
     shots = sorted(p.name for p in (project / "reports").glob("fit_overlay_*.png"))  # what the fit predicts
     assert shots and all(n[-8:-4] in ("0003", "0004") for n in shots)
