@@ -407,7 +407,9 @@ class FitMonocularConfig:
                                                    "--features, and a positional encoding of its index, through "
                                                    "a small MLP, so neighbouring frames are tied)")
     fit_scale: bool = option(False, "fit the global scale too: one camera cannot tell a larger animal from a nearer "
-                             "one, so by default the template keeps its own size and the depth follows from it")
+                             "one, so by default the template keeps its own size and the depth follows from it; "
+                             "with a floor the depth is known and the outline gives the size (synth small's bee, "
+                             "its other cameras' IoU 0.71 against 0.54 with its measured length)")
     light: Literal["camera", "world", "none"] = option("camera", "the fitted colours' light: ambient and one "
                                                        "directional light, fixed to the camera (a lamp on it, light "
                                                        "from behind the camera) or to the world (the sun), its "

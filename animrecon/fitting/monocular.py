@@ -17,7 +17,9 @@ light fixed to the camera or the world, ``light``); symmetry, joint limits and s
 depth least, and a free frame's wobbles along it);
 with ``offsets``, per-vertex offsets of the rest surface held by L_lap (their Laplacian) and
 L_offset (their size; in body lengths: a Laplacian alone lets a linear field of offsets, a
-uniform growth among them, cost nothing).
+uniform growth among them, cost nothing); with ``floor``, L_floor, the lowest vertex's
+height above the floor in every frame (a walking animal has a foot down), which fixes the
+depth along the camera's ray that one view sees by size alone.
 Lengths are in half image sides (L_obj, squared) or image sides (L_pix, L_time), so the
 weights carry no unit and do not change with the render size.
 
@@ -25,7 +27,8 @@ Start: each frame's pose by RANSAC-PnP of its confident correspondences against 
 template (:func:`animrecon.core.sfm.pose_from_correspondences`), or without correspondences
 of its part masks' centroids against their template regions' (4 parts or more); a frame
 without enough takes its nearest neighbour's; with neither, the template is centred on the
-mask at the depth where it covers the mask's extent.
+mask at the depth where it covers the mask's extent. With ``floor``, each frame is then slid
+along its camera's ray until the rest template's lowest vertex rests on the floor.
 
 One camera cannot tell a larger animal from a nearer one: the global scale stays the
 template's unless ``fit_scale``, or is the one at which ``scale_keypoints`` lie
