@@ -45,12 +45,18 @@ def observe_keypoints(uv: np.ndarray, visible: np.ndarray, image_size: np.ndarra
 
 
 def observe_correspondences(vertex: np.ndarray, mirror: np.ndarray, neighbours: np.ndarray, rng: np.random.Generator,
-                            wrong_rate: float = 0.15, mirror_rate: float = 0.05, drop_rate: float = 0.1
+                            part_of: np.ndarray | None = None, wrong_rate: float = 0.15, mirror_rate: float = 0.05,
+                            drop_rate: float = 0.1, part_swap_rate: float = 0.1, blur_rate: float = 0.05
                             ) -> tuple[np.ndarray, np.ndarray]:
-    """What a CSE model reports for true vertex maps (..., H, W) (-1: background): a share of
+    """What a CSE model reports for true vertex maps (T, H, W) (-1: background): a share of
     pixels dropped, a share given a nearby vertex (one of ``neighbours`` (N, k) of the true
     one), a share its left/right twin (``mirror`` (N,)), the usual CSE confusion; confidences
-    lower for the wrong ones, though not all below 0.5. Returns (vertex int32, confidence
+    lower for the wrong ones, though not all below 0.5. Errors that do not average out over a
+    frame's pixels, as a CSE model's do not: with ``part_of`` (N,) each vertex's part, a share
+    ``part_swap_rate`` of each frame's parts that have a twin part (mostly other vertices'
+    twins) seen whole as their twin (a leg taken for the other side's), as confidently as the
+    right ones; a share ``blur_rate`` of the frames unsure (motion blur): every confidence
+    halved, none above 0.5. Returns (vertex int32, confidence
     float16)."""
     on = vertex >= 0
     u = rng.random(vertex.shape)
@@ -58,9 +64,17 @@ def observe_correspondences(vertex: np.ndarray, mirror: np.ndarray, neighbours: 
     near = neighbours[v, rng.integers(0, neighbours.shape[1], vertex.shape)]
     out = np.where(u < wrong_rate, near, v)
     out = np.where((u >= wrong_rate) & (u < wrong_rate + mirror_rate), mirror[v], out)
+    if part_of is not None and part_swap_rate > 0:
+        P = int(part_of.max()) + 1
+        paired = np.bincount(part_of, part_of[mirror] != part_of, P) > 0.5 * np.bincount(part_of, minlength=P)
+        swapped = (rng.random((vertex.shape[0], P)) < part_swap_rate) & paired  # (T, parts): a part with a twin part
+        whole = np.take_along_axis(swapped, part_of[v].reshape(len(v), -1), axis=1).reshape(v.shape) & on
+        out = np.where(whole, mirror[out], out)
     drop = rng.random(vertex.shape) < drop_rate
     out = np.where(on & ~drop, out, -1).astype(np.int32)
     conf = np.where(u < wrong_rate + mirror_rate, rng.uniform(0.1, 0.8, vertex.shape), rng.uniform(0.5, 1.0, vertex.shape))
+    blurred = rng.random(vertex.shape[0]) < blur_rate
+    conf = np.where(blurred[:, None, None], 0.5 * conf, conf)
     return out, np.where(out >= 0, conf, 0).astype(np.float16)
 
 

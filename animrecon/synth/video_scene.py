@@ -114,9 +114,9 @@ class CueRecorder:
 
         rest = template.vertices.numpy()
         neighbours = cKDTree(rest).query(rest, k=12)[1][:, 1:]
-        mirror = template.mirror.numpy()
+        mirror, part_of = template.mirror.numpy(), template.part_labels.numpy()
         for c, cam in enumerate(names):
-            vertex, conf = observe_correspondences(np.stack(self.maps[c]), mirror, neighbours, self.rng)
+            vertex, conf = observe_correspondences(np.stack(self.maps[c]), mirror, neighbours, self.rng, part_of)
             xy, vis = observe_tracks(self.uv[c], self.vis[c], self.rng)
             for path, arrays in ((root / "raw" / "cse" / f"{cam}.npz", {"vertex": vertex, "confidence": conf}),
                                  (root / "raw" / "tracks" / f"{cam}.npz",

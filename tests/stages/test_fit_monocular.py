@@ -42,7 +42,9 @@ def test_fit_monocular_on_one_camera(project, capsys):
     assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1"]) == 0
     f = read_artifact(project / "fit.h5", "animrecon.fit")
     truth = read_artifact(project / "truth" / "pose.h5", "animrecon.pose")
-    assert f.attrs["mode"] == "monocular" and f.attrs["camera"] == "cam1" and f.attrs["pnp_frames"] == len(truth["theta"])
+    sure = (np.load(project / "raw" / "cse" / "cam1.npz")["confidence"] > 0.5).reshape(len(truth["theta"]), -1).sum(1) >= 6
+    assert not sure.all()  # synth blurs a frame: no correspondence confident enough to pose it by
+    assert f.attrs["mode"] == "monocular" and f.attrs["camera"] == "cam1" and f.attrs["pnp_frames"] == sure.sum()
     assert f["vertices"].shape == truth["vertices"].shape and f.names("term_names")[:3] == ["obj", "pix", "time"]
     assert f.names("term_names")[3] == "part" and np.isfinite(f["terms"][1:, :4]).all()  # obj, pix, time, part
     assert np.isnan(f["terms"][0, 2])  # no track pair ends at frame 0
@@ -54,6 +56,7 @@ def test_fit_monocular_on_one_camera(project, capsys):
     assert iou(fitted["masks"][0] > 0, masks["masks"][0] > 0) > 0.6
     out = capsys.readouterr()
     assert "overlay:" in out.out and "monocular, staged schedule" in out.err
+    assert f"PnP posed {sure.sum()} of 10 frames" in " ".join(out.err.split())  # the blurred one said
     assert (project / "reports" / "fit_losses.png").exists() and len(list((project / "meshes" / "fit").glob("*.ply"))) == 10
 
 
