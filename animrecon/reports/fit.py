@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from animrecon.core.sampling import evenly_spaced
 from animrecon.fitting.multiview import TERMS
 
 
@@ -58,12 +59,13 @@ def report(project, fitter, cam, vertices, shape, overlay: dict,
 
 
 def monocular_report(project, template, vertices, shape, views: dict, rendered: np.ndarray, camera: str,
-                     shown: list[int], history: list[float], terms: np.ndarray, weights: dict, out: Path,
-                     held: bool = False) -> list[Path]:
+                     overlays: int, history: list[float], terms: np.ndarray, weights: dict, out: Path,
+                     held: np.ndarray, doubtful: np.ndarray) -> list[Path]:
     """``fit --monocular``'s pictures: a PLY per frame under ``meshes/<out>/``, the fitted
-    outline over the camera's frame and mask for the frames ``shown`` (``rendered`` (T, H, W)
-    of that camera; ``held``: they are held-out frames, and the titles say so), and the loss
-    curves; the overlay paths."""
+    outline over the camera's frame and mask (``rendered`` (T, H, W) of that camera) for
+    ``overlays`` frames evenly spaced over the ``held``-out frames (those the fit predicts;
+    without any, over all) and the first 3 ``doubtful`` ones, the titles saying which, and the
+    loss curves; the overlay paths."""
     from animrecon.fitting.monocular import MILESTONES, MONO_TERMS
     from animrecon.io.mesh import write_mesh
     from animrecon.plots import _pyplot, _save, outline_overlay_png
@@ -72,12 +74,14 @@ def monocular_report(project, template, vertices, shape, views: dict, rendered: 
     colors = shape.colors.clamp(0, 1).cpu().numpy()
     for t in range(len(vertices)):
         write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
+    pick = held if len(held) else np.arange(len(vertices))
+    shown = sorted({*pick[evenly_spaced(len(pick), max(1, overlays))].tolist(), *doubtful[:3].tolist()}) if overlays else []
     written = []
     for t in shown:
         p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"
         rgb = None if views["full_rgb"] is None else views["full_rgb"][t][None]
         outline_overlay_png(p, rgb, views["full_masks"][t][None], [camera], rendered[t][None].astype(float),
-                            title=f"fit --monocular: {'held-out ' if held else ''}frame {views['numbers'][t]}")
+                            title=f"fit --monocular: {'held-out ' if t in held else 'doubtful ' if t in doubtful else ''}frame {views['numbers'][t]}")
         written.append(p)
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6))

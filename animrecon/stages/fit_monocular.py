@@ -29,7 +29,6 @@ import torch
 from animrecon.config import settings_for, switched_off
 from animrecon.console import note, out as stdout, progress, warn, wrote
 from animrecon.core.masks import mask_points
-from animrecon.core.sampling import evenly_spaced
 from animrecon.errors import AnimreconError
 from animrecon.fitting.monocular import MONO_TERMS, MonocularFit, MonoData, MonoSettings, doubtful_frames, part_regions, step_budget
 from animrecon.fitting.multiview import pose_datasets
@@ -164,11 +163,13 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
 
 
 def doubtful(terms: np.ndarray, numbers: np.ndarray, out: Path) -> np.ndarray:
-    """The frames that look wrong (:func:`doubtful_frames`), warned of loudly: a wrong pose that looks fitted is the worst outcome."""
+    """The frames that look wrong (:func:`doubtful_frames`), warned of loudly: a wrong pose that looks fitted is the worst outcome.
+    One frame cannot tell a fit's crossed legs from a CSE model's swapped ones (each is the other's mirror image): the user looks."""
     bad, worse = doubtful_frames(terms)
     if len(bad):
         warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
-             f"than the median frame: likely a wrong pose (a crossed leg, the body turned); all {len(bad)} in {out.name}'s doubtful_frames")
+             f"than the median frame: a wrong pose (a crossed leg, the body turned) or wrong correspondences (a leg taken for its twin); "
+             f"all {len(bad)} in {out.name}'s doubtful_frames, the first 3 drawn in reports/{out.stem}_overlay_*.png")
     return bad
 
 
@@ -239,10 +240,8 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
         attrs={"mode": "monocular", "camera": name, "pnp_frames": int(pnp.sum()), "schedule": cfg.schedule,
                "light": cfg.light, "per_frame": fitter.s.per_frame, "doubtful_frames": numbers[bad].tolist(), **held},
         **common)
-    pick = fitter.held if len(fitter.held) else np.arange(len(numbers))  # held out: the frames the fit predicts
-    shown = pick[evenly_spaced(len(pick), max(1, cfg.overlay_frames))].tolist() if cfg.overlay_frames else []
-    written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, shown,
-                               history, terms, effective, out, held=len(fitter.held) > 0)
+    written = monocular_report(project, tmpl, vertices, shape, views, rendered[every.names.index(name)], name, cfg.overlay_frames,
+                               history, terms, effective, out, held=fitter.held, doubtful=bad)
     wrote(f"{out}, {masks_out.name}: {len(numbers)} frames of {name} (monocular, {cfg.schedule} schedule, "
           f"{len(history)} steps); meshes in meshes/{out.stem}/, reports/{out.stem}_losses.png")
     for p in written:

@@ -596,7 +596,7 @@ def test_doubtful_frames_stand_far_above_the_median():
 
 def test_a_frame_whose_correspondences_the_fit_cannot_meet_is_warned_of(project, capsys):
     """Frames 4 and 5's correspondences scrambled (each pixel given another's vertex): the fit
-    says which frames it met far worse, and fit.h5 lists them; the untouched fit names none."""
+    says which frames it met far worse, fit.h5 lists them and their overlays are drawn; the untouched fit names none."""
     import h5py
 
     assert main(["-p", str(project), "fit", "--monocular", "--camera", "cam1", "-o", "clean.h5"]) == 0
@@ -614,3 +614,4 @@ def test_a_frame_whose_correspondences_the_fit_cannot_meet_is_warned_of(project,
     assert read_artifact(project / "fit.h5", "animrecon.fit").json_attr("doubtful_frames", None) == [4, 5]
     err = capsys.readouterr().err
     assert "frames 4, 5 meet their correspondences" in err and "doubtful_frames" in err
+    assert all((project / "reports" / f"fit_overlay_{t:04d}.png").exists() for t in (4, 5))  # drawn for the user to look
