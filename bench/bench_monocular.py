@@ -12,12 +12,17 @@ sequence, as a share of the body length, and the acceleration error (jitter); th
 seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, paper-pix (L_pix
 falling to the paper's 0.01 of its weight, fit_monocular.pix_final 0.002), no-floor (synth's
 floor, fit_monocular.floor, not given), fit-scale (the size fitted, not synth's measured
-length: with the floor the depth is known, the outline gives the size), and network
+length: with the floor the depth is known, the outline gives the size), network
 (fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
-has no image backbone to give it features). The paper's ablation directions: without L_part
-the worst frame's IoU drops, without L_time the jitter rises, without L_pix the joints' error
-rises, one-step does worse than staged. Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90, PSNR >= 24 dB, MPJPE <= 3% of
-the body length, 200 frames in under 15 minutes.
+has no image backbone to give it features), no-smooth and no-smooth-no-time (the paper's
+energy, which has no smoothness prior: L_time is then the only tie between frames, with and
+without it) and no-pix-no-part (neither correspondences nor part masks: the start and the
+turn of the body are the part masks' when correspondences are missing). The paper's ablation
+directions: without L_part the worst frame's IoU drops, without L_time the jitter rises,
+without L_pix the joints' error rises, one-step does worse than staged; each is checked
+where both of its runs ran (no-smooth-no-time against no-smooth and no-pix-no-part against
+no-pix too). Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90,
+PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes.
 
     python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 0]
                                     [--orbit DEG] [--runs staged one-step ...] [--work DIR]
@@ -44,7 +49,18 @@ RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-s
         "paper-pix": (["--set", "fit_monocular.pix_final=0.002"], []),  # L_pix falling to the paper's 0.01 (of 5)
         "no-floor": (["--set", "fit_monocular.floor=[]"], []),  # neither L_floor nor the start on the floor
         "fit-scale": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
-                       "--set", "fit_monocular.fit_scale=true"], [])}  # the size from the outline at the floor's depth
+                       "--set", "fit_monocular.fit_scale=true"], []),  # the size from the outline at the floor's depth
+        # the paper's energy has no smoothness prior: L_time alone ties the frames together
+        "no-smooth": (["--set", "fit_monocular.ablate=[temp,root]"], []),
+        "no-smooth-no-time": (["--set", "fit_monocular.ablate=[temp,root]"], ["--no-time"]),
+        # without correspondences the start is from the part masks' centroids, and L_part is what turns the body
+        "no-pix-no-part": ([], ["--no-pix", "--no-part"])}
+ABLATIONS = [("staged", "no-part", "worst", "without L_part the worst frame's IoU drops"),
+             ("staged", "no-time", "jitter", "without L_time the jitter rises"),
+             ("staged", "no-pix", "mpjpe", "without L_pix the joints' error rises"),
+             ("staged", "one-step", "iou", "one-step does worse than staged (held-out IoU)"),
+             ("no-smooth", "no-smooth-no-time", "jitter", "without L_time the jitter rises"),
+             ("no-pix", "no-pix-no-part", "worst", "without L_part the worst frame's IoU drops")]
 PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a part segmenter names them
     "fly-around": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],
     "small": ["1:head", "2:thorax", "3:abdomen", "4:antennae", "5:legs"],  # the multi-view bee: novel views
@@ -129,24 +145,19 @@ def main() -> None:
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
               f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f} |", flush=True)
     s = rows.get("staged")
-    if s is None:
-        return
-    if args.preset == "small":  # the issue's novel-view target for the multi-view bee
+    checks = []
+    if s is not None and args.preset == "small":  # the issue's novel-view target for the multi-view bee
         checks = [(f"the other cameras' IoU >= 0.80 ({name})", min(rows[name]["novel"]) >= 0.80)
                   for name in ("staged", "fit-scale") if name in rows]
-    else:
+    elif s is not None:
         checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
                   ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
-    if args.frames == 200 and args.preset == "pig-fly-around":  # a step's cost does not grow with the frames, the outputs' does: no extrapolation
-        checks.append(("200 frames under 15 minutes", s["seconds"] < 900))
-    if "no-part" in rows:
-        checks.append(("no L_part: the worst frame's IoU drops", rows["no-part"]["worst"] < s["worst"]))
-    if "no-time" in rows:
-        checks.append(("no L_time: the jitter rises", rows["no-time"]["jitter"] > s["jitter"]))
-    if "no-pix" in rows:
-        checks.append(("no L_pix: the joints' error rises", rows["no-pix"]["mpjpe"] > s["mpjpe"]))
-    if "one-step" in rows:
-        checks.append(("one-step does worse than staged (held-out IoU)", rows["one-step"]["iou"] < s["iou"]))
+        if args.frames == 200 and args.preset == "pig-fly-around":  # a step's cost does not grow with the frames, the outputs' does
+            checks.append(("200 frames under 15 minutes", s["seconds"] < 900))
+    for base, ablated, key, text in ABLATIONS:  # the paper's directions, each where both runs ran
+        if base in rows and ablated in rows:
+            worse = rows[ablated][key] > rows[base][key] if key in ("jitter", "mpjpe") else rows[ablated][key] < rows[base][key]
+            checks.append((f"{ablated} against {base}: {text}", worse))
     for text, ok in checks:
         print(f"  {'ok  ' if ok else 'MISS'} {text}")
     print(f"total {time.perf_counter() - t0:.0f} s")
