@@ -22,10 +22,11 @@ directions: without L_part the worst frame's IoU drops, without L_time the jitte
 without L_pix the joints' error rises, one-step does worse than staged; each is checked
 where both of its runs ran (no-smooth-no-time against no-smooth and no-pix-no-part against
 no-pix too). Targets (the issue's, for the PIG fly-around at 128 px): held-out IoU >= 0.90,
-PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes.
+PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes on 2 cores
+(the median of 3: --runs staged --repeat 3, nothing else running).
 
     python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 0]
-                                    [--orbit DEG] [--runs staged one-step ...] [--work DIR]
+                                    [--orbit DEG] [--runs staged one-step ...] [--work DIR] [--repeat 3]
 
 --orbit: the rig flies round this many degrees a frame (synth --orbit; the preset's 1.8 for the
 PIG): the paper shows its ablations on fast camera motion.
@@ -120,6 +121,7 @@ def main() -> None:
     ap.add_argument("--orbit", type=float, default=None, help="degrees a frame the camera flies round (default: the preset's)")
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--repeat", type=int, default=1, help="fit each run this many times: its seconds the median, its scores the last fit's")
     args = ap.parse_args()
     import torch
 
@@ -139,11 +141,12 @@ def main() -> None:
         before, after = RUNS[name]
         # --force: the stage key holds the config and inputs, not the code, so a reused --work would
         # report the fit an older animrecon wrote
-        seconds = cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
-                      "cam1", "-o", f"fit_{name}.h5", *after)
-        r = rows[name] = scores(p, name, seconds)
+        times = [cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
+                     "cam1", "-o", f"fit_{name}.h5", *after) for _ in range(max(1, args.repeat))]
+        r = rows[name] = scores(p, name, float(np.median(times)))
+        each = f" (median of {', '.join(f'{x:.0f}' for x in times)})" if len(times) > 1 else ""
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
-              f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f} |", flush=True)
+              f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f}{each} |", flush=True)
     s = rows.get("staged")
     checks = []
     if s is not None and args.preset == "small":  # the issue's novel-view target for the multi-view bee
@@ -153,7 +156,7 @@ def main() -> None:
         checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
                   ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
         if args.frames == 200 and args.preset == "pig-fly-around":  # a step's cost does not grow with the frames, the outputs' does
-            checks.append(("200 frames under 15 minutes", s["seconds"] < 900))
+            checks.append(("200 frames under 15 minutes" + (f" (median of {args.repeat})" if args.repeat > 1 else ""), s["seconds"] < 900))
     for base, ablated, key, text in ABLATIONS:  # the paper's directions, each where both runs ran
         if base in rows and ablated in rows:
             worse = rows[ablated][key] > rows[base][key] if key in ("jitter", "mpjpe") else rows[ablated][key] < rows[base][key]
