@@ -162,14 +162,15 @@ def fitter_for(project: Project, cfg, tmpl, views: dict, rc, paths: dict, weight
         raise AnimreconError(f"{project.config_file}: fit_monocular.{exc}") from None
 
 
-def doubtful(terms: np.ndarray, numbers: np.ndarray, out: Path) -> np.ndarray:
+def doubtful(terms: np.ndarray, numbers: np.ndarray, out: Path, overlays: int) -> np.ndarray:
     """The frames that look wrong (:func:`doubtful_frames`), warned of loudly: a wrong pose that looks fitted is the worst outcome.
     One frame cannot tell a fit's crossed legs from a CSE model's swapped ones (each is the other's mirror image): the user looks."""
     bad, worse = doubtful_frames(terms)
     if len(bad):
+        drawn = f"the first 3 drawn in reports/{out.stem}_overlay_*.png" if overlays else "none drawn (fit_monocular.overlay_frames 0)"
         warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
              f"than the median frame: a wrong pose (a crossed leg, the body turned) or wrong correspondences (a leg taken for its twin); "
-             f"all {len(bad)} in {out.name}'s doubtful_frames, the first 3 drawn in reports/{out.stem}_overlay_*.png")
+             f"all {len(bad)} in {out.name}'s doubtful_frames, {drawn}")
     return bad
 
 
@@ -224,7 +225,7 @@ def run(project: Project, template: Path = Path("template.h5"), cameras: Path = 
     posed = fitter.posed(shape, poses)
     vertices = posed.vertices.cpu()
     numbers = views["numbers"]
-    bad = doubtful(terms, numbers, out)
+    bad = doubtful(terms, numbers, out, cfg.overlay_frames)
     rendered = every_view(cam, every, vertices, tmpl.faces.cpu(), numbers)
     common = dict(units=tmpl.units, config=text, inputs=paths, stage_key=key)
     held = {"held_out_frames": numbers[fitter.held].tolist()} if len(fitter.held) else {}

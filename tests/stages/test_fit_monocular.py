@@ -615,3 +615,9 @@ def test_a_frame_whose_correspondences_the_fit_cannot_meet_is_warned_of(project,
     err = capsys.readouterr().err
     assert "frames 4, 5 meet their correspondences" in err and "doubtful_frames" in err
     assert all((project / "reports" / f"fit_overlay_{t:04d}.png").exists() for t in (4, 5))  # drawn for the user to look
+    # overlays switched off: still warned of, and the warning does not send the user to drawings that are not there
+    assert main(["-p", str(project), "--set", "fit_monocular.overlay_frames=0", "fit", "--monocular", "--camera", "cam1",
+                 "-o", "quiet.h5"]) == 0
+    err = capsys.readouterr().err
+    assert "frames 4, 5 meet their correspondences" in err and "none drawn (fit_monocular.overlay_frames 0)" in err
+    assert not list((project / "reports").glob("quiet_overlay_*.png"))
