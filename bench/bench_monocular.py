@@ -1,5 +1,5 @@
 """fit --monocular (4D-Animal) on `animrecon synth pig-fly-around` (or the bee's `fly-around`,
-or `small`, the multi-view bee: cam1 fitted, the other cameras novel views the fit never saw):
+or `small`, the multi-view bee: one camera fitted (cam1 unless --camera), the other cameras novel views the fit never saw):
 the held-out protocol, the ablations and the speed.
 
 The PIG walking in a spotted coat its template lacks (or the bee), seen by cam1 of a rig that
@@ -12,7 +12,8 @@ sequence, as a share of the body length, and the acceleration error (jitter); th
 seconds. Runs: staged (the default), one-step, --no-part, --no-time, --no-pix, paper-pix (L_pix
 falling to the paper's 0.01 of its weight, fit_monocular.pix_final 0.002), no-floor (synth's
 floor, fit_monocular.floor, not given), fit-scale (the size fitted, not synth's measured
-length: with the floor the depth is known, the outline gives the size), network
+length: with the floor the depth is known, the outline gives the size), fit-shape (the size
+and the per-bone proportions fitted: the bee's legs stand its body at their own length), network
 (fit_monocular.per_frame: network, the frame network on the frame index's encoding alone: synth
 has no image backbone to give it features), no-smooth and no-smooth-no-time (the paper's
 energy, which has no smoothness prior: L_time is then the only tie between frames, with and
@@ -27,6 +28,11 @@ PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes on
 
     python bench/bench_monocular.py [--preset pig-fly-around] [--frames 200] [--iters 0]
                                     [--orbit DEG] [--runs staged one-step ...] [--work DIR] [--repeat 3]
+                                    [--camera cam1] [--render-px 0]
+
+--camera: the camera fitted (the others are the novel views); --render-px: every run's
+fit_monocular.render_px (the bee's legs are a pixel wide at 128 px: `--preset small --camera
+cam4 --render-px 320 --runs fit-shape` fits it from above at its full 320 px).
 
 --orbit: the rig flies round this many degrees a frame (synth --orbit; the preset's 1.8 for the
 PIG): the paper shows its ablations on fast camera motion.
@@ -51,6 +57,8 @@ RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-s
         "no-floor": (["--set", "fit_monocular.floor=[]"], []),  # neither L_floor nor the start on the floor
         "fit-scale": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
                        "--set", "fit_monocular.fit_scale=true"], []),  # the size from the outline at the floor's depth
+        "fit-shape": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
+                       "--set", "fit_monocular.fit_scale=true", "--set", "fit_monocular.fit_proportions=true"], []),  # and the proportions
         # the paper's energy has no smoothness prior: L_time alone ties the frames together
         "no-smooth": (["--set", "fit_monocular.ablate=[temp,root]"], []),
         "no-smooth-no-time": (["--set", "fit_monocular.ablate=[temp,root]"], ["--no-time"]),
@@ -70,7 +78,7 @@ PARTS = {  # synth's part labels (truth/parts: the template's part indices) as a
 }
 
 
-def prepare(p: Path, preset: str, frames: int, seed: int, orbit: float | None) -> None:
+def prepare(p: Path, preset: str, frames: int, seed: int, orbit: float | None, camera: str) -> None:
     cli("synth", preset, "--out", p, "--frames", frames, "--seed", seed, *(["--orbit", orbit] if orbit is not None else []))
     moving = (p / "raw" / "cameras").is_dir()  # a fly-around: a pose per frame; else the static rig
     cli("-p", p, "import-calibration", "raw/cameras" if moving else "raw/calibration.toml")
@@ -82,11 +90,11 @@ def prepare(p: Path, preset: str, frames: int, seed: int, orbit: float | None) -
     cfg["segment_import"] = {k: v for k, v in cfg["segment_import"].items() if k not in ("labels", "part_map")}
     cfg["fit_monocular"] = {**cfg.get("fit_monocular", {}), "held_out": [15, 5]}
     (p / "animrecon.yaml").write_text(yaml.safe_dump(cfg))
-    cli("-p", p, "import-correspondences", "raw/cse/cam1.npz", "--camera", "cam1")
-    cli("-p", p, "import-tracks", "raw/tracks/cam1.npz", "--camera", "cam1")
+    cli("-p", p, "import-correspondences", f"raw/cse/{camera}.npz", "--camera", camera)
+    cli("-p", p, "import-tracks", f"raw/tracks/{camera}.npz", "--camera", camera)
 
 
-def scores(p: Path, name: str, seconds: float) -> dict:
+def scores(p: Path, name: str, seconds: float, camera: str) -> dict:
     from animrecon.io.artifact import read_artifact
 
     out = f"fit_{name}"
@@ -96,13 +104,13 @@ def scores(p: Path, name: str, seconds: float) -> dict:
     m = json.loads((p / "reports" / f"{out}_m.json").read_text())["masks"]
     f = json.loads((p / "reports" / f"{out}_f.json").read_text())["frames"]
     j = json.loads((p / "reports" / f"{out}_p.json").read_text())["joint_angles"]["joints"]
-    c = m["cameras"].index("cam1")
+    c = m["cameras"].index(camera)
     fit = read_artifact(p / f"{out}_masks.h5", "animrecon.masks")
     truth = read_artifact(p / "masks.h5", "animrecon.masks")
     held = fit.json_attr("held_out_frames", [])
     rows_f = [fit["frames"].tolist().index(x) for x in held]
     rows_t = [truth["frames"].tolist().index(x) for x in held]
-    a, b = fit["masks"][fit.names("camera_names").index("cam1")][rows_f] > 0, truth["masks"][c][rows_t] > 0
+    a, b = fit["masks"][fit.names("camera_names").index(camera)][rows_f] > 0, truth["masks"][c][rows_t] > 0
     per_frame = (a & b).sum((1, 2)) / np.maximum((a | b).sum((1, 2)), 1)
     tmpl = read_artifact(p / "template.h5", "animrecon.template")["vertices"]
     body = float(np.linalg.norm(np.ptp(tmpl, axis=0)))
@@ -119,6 +127,8 @@ def main() -> None:
     ap.add_argument("--iters", type=int, default=0, help="the fit's steps (0: fit_monocular's own budget, 32 windows a frame)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--orbit", type=float, default=None, help="degrees a frame the camera flies round (default: the preset's)")
+    ap.add_argument("--render-px", type=int, default=0, help="fit_monocular.render_px for every run (0: the config's, 128)")
+    ap.add_argument("--camera", default="cam1", help="the camera fitted (synth's cam1..camN); the others are novel views")
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--repeat", type=int, default=1, help="fit each run this many times: its seconds the median, its scores the last fit's")
@@ -128,12 +138,14 @@ def main() -> None:
     t0 = time.perf_counter()
     work = args.work or Path(tempfile.mkdtemp(prefix="bench_monocular_"))
     orbit = "" if args.orbit is None else f"_orbit{args.orbit:g}"
-    p = work / f"{args.preset}_{args.frames}{orbit}_seed{args.seed}"  # a project per scene: --work reused is the same data
+    cam = args.camera
+    # a project per scene and camera fitted: --work reused is the same data
+    p = work / f"{args.preset}_{args.frames}{orbit}_seed{args.seed}{'' if cam == 'cam1' else '_' + cam}"
     if not (p / "tracks.h5").exists():
-        prepare(p, args.preset, args.frames, args.seed, args.orbit)
-    print(f"fit --monocular on synth {args.preset}{orbit}: cam1, {args.frames} frames, {args.iters or 'default'} steps, held out [15, 5]; "
+        prepare(p, args.preset, args.frames, args.seed, args.orbit, cam)
+    print(f"fit --monocular on synth {args.preset}{orbit}: {cam}, {args.frames} frames, {args.iters or 'default'} steps, held out [15, 5]; "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads; projects in {work}")
-    print("| run | held-out IoU (cam1) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
+    print(f"| run | held-out IoU ({cam}) | worst frame | PSNR (dB) | SSIM | MPJPE (% body) | jitter (units/frame^2) | "
           "other cameras' IoU | fit (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = {}
@@ -141,17 +153,18 @@ def main() -> None:
         before, after = RUNS[name]
         # --force: the stage key holds the config and inputs, not the code, so a reused --work would
         # report the fit an older animrecon wrote
-        times = [cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *before, "fit", "--monocular", "--camera",
-                     "cam1", "-o", f"fit_{name}.h5", *after) for _ in range(max(1, args.repeat))]
-        r = rows[name] = scores(p, name, float(np.median(times)))
+        render = ["--set", f"fit_monocular.render_px={args.render_px}"] if args.render_px else []
+        times = [cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *render, *before, "fit", "--monocular", "--camera",
+                     cam, "-o", f"fit_{name}.h5", *after) for _ in range(max(1, args.repeat))]
+        r = rows[name] = scores(p, name, float(np.median(times)), cam)
         each = f" (median of {', '.join(f'{x:.0f}' for x in times)})" if len(times) > 1 else ""
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
-              f"{r['jitter']:.4f} | {', '.join(f'{v:.2f}' for v in r['novel'])} | {r['seconds']:.0f}{each} |", flush=True)
+              f"{r['jitter']:.4f} | {', '.join(f'{v:.3f}' for v in r['novel'])} | {r['seconds']:.0f}{each} |", flush=True)
     s = rows.get("staged")
     checks = []
-    if s is not None and args.preset == "small":  # the issue's novel-view target for the multi-view bee
+    if args.preset == "small":  # the issue's novel-view target for the multi-view bee
         checks = [(f"the other cameras' IoU >= 0.80 ({name})", min(rows[name]["novel"]) >= 0.80)
-                  for name in ("staged", "fit-scale") if name in rows]
+                  for name in ("staged", "fit-scale", "fit-shape") if name in rows]
     elif s is not None:
         checks = [("held-out IoU >= 0.90", s["iou"] >= 0.90), ("held-out PSNR >= 24 dB", s["psnr"] >= 24),
                   ("MPJPE <= 3% of the body length", s["mpjpe"] <= 3)]
