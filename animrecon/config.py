@@ -399,7 +399,9 @@ class FitMonocularConfig:
     lr: float = option(0.02, "Adam learning rate of the rotations (rad); the others scale from it")
     patience: int = option(1000, "stop after this many steps without improvement", min=1)
     tol: float = option(1e-4, "relative loss improvement that counts as one")
-    render_px: int = option(128, "longest image side (px) at which the cues are compared", min=8)
+    render_px: int = option(128, "longest image side (px) at which the cues are compared; thin limbs want more "
+                            "(synth small's bee at its full 320 px, fitted from above: its other cameras' IoU 0.79-0.83 "
+                            "against 0.77-0.80 at 128, where a tarsus is under a pixel wide)", min=8)
     sigma: float = option(0.5, "soft silhouette sharpness at the render size (px^2)")
     gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
     per_frame: Literal["free", "network"] = option("free", "each frame's pose: free (its own parameters), or from "
@@ -416,7 +418,9 @@ class FitMonocularConfig:
                                                        "direction and share fitted with the colours; none: unlit")
     fit_proportions: bool = option(False, "fit per-bone proportions too: one camera constrains them little, and "
                                    "fitted they drifted (the PIG fly-around: 3% small, held-out IoU 0.849 against "
-                                   "0.878 with the template's)")
+                                   "0.878 with the template's); where the legs' lengths set how high the body "
+                                   "stands over the floor they pay (synth small's bee from above, with fit_scale: "
+                                   "its other cameras' IoU 0.77-0.80 against 0.74-0.76)")
     scale_keypoints: list[str] = option([], "two template keypoints whose distance was measured on the animal "
                                         "(a rigid pair: it is taken in the rest pose): sets its size, so one camera's "
                                         "depths follow from it (calibrate's setting of the same name, for the animal)")
