@@ -205,15 +205,11 @@ def laplacian(offsets: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     return ((offsets - mean)[has] ** 2).sum(-1).mean() if bool(has.any()) else offsets.sum() * 0
 
 
-def floor_contact(heights: torch.Tensor, tau: float = 1e-4) -> torch.Tensor:
+def floor_contact(heights: torch.Tensor, tau: float = 1e-3) -> torch.Tensor:
     """L_floor: the animal rests on the floor. ``heights`` (T, N): each frame's vertices'
     heights above the floor plane; the mean over frames of the squared soft minimum
     -tau log sum exp(-h / tau), which is the lowest vertex's height to within tau log N
     below it: 0 when the lowest point touches the floor, and it grows whether the animal
-    floats above it or sinks through it (a walking animal has a foot down in every frame).
-    The soft minimum lies about tau log k below the lowest vertex when k vertices (a foot's
-    tip) are within tau of it, so holding it at 0 lifts the animal by that: at tau 1e-3 of
-    the body (the fit's heights are in body lengths) synth's bee's lowest vertex stood 0.02
-    mm (median) above the floor; at 1e-4 its other cameras' IoU rose 0.005."""
+    floats above it or sinks through it (a walking animal has a foot down in every frame)."""
     low = -tau * torch.logsumexp(-heights / tau, dim=-1)
     return (low ** 2).mean()
