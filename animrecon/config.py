@@ -400,7 +400,7 @@ class FitMonocularConfig:
     patience: int = option(1000, "stop after this many steps without improvement", min=1)
     tol: float = option(1e-4, "relative loss improvement that counts as one")
     render_px: int = option(128, "longest image side (px) at which the cues are compared; thin limbs want more "
-                            "(synth small's bee at its full 320 px, fitted from above: its other cameras' IoU 0.79-0.83 "
+                            "(synth small's bee at its full 320 px, fitted from above: its other cameras' IoU 0.79-0.82 "
                             "against 0.77-0.80 at 128, where a tarsus is under a pixel wide)", min=8)
     sigma: float = option(0.5, "soft silhouette sharpness at the render size (px^2)")
     gamma: float = option(1e-4, "soft z-buffer temperature of the silhouette and colour renders")
