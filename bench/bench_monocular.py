@@ -50,15 +50,14 @@ import numpy as np
 import yaml
 from common import cli  # bench/common.py, beside this script
 
+SIZE_FITTED = ["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0", "--set", "fit_monocular.fit_scale=true"]
 RUNS = {"staged": ([], []), "one-step": (["--set", "fit_monocular.schedule=one-step"], []),  # (global, fit's options)
         "no-part": ([], ["--no-part"]), "no-time": ([], ["--no-time"]), "no-pix": ([], ["--no-pix"]),
         "network": (["--set", "fit_monocular.per_frame=network"], []),  # the frame network, its encoding alone
         "paper-pix": (["--set", "fit_monocular.pix_final=0.002"], []),  # L_pix falling to the paper's 0.01 (of 5)
         "no-floor": (["--set", "fit_monocular.floor=[]"], []),  # neither L_floor nor the start on the floor
-        "fit-scale": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
-                       "--set", "fit_monocular.fit_scale=true"], []),  # the size from the outline at the floor's depth
-        "fit-shape": (["--set", "fit_monocular.scale_keypoints=[]", "--set", "fit_monocular.scale_length=0",
-                       "--set", "fit_monocular.fit_scale=true", "--set", "fit_monocular.fit_proportions=true"], []),  # and the proportions
+        "fit-scale": (SIZE_FITTED, []),  # the size from the outline at the floor's depth
+        "fit-shape": (SIZE_FITTED + ["--set", "fit_monocular.fit_proportions=true"], []),  # and the proportions
         # the paper's energy has no smoothness prior: L_time alone ties the frames together
         "no-smooth": (["--set", "fit_monocular.ablate=[temp,root]"], []),
         "no-smooth-no-time": (["--set", "fit_monocular.ablate=[temp,root]"], ["--no-time"]),
@@ -149,11 +148,11 @@ def main() -> None:
           "other cameras' IoU | fit (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     rows = {}
+    render = ["--set", f"fit_monocular.render_px={args.render_px}"] if args.render_px else []
     for name in args.runs:
         before, after = RUNS[name]
         # --force: the stage key holds the config and inputs, not the code, so a reused --work would
         # report the fit an older animrecon wrote
-        render = ["--set", f"fit_monocular.render_px={args.render_px}"] if args.render_px else []
         times = [cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *render, *before, "fit", "--monocular", "--camera",
                      cam, "-o", f"fit_{name}.h5", *after) for _ in range(max(1, args.repeat))]
         r = rows[name] = scores(p, name, float(np.median(times)), cam)

@@ -58,13 +58,16 @@ def report(project, fitter, cam, vertices, shape, overlay: dict,
     return written
 
 
+DOUBTFUL_DRAWN = 3  # doubtful frames drawn as overlays (the warning says how many)
+
+
 def monocular_report(project, template, vertices, shape, views: dict, rendered: np.ndarray, camera: str,
                      overlays: int, history: list[float], terms: np.ndarray, weights: dict, out: Path,
                      held: np.ndarray, doubtful: np.ndarray) -> list[Path]:
     """``fit --monocular``'s pictures: a PLY per frame under ``meshes/<out>/``, the fitted
     outline over the camera's frame and mask (``rendered`` (T, H, W) of that camera) for
     ``overlays`` frames evenly spaced over the ``held``-out frames (those the fit predicts;
-    without any, over all) and the first 3 ``doubtful`` ones, the titles saying which, and the
+    without any, over all) and the first :data:`DOUBTFUL_DRAWN` ``doubtful`` ones, the titles saying which, and the
     loss curves; the overlay paths."""
     from animrecon.fitting.monocular import MILESTONES, MONO_TERMS
     from animrecon.io.mesh import write_mesh
@@ -75,7 +78,7 @@ def monocular_report(project, template, vertices, shape, views: dict, rendered: 
     for t in range(len(vertices)):
         write_mesh(project.path("meshes") / out.stem / f"frame_{t:04d}.ply", vertices[t].numpy(), faces, colors)
     pick = held if len(held) else np.arange(len(vertices))
-    shown = sorted({*pick[evenly_spaced(len(pick), max(1, overlays))].tolist(), *doubtful[:3].tolist()}) if overlays else []
+    shown = sorted({*pick[evenly_spaced(len(pick), max(1, overlays))].tolist(), *doubtful[:DOUBTFUL_DRAWN].tolist()}) if overlays else []
     written = []
     for t in shown:
         p = project.path("reports") / f"{out.stem}_overlay_{t:04d}.png"

@@ -38,7 +38,7 @@ from animrecon.io.template import read_template
 from animrecon.io.views import by_frame, monocular_views
 from animrecon.project import Project, writes
 from animrecon.render.mesh import hard_silhouettes
-from animrecon.reports.fit import monocular_report
+from animrecon.reports.fit import DOUBTFUL_DRAWN, monocular_report
 
 CUES = {"frames": "rgb", "correspondences": "pix", "tracks": "time", "parts": "part"}  # optional input -> its term
 
@@ -167,7 +167,7 @@ def doubtful(terms: np.ndarray, numbers: np.ndarray, out: Path, overlays: int) -
     One frame cannot tell a fit's crossed legs from a CSE model's swapped ones (each is the other's mirror image): the user looks."""
     bad, worse = doubtful_frames(terms)
     if len(bad):
-        drawn = f"the first 3 drawn in reports/{out.stem}_overlay_*.png" if overlays else "none drawn (fit_monocular.overlay_frames 0)"
+        drawn = f"the first {DOUBTFUL_DRAWN} drawn in reports/{out.stem}_overlay_*.png" if overlays else "none drawn (fit_monocular.overlay_frames 0)"
         warn(f"frames {', '.join(map(str, numbers[bad][:8]))}{' ...' * (len(bad) > 8)} meet their correspondences {worse:.1f} times worse "
              f"than the median frame: a wrong pose (a crossed leg, the body turned) or wrong correspondences (a leg taken for its twin); "
              f"all {len(bad)} in {out.name}'s doubtful_frames, {drawn}")
