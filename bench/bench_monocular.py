@@ -32,7 +32,8 @@ PSNR >= 24 dB, MPJPE <= 3% of the body length, 200 frames in under 15 minutes on
 
 --camera: the camera fitted (the others are the novel views); --render-px: every run's
 fit_monocular.render_px (the bee's legs are a pixel wide at 128 px: `--preset small --camera
-cam4 --render-px 320 --runs fit-shape` fits it from above at its full 320 px).
+cam4 --render-px 320 --runs fit-shape` fits it from above at its full 320 px); --repeat N: each
+run fitted N times, the fit's seed (project.seed) 0 to N - 1, every figure the median of the N.
 
 --orbit: the rig flies round this many degrees a frame (synth --orbit; the preset's 1.8 for the
 PIG): the paper shows its ablations on fast camera motion.
@@ -130,7 +131,8 @@ def main() -> None:
     ap.add_argument("--camera", default="cam1", help="the camera fitted (synth's cam1..camN); the others are novel views")
     ap.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS))
     ap.add_argument("--work", type=Path, default=None)
-    ap.add_argument("--repeat", type=int, default=1, help="fit each run this many times: its seconds the median, its scores the last fit's")
+    ap.add_argument("--repeat", type=int, default=1, help="fit each run this many times, the fit's seed (project.seed) 0, 1, ...: "
+                    "every figure the median of the fits'")
     args = ap.parse_args()
     import torch
 
@@ -153,10 +155,16 @@ def main() -> None:
         before, after = RUNS[name]
         # --force: the stage key holds the config and inputs, not the code, so a reused --work would
         # report the fit an older animrecon wrote
-        times = [cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", *render, *before, "fit", "--monocular", "--camera",
-                     cam, "-o", f"fit_{name}.h5", *after) for _ in range(max(1, args.repeat))]
-        r = rows[name] = scores(p, name, float(np.median(times)), cam)
-        each = f" (median of {', '.join(f'{x:.0f}' for x in times)})" if len(times) > 1 else ""
+        fits = []
+        for k in range(max(1, args.repeat)):  # each repeat its own seed (project.seed: the fit's draws)
+            seconds = cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", "--set", f"project.seed={k}",
+                          *render, *before, "fit", "--monocular", "--camera", cam, "-o", f"fit_{name}.h5", *after)
+            fits.append(f_ := scores(p, name, seconds, cam))
+            if args.repeat > 1:
+                print(f"  {name}, seed {k}: held-out IoU {f_['iou']:.3f}, MPJPE {f_['mpjpe']:.2f}%, other cameras "
+                      f"{', '.join(f'{v:.3f}' for v in f_['novel'])}, {seconds:.0f} s", flush=True)
+        r = rows[name] = {key: np.median([f_[key] for f_ in fits], 0).tolist() for key in fits[0]}  # novel: per camera
+        each = " (median of " + ", ".join(f"{f_['seconds']:.0f}" for f_ in fits) + ")" if len(fits) > 1 else ""
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
               f"{r['jitter']:.4f} | {', '.join(f'{v:.3f}' for v in r['novel'])} | {r['seconds']:.0f}{each} |", flush=True)
     s = rows.get("staged")
