@@ -159,12 +159,13 @@ def main() -> None:
         for k in range(max(1, args.repeat)):  # each repeat its own seed (project.seed: the fit's draws)
             seconds = cli("-p", p, "--force", "--set", f"fit_monocular.iters={args.iters}", "--set", f"project.seed={k}",
                           *render, *before, "fit", "--monocular", "--camera", cam, "-o", f"fit_{name}.h5", *after)
-            fits.append(f_ := scores(p, name, seconds, cam))
+            one = scores(p, name, seconds, cam)
+            fits.append(one)
             if args.repeat > 1:
-                print(f"  {name}, seed {k}: held-out IoU {f_['iou']:.3f}, MPJPE {f_['mpjpe']:.2f}%, other cameras "
-                      f"{', '.join(f'{v:.3f}' for v in f_['novel'])}, {seconds:.0f} s", flush=True)
-        r = rows[name] = {key: np.median([f_[key] for f_ in fits], 0).tolist() for key in fits[0]}  # novel: per camera
-        each = " (median of " + ", ".join(f"{f_['seconds']:.0f}" for f_ in fits) + ")" if len(fits) > 1 else ""
+                print(f"  {name}, seed {k}: held-out IoU {one['iou']:.3f}, MPJPE {one['mpjpe']:.2f}%, other cameras "
+                      f"{', '.join(f'{v:.3f}' for v in one['novel'])}, {seconds:.0f} s", flush=True)
+        r = rows[name] = {key: np.median([x[key] for x in fits], 0).tolist() for key in fits[0]}  # novel: per camera
+        each = " (median of " + ", ".join(f"{x['seconds']:.0f}" for x in fits) + ")" if len(fits) > 1 else ""
         print(f"| {name} | {r['iou']:.3f} | {r['worst']:.3f} | {r['psnr']:.2f} | {r['ssim']:.3f} | {r['mpjpe']:.2f} | "
               f"{r['jitter']:.4f} | {', '.join(f'{v:.3f}' for v in r['novel'])} | {r['seconds']:.0f}{each} |", flush=True)
     s = rows.get("staged")
