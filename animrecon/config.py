@@ -358,11 +358,13 @@ class FitMonocularConfig:
     w_time: float = option(1.0, "weight of L_time, point tracks against the vertices they start on (in image sides)")
     w_part: float = option(1.0, "weight of L_part, per part the Chamfer of the part mask's pixels and the projected "
                            "vertices of its template region, until the first milestone (then 1e-4 of it)")
-    w_mask: float = option(1.0, "weight of the L2 silhouette term through the soft renderer")
+    w_mask: float = option(1.0, "weight of the L2 silhouette term through the soft renderer (in the staged schedule "
+                           "it rises with L_obj's)")
     w_rgb: float = option(0.2, "weight of the silhouette-weighted L1 colour term (with frames.h5)")
     w_sym: float = option(1.0, "weight of bilateral symmetry of the bone scales")
     w_kine: float = option(1.0, "weight of the squared hinge on joint limits")
-    w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles")
+    w_temp: float = option(0.1, "weight of smoothness of consecutive joint angles (in the staged schedule a tenth of "
+                           "it until the last milestone)")
     w_root: float = option(10.0, "weight of L_root, the root translation's squared acceleration in body lengths a "
                            "frame^2 (one camera sees depth least: without it a free frame's depth wobbles)")
     w_lap: float = option(1000.0, "weight of L_lap, the Laplacian of the vertex offsets (in body lengths)")

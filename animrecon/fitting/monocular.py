@@ -38,11 +38,15 @@ template's unless ``fit_proportions`` (one view constrains them little: fitted, 
 geometric mean is held at 1, else they would carry the size the global scale does not.
 
 Schedule (``staged``, the paper's milestones at 3, 10, 20 and 60 % of the steps): global poses
-and scale alone, then joint angles and bone scales, then colours and vertex offsets; L_obj's weight rises
-1 -> 100 -> 500 -> 800 (of 800), L_pix's falls tenfold twice to ``pix_final`` (the paper's
-5 -> 0.1 -> 0.01 of 5; by default it stays at 5: at 0.01 the silhouette alone chose wrong
-poses the correspondences disagreed with), L_time's rises from
-1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there. ``one-step``: every parameter and the final weights
+and scale alone, then joint angles and bone scales, then colours and vertex offsets; L_obj's
+weight rises 1 -> 100 -> 500 -> 800 (of 800), and the soft silhouette's with it; L_pix's falls
+tenfold twice to ``pix_final`` (the paper's 5 -> 0.1 -> 0.01 of 5; by default it stays at 5:
+at 0.01 the silhouette alone chose wrong poses the correspondences disagreed with); L_time's
+rises from 1 % to all of it at the first milestone; L_part's falls to 1e-4 of it there; the
+joints' smoothness holds a tenth of its weight until the last milestone, so that the legs
+reach their swing before it is smoothed (at its full weight from the start, a fit from the
+rest pose stopped short of the swing, in a minimum of its own: docs/monocular.md).
+``one-step``: every parameter and the final weights
 from the first step (the ablation). Each step fits a window of ``batch_frames`` consecutive
 frames (Adam with cosine decay, :func:`animrecon.fitting.adam.adam`; a free frame's
 parameters move only at the steps whose window holds it, its ``rows`` groups), a per-frame
@@ -129,11 +133,12 @@ def schedule_factors(step: int, iters: int, staged: bool, pix_final: float) -> d
     steps down tenfold at the second and third milestones to ``pix_final`` (the paper's 0.002;
     1: it never falls)."""
     if not staged:
-        return {"obj": 1.0, "pix": pix_final, "time": 1.0, "part": 1e-4}
+        return {"obj": 1.0, "mask": 1.0, "pix": pix_final, "time": 1.0, "part": 1e-4, "temp": 1.0}
     m1, m2, m3, m4 = (round(m * iters) for m in MILESTONES)
     obj = 1 / 800 if step < m1 else 100 / 800 if step < m2 else 500 / 800 if step < m4 else 1.0
     pix = 1.0 if step < m2 else min(1.0, 10 * pix_final) if step < m3 else pix_final
-    return {"obj": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4}
+    return {"obj": obj, "mask": obj, "pix": pix, "time": 0.01 if step < m1 else 1.0, "part": 1.0 if step < m1 else 1e-4,
+            "temp": 0.1 if step < m4 else 1.0}
 
 
 def step_budget(iters: int, frames: int, batch_frames: int) -> int:

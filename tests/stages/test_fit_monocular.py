@@ -115,11 +115,12 @@ def test_the_schedule_follows_the_papers_milestones():
     from animrecon.fitting.monocular import schedule_factors
 
     at = lambda step: schedule_factors(step, 10_000, True, 0.002)  # noqa: E731  (the paper's L_pix)
-    assert at(0) == {"obj": 1 / 800, "pix": 1.0, "time": 0.01, "part": 1.0}
+    assert at(0) == {"obj": 1 / 800, "mask": 1 / 800, "pix": 1.0, "time": 0.01, "part": 1.0, "temp": 0.1}
     assert at(300)["obj"] == 100 / 800 and at(300)["time"] == 1.0 and at(999)["pix"] == 1.0
     assert at(300)["part"] == 1e-4
-    assert at(1000) == {"obj": 500 / 800, "pix": 0.02, "time": 1.0, "part": 1e-4}
-    assert at(2000)["pix"] == 0.002 and at(6000)["obj"] == 1.0
+    assert at(1000) == {"obj": 500 / 800, "mask": 500 / 800, "pix": 0.02, "time": 1.0, "part": 1e-4, "temp": 0.1}
+    assert at(2000)["pix"] == 0.002 and at(6000)["obj"] == at(6000)["mask"] == 1.0  # the silhouette rises with L_obj
+    assert at(5999)["temp"] == 0.1 and at(6000)["temp"] == 1.0  # the joints smoothed in full from the last milestone
     assert schedule_factors(0, 10_000, False, 0.002) == at(10_000)  # one-step: the final weights throughout
     kept = lambda step: schedule_factors(step, 10_000, True, pix_final=1.0)["pix"]  # noqa: E731
     assert kept(0) == kept(1000) == kept(2000) == kept(9999) == 1.0  # animrecon's default: L_pix never falls
