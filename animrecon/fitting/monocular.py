@@ -129,9 +129,10 @@ class MonoSettings:
 
 
 def schedule_factors(step: int, iters: int, staged: bool, pix_final: float) -> dict[str, float]:
-    """Each cue term's share of its weight at ``step`` of ``iters`` (see the module doc); L_pix's
-    steps down tenfold at the second and third milestones to ``pix_final`` (the paper's 0.002;
-    1: it never falls)."""
+    """Each scheduled term's share of its weight at ``step`` of ``iters`` (the cue terms, the soft
+    silhouette and the joints' smoothness ``temp``; a term not named keeps all of it; see the
+    module doc); L_pix's steps down tenfold at the second and third milestones to ``pix_final``
+    (the paper's 0.002; 1: it never falls)."""
     if not staged:
         return {"obj": 1.0, "mask": 1.0, "pix": pix_final, "time": 1.0, "part": 1e-4, "temp": 1.0}
     m1, m2, m3, m4 = (round(m * iters) for m in MILESTONES)
